@@ -1,0 +1,54 @@
+"""Where every artifact of a profile lives.
+
+``build/<profile>/`` holds the data, checkpoints, logs and executed notebooks of a profile;
+figures and tables go to ``figures/`` for the ``paper`` profile and to
+``build/<profile>/figures/`` for every other profile (so a smoke run never overwrites the
+paper's figures).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = Path(os.environ.get("UARL_BUILD", ROOT / "build"))
+PROFILES = ("smoke", "paper")
+
+
+@dataclass(frozen=True)
+class Paths:
+    profile: str
+
+    def __post_init__(self) -> None:
+        if not self.profile or not str(self.profile).replace("_", "").replace("-", "").isalnum():
+            raise ValueError(f"profile={self.profile!r}: must be a non-empty name of letters, digits, '-' or '_'")
+
+    @property
+    def root(self) -> Path:
+        return BUILD / self.profile
+
+    @property
+    def data(self) -> Path:
+        return self.root / "data"
+
+    @property
+    def imitation(self) -> Path:
+        return self.root / "imitation"
+
+    @property
+    def rl(self) -> Path:
+        return self.root / "rl"
+
+    @property
+    def notebooks(self) -> Path:
+        return self.root / "notebooks"
+
+    @property
+    def figures(self) -> Path:
+        return ROOT / "figures" if self.profile == "paper" else self.root / "figures"
+
+
+def paths(profile: str) -> Paths:
+    return Paths(profile)

@@ -1,0 +1,498 @@
+"""The driving scenario: town-speed ring roads in highway-env with an ego-centric camera.
+
+The paper drove in CARLA Towns 01-05. Here each "town" is a highway-env road network
+with curves (the three racetrack layouts of highway-env), IDM/MOBIL traffic and parked
+cars (static obstacles) that block a lane. The ego is controlled with a continuous
+``[throttle/brake, steering]`` action in [-1, 1] and observes
+
+* ``image``: an RGB bird's-eye camera (uint8, C x H x W) that moves and rotates with the
+  ego, so the road ahead always points up in the image;
+* ``speed``: the ego speed in m/s (float32, shape (1,)).
+
+The environment follows highway-env's style (``default_config``, ``_make_road``,
+``_make_vehicles``, ``_reward``) and is registered with gymnasium as ``uarl/Town-v0``.
+
+Rendering does not go through highway-env's ``EnvViewer``: that viewer silently disables
+itself (all-black frames) when ``SDL_VIDEODRIVER=dummy`` is set. The camera below draws
+with ``pygame.draw`` on an off-screen ``pygame.Surface``, which needs no display at all,
+so frames are real whatever the video driver.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import pygame
+from gymnasium import spaces
+from highway_env import utils
+from highway_env.envs.common.abstract import AbstractEnv
+from highway_env.envs.common.action import ContinuousAction
+from highway_env.envs.common.observation import ObservationType
+from highway_env.envs.racetrack_env import (
+    RacetrackEnv,
+    RacetrackEnvLarge,
+    RacetrackEnvOval,
+)
+from highway_env.road.lane import CircularLane, LineType
+from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import Obstacle
+
+ENV_ID = "uarl/Town-v0"
+
+# name -> (road builder, description). The builders are highway-env's own racetrack roads.
+MAPS: dict[str, tuple[object, str]] = {
+    "track": (RacetrackEnv._make_road, "2-lane circuit, 8 curves of radius 15-25 m"),
+    "large": (RacetrackEnvLarge._make_road, "3-lane circuit, long straights, 7 curves"),
+    "oval": (RacetrackEnvOval._make_road, "3-lane oval, two 180-degree bends"),
+}
+DEFAULT_MAPS = ("track", "large", "oval")
+DEFAULT_HELDOUT_MAP = "large"
+MIN_IMAGE_SIZE = 32
+
+STEERING_RANGE = ContinuousAction.STEERING_RANGE  # rad, mapped from action[1] in [-1, 1]
+ACCELERATION_RANGE = ContinuousAction.ACCELERATION_RANGE  # m/s^2, from action[0]
+
+
+def check_map(name: str, parameter: str = "map") -> str:
+    """Return ``name`` if it is a known map, else raise naming the allowed values."""
+    if name not in MAPS:
+        raise ValueError(f"{parameter}={name!r} is not a known map; allowed: {sorted(MAPS)}")
+    return name
+
+
+def check_image_size(size: int, parameter: str = "image_size") -> int:
+    if not isinstance(size, (int, np.integer)) or size < MIN_IMAGE_SIZE:
+        raise ValueError(f"{parameter}={size!r}: must be an integer >= {MIN_IMAGE_SIZE} px")
+    return int(size)
+
+
+class EgoVehicle(IDMVehicle):
+    """The ego car.
+
+    It is an ``IDMVehicle`` (the maintainers' recommended pattern for an expert ego) so that
+    it carries the IDM/MOBIL state (target lane, lane-change timer), but it never drives
+    itself: ``act()`` only stores the command it is given, like a plain ``Vehicle``.
+    ``expert_command()`` asks IDM/MOBIL what it would do, without applying it; the expert
+    then sends that command through the environment's action space, so the recorded action
+    is exactly the applied one.
+    """
+
+    # Gentler lateral gains than highway-env's defaults (TAU_HEADING 0.2 s, TAU_LATERAL
+    # 0.6 s): the command is held for a whole policy step (0.2 s at 5 Hz), and with the
+    # default gains a lane change overshoots at full lock and can leave the road.
+    TAU_HEADING = 0.5
+    TAU_LATERAL = 1.5
+    KP_HEADING = 1 / TAU_HEADING
+    KP_LATERAL = 1 / TAU_LATERAL
+
+    def lane_distance_to(self, other, lane=None) -> float:
+        """Gap to ``other`` along the road, also when it stands on the next road segment.
+
+        highway-env projects ``other`` on the ego's current lane; for an arc that ends
+        before ``other`` the projection is meaningless (IDM then does not brake for a
+        parked car just past a bend). Off the current segment, use the Euclidean gap,
+        signed by whether ``other`` is ahead.
+        """
+        lane = lane or self.lane
+        if other is None:
+            return np.nan
+        if lane.on_lane(other.position, margin=1):
+            return super().lane_distance_to(other, lane)
+        gap = float(np.linalg.norm(other.position - self.position))
+        return gap if self.front_distance_to(other) >= 0 else -gap
+
+    def act(self, action: dict | str | None = None) -> None:
+        if isinstance(action, dict):
+            Vehicle.act(self, action)
+
+    def expert_command(self) -> dict[str, float]:
+        """IDM (longitudinal) + MOBIL (lane change) + pursuit steering, in SI units."""
+        stored = dict(self.action)
+        IDMVehicle.act(self)  # computes the command and stores it in self.action
+        command = dict(self.action)
+        self.action = stored
+        if self.crashed:
+            command = {"steering": 0.0, "acceleration": 0.0}
+        return {"steering": float(command["steering"]), "acceleration": float(command["acceleration"])}
+
+
+class ParkedCar(Obstacle):
+    """A static, car-sized obstacle standing in a lane."""
+
+    LENGTH = 4.5
+    WIDTH = 2.0
+
+
+# --------------------------------------------------------------------------------------
+# Camera
+# --------------------------------------------------------------------------------------
+GRASS = (48, 102, 52)
+ASPHALT = (96, 96, 96)
+MARKING = (235, 235, 235)
+EGO_COLOR = (60, 220, 80)
+TRAFFIC_COLOR = (60, 120, 230)
+PARKED_COLOR = (235, 140, 30)
+CRASHED_COLOR = (230, 30, 30)
+
+
+def _lane_points(lane, lateral: float, step: float = 1.5) -> np.ndarray:
+    n = 2 if not isinstance(lane, CircularLane) else max(2, int(math.ceil(lane.length / step)) + 1)
+    s = np.linspace(0.0, lane.length, n)
+    return np.array([lane.position(si, lateral) for si in s])
+
+
+def _dashes(lane, lateral: float, period: float = 6.0, length: float = 3.0) -> list[np.ndarray]:
+    out = []
+    for s0 in np.arange(0.0, lane.length, period):
+        s1 = min(s0 + length, lane.length)
+        out.append(np.array([lane.position(s0, lateral), lane.position(s1, lateral)]))
+    return out
+
+
+@dataclass
+class _RoadGeometry:
+    """World-frame polygons of one road network, built once per road."""
+
+    surfaces: list[np.ndarray]  # asphalt polygons
+    lines: list[np.ndarray]  # continuous lane borders (polylines)
+    dashes: list[np.ndarray]  # striped lane borders (segments)
+    centres: np.ndarray  # (k, 2) bounding-circle centres of the polygons
+    radii: np.ndarray  # (k,)
+
+    @classmethod
+    def of(cls, road) -> "_RoadGeometry":
+        surfaces, lines, dashes = [], [], []
+        for lane in road.network.lanes_list():
+            w = lane.width_at(0) / 2
+            left, right = _lane_points(lane, -w), _lane_points(lane, w)
+            surfaces.append(np.vstack([left, right[::-1]]))
+            for side, lat in ((0, -w), (1, w)):
+                kind = lane.line_types[side]
+                if kind in (LineType.CONTINUOUS, LineType.CONTINUOUS_LINE):
+                    lines.append(_lane_points(lane, lat))
+                elif kind == LineType.STRIPED:
+                    dashes.extend(_dashes(lane, lat))
+        centres = np.array([p.mean(axis=0) for p in surfaces])
+        radii = np.array([np.max(np.linalg.norm(p - c, axis=1)) for p, c in zip(surfaces, centres)])
+        return cls(surfaces, lines, dashes, centres, radii)
+
+
+class EgoCamera:
+    """A bird's-eye RGB camera fixed to the ego car and rotated with it.
+
+    The ego sits horizontally centred at ``ego_row`` (fraction of the height from the
+    top) and faces up; ``view_m`` metres of road span the image width.
+    """
+
+    def __init__(self, size: int, view_m: float, ego_row: float) -> None:
+        self.size = check_image_size(size)
+        self.scale = size / float(view_m)  # px per metre
+        self.ego_row = float(ego_row)
+        self.surface = pygame.Surface((size, size))
+        self._geometry: _RoadGeometry | None = None
+        self._geometry_road = None
+        self._reach = math.hypot(size, size) / self.scale  # metres from ego to a far corner
+
+    def _to_pixels(self, points: np.ndarray, origin: np.ndarray, c: float, s: float) -> list:
+        d = points - origin
+        forward = d[:, 0] * c + d[:, 1] * s
+        right = -d[:, 0] * s + d[:, 1] * c
+        px = self.size / 2 + right * self.scale
+        py = self.size * self.ego_row - forward * self.scale
+        return np.stack([px, py], axis=1).tolist()
+
+    def render(self, road, ego) -> np.ndarray:
+        if self._geometry_road is not road:
+            self._geometry, self._geometry_road = _RoadGeometry.of(road), road
+        geo = self._geometry
+        origin, c, s = ego.position, math.cos(ego.heading), math.sin(ego.heading)
+        surf = self.surface
+        surf.fill(GRASS)
+        near = np.linalg.norm(geo.centres - origin, axis=1) < geo.radii + self._reach
+        for i in np.flatnonzero(near):
+            pygame.draw.polygon(surf, ASPHALT, self._to_pixels(geo.surfaces[i], origin, c, s))
+        for line in geo.lines:
+            if np.min(np.abs(line - origin).max(axis=1)) < self._reach:
+                pygame.draw.lines(surf, MARKING, False, self._to_pixels(line, origin, c, s), 1)
+        for dash in geo.dashes:
+            if np.abs(dash[0] - origin).max() < self._reach:
+                pygame.draw.line(surf, MARKING, *self._to_pixels(dash, origin, c, s), 1)
+        for obj in list(road.objects) + list(road.vehicles):
+            if np.abs(obj.position - origin).max() > self._reach:
+                continue
+            if obj is ego:
+                color = EGO_COLOR
+            elif getattr(obj, "crashed", False):
+                color = CRASHED_COLOR
+            elif isinstance(obj, Obstacle):
+                color = PARKED_COLOR
+            else:
+                color = TRAFFIC_COLOR
+            pygame.draw.polygon(surf, color, self._to_pixels(obj.polygon()[:4], origin, c, s))
+        # (W, H, 3) -> (3, H, W)
+        return np.ascontiguousarray(pygame.surfarray.array3d(surf).transpose(2, 1, 0))
+
+
+class EgoCameraObservation(ObservationType):
+    """``Dict(image=uint8 (3, H, W), speed=float32 (1,))``."""
+
+    def __init__(self, env: "TownEnv") -> None:
+        super().__init__(env)
+        cfg = env.config
+        self.camera = EgoCamera(cfg["image_size"], cfg["camera_view_m"], cfg["camera_ego_row"])
+
+    def space(self) -> spaces.Space:
+        n = self.camera.size
+        return spaces.Dict(
+            {
+                "image": spaces.Box(0, 255, shape=(3, n, n), dtype=np.uint8),
+                "speed": spaces.Box(0.0, 50.0, shape=(1,), dtype=np.float32),
+            }
+        )
+
+    def observe(self) -> dict[str, np.ndarray]:
+        ego = self.observer_vehicle
+        speed = np.array([np.clip(ego.speed, 0.0, 50.0)], dtype=np.float32)
+        return {"image": self.camera.render(self.env.road, ego), "speed": speed}
+
+
+# --------------------------------------------------------------------------------------
+# Environment
+# --------------------------------------------------------------------------------------
+class TownEnv(AbstractEnv):
+    """Town-speed driving on a curved road network with traffic and parked cars.
+
+    Episode ends (terminated) on a collision or when the ego leaves the road; it is
+    truncated after ``duration`` seconds or ``max_distance`` metres along the road.
+
+    ``info`` keys every step: ``speed`` (m/s), ``crashed``, ``off_road``, ``distance``
+    (metres travelled along the road this episode), ``lateral_offset`` (m from the lane
+    centre), ``waypoints`` (centre-of-road waypoints reached this step), ``impact_speed``
+    (m/s at the collision, 0 otherwise), ``hit`` ("vehicle", "obstacle" or ""), ``map``,
+    ``termination`` ("collision", "off_road", "time", "distance" or "").
+
+    The base reward is the task reward of the paper: the number of waypoints (every
+    ``waypoint_spacing`` m along the lane centre, reached within ``waypoint_tolerance`` m
+    of it) passed this step. The risk-aware reward is a wrapper (``uarl.reward``).
+    """
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update(
+            {
+                "map": "track",
+                "image_size": 64,
+                "camera_view_m": 40.0,
+                "camera_ego_row": 0.7,
+                "action": {"type": "ContinuousAction", "longitudinal": True, "lateral": True},
+                "simulation_frequency": 15,
+                "policy_frequency": 5,
+                "duration": 40.0,  # [s]
+                "max_distance": 300.0,  # [m]
+                "speed_limit": 10.0,  # [m/s]
+                "other_vehicles": 4,
+                "obstacles": 3,
+                "obstacle_min_gap": 35.0,  # [m] between obstacles and from the ego's start
+                "initial_speed": [3.0, 6.0],
+                "waypoint_spacing": 5.0,
+                "waypoint_tolerance": 1.5,
+                # highway-env's hand-written slanted segments leave ~0.1 m gaps between
+                # adjacent lanes; a centre within this margin of a lane still counts as on-road
+                "off_road_margin": 0.25,
+                # highway-env keys used by the racetrack road builders
+                "length": 100,
+                "no_lanes": 3,
+                "block_lane": False,
+                "force_decision": False,
+                "neighbour_vehicles_connected_lanes": True,
+                "screen_width": 256,
+                "screen_height": 256,
+            }
+        )
+        return config
+
+    # -- spaces -----------------------------------------------------------------------
+    def define_spaces(self) -> None:
+        check_map(self.config["map"])
+        check_image_size(self.config["image_size"])
+        from highway_env.envs.common.action import action_factory
+
+        self.observation_type = EgoCameraObservation(self)
+        self.action_type = action_factory(self, self.config["action"])
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
+
+    # -- scene ------------------------------------------------------------------------
+    def _reset(self) -> None:
+        self._make_road()
+        self._make_vehicles()
+        self._distance = 0.0
+        self._next_waypoint = self.config["waypoint_spacing"]
+        self._waypoints_step = 0
+        self._impact_speed = 0.0
+        self._hit = ""
+
+    def _make_road(self) -> None:
+        builder, _ = MAPS[check_map(self.config["map"])]
+        builder(self)  # highway-env's racetrack builders set self.road
+        for lane in self.road.network.lanes_list():
+            lane.speed_limit = self.config["speed_limit"]
+
+    def _free(self, position: np.ndarray, gap: float) -> bool:
+        return all(
+            np.linalg.norm(position - o.position) >= gap
+            for o in list(self.road.vehicles) + list(self.road.objects)
+        )
+
+    def _make_vehicles(self) -> None:
+        rng = self.np_random
+        net = self.road.network
+        lanes = net.lanes_dict()
+        keys = sorted(lanes)
+        # Ego on a random lane of a random road segment.
+        key = keys[rng.integers(len(keys))]
+        lane = lanes[key]
+        s0 = rng.uniform(0, lane.length)
+        lo, hi = self.config["initial_speed"]
+        ego = EgoVehicle(self.road, lane.position(s0, 0), lane.heading_at(s0), rng.uniform(lo, hi))
+        ego.target_lane_index = key
+        ego.lane_index, ego.lane = key, lane
+        ego.target_speed = self.config["speed_limit"]
+        ego.timer = 0.0
+        self.road.vehicles.append(ego)
+        self.controlled_vehicles = [ego]
+        gap = self.config["obstacle_min_gap"]
+        # Parked cars standing in a lane.
+        for _ in range(200):
+            if len(self.road.objects) >= self.config["obstacles"]:
+                break
+            key = keys[rng.integers(len(keys))]
+            lane = lanes[key]
+            s = rng.uniform(0, lane.length)
+            pos = lane.position(s, 0)
+            if self._free(pos, gap):
+                self.road.objects.append(ParkedCar(self.road, pos, lane.heading_at(s)))
+        # IDM/MOBIL traffic.
+        for _ in range(200):
+            if len(self.road.vehicles) > self.config["other_vehicles"]:
+                break
+            key = keys[rng.integers(len(keys))]
+            lane = lanes[key]
+            s = rng.uniform(0, lane.length)
+            pos = lane.position(s, 0)
+            if self._free(pos, 15.0):
+                v = IDMVehicle(self.road, pos, lane.heading_at(s), speed=rng.uniform(3.0, 7.0))
+                v.target_lane_index = key
+                v.target_speed = rng.uniform(6.0, 9.0)
+                self.road.vehicles.append(v)
+
+    # -- dynamics ---------------------------------------------------------------------
+    def _simulate(self, action=None) -> None:
+        """highway-env's loop, plus the distance along the road and the speed at impact."""
+        frames = int(self.config["simulation_frequency"] // self.config["policy_frequency"])
+        ego = self.vehicle
+        self._waypoints_step = 0
+        for frame in range(frames):
+            if action is not None and frame == 0:
+                self.action_type.act(action)
+            was_crashed, speed_before = ego.crashed, ego.speed
+            position, lane = ego.position.copy(), ego.lane
+            self.road.act()
+            self.road.step(1 / self.config["simulation_frequency"])
+            self.steps += 1
+            if ego.crashed and not was_crashed:
+                self._impact_speed = float(speed_before)
+                self._hit = self._what_was_hit()
+            # progress along the road: displacement projected on the lane direction
+            h = lane.heading_at(lane.local_coordinates(position)[0])
+            self._distance += float(np.dot(ego.position - position, (math.cos(h), math.sin(h))))
+            if self._distance >= self._next_waypoint:
+                lateral = abs(ego.lane.local_coordinates(ego.position)[1])
+                while self._distance >= self._next_waypoint:
+                    self._waypoints_step += int(lateral <= self.config["waypoint_tolerance"])
+                    self._next_waypoint += self.config["waypoint_spacing"]
+        self.enable_auto_render = False
+
+    @property
+    def on_road(self) -> bool:
+        ego = self.vehicle
+        return bool(ego.lane.on_lane(ego.position, margin=self.config["off_road_margin"]))
+
+    def _what_was_hit(self) -> str:
+        ego = self.vehicle
+        others = [o for o in list(self.road.vehicles) + list(self.road.objects) if o is not ego]
+        if not others:
+            return ""
+        nearest = min(others, key=lambda o: np.linalg.norm(o.position - ego.position))
+        return "obstacle" if isinstance(nearest, Obstacle) else "vehicle"
+
+    def _reward(self, action) -> float:
+        return float(self._waypoints_step)
+
+    def _rewards(self, action) -> dict[str, float]:
+        return {"task": float(self._waypoints_step)}
+
+    def _termination(self) -> str:
+        if self.vehicle.crashed:
+            return "collision"
+        if not self.on_road:
+            return "off_road"
+        if self._distance >= self.config["max_distance"]:
+            return "distance"
+        if self.time >= self.config["duration"]:
+            return "time"
+        return ""
+
+    def _is_terminated(self) -> bool:
+        return self._termination() in ("collision", "off_road")
+
+    def _is_truncated(self) -> bool:
+        return self._termination() in ("time", "distance")
+
+    def _info(self, obs, action=None) -> dict:
+        ego = self.vehicle
+        return {
+            "speed": float(ego.speed),
+            "crashed": bool(ego.crashed),
+            "off_road": bool(not self.on_road),
+            "distance": float(self._distance),
+            "lateral_offset": float(ego.lane.local_coordinates(ego.position)[1]),
+            "waypoints": int(self._waypoints_step),
+            "impact_speed": float(self._impact_speed),
+            "hit": self._hit,
+            "map": self.config["map"],
+            "termination": self._termination(),
+        }
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return self.observation_type.observe()["image"].transpose(1, 2, 0).copy()
+
+
+def normalise_command(command: dict[str, float]) -> np.ndarray:
+    """SI command -> the env's action in [-1, 1]: ``[throttle/brake, steering]``, clipped."""
+    throttle = utils.lmap(command["acceleration"], ACCELERATION_RANGE, [-1, 1])
+    steering = utils.lmap(command["steering"], STEERING_RANGE, [-1, 1])
+    return np.clip(np.array([throttle, steering], dtype=np.float32), -1.0, 1.0)
+
+
+def make_env(map_name: str = "track", image_size: int = 64, render_mode: str | None = None, **config) -> TownEnv:
+    """Build the scenario through ``gymnasium.make`` (validated, with the env checker off)."""
+    check_map(map_name)
+    check_image_size(image_size)
+    cfg = {"map": map_name, "image_size": image_size, **config}
+    return gym.make(ENV_ID, config=cfg, render_mode=render_mode, disable_env_checker=True)
+
+
+def register() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="uarl.sim:TownEnv", max_episode_steps=None)
+
+
+register()
