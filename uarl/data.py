@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from uarl import artifacts
 from uarl.sim import DEFAULT_MAPS, check_image_size, check_map, make_env
@@ -317,3 +317,13 @@ class SteeringDataset:
         if mirrored:
             img, y = img[:, :, ::-1], -y
         return torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32) / 255.0), torch.tensor([y])
+
+
+def check_heldout(maps, heldout_map: str) -> str:
+    """The held-out (evaluation) map must be one of the collected maps, with others to train on."""
+    maps = list(maps)
+    if heldout_map not in maps:
+        raise ValueError(f"heldout_map={heldout_map!r}: must be one of the collected maps {maps}")
+    if len(maps) < 2:
+        raise ValueError(f"maps={maps}: need at least one training map besides heldout_map={heldout_map!r}")
+    return heldout_map

@@ -1,0 +1,55 @@
+# uarl: `make paper` regenerates every figure and table at paper scale; `make test` runs the
+# test suite (with a smoke run of every notebook). Both create the environment if missing.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.uarl-installed
+NOTEBOOKS := $(sort $(basename $(notdir $(wildcard notebooks/[0-9][0-9]_*.py))))
+
+.PHONY: env paper smoke test bench lab clean clean-smoke
+.DEFAULT_GOAL := help
+
+help:
+	@echo "make paper   - every notebook at paper scale (figures/ and build/paper/)"
+	@echo "make smoke   - every notebook at tiny scale (build/smoke/)"
+	@echo "make test    - pytest, including a smoke run of every notebook"
+	@echo "make bench   - speed benchmarks (printed)"
+	@echo "make lab     - JupyterLab on notebooks/ (the .py sources open as notebooks)"
+	@echo "make env     - only create the environment ($(VENV))"
+
+$(STAMP): requirements.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
+	$(BIN)/python -m ipykernel install --sys-prefix --name uarl --display-name "Python (uarl)"
+	touch $@
+
+env: $(STAMP)
+
+# One executed notebook per (profile, notebook); each depends on its source, the profile's
+# parameters and the notebook before it. Artifacts with an identical manifest are reused.
+define NOTEBOOK_RULE
+build/%/notebooks/$(1).ipynb: notebooks/$(1).py params/%.yaml $(2) | $(STAMP)
+	$(BIN)/python -m uarl.notebook $(1) --profile $$*
+endef
+$(foreach i,$(shell seq 1 $(words $(NOTEBOOKS))),$(eval $(call NOTEBOOK_RULE,$(word $(i),$(NOTEBOOKS)),$(if $(filter 1,$(i)),,build/%/notebooks/$(word $(shell expr $(i) - 1),$(NOTEBOOKS)).ipynb))))
+
+paper: $(foreach n,$(NOTEBOOKS),build/paper/notebooks/$(n).ipynb)
+smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q tests
+
+bench: $(STAMP)
+	$(BIN)/python -m uarl.bench
+
+lab: $(STAMP)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-lab.txt
+	cd notebooks && ../$(BIN)/jupyter lab
+
+clean-smoke:
+	rm -rf build/smoke
+
+clean:
+	rm -rf build

@@ -1,0 +1,23 @@
+# Conda mirror of requirements.txt (same pins). `make` uses a virtualenv instead:
+#   conda env create -f environment.yml && conda activate uarl && pip install --no-deps -e .
+name: uarl
+channels:
+  - conda-forge
+dependencies:
+  - python=3.11
+  - pip
+  - pip:
+      - torch==2.13.0
+      - gymnasium==1.4.0
+      - highway-env==1.12.1
+      - stable-baselines3==2.9.2
+      - numpy==2.4.6
+      - pandas==3.1.2
+      - matplotlib==3.11.2
+      - tqdm==4.70.1
+      - pyyaml==6.0.3
+      - papermill==2.7.0
+      - jupytext==1.19.6
+      - ipykernel==7.4.0
+      - nbformat==5.11.1
+      - pytest==9.2.0

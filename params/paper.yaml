@@ -1,0 +1,11 @@
+# Paper scale (make paper). Sizes chosen so that >= 10,000 pairs remain after balancing.
+common:
+  seed: 0
+  maps: [track, large, oval]
+  heldout_map: large
+  image_size: 64
+
+01_data:
+  episodes_per_map: 40
+  duration: 40.0
+  workers: 0

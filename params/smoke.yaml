@@ -1,0 +1,11 @@
+# Tiny scale: every notebook end to end in a few minutes on 2 cores (make smoke, make test).
+common:
+  seed: 0
+  maps: [track, large, oval]
+  heldout_map: large
+  image_size: 64
+
+01_data:
+  episodes_per_map: 2
+  duration: 20.0
+  workers: 0

@@ -1,0 +1,114 @@
+import math
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import assert_not_blank
+
+from uarl.sim import EGO_COLOR, ENV_ID, MAPS, ParkedCar, TownEnv, make_env
+
+
+@pytest.mark.parametrize("map_name", sorted(MAPS))
+def test_observation_is_a_real_ego_camera_frame(map_name):
+    env = make_env(map_name, image_size=48)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert obs["image"].shape == (3, 48, 48)
+    assert_not_blank(obs["image"])
+    assert obs["speed"].shape == (1,) and obs["speed"][0] > 0
+    for key in ("speed", "crashed", "off_road", "distance", "lateral_offset"):
+        assert key in info
+
+
+def test_env_checker_passes():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(ENV_ID, config={"map": "track"})
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_ego_faces_up_at_a_fixed_pixel_whatever_its_heading():
+    env = make_env("track", image_size=64)
+    env.reset(seed=0)
+    town = env.unwrapped
+    row, col = int(64 * town.config["camera_ego_row"]), 32
+    headings = []
+    for _ in range(40):  # drives through a bend: the heading changes, the ego pixel does not
+        obs, *_ = env.step(np.array([0.3, -0.3], dtype=np.float32))
+        headings.append(town.vehicle.heading)
+        assert tuple(obs["image"][:, row, col]) == EGO_COLOR
+        # the ego is longer than wide and points up: green above and below, not far sideways
+        assert tuple(obs["image"][:, row - 3, col]) == EGO_COLOR
+        assert tuple(obs["image"][:, row, col + 3]) != EGO_COLOR
+    assert np.ptp(headings) > 0.3
+
+
+def test_frames_are_real_with_sdl_videodriver_dummy():
+    code = (
+        "import numpy as np; from uarl.sim import make_env; e = make_env('oval'); o, _ = e.reset(seed=1);"
+        "im = o['image']; print(im.std(), len(np.unique(im.reshape(3, -1).T, axis=0)))"
+    )
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    std, colours = out.stdout.split()
+    assert float(std) > 10 and int(colours) >= 3
+
+
+def test_collision_with_a_parked_car_is_reported_with_impact_speed():
+    env = make_env("oval", obstacles=0, other_vehicles=0)
+    env.reset(seed=0)
+    town: TownEnv = env.unwrapped
+    ego = town.vehicle
+    ahead = ego.position + 12.0 * np.array([math.cos(ego.heading), math.sin(ego.heading)])
+    town.road.objects.append(ParkedCar(town.road, ahead, ego.heading))
+    info, terminated = {}, False
+    for _ in range(30):
+        _, _, terminated, truncated, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        if terminated:
+            break
+    assert terminated and info["crashed"] and info["termination"] == "collision"
+    assert info["hit"] == "obstacle"
+    assert 3.0 < info["impact_speed"] < 15.0
+
+
+def test_leaving_the_road_terminates():
+    env = make_env("oval", obstacles=0, other_vehicles=0)
+    env.reset(seed=0)
+    for _ in range(60):
+        _, _, terminated, _, info = env.step(np.array([0.5, 1.0], dtype=np.float32))
+        if terminated:
+            break
+    assert terminated and info["off_road"] and info["termination"] == "off_road"
+    assert not info["crashed"]
+
+
+def test_distance_and_truncation():
+    env = make_env("oval", obstacles=0, other_vehicles=0, max_distance=30.0, duration=100.0)
+    env.reset(seed=0)
+    distances = []
+    for _ in range(100):
+        _, reward, terminated, truncated, info = env.step(np.array([0.2, 0.0], dtype=np.float32))
+        distances.append(info["distance"])
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and info["termination"] == "distance"
+    assert np.all(np.diff(distances) > 0) and distances[-1] >= 30.0
+
+
+def test_same_seed_same_episode_start():
+    a = make_env("track").reset(seed=11)[0]["image"]
+    b = make_env("track").reset(seed=11)[0]["image"]
+    c = make_env("track").reset(seed=12)[0]["image"]
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [({"map_name": "town99"}, r"map='town99'.*allowed"), ({"image_size": 16}, r"image_size=16.*>= 32")],
+)
+def test_bad_scenario_parameters_fail_with_their_name(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_env(**kwargs)

@@ -1,0 +1,58 @@
+"""One function per figure; each returns a matplotlib Figure. ``save`` writes PNG and PDF."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from uarl.artifacts import atomic_path
+
+
+def save(fig: plt.Figure, directory: str | os.PathLike, name: str, close: bool = True) -> list[Path]:
+    """Write ``name.png`` and ``name.pdf`` atomically into ``directory``."""
+    out = []
+    for ext in ("png", "pdf"):
+        path = Path(directory) / f"{name}.{ext}"
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+        out.append(path)
+    if close:
+        plt.close(fig)
+    return out
+
+
+def steering_distribution(steering: np.ndarray, kept: np.ndarray, T_straight: float, p_straight: float, bins: int = 40) -> plt.Figure:
+    """The paper's Fig. 2: steering histogram before and after balancing."""
+    edges = np.linspace(-1, 1, bins + 1)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharex=True, sharey=True)
+    for ax, values, title in (
+        (axes[0], steering, f"collected (n = {len(steering):,})"),
+        (axes[1], steering[kept], f"balanced (n = {len(kept):,})"),
+    ):
+        ax.hist(values, bins=edges, color="tab:blue", edgecolor="white", linewidth=0.4)
+        ax.axvspan(-T_straight, T_straight, color="tab:orange", alpha=0.25, label=f"straight |steer| <= {T_straight:g}")
+        ax.set_title(title)
+        ax.set_xlabel("steering (normalised)")
+        ax.set_yscale("log")
+    axes[0].set_ylabel("samples (log)")
+    axes[1].legend(loc="upper right", fontsize=8, title=f"p_straight = {p_straight:g}", title_fontsize=8)
+    fig.suptitle("Steering distribution of the expert demonstrations (paper Fig. 2)")
+    fig.tight_layout()
+    return fig
+
+
+def frame_grid(images: np.ndarray, labels: list[str], cols: int = 6) -> plt.Figure:
+    """A grid of camera frames (N x 3 x H x W) with a caption each."""
+    n = len(images)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(1.9 * cols, 2.1 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, img, label in zip(axes.ravel(), images, labels):
+        ax.imshow(np.transpose(img, (1, 2, 0)), interpolation="nearest")
+        ax.set_title(label, fontsize=8)
+    fig.tight_layout()
+    return fig
