@@ -155,41 +155,55 @@ def _dashes(lane, lateral: float, period: float = 6.0, length: float = 3.0) -> l
 
 @dataclass
 class _RoadGeometry:
-    """World-frame polygons of one road network, built once per road."""
+    """World-frame shapes of one road network, built once per road.
 
-    surfaces: list[np.ndarray]  # asphalt polygons
-    lines: list[np.ndarray]  # continuous lane borders (polylines)
-    dashes: list[np.ndarray]  # striped lane borders (segments)
-    centres: np.ndarray  # (k, 2) bounding-circle centres of the polygons
-    radii: np.ndarray  # (k,)
+    All points are stacked in one array so that a frame transforms them in one go;
+    ``slices[k]`` are the (start, stop) rows of the shapes of kind k.
+    """
+
+    points: np.ndarray  # (n, 2) every vertex of every shape
+    kinds: list[str]  # "surface" | "line" | "dash", one per shape
+    bounds: list[tuple[int, int]]  # rows of each shape in ``points``
+    centres: np.ndarray  # (shapes, 2) bounding-circle centres
+    radii: np.ndarray  # (shapes,)
 
     @classmethod
     def of(cls, road) -> "_RoadGeometry":
-        surfaces, lines, dashes = [], [], []
+        shapes: list[tuple[str, np.ndarray]] = []
         for lane in road.network.lanes_list():
             w = lane.width_at(0) / 2
             left, right = _lane_points(lane, -w), _lane_points(lane, w)
-            surfaces.append(np.vstack([left, right[::-1]]))
+            shapes.append(("surface", np.vstack([left, right[::-1]])))
+        for lane in road.network.lanes_list():  # markings drawn over every asphalt polygon
+            w = lane.width_at(0) / 2
             for side, lat in ((0, -w), (1, w)):
                 kind = lane.line_types[side]
                 if kind in (LineType.CONTINUOUS, LineType.CONTINUOUS_LINE):
-                    lines.append(_lane_points(lane, lat))
+                    shapes.append(("line", _lane_points(lane, lat)))
                 elif kind == LineType.STRIPED:
-                    dashes.extend(_dashes(lane, lat))
-        centres = np.array([p.mean(axis=0) for p in surfaces])
-        radii = np.array([np.max(np.linalg.norm(p - c, axis=1)) for p, c in zip(surfaces, centres)])
-        return cls(surfaces, lines, dashes, centres, radii)
+                    shapes.extend(("dash", d) for d in _dashes(lane, lat))
+        bounds, start = [], 0
+        for _, pts in shapes:
+            bounds.append((start, start + len(pts)))
+            start += len(pts)
+        centres = np.array([pts.mean(axis=0) for _, pts in shapes])
+        radii = np.array([np.max(np.linalg.norm(pts - c, axis=1)) for (_, pts), c in zip(shapes, centres)])
+        return cls(np.vstack([p for _, p in shapes]), [k for k, _ in shapes], bounds, centres, radii)
 
 
 class EgoCamera:
     """A bird's-eye RGB camera fixed to the ego car and rotated with it.
 
     The ego sits horizontally centred at ``ego_row`` (fraction of the height from the
-    top) and faces up; ``view_m`` metres of road span the image width.
+    top) and faces up; ``view_m`` metres of road span the image width. Placing the ego
+    below the centre shows more of the road ahead than behind (at the default 0.7 and
+    40 m: 28 m ahead, 2.8 s at the 10 m/s limit), which is where obstacles matter.
     """
 
     def __init__(self, size: int, view_m: float, ego_row: float) -> None:
         self.size = check_image_size(size)
+        if not (0.0 < ego_row < 1.0) or view_m <= 0:
+            raise ValueError(f"camera_ego_row={ego_row} must be in (0, 1) and camera_view_m={view_m} > 0")
         self.scale = size / float(view_m)  # px per metre
         self.ego_row = float(ego_row)
         self.surface = pygame.Surface((size, size))
@@ -197,13 +211,11 @@ class EgoCamera:
         self._geometry_road = None
         self._reach = math.hypot(size, size) / self.scale  # metres from ego to a far corner
 
-    def _to_pixels(self, points: np.ndarray, origin: np.ndarray, c: float, s: float) -> list:
+    def _to_pixels(self, points: np.ndarray, origin: np.ndarray, c: float, s: float) -> np.ndarray:
         d = points - origin
         forward = d[:, 0] * c + d[:, 1] * s
         right = -d[:, 0] * s + d[:, 1] * c
-        px = self.size / 2 + right * self.scale
-        py = self.size * self.ego_row - forward * self.scale
-        return np.stack([px, py], axis=1).tolist()
+        return np.stack([self.size / 2 + right * self.scale, self.size * self.ego_row - forward * self.scale], axis=1)
 
     def render(self, road, ego) -> np.ndarray:
         if self._geometry_road is not road:
@@ -212,15 +224,18 @@ class EgoCamera:
         origin, c, s = ego.position, math.cos(ego.heading), math.sin(ego.heading)
         surf = self.surface
         surf.fill(GRASS)
-        near = np.linalg.norm(geo.centres - origin, axis=1) < geo.radii + self._reach
-        for i in np.flatnonzero(near):
-            pygame.draw.polygon(surf, ASPHALT, self._to_pixels(geo.surfaces[i], origin, c, s))
-        for line in geo.lines:
-            if np.min(np.abs(line - origin).max(axis=1)) < self._reach:
-                pygame.draw.lines(surf, MARKING, False, self._to_pixels(line, origin, c, s), 1)
-        for dash in geo.dashes:
-            if np.abs(dash[0] - origin).max() < self._reach:
-                pygame.draw.line(surf, MARKING, *self._to_pixels(dash, origin, c, s), 1)
+        near = np.flatnonzero(np.linalg.norm(geo.centres - origin, axis=1) < geo.radii + self._reach)
+        if len(near):
+            pix = self._to_pixels(geo.points, origin, c, s).tolist()
+            for i in near:
+                a, b = geo.bounds[i]
+                kind = geo.kinds[i]
+                if kind == "surface":
+                    pygame.draw.polygon(surf, ASPHALT, pix[a:b])
+                elif kind == "line":
+                    pygame.draw.lines(surf, MARKING, False, pix[a:b], 1)
+                else:
+                    pygame.draw.line(surf, MARKING, pix[a], pix[a + 1], 1)
         for obj in list(road.objects) + list(road.vehicles):
             if np.abs(obj.position - origin).max() > self._reach:
                 continue
@@ -232,7 +247,7 @@ class EgoCamera:
                 color = PARKED_COLOR
             else:
                 color = TRAFFIC_COLOR
-            pygame.draw.polygon(surf, color, self._to_pixels(obj.polygon()[:4], origin, c, s))
+            pygame.draw.polygon(surf, color, self._to_pixels(obj.polygon()[:4], origin, c, s).tolist())
         # (W, H, 3) -> (3, H, W)
         return np.ascontiguousarray(pygame.surfarray.array3d(surf).transpose(2, 1, 0))
 
@@ -290,7 +305,7 @@ class TownEnv(AbstractEnv):
                 "camera_view_m": 40.0,
                 "camera_ego_row": 0.7,
                 "action": {"type": "ContinuousAction", "longitudinal": True, "lateral": True},
-                "simulation_frequency": 15,
+                "simulation_frequency": 10,  # [Hz] 2 substeps per action: enough at town speeds
                 "policy_frequency": 5,
                 "duration": 40.0,  # [s]
                 "max_distance": 300.0,  # [m]
