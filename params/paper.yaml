@@ -9,3 +9,8 @@ common:
   episodes_per_map: 40
   duration: 40.0
   workers: 0
+
+02_imitation:
+  width: 32
+  max_epochs: 25
+  patience: 5

@@ -9,3 +9,7 @@ common:
   episodes_per_map: 2
   duration: 20.0
   workers: 0
+
+02_imitation:
+  width: 32
+  max_epochs: 2

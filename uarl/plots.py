@@ -56,3 +56,36 @@ def frame_grid(images: np.ndarray, labels: list[str], cols: int = 6) -> plt.Figu
         ax.set_title(label, fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def training_curves(history) -> plt.Figure:
+    """Train and validation Huber loss per epoch."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    ax.plot(history["epoch"], history["train_loss"], "o-", label="train")
+    ax.plot(history["epoch"], history["val_loss"], "s-", label="validation")
+    best = history.loc[history["val_loss"].idxmin()]
+    ax.axvline(best["epoch"], color="grey", ls=":", label=f"best (epoch {int(best['epoch'])})")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("Huber loss")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.set_title("IL training")
+    fig.tight_layout()
+    return fig
+
+
+def predicted_vs_true(sets: dict) -> plt.Figure:
+    """One scatter per named set: {name: (true, predicted)}."""
+    fig, axes = plt.subplots(1, len(sets), figsize=(4.2 * len(sets), 4), squeeze=False)
+    for ax, (name, (y, p)) in zip(axes[0], sets.items()):
+        rmse = float(np.sqrt(np.mean((np.asarray(y) - np.asarray(p)) ** 2)))
+        ax.scatter(y, p, s=4, alpha=0.35)
+        ax.plot([-1, 1], [-1, 1], "k--", lw=0.8)
+        ax.set_xlim(-1, 1)
+        ax.set_ylim(-1, 1)
+        ax.set_aspect("equal")
+        ax.set_xlabel("true steering")
+        ax.set_ylabel("predicted steering")
+        ax.set_title(f"{name} (RMSE {rmse:.3f}, n = {len(y):,})")
+    fig.tight_layout()
+    return fig

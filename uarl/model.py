@@ -1,0 +1,154 @@
+"""The IL network: ResNet18 with a dropout layer after each convolutional block.
+
+Written in plain torch: torchvision's wheel from the registry does not import beside the
+pinned CPU build of torch 2.13.0 (``operator torchvision::nms does not exist``), and
+all we need of it is the ResNet18 layout (BasicBlock stages [2, 2, 2, 2], widths
+64-128-256-512, the 7x7/2 stem and 3x3/2 max-pool).
+
+Where the dropout layers are (the paper: "a dropout layer after each convolutional
+block"): after each of the 8 residual BasicBlocks, on the block's output (after the
+residual addition and ReLU), plus one before the regression head. Element-wise dropout
+(``F.dropout``) as in Gal & Ghahramani's MC dropout. The stem (conv-BN-ReLU-maxpool) has
+none, so it is deterministic and ``features_stem`` can run once for all N MC passes.
+Dropout placed *inside* a block (between its two convolutions) would also be "after a
+convolution", but would leave the skip path un-dropped; after the block every path is.
+
+The dropout rate is an attribute (``set_dropout``) so a trained network can be evaluated
+with another rate, as in the paper's Table I.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Iterator
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class MCDropout(nn.Module):
+    """Element-wise dropout whose rate can change after training.
+
+    Active in training mode, and in evaluation mode too while ``mc`` is True (MC dropout
+    with BatchNorm in inference mode).
+    """
+
+    def __init__(self, p: float) -> None:
+        super().__init__()
+        self.p = float(p)
+        self.mc = False
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.p == 0.0 or not (self.training or self.mc):
+            return x
+        return F.dropout(x, self.p, training=True)
+
+    def extra_repr(self) -> str:
+        return f"p={self.p}"
+
+
+class BasicBlock(nn.Module):
+    expansion = 1
+
+    def __init__(self, inplanes: int, planes: int, stride: int = 1) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(inplanes, planes, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(planes)
+        self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(planes)
+        self.downsample = None
+        if stride != 1 or inplanes != planes:
+            self.downsample = nn.Sequential(nn.Conv2d(inplanes, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        identity = x if self.downsample is None else self.downsample(x)
+        out = F.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        return F.relu(out + identity)
+
+
+class ResNet18Dropout(nn.Module):
+    """ResNet18 + dropout after every BasicBlock; regresses one steering value.
+
+    Input: float images in [0, 1], shape (B, in_channels, H, W). Output: (B, 1).
+    """
+
+    def __init__(self, dropout: float = 0.3, in_channels: int = 3, image_size: int = 64, width: int = 64) -> None:
+        super().__init__()
+        check_dropout(dropout, "dropout")
+        self.in_channels, self.image_size, self.width = in_channels, image_size, width
+        self.stem = nn.Sequential(
+            nn.Conv2d(in_channels, width, 7, 2, 3, bias=False),
+            nn.BatchNorm2d(width),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, 2, 1),
+        )
+        layers: list[nn.Module] = []
+        inplanes = width
+        for i, planes in enumerate((width, 2 * width, 4 * width, 8 * width)):
+            for j in range(2):
+                stride = 2 if (i > 0 and j == 0) else 1
+                layers += [BasicBlock(inplanes, planes, stride), MCDropout(dropout)]
+                inplanes = planes
+        self.body = nn.Sequential(*layers)
+        self.head_dropout = MCDropout(dropout)
+        self.head = nn.Linear(inplanes, 1)
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+        for m in self.modules():  # zero-init the last BN of each block (standard ResNet trick)
+            if isinstance(m, BasicBlock):
+                nn.init.zeros_(m.bn2.weight)
+
+    @property
+    def dropout(self) -> float:
+        return next(m.p for m in self.modules() if isinstance(m, MCDropout))
+
+    def set_dropout(self, p: float) -> "ResNet18Dropout":
+        check_dropout(p, "p")
+        for m in self.modules():
+            if isinstance(m, MCDropout):
+                m.p = float(p)
+        return self
+
+    def features_stem(self, x: torch.Tensor) -> torch.Tensor:
+        """The deterministic part before the first dropout layer."""
+        return self.stem(x)
+
+    def from_stem(self, h: torch.Tensor) -> torch.Tensor:
+        h = self.body(h)
+        h = torch.flatten(F.adaptive_avg_pool2d(h, 1), 1)
+        return self.head(self.head_dropout(h))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.from_stem(self.features_stem(x))
+
+
+def check_dropout(p: float, name: str = "p") -> float:
+    if not (0.0 <= float(p) < 1.0):
+        raise ValueError(f"{name}={p!r}: dropout probability must be in [0, 1)")
+    return float(p)
+
+
+@contextlib.contextmanager
+def mc_dropout(model: nn.Module) -> Iterator[nn.Module]:
+    """Evaluation mode (BatchNorm uses running statistics) with dropout active."""
+    was_training = model.training
+    model.eval()
+    drops = [m for m in model.modules() if isinstance(m, MCDropout)]
+    for m in drops:
+        m.mc = True
+    try:
+        yield model
+    finally:
+        for m in drops:
+            m.mc = False
+        model.train(was_training)
+
+
+def device(prefer: str = "auto") -> torch.device:
+    """CUDA when present (or asked for), else CPU."""
+    if prefer == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(prefer)
