@@ -14,3 +14,7 @@ common:
   width: 32
   max_epochs: 25
   patience: 5
+
+03_mc_dropout:
+  max_eval_samples: 2000
+  max_val_samples: 1000

@@ -13,3 +13,7 @@ common:
 02_imitation:
   width: 32
   max_epochs: 2
+
+03_mc_dropout:
+  max_eval_samples: 200
+  max_val_samples: 100

@@ -37,6 +37,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; artifacts are for everyone to read
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -129,3 +130,29 @@ def same_params(manifest_path: str | os.PathLike, params: dict) -> bool:
         return False
     recorded = read_json(path).get("params")
     return json.loads(json.dumps(params, sort_keys=True, default=_jsonable)) == recorded
+
+
+def markdown_table(df, floatfmt: str = ".4g") -> str:
+    """A GitHub-flavoured Markdown table of a DataFrame (index included)."""
+    import pandas as pd
+
+    def fmt(v):
+        if isinstance(v, (float, np.floating)):
+            return "" if pd.isna(v) else format(float(v), floatfmt)
+        return str(v)
+
+    cols = [df.index.name or ""] + [str(c) for c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for idx, row in df.iterrows():
+        lines.append("| " + " | ".join([fmt(idx)] + [fmt(v) for v in row.tolist()]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(df, directory: str | os.PathLike, name: str, floatfmt: str = ".4g") -> list[Path]:
+    """``name.csv`` and ``name.md`` atomically."""
+    directory = Path(directory)
+    with atomic_path(directory / f"{name}.csv") as tmp:
+        df.to_csv(tmp)
+    with atomic_path(directory / f"{name}.md") as tmp:
+        tmp.write_text(markdown_table(df, floatfmt))
+    return [directory / f"{name}.csv", directory / f"{name}.md"]

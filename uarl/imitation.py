@@ -159,7 +159,7 @@ def train(
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
             count += len(idx)
             bar.set_postfix(loss=f"{total / count:.4f}")
         val_pred = predict(model, images, splits["val"])

@@ -89,3 +89,61 @@ def predicted_vs_true(sets: dict) -> plt.Figure:
         ax.set_title(f"{name} (RMSE {rmse:.3f}, n = {len(y):,})")
     fig.tight_layout()
     return fig
+
+
+def _steer_ray(ax, size: int, ego_row: float, steer: float, length: float, **kw) -> None:
+    """A ray from the ego in the direction of a normalised steering command (0 = ahead)."""
+    from uarl.sim import STEERING_RANGE
+
+    angle = steer * STEERING_RANGE[1]
+    x0, y0 = size / 2, size * ego_row
+    ax.plot([x0, x0 + length * np.sin(angle)], [y0, y0 - length * np.cos(angle)], **kw)
+
+
+def uncertainty_frames(frames: list[dict], ego_row: float) -> list:
+    """Draw camera frames with true steering (blue), MC mean (red) and a +-2 sigma wedge."""
+    from matplotlib.patches import Wedge
+
+    from uarl.sim import STEERING_RANGE
+
+    def draw(ax, f):
+        img = np.transpose(f["image"], (1, 2, 0))
+        size = img.shape[0]
+        ax.imshow(img, interpolation="nearest")
+        sd = float(np.sqrt(f["var"]))
+        lo, hi = (np.clip(f["mean"] + k * 2 * sd, -1, 1) * STEERING_RANGE[1] for k in (-1, 1))
+        # Wedge angles are in data coordinates, where the image's y axis points down: 'ahead'
+        # (up) is -90 degrees and a steering angle a (positive = right) is a - 90 degrees.
+        wedge = Wedge((size / 2, size * ego_row), 0.6 * size, np.degrees(lo) - 90, np.degrees(hi) - 90, color="red", alpha=0.25)
+        ax.add_patch(wedge)
+        _steer_ray(ax, size, ego_row, f["true"], 0.6 * size, color="tab:blue", lw=2, label="true")
+        _steer_ray(ax, size, ego_row, f["mean"], 0.6 * size, color="red", lw=2, label="MC mean")
+        ax.set_title(f"{f['title']}\ntrue {f['true']:+.2f}  mean {f['mean']:+.2f}  var {f['var']:.4f}", fontsize=8)
+        ax.axis("off")
+
+    return draw
+
+
+def uncertainty_demo(frames: list[dict], trace: dict, ego_row: float, config_label: str) -> plt.Figure:
+    """Fig. 3: frames with prediction and uncertainty, plus one episode's steering trace."""
+    fig = plt.figure(figsize=(11, 4.2))
+    gs = fig.add_gridspec(1, len(frames) + 2)
+    draw = uncertainty_frames(frames, ego_row)
+    for i, f in enumerate(frames):
+        ax = fig.add_subplot(gs[0, i])
+        draw(ax, f)
+        if i == 0:
+            ax.legend(loc="lower left", fontsize=7)
+    ax = fig.add_subplot(gs[0, len(frames):])
+    t = np.arange(len(trace["true"]))
+    sd = np.sqrt(trace["var"])
+    ax.fill_between(t, trace["mean"] - 2 * sd, trace["mean"] + 2 * sd, color="red", alpha=0.2, label="+-2 sigma")
+    ax.plot(t, trace["true"], color="tab:blue", lw=1.5, label="true (expert)")
+    ax.plot(t, trace["mean"], color="red", lw=1, label="MC mean")
+    ax.set_xlabel("step in episode")
+    ax.set_ylabel("steering")
+    ax.set_title(trace["title"], fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"MC-dropout prediction and uncertainty ({config_label}; paper Fig. 3)")
+    fig.tight_layout()
+    return fig

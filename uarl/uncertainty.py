@@ -63,6 +63,11 @@ def mc_samples(model: ResNet18Dropout, images, N: int, chunk: int = 4096) -> tor
 def mc_predict(model: ResNet18Dropout, images, cfg: MCConfig, batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """Mean and unbiased variance of the N MC-dropout outputs for every image."""
     model.set_dropout(cfg.p)
+    if cfg.p == 0.0:  # every pass is the deterministic network: variance exactly 0
+        dev = next(model.parameters()).device
+        model.eval()
+        mean = torch.cat([model(_as_tensor(images[i : i + batch_size], dev))[:, 0].cpu() for i in range(0, len(images), batch_size)]).numpy()
+        return mean, np.zeros_like(mean)
     means, variances = [], []
     for start in range(0, len(images), batch_size):
         s = mc_samples(model, images[start : start + batch_size], cfg.N)
