@@ -17,3 +17,14 @@ common:
 03_mc_dropout:
   max_eval_samples: 200
   max_val_samples: 100
+
+04_ddpg:
+  seeds: [0]
+  total_steps: 300
+  learning_starts: 100
+  buffer_size: 2000
+  checkpoint_every: 1000
+  random_episodes_per_map: 3
+
+05_results:
+  n_boot: 2000

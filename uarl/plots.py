@@ -147,3 +147,81 @@ def uncertainty_demo(frames: list[dict], trace: dict, ego_row: float, config_lab
     fig.suptitle(f"MC-dropout prediction and uncertainty ({config_label}; paper Fig. 3)")
     fig.tight_layout()
     return fig
+
+
+def collision_speed_histograms(collisions, conditions=("uncertainty_aware", "baseline"), bins=None) -> plt.Figure:
+    """Fig. 4: collision-speed distribution per condition, same bins, mean marked."""
+    labels = {"uncertainty_aware": "(a) uncertainty-aware", "baseline": "(b) baseline (l_risk = 0)"}
+    speeds = [collisions.loc[collisions["condition"] == c, "speed"].to_numpy() for c in conditions]
+    top = max([s.max() for s in speeds if len(s)] + [1.0])
+    bins = np.arange(0, np.ceil(top) + 0.5, 0.5) if bins is None else bins
+    fig, axes = plt.subplots(1, len(conditions), figsize=(5 * len(conditions), 3.6), sharex=True, sharey=True)
+    for ax, c, s in zip(np.atleast_1d(axes), conditions, speeds):
+        ax.hist(s, bins=bins, color="tab:red" if c == "baseline" else "tab:green", edgecolor="white")
+        if len(s):
+            ax.axvline(s.mean(), color="k", ls="--", label=f"mean {s.mean():.3f} m/s")
+            ax.legend()
+        ax.set_title(f"{labels.get(c, c)}: {len(s)} collisions", fontsize=10)
+        ax.set_xlabel("speed at impact (m/s)")
+    np.atleast_1d(axes)[0].set_ylabel("collisions")
+    fig.suptitle("Collision speed during training (paper Fig. 4)")
+    fig.tight_layout()
+    return fig
+
+
+def learning_curves(episodes, window: int = 50) -> plt.Figure:
+    """Return and distance per episode against training steps, mean over seeds (rolling)."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    colors = {"baseline": "tab:red", "uncertainty_aware": "tab:green"}
+    for cond, ep in episodes.groupby("condition"):
+        for metric, ax in zip(("return", "distance"), axes):
+            for i, (_, run) in enumerate(ep.groupby("seed")):
+                run = run.sort_values("end_step")
+                smooth = run[metric].rolling(window, min_periods=1).mean()
+                ax.plot(run["end_step"], smooth, color=colors.get(cond), alpha=0.8, lw=1, label=cond if i == 0 else None)
+    for ax, metric in zip(axes, ("episode return", "distance per episode (m)")):
+        ax.set_xlabel("training step")
+        ax.set_ylabel(f"{metric} (rolling mean of {window})")
+        ax.legend()
+    fig.suptitle("Learning curves (one line per seed)")
+    fig.tight_layout()
+    return fig
+
+
+def variance_episode(rec: dict, marks: list[int]) -> plt.Figure:
+    """Fig. 5: Var over the frames of one episode, with camera thumbnails at marked frames."""
+    fig = plt.figure(figsize=(11, 5))
+    gs = fig.add_gridspec(2, len(marks), height_ratios=[1.2, 1])
+    ax = fig.add_subplot(gs[0, :])
+    t = np.arange(len(rec["variance"]))
+    ax.plot(t, rec["variance"], color="tab:purple", lw=1.5, label="MC-dropout variance")
+    ax2 = ax.twinx()
+    ax2.plot(t, rec["speed"], color="grey", lw=1, ls=":", label="speed (m/s)")
+    ax2.set_ylabel("speed (m/s)")
+    for m in marks:
+        ax.axvline(m, color="k", alpha=0.3)
+    ax.set_xlabel("frame in episode")
+    ax.set_ylabel("Var")
+    ax.set_title(f"episode {rec['episode']} ({rec['map']}, ends: {rec['termination']}{' with ' + rec['hit'] if rec['hit'] else ''})", fontsize=10)
+    ax.legend(loc="upper left")
+    ax2.legend(loc="upper right")
+    for i, m in enumerate(marks):
+        a = fig.add_subplot(gs[1, i])
+        a.imshow(np.transpose(rec["images"][m], (1, 2, 0)), interpolation="nearest")
+        a.set_title(f"frame {m}: Var {rec['variance'][m]:.4f}", fontsize=8)
+        a.axis("off")
+    fig.suptitle("Variance along an episode that ends at an obstacle (paper Fig. 5)")
+    fig.tight_layout()
+    return fig
+
+
+def variance_states(states: list[dict]) -> plt.Figure:
+    """Fig. 6: camera states with their variance (one low-risk, the rest high-risk)."""
+    fig, axes = plt.subplots(1, len(states), figsize=(2.8 * len(states), 3.2), squeeze=False)
+    for ax, s in zip(axes[0], states):
+        ax.imshow(np.transpose(s["image"], (1, 2, 0)), interpolation="nearest")
+        ax.set_title(f"{s['label']}\nVar {s['variance']:.4f}", fontsize=9)
+        ax.axis("off")
+    fig.suptitle("Variance in different states (paper Fig. 6)")
+    fig.tight_layout()
+    return fig

@@ -84,6 +84,7 @@ class EgoVehicle(IDMVehicle):
     # Gentler lateral gains than highway-env's defaults (TAU_HEADING 0.2 s, TAU_LATERAL
     # 0.6 s): the command is held for a whole policy step (0.2 s at 5 Hz), and with the
     # default gains a lane change overshoots at full lock and can leave the road.
+    MAX_SPEED = 12.5  # [m/s] town speeds: the engine cannot push the ego far past the 10 m/s limit
     TAU_HEADING = 0.5
     TAU_LATERAL = 1.5
     KP_HEADING = 1 / TAU_HEADING
