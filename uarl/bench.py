@@ -52,7 +52,53 @@ def bench_data(episodes_per_map: int = 12) -> None:
         print(f"  parallel / single = {rates[cores] / rates[1]:.2f}x on {cores} cores (goal >= 1.7x on 2)")
 
 
-SECTIONS = {"sim": bench_sim, "data": bench_data}
+def bench_mc(states: int = 64, width: int = 32) -> None:
+    import torch
+
+    from uarl.model import ResNet18Dropout
+    from uarl.uncertainty import MCConfig, mc_predict, mc_predict_loop
+
+    torch.manual_seed(0)
+    model = ResNet18Dropout(0.3, width=width).eval()
+    images = (torch.rand(states, 3, 64, 64) * 255).to(torch.uint8).numpy()
+    print(f"== MC dropout ({states} states, ResNet18-dropout width {width}, {torch.get_num_threads()} threads) ==")
+    for N in (10, 20):
+        cfg = MCConfig(0.3, N)
+        mc_predict(model, images[:8], cfg)  # warm-up
+        t = time.perf_counter()
+        mc_predict(model, images, cfg, batch_size=states)
+        batched = _rate(states, time.perf_counter() - t)
+        t = time.perf_counter()
+        for i in range(states):  # Algorithm 1 as written: N single passes per state
+            mc_predict_loop(model, images[i : i + 1], cfg)
+        loop = _rate(states, time.perf_counter() - t)
+        print(f"  N={N:2d}: batched {batched:7.1f} states/s, loop {loop:7.1f} states/s, ratio {batched / loop:.2f}x (goal >= 3x at N=20)")
+
+
+def bench_rl(steps: int = 400, width: int = 32) -> None:
+    import tempfile
+    from pathlib import Path
+
+    from uarl import artifacts, rl
+    from uarl.imitation import ILConfig, save_checkpoint
+    from uarl.model import ResNet18Dropout
+
+    print(f"== DDPG training steps/s, baseline vs uncertainty-aware ({steps} steps each, IL width {width}, N=20) ==")
+    with tempfile.TemporaryDirectory() as d:
+        il = Path(d) / "il.pt"
+        save_checkpoint(ResNet18Dropout(0.3, width=width), ILConfig(width=width), il, {"params": {}})
+        rates = {}
+        for cond in rl.CONDITIONS:
+            cfg = rl.RLConfig(condition=cond, total_steps=steps + 100, learning_starts=100, buffer_size=2000,
+                              checkpoint_every=10**9, il_checkpoint=str(il))
+            out = rl.run(cfg, Path(d) / cond, threads=1)
+            man = artifacts.read_json(out / rl.RUN_MANIFEST)
+            rates[cond] = _rate(man["steps"], man["seconds"])
+            print(f"  {cond:18s} {rates[cond]:6.1f} steps/s (one thread)")
+        print(f"  uncertainty-aware / baseline = {rates['uncertainty_aware'] / rates['baseline']:.2f}x (goal >= 0.66x)")
+
+
+SECTIONS = {"sim": bench_sim, "data": bench_data, "mc": bench_mc, "rl": bench_rl}
 
 
 def main(argv: list[str]) -> int:

@@ -70,6 +70,8 @@ class RLConfig:
     max_distance: float = 300.0
     other_vehicles: int = 4
     obstacles: int = 3
+    waypoint_tolerance: float = 1.5
+    """A waypoint counts when passed within this distance of the lane centre (m)."""
     l_task: float = 1.0
     l_coll: float = 0.1
     l_risk: float = 0.02
@@ -84,9 +86,13 @@ class RLConfig:
     buffer_size: int = 20_000
     learning_starts: int = 1_000
     batch_size: int = 64
+    gradient_steps: int = 1
+    """Gradient steps after each step of the n parallel environments."""
     action_noise: float = 0.2
     net_arch: tuple[int, ...] = (64, 64)
     cnn_features: int = 64
+    share_features_extractor: bool = False
+    """One CNN for actor and critic (trained by both losses) instead of one each."""
     checkpoint_every: int = 2_000
     record_every: int = 25
     max_recorded: int = 40
@@ -103,7 +109,7 @@ class RLConfig:
         check_dropout(self.mc_p, "mc_p")
         if int(self.mc_N) < 2:
             raise ValueError(f"mc_N={self.mc_N}: an unbiased variance needs at least 2 MC samples")
-        for name in ("total_steps", "n_envs", "buffer_size", "batch_size", "checkpoint_every", "record_every"):
+        for name in ("total_steps", "n_envs", "buffer_size", "batch_size", "gradient_steps", "checkpoint_every", "record_every"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be a positive integer")
         if self.learning_starts < 0 or self.max_recorded < 0:
@@ -128,7 +134,8 @@ class RLConfig:
         return d
 
     def env_kwargs(self) -> dict:
-        return {"duration": self.duration, "max_distance": self.max_distance, "other_vehicles": self.other_vehicles, "obstacles": self.obstacles}
+        return {"duration": self.duration, "max_distance": self.max_distance, "other_vehicles": self.other_vehicles,
+                "obstacles": self.obstacles, "waypoint_tolerance": self.waypoint_tolerance}
 
 
 def study(base: RLConfig, seeds: list[int], conditions: list[str] = list(CONDITIONS)) -> list[RLConfig]:
@@ -192,9 +199,10 @@ def _new_model(cfg: RLConfig, venv):
         tau=cfg.tau,
         gamma=cfg.gamma,
         train_freq=1,
-        gradient_steps=1,
+        gradient_steps=cfg.gradient_steps,
         action_noise=NormalActionNoise(np.zeros(n_actions), cfg.action_noise * np.ones(n_actions)),
-        policy_kwargs={"net_arch": list(cfg.net_arch), "features_extractor_kwargs": {"cnn_output_dim": cfg.cnn_features}},
+        policy_kwargs={"net_arch": list(cfg.net_arch), "features_extractor_kwargs": {"cnn_output_dim": cfg.cnn_features},
+                       "share_features_extractor": cfg.share_features_extractor},
         seed=cfg.seed,
         device=device(cfg.device),
         verbose=0,
