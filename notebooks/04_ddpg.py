@@ -34,20 +34,23 @@ duration = 40.0
 max_distance = 300.0
 other_vehicles = 4
 obstacles = 3
+waypoint_tolerance = 2.5
 l_task = 1.0
 l_coll = 0.1
 l_risk = 0.02
 mc_p = 0.3
 mc_N = 20
-gamma = 0.95
+gamma = 0.98
 tau = 0.005
-learning_rate = 1e-3
+learning_rate = 1e-4
 buffer_size = 5000
 learning_starts = 100
-batch_size = 64
-action_noise = 0.2
+batch_size = 128
+action_noise = 0.15
 net_arch = [64, 64]
 cnn_features = 64
+share_features_extractor = False
+gradient_steps = 1
 checkpoint_every = 1000
 record_every = 25
 max_recorded = 40
@@ -64,10 +67,10 @@ from uarl.paths import paths
 P = paths(profile)
 base = rl.RLConfig(
     total_steps=total_steps, maps=maps, n_envs=n_envs, image_size=image_size, duration=duration, max_distance=max_distance,
-    other_vehicles=other_vehicles, obstacles=obstacles, l_task=l_task, l_coll=l_coll, l_risk=l_risk, mc_p=mc_p, mc_N=mc_N,
+    other_vehicles=other_vehicles, obstacles=obstacles, waypoint_tolerance=waypoint_tolerance, l_task=l_task, l_coll=l_coll, l_risk=l_risk, mc_p=mc_p, mc_N=mc_N,
     il_checkpoint=str(P.imitation / imitation.CHECKPOINT), gamma=gamma, tau=tau, learning_rate=learning_rate,
-    buffer_size=buffer_size, learning_starts=learning_starts, batch_size=batch_size, action_noise=action_noise,
-    net_arch=net_arch, cnn_features=cnn_features, checkpoint_every=checkpoint_every, record_every=record_every,
+    buffer_size=buffer_size, learning_starts=learning_starts, batch_size=batch_size, gradient_steps=gradient_steps, action_noise=action_noise,
+    net_arch=net_arch, cnn_features=cnn_features, share_features_extractor=share_features_extractor, checkpoint_every=checkpoint_every, record_every=record_every,
     max_recorded=max_recorded,
 )
 runs = rl.study(base, seeds, conditions)  # validated: condition names, coefficients, (p, N), maps
@@ -84,7 +87,7 @@ pd.DataFrame([{"run": r.name, "l_risk used": r.coefficients().l_risk, "steps": r
 findings_path = P.imitation / "variance_findings.json"
 if findings_path.exists():
     f = artifacts.read_json(findings_path)
-    v, spacing, dt = 8.0, 5.0, 0.2
+    v, spacing, dt = 8.0, 5.0, 0.2  # m/s, waypoint spacing (m), policy period (s)
     task_per_step = l_task * v * dt / spacing
     risk_per_step = l_risk * v**2 * np.tanh(np.sqrt(f["mean_var_validation"]))
     print(f"at {v} m/s: task reward {task_per_step:.3f}/step, risk cost {risk_per_step:.3f}/step "
@@ -96,7 +99,7 @@ if findings_path.exists():
 
 # %%
 random_ref = rl.random_policy_distance(maps, random_episodes_per_map, seed, image_size, duration=duration, max_distance=max_distance,
-                                       other_vehicles=other_vehicles, obstacles=obstacles)
+                                       other_vehicles=other_vehicles, obstacles=obstacles, waypoint_tolerance=waypoint_tolerance)
 P.rl.mkdir(parents=True, exist_ok=True)
 with artifacts.atomic_path(P.rl / "random_policy.csv") as tmp:
     random_ref.to_csv(tmp, index=False)

@@ -56,7 +56,15 @@ def check_condition(condition: str) -> str:
 
 @dataclass
 class RLConfig:
-    """One DDPG run. Everything but ``condition`` and ``seed`` is shared by a study."""
+    """One DDPG run. Everything but ``condition`` and ``seed`` is shared by a study.
+
+    The DDPG defaults are the result of tuning on the baseline (see the README): with
+    stable-baselines3's DDPG defaults (lr 1e-3, gamma 0.99, 100 random steps) and with
+    lr 3e-4 / gamma 0.9 the actor saturated (full lock, full throttle) and every episode
+    left the road within ~2 s; lr 1e-4, gamma 0.98, batch 128, 3,000 random steps before
+    learning and noise 0.15 gave a policy that drives (mean 114 m per episode in the last
+    tenth of an 8,000-step run, against 20 m at random).
+    """
 
     condition: str = "baseline"
     seed: int = 0
@@ -70,7 +78,7 @@ class RLConfig:
     max_distance: float = 300.0
     other_vehicles: int = 4
     obstacles: int = 3
-    waypoint_tolerance: float = 1.5
+    waypoint_tolerance: float = 2.5
     """A waypoint counts when passed within this distance of the lane centre (m)."""
     l_task: float = 1.0
     l_coll: float = 0.1
@@ -80,15 +88,15 @@ class RLConfig:
     mc_N: int = 20
     il_checkpoint: str = ""
     """The IL network (``build/<profile>/imitation/best.pt``); needed by uncertainty_aware."""
-    gamma: float = 0.95
+    gamma: float = 0.98
     tau: float = 0.005
-    learning_rate: float = 1e-3
+    learning_rate: float = 1e-4
     buffer_size: int = 20_000
-    learning_starts: int = 1_000
-    batch_size: int = 64
+    learning_starts: int = 3_000
+    batch_size: int = 128
     gradient_steps: int = 1
     """Gradient steps after each step of the n parallel environments."""
-    action_noise: float = 0.2
+    action_noise: float = 0.15
     net_arch: tuple[int, ...] = (64, 64)
     cnn_features: int = 64
     share_features_extractor: bool = False
