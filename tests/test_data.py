@@ -101,12 +101,17 @@ def test_atomic_write_leaves_no_partial_file(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_dataset_and_flip():
-    images = np.zeros((2, 3, 32, 32), np.uint8)
-    images[0, :, :, :4] = 255  # bright stripe on the left
-    ds = data.SteeringDataset(images, np.array([0.5, -0.2], np.float32), index=np.array([0]), flip=True)
-    assert len(ds) == 2
-    x, y = ds[0]
-    xf, yf = ds[1]
-    assert x.shape == (3, 32, 32) and x.max() == 1.0 and float(y) == 0.5
-    assert float(yf) == -0.5 and xf[:, :, -4:].min() == 1.0 and xf[:, :, :4].max() == 0.0
+def test_dataset_items_and_batches():
+    import torch
+
+    images = np.zeros((3, 3, 32, 32), np.uint8)
+    images[1, :, :, :4] = 255
+    ds = data.SteeringDataset(images, np.array([0.5, -0.2, 0.1], np.float32))
+    assert len(ds) == 3
+    x, y = ds[1]
+    assert x.shape == (3, 32, 32) and x.dtype == torch.float32 and x.max() == 1.0 and x[:, :, 4:].max() == 0.0
+    assert y.shape == (1,) and np.isclose(float(y), -0.2)
+    xb, yb = ds.batch(np.array([0, 2]))
+    assert xb.shape == (2, 3, 32, 32) and yb.shape == (2, 1) and np.allclose(yb[:, 0].numpy(), [0.5, 0.1])
+    with pytest.raises(ValueError, match="3 images but 2"):
+        data.SteeringDataset(images, np.zeros(2))

@@ -292,31 +292,33 @@ def count_table(demos: Demonstrations, kept: np.ndarray, T_straight: float) -> p
 
 
 class SteeringDataset:
-    """A torch ``Dataset`` of (image float32 in [0, 1], steering float32) pairs.
+    """A torch ``Dataset`` of (image, steering) pairs over the stored arrays.
 
-    ``index`` selects samples (e.g. the balanced ones of some maps); ``flip`` adds the
-    mirror image of every sample with negated steering (an augmentation for training).
+    Items are float32 images in [0, 1] (3 x H x W) and a steering tensor of shape (1,);
+    ``batch(indices)`` gives a whole batch at once (what the training loop uses: one
+    fancy-indexing copy instead of one per sample).
     """
 
-    def __init__(self, images: np.ndarray, steering: np.ndarray, index: np.ndarray | None = None, flip: bool = False):
+    def __init__(self, images: np.ndarray, steering: np.ndarray, device: str = "cpu"):
+        if len(images) != len(steering):
+            raise ValueError(f"{len(images)} images but {len(steering)} steering values")
         self.images = images
         self.steering = np.asarray(steering, dtype=np.float32)
-        self.index = np.arange(len(steering)) if index is None else np.asarray(index)
-        self.flip = flip
+        self.device = device
 
     def __len__(self) -> int:
-        return len(self.index) * (2 if self.flip else 1)
+        return len(self.steering)
 
-    def __getitem__(self, i: int):
+    def batch(self, indices: np.ndarray):
         import torch
 
-        n = len(self.index)
-        j, mirrored = self.index[i % n], i >= n
-        img = self.images[j]
-        y = self.steering[j]
-        if mirrored:
-            img, y = img[:, :, ::-1], -y
-        return torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32) / 255.0), torch.tensor([y])
+        x = torch.from_numpy(self.images[indices]).to(self.device).float().div_(255.0)
+        y = torch.from_numpy(self.steering[indices]).to(self.device)[:, None]
+        return x, y
+
+    def __getitem__(self, i: int):
+        x, y = self.batch(np.array([i]))
+        return x[0], y[0]
 
 
 def check_heldout(maps, heldout_map: str) -> str:

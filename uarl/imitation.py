@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from uarl import artifacts
+from uarl.data import SteeringDataset
 from uarl.model import ResNet18Dropout, check_dropout, device
 
 CHECKPOINT, HISTORY, METRICS, SPLITS, MANIFEST = "best.pt", "history.csv", "metrics.json", "splits.npz", "imitation.json"
@@ -142,7 +143,7 @@ def train(
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    y_all = torch.from_numpy(np.asarray(steering, np.float32))
+    dataset = SteeringDataset(images, steering, device=dev)
     best, best_epoch, history = float("inf"), -1, []
     n_batches = -(-len(splits["train"]) // cfg.batch_size)
     for epoch in range(cfg.max_epochs):
@@ -151,8 +152,7 @@ def train(
         total, count = 0.0, 0
         bar = tqdm(_batches(splits["train"], cfg.batch_size, rng), total=n_batches, desc=f"epoch {epoch + 1}/{cfg.max_epochs}", disable=not progress, leave=False)
         for idx in bar:
-            x = _tensor(images, idx, dev)
-            y = y_all[idx][:, None].to(dev)
+            x, y = dataset.batch(idx)
             if cfg.flip:
                 x, y = random_flip(x, y, gen)
             loss = F.huber_loss(model(x), y, delta=cfg.huber_delta)
