@@ -133,7 +133,7 @@ def same_params(manifest_path: str | os.PathLike, params: dict) -> bool:
 
 
 def markdown_table(df, floatfmt: str = ".4g") -> str:
-    """A GitHub-flavoured Markdown table of a DataFrame (index included)."""
+    """A GitHub-flavoured Markdown table of a DataFrame (a named index becomes columns)."""
     import pandas as pd
 
     def fmt(v):
@@ -141,10 +141,14 @@ def markdown_table(df, floatfmt: str = ".4g") -> str:
             return "" if pd.isna(v) else format(float(v), floatfmt)
         return str(v)
 
-    cols = [df.index.name or ""] + [str(c) for c in df.columns]
+    show_index = not any(n is not None for n in df.index.names)
+    if not show_index:
+        df = df.reset_index()
+    cols = ([""] if show_index else []) + [str(c) for c in df.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for idx, row in df.iterrows():
-        lines.append("| " + " | ".join([fmt(idx)] + [fmt(v) for v in row.tolist()]) + " |")
+        cells = ([fmt(idx)] if show_index else []) + [fmt(v) for v in row.tolist()]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

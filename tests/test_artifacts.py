@@ -1,0 +1,32 @@
+import numpy as np
+import pandas as pd
+
+from uarl import artifacts
+
+
+def test_npz_is_byte_reproducible_and_loads(tmp_path):
+    a = {"x": np.arange(10, dtype=np.int16), "y": np.ones((2, 3), np.float32)}
+    artifacts.save_npz(tmp_path / "a.npz", **a)
+    artifacts.save_npz(tmp_path / "b.npz", **a)
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    with np.load(tmp_path / "a.npz") as z:
+        assert np.array_equal(z["x"], a["x"]) and z["y"].dtype == np.float32
+
+
+def test_manifest_records_what_made_it(tmp_path):
+    m = artifacts.manifest("thing", {"a": 1}, seed=7)
+    assert m["params"] == {"a": 1} and m["seed"] == 7 and m["git_commit"]
+    assert {"python", "torch", "numpy"} <= set(m["packages"])
+    artifacts.write_json(tmp_path / "m.json", m)
+    assert artifacts.same_params(tmp_path / "m.json", {"a": 1})
+    assert not artifacts.same_params(tmp_path / "m.json", {"a": 2})
+    assert not artifacts.same_params(tmp_path / "none.json", {"a": 1})
+
+
+def test_tables_are_written_as_csv_and_markdown(tmp_path):
+    df = pd.DataFrame({"p": [0.2, 0.3], "N": [10, 20], "MSE": [0.1234567, np.nan]}).set_index(["p", "N"])
+    artifacts.write_table(df, tmp_path, "t")
+    md = (tmp_path / "t.md").read_text().splitlines()
+    assert md[0] == "| p | N | MSE |" and md[2] == "| 0.2 | 10 | 0.1235 |" and md[3] == "| 0.3 | 20 |  |"
+    back = pd.read_csv(tmp_path / "t.csv")
+    assert list(back.columns) == ["p", "N", "MSE"]
