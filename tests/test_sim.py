@@ -112,3 +112,12 @@ def test_same_seed_same_episode_start():
 def test_bad_scenario_parameters_fail_with_their_name(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_env(**kwargs)
+
+
+def test_braking_stops_the_ego_without_reversing():
+    env = make_env("oval", obstacles=0, other_vehicles=0)
+    env.reset(seed=0)
+    for _ in range(30):
+        obs, _, terminated, truncated, info = env.step(np.array([-1.0, 0.0], dtype=np.float32))
+        assert info["speed"] >= 0.0
+    assert info["speed"] == 0.0 and obs["speed"][0] == 0.0 and not terminated

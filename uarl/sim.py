@@ -85,6 +85,7 @@ class EgoVehicle(IDMVehicle):
     # 0.6 s): the command is held for a whole policy step (0.2 s at 5 Hz), and with the
     # default gains a lane change overshoots at full lock and can leave the road.
     MAX_SPEED = 12.5  # [m/s] town speeds: the engine cannot push the ego far past the 10 m/s limit
+    MIN_SPEED = 0.0  # [m/s] the action is throttle/brake: braking stops the car, it never reverses
     TAU_HEADING = 0.5
     TAU_LATERAL = 1.5
     KP_HEADING = 1 / TAU_HEADING
@@ -422,7 +423,7 @@ class TownEnv(AbstractEnv):
             self.road.step(1 / self.config["simulation_frequency"])
             self.steps += 1
             if ego.crashed and not was_crashed:
-                self._impact_speed = float(speed_before)
+                self._impact_speed = abs(float(speed_before))
                 self._hit = self._what_was_hit()
             # progress along the road: displacement projected on the lane direction
             h = lane.heading_at(lane.local_coordinates(position)[0])
