@@ -107,6 +107,12 @@ class EgoVehicle(IDMVehicle):
         gap = float(np.linalg.norm(other.position - self.position))
         return gap if self.front_distance_to(other) >= 0 else -gap
 
+    def step(self, dt: float) -> None:
+        # Braking brings the car to a stop within the integration step, not past it.
+        if not self.crashed and self.speed + self.action["acceleration"] * dt < self.MIN_SPEED:
+            self.action["acceleration"] = (self.MIN_SPEED - self.speed) / dt
+        super().step(dt)
+
     def act(self, action: dict | str | None = None) -> None:
         if isinstance(action, dict):
             Vehicle.act(self, action)
