@@ -108,3 +108,21 @@ for r in risky:
 fig = plots.variance_states(states)
 plots.save(fig, P.figures, "fig6_variance_states", close=False)
 pd.DataFrame([{k: v for k, v in s.items() if k != "image"} for s in states])
+
+# %% [markdown]
+# ## Manifest of the figures
+# What produced this folder: the profile's parameters (every notebook's section), the
+# runs, and the code version.
+
+# %%
+import yaml
+
+from uarl.paths import ROOT
+
+profile_params = yaml.safe_load((ROOT / "params" / f"{profile}.yaml").read_text())
+runs = episodes.groupby(["condition", "seed"]).agg(episodes=("episode", "size"), last_step=("end_step", "max")).reset_index()
+artifacts.write_json(P.figures / "manifest.json", artifacts.manifest(
+    "figures", profile_params, seed, profile=profile,
+    scale=("full scale of this study's paper profile (3 seeds x 12,000 DDPG steps per condition); the paper does not "
+           "state its RL budget" if profile == "paper" else f"{profile} profile (tiny scale, not for conclusions)"),
+    runs=runs.to_dict("records")))

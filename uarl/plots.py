@@ -223,5 +223,5 @@ def variance_states(states: list[dict]) -> plt.Figure:
         ax.set_title(f"{s['label']}\nVar {s['variance']:.4f}", fontsize=9)
         ax.axis("off")
     fig.suptitle("Variance in different states (paper Fig. 6)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
     return fig
