@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
 from uarl.uncertainty import MCConfig, mc_predict
 
 
@@ -77,12 +79,6 @@ class RiskAwareReward(gym.Wrapper):
         terms = reward_terms(info["waypoints"], info["crashed"], info["impact_speed"], info["speed"], var, self.k)
         info.update(terms)
         return obs, terms["reward"], terminated, truncated, info
-
-
-try:  # stable-baselines3 is a dependency, but keep the single-env wrapper importable without it
-    from stable_baselines3.common.vec_env import VecEnvWrapper
-except ImportError:  # pragma: no cover
-    VecEnvWrapper = object
 
 
 class RiskAwareVecReward(VecEnvWrapper):

@@ -113,7 +113,7 @@ class RLConfig:
         for m in self.maps:
             check_map(m, "maps")
         check_image_size(self.image_size)
-        self.coefficients(validate_only=True)
+        self.coefficients()  # validates l_task, l_coll, l_risk
         check_dropout(self.mc_p, "mc_p")
         if int(self.mc_N) < 2:
             raise ValueError(f"mc_N={self.mc_N}: an unbiased variance needs at least 2 MC samples")
@@ -127,7 +127,7 @@ class RLConfig:
         if self.condition == "uncertainty_aware" and self.l_risk <= 0:
             raise ValueError(f"l_risk={self.l_risk}: the uncertainty_aware condition needs l_risk > 0")
 
-    def coefficients(self, validate_only: bool = False) -> RewardCoefficients:
+    def coefficients(self) -> RewardCoefficients:
         k = RewardCoefficients(self.l_task, self.l_coll, self.l_risk)  # validates all three
         return k if self.condition == "uncertainty_aware" else replace(k, l_risk=0.0)
 
