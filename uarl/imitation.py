@@ -104,10 +104,6 @@ def _batches(index: np.ndarray, batch_size: int, rng: np.random.Generator | None
         yield np.sort(order[start : start + batch_size])
 
 
-def _tensor(images: np.ndarray, idx: np.ndarray, dev: torch.device) -> torch.Tensor:
-    return torch.from_numpy(images[idx]).to(dev).float().div_(255.0)
-
-
 def random_flip(x: torch.Tensor, y: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """Mirror each image left-right with probability 0.5 and negate its steering."""
     flip = torch.rand(x.shape[0], generator=generator) < 0.5
@@ -120,9 +116,9 @@ def random_flip(x: torch.Tensor, y: torch.Tensor, generator: torch.Generator) ->
 @torch.no_grad()
 def predict(model: ResNet18Dropout, images: np.ndarray, index: np.ndarray, batch_size: int = 512) -> np.ndarray:
     """Deterministic predictions (dropout off, BatchNorm in inference mode)."""
-    dev = next(model.parameters()).device
+    dataset = SteeringDataset(images, np.zeros(len(images), np.float32), device=next(model.parameters()).device)
     model.eval()
-    out = [model(_tensor(images, idx, dev))[:, 0].cpu().numpy() for idx in _batches(index, batch_size, None)]
+    out = [model(dataset.batch(idx)[0])[:, 0].cpu().numpy() for idx in _batches(index, batch_size, None)]
     return np.concatenate(out) if out else np.zeros(0, np.float32)
 
 
