@@ -21,3 +21,6 @@ dependencies:
       - ipykernel==7.4.0
       - nbformat==5.11.1
       - pytest==9.2.0
+      - pydantic==2.14.3
+      - scikit-learn==1.9.1
+      - scipy==1.17.1

@@ -15,56 +15,47 @@
 # and the steering histogram is balanced by keeping every "straight" sample
 # (|steering| <= `T_straight`) only with probability `p_straight`.
 #
-# Here the simulator is highway-env (`uarl/Town-v0`): three curved "towns" with IDM
-# traffic and parked cars; the expert is IDM/MOBIL driving the ego through the same
-# continuous action space the RL agent uses. Run by hand, the defaults below are the
-# smoke profile (a few hundred samples in well under a minute); `make paper` injects the
-# paper profile (`params/paper.yaml`).
+# Here the simulator is highway-env (`uarl/Town-v0`): curved "towns" with IDM traffic and
+# parked cars; the expert is IDM/MOBIL driving the ego through the same continuous action
+# space the RL agent uses. Every map is collected: the training maps and the held-out map.
+# All parameters come from `params/<profile>.yaml` (defaults in `uarl/config.py`); by hand,
+# `overrides = {"data.episodes_per_map": 3}` changes one.
 
 # %% tags=["parameters"]
 profile = "smoke"
-seed = 0
-maps = ["track", "large", "oval"]
-heldout_map = "large"
-episodes_per_map = 2
-image_size = 64
-duration = 20.0
-max_distance = 300.0
-other_vehicles = 4
-obstacles = 3
-workers = 0
-T_straight = 0.05
-p_straight = 0.4
-reuse = True
+overrides = {}
 
 # %%
-import pandas as pd
-
-from uarl import data, plots
+from uarl import config, data, pipeline, plots
 from uarl.expert import expert_statistics
 from uarl.paths import paths
-from uarl.sim import make_env
+from uarl.sim import TownEnv
 
-# Validate every parameter before any long work starts.
-collect_cfg = data.CollectConfig(
-    maps=maps, episodes_per_map=episodes_per_map, image_size=image_size, seed=seed, duration=duration,
-    max_distance=max_distance, other_vehicles=other_vehicles, obstacles=obstacles, workers=workers,
-)
-balance_cfg = data.BalanceConfig(T_straight=T_straight, p_straight=p_straight, seed=seed)
-data.check_heldout(maps, heldout_map)
+study = config.load(profile, overrides)  # validated before any work
 P = paths(profile)
 P.figures.mkdir(parents=True, exist_ok=True)
-speed_limit = make_env(maps[0]).unwrapped.config["speed_limit"]
-print(f"profile {profile!r}: data in {P.data}, figures in {P.figures}")
+dataset = pipeline.dataset(study, P)
+speed_limit = TownEnv.default_config()["speed_limit"]
+print(f"profile {profile!r}: dataset {dataset.dir}, figures in {P.figures}")
+config.describe(study, "seed", "env", "data")
 
 # %% [markdown]
 # ## Collect (or reuse) the demonstrations
-# A dataset whose manifest records exactly these parameters is reused; otherwise the
-# expert drives `episodes_per_map` episodes on every map, in parallel processes.
+# The dataset is an artifact keyed by its parameters and code: a valid one is reused,
+# otherwise the expert drives every map in parallel processes and the dataset (with the
+# balanced index) is written to a staging folder that takes its final name only once the
+# manifest, with every file's hash, is written.
 
 # %%
-demos = data.collect_or_load(collect_cfg, P.data, reuse=reuse)
-print(f"{len(demos):,} samples from {len(demos.episodes)} episodes; manifest commit {demos.manifest['git_commit']}")
+def make(d):
+    demos = data.collect(data.CollectConfig.of(study))
+    kept = data.balance(demos.steering, study.data.T_straight, study.data.p_straight, study.seed)
+    data.save(demos, d, kept)
+
+
+dataset.ensure(make)
+demos, kept = data.load(dataset), data.load_balanced(dataset)
+print(f"{len(demos):,} samples from {len(demos.episodes)} episodes, {len(kept):,} after balancing; commit {demos.manifest['git_commit']}")
 
 # %% [markdown]
 # ## The expert
@@ -72,45 +63,45 @@ print(f"{len(demos):,} samples from {len(demos.episodes)} episodes; manifest com
 # and the mean speed is at least half the limit.
 
 # %%
-expert_stats = expert_statistics(demos.episodes, speed_limit)
-expert_stats.to_csv(P.data / "expert_statistics.csv")
-expert_stats.round(3)
+from uarl import artifacts
 
-# %%
+expert_stats = expert_statistics(demos.episodes, speed_limit)
+expert_stats.index.name = "map"
+artifacts.write_table(expert_stats, P.figures, "expert_statistics")
 overall = expert_stats.loc["all"]
 print(
     f"expert over {int(overall.episodes)} episodes: collisions {overall.collision_rate:.1%}, "
     f"off-road {overall.off_road_rate:.1%}, mean speed {overall.mean_speed:.2f} m/s "
     f"({overall.mean_speed_over_limit:.0%} of the {speed_limit:g} m/s limit)"
 )
-demos.episodes.groupby(["map", "termination"]).size().unstack(fill_value=0)
+expert_stats.round(3)
 
 # %% [markdown]
 # ## Balancing (T_straight, p_straight)
 
 # %%
-kept = data.balance(demos.steering, balance_cfg)
-data.save_balanced(kept, P.data, balance_cfg, demos.manifest)
-counts = data.count_table(demos, kept, T_straight)
-counts["split"] = ["evaluation (held out)" if m == heldout_map else ("" if m == "all" else "train/validation") for m in counts.index]
-counts.to_csv(P.data / "counts.csv")
+counts = data.count_table(demos, kept, study.data.T_straight)
+counts["split"] = ["evaluation (held out)" if m == study.env.heldout_map else ("" if m == "all" else "train/validation") for m in counts.index]
+counts.index.name = "map"
+artifacts.write_table(counts, P.figures, "data_counts")
 counts
 
 # %%
-fig = plots.steering_distribution(demos.steering, kept, T_straight, p_straight)
+fig = plots.steering_distribution(demos.steering, kept, study.data.T_straight, study.data.p_straight)
 plots.save(fig, P.figures, "fig2_steering_distribution", close=False)
 
 # %% [markdown]
 # ## What the camera sees
 # Ego-centric bird's-eye frames (the ego is the green car; traffic blue, parked cars
-# orange), with the expert's steering (negative = left).
+# orange), with the expert's steering (negative = left). Four frames per map, drawn at
+# random with the study seed.
 
 # %%
 import numpy as np
 
-rng = np.random.default_rng(seed)
+rng = np.random.default_rng(study.seed)
 picks = []
-for m in maps:
+for m in study.env.all_maps:
     idx = np.flatnonzero(demos.samples["map"].to_numpy() == m)
     picks += sorted(rng.choice(idx, size=min(4, len(idx)), replace=False).tolist())
 labels = [f"{demos.samples['map'][i]} steer {demos.steering[i]:+.2f}" for i in picks]

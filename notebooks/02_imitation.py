@@ -9,90 +9,76 @@
 # ---
 
 # %% [markdown]
-# # 02 · Imitation learning: ResNet18 with dropout, Huber loss
+# # 02 · Imitation learning: ResNet18 with dropout, Huber loss (and an ensemble)
 #
 # Paper §III-A, *Imitation learning*: a ResNet18 variant with a dropout layer after each
 # convolutional block maps the camera image to steering, trained with the Huber loss.
-# Splits are by episode: train/validation from the training maps, the held-out map is
-# the evaluation set. Early stopping on validation loss. Defaults: smoke scale.
+# Splits are by episode: train/validation from the training maps, the held-out map is the
+# evaluation set. Early stopping on validation loss. `il.ensemble_size` networks are
+# trained with seeds seed, seed+1, ... on the same split: member 0 is *the* IL network,
+# the others serve the `ensemble` risk estimator.
 
 # %% tags=["parameters"]
 profile = "smoke"
-seed = 0
-heldout_map = "large"
-dropout = 0.3
-width = 32
-huber_delta = 1.0
-lr = 1e-3
-weight_decay = 1e-5
-batch_size = 128
-max_epochs = 2
-patience = 4
-val_fraction = 0.2
-flip = True
-reuse = True
+overrides = {}
 
 # %%
 import numpy as np
+import pandas as pd
 import torch
 
-from uarl import artifacts, data, imitation, plots
+from uarl import artifacts, config, data, imitation, pipeline, plots
 from uarl.paths import paths
 
-cfg = imitation.ILConfig(
-    heldout_map=heldout_map, dropout=dropout, width=width, huber_delta=huber_delta, lr=lr, weight_decay=weight_decay,
-    batch_size=batch_size, max_epochs=max_epochs, patience=patience, val_fraction=val_fraction, flip=flip, seed=seed,
-)
+study = config.load(profile, overrides)
 P = paths(profile)
-demos = data.load(P.data)  # fails with a clear message if 01_data has not run
-kept = data.load_balanced(P.data)
-splits = imitation.split_by_episode(demos.samples, kept, heldout_map, val_fraction, seed)
-print({k: len(v) for k, v in splits.items()}, "samples; device", imitation.device(cfg.device), "; torch threads", torch.get_num_threads())
+P.figures.mkdir(parents=True, exist_ok=True)
+dataset = pipeline.dataset(study, P)
+demos, kept = data.load(dataset), data.load_balanced(dataset)  # clear errors if 01_data has not run
+splits = imitation.split_by_episode(demos.samples, kept, study.env.heldout_map, study.il.val_fraction, study.seed)
+il = pipeline.imitation(study, P, dataset)
+print({k: len(v) for k, v in splits.items()}, "samples; device", imitation.device(study.il.device), "; torch threads", torch.get_num_threads())
+config.describe(study, "il")
 
 # %% [markdown]
-# ## Train (or reuse a checkpoint trained with the same config on the same data)
+# ## Train (or reuse the artifact with the same parameters, data and code)
 
 # %%
-from dataclasses import asdict
+def make(d):
+    artifacts.save_npz(d / imitation.SPLITS, **splits)
+    metrics = {}
+    for k in range(study.il.ensemble_size):
+        model, history, best = imitation.train(study.il, study.seed + k, demos.images, demos.steering, splits, d, member=k)
+        metrics[f"member_{k}"] = {**best, **{s: imitation.regression_metrics(demos.steering[splits[s]], imitation.predict(model, demos.images, splits[s]))
+                                             for s in ("val", "eval")}}
+    artifacts.write_json(d / imitation.METRICS, metrics)
 
-P.imitation.mkdir(parents=True, exist_ok=True)
-identity = {"config": asdict(cfg), "dataset": demos.manifest["params"], "balanced": artifacts.read_json(P.data / data.BALANCED_MANIFEST)["params"]}
-manifest_path = P.imitation / imitation.MANIFEST
-if reuse and artifacts.same_params(manifest_path, identity) and (P.imitation / imitation.CHECKPOINT).exists():
-    model, _ = imitation.load_checkpoint(P.imitation / imitation.CHECKPOINT, device=imitation.device(cfg.device))
-    import pandas as pd
 
-    history = pd.read_csv(P.imitation / imitation.HISTORY)
-    print("reusing", P.imitation / imitation.CHECKPOINT)
-else:
-    model, history, best = imitation.train(cfg, demos.images, demos.steering, splits, P.imitation, demos.manifest)
-    artifacts.save_npz(P.imitation / imitation.SPLITS, **splits)
-    artifacts.write_json(manifest_path, artifacts.manifest("imitation", identity, seed, **best))
-history
+il.ensure(make)
+model, _ = imitation.load_member(il.dir, 0, device=imitation.device(study.il.device))
+history = pd.read_csv(il.path(imitation.member_history(0)))
+metrics = artifacts.read_json(il.path(imitation.METRICS))
+pd.DataFrame({m: {"best_epoch": v["best_epoch"], "val_RMSE": v["val"]["RMSE"], "eval_RMSE": v["eval"]["RMSE"]} for m, v in metrics.items()}).T
 
 # %%
 fig = plots.training_curves(history)
 plots.save(fig, P.figures, "il_training_curves", close=False)
 
 # %% [markdown]
-# ## Validation and evaluation error (dropout off)
+# ## Validation and evaluation error of the IL network (member 0, dropout off)
 # Paper reference: validation MSE ≈ 0.06 (RMSE 0.245), evaluation MSE 0.1596 (RMSE 0.399).
 
 # %%
-import pandas as pd
-
-results, sets = {}, {}
-for name in ("val", "eval"):
-    idx = splits[name]
-    pred = imitation.predict(model, demos.images, idx)
-    results[name] = imitation.regression_metrics(demos.steering[idx], pred)
-    sets[{"val": "validation", "eval": f"evaluation ({heldout_map}, held out)"}[name]] = (demos.steering[idx], pred)
+m0 = metrics["member_0"]
 paper = {"val": {"MSE": 0.06, "RMSE": 0.245}, "eval": {"MSE": 0.1596, "RMSE": 0.399}}
-table = pd.DataFrame({f"{k} ({s})": {"ours": results[s][k], "paper": paper[s][k]} for s in ("val", "eval") for k in ("MSE", "RMSE")}).T
-artifacts.write_json(P.imitation / imitation.METRICS, {"validation": results["val"], "evaluation": results["eval"], "paper": paper})
-print(f"validation RMSE {results['val']['RMSE']:.3f} (paper 0.245); evaluation RMSE {results['eval']['RMSE']:.3f} (paper 0.399)")
+table = pd.DataFrame({f"{k} ({s})": {"ours": m0[s][k], "paper": paper[s][k]} for s in ("val", "eval") for k in ("MSE", "RMSE")}).T
+table.index.name = "metric"
+artifacts.write_table(table, P.figures, "il_metrics")
+print(f"validation RMSE {m0['val']['RMSE']:.3f} (paper 0.245); evaluation RMSE {m0['eval']['RMSE']:.3f} (paper 0.399)")
 table.round(4)
 
 # %%
+sets = {name: (demos.steering[splits[s]], imitation.predict(model, demos.images, splits[s]))
+        for s, name in (("val", "validation"), ("eval", f"evaluation ({study.env.heldout_map}, held out)"))}
 fig = plots.predicted_vs_true(sets)
 plots.save(fig, P.figures, "il_predicted_vs_true", close=False)

@@ -1,30 +1,41 @@
 # Tiny scale: every notebook end to end in a few minutes on 2 cores (make smoke, make test).
-common:
-  seed: 0
-  maps: [track, large, oval]
+# Only values that differ from the defaults in uarl/config.py (the one source of defaults).
+seed: 0
+env:
+  train_maps: [track, oval]
   heldout_map: large
-  image_size: 64
-
-01_data:
+data:
   episodes_per_map: 2
   duration: 20.0
-  workers: 0
-
-02_imitation:
-  width: 32
+il:
   max_epochs: 2
-
-03_mc_dropout:
+  ensemble_size: 2
+table1:
   max_eval_samples: 200
   max_val_samples: 100
-
-04_ddpg:
-  seeds: [0]
-  total_steps: 300
-  learning_starts: 100
+calibration:
+  max_states: 100
+risk_study:
+  episodes_per_map: 1
+  duration: 12.0
+  n_boot: 30
+  cv_folds: 2
+  cost_calls: 3
+  signals:
+    - {estimator: mc_dropout}
+    - {estimator: mc_dropout_last}
+    - {estimator: ensemble, params: {K: 2}}
+    - {estimator: untrained}
+ddpg:
   buffer_size: 2000
+  learning_starts: 100
+run:
+  total_steps: 300
+  seeds: [0]
   checkpoint_every: 1000
   random_episodes_per_map: 3
-
-05_results:
+conditions:
+  - {name: baseline}
+  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}}
+results:
   n_boot: 2000

@@ -1,22 +1,33 @@
-"""Atomic artifact writing and manifests.
+"""Artifacts: atomic writes, identities, manifests written last.
 
-Every artifact is written to a temporary file in its destination folder and renamed into
-place, so an interrupted run never leaves a half-written file under the final name. Each
-artifact family has a JSON manifest with its parameters, seed, package versions and the
-git commit of the code that made it.
+Every file is written to a temporary name in its destination folder and renamed into
+place. An *artifact* (a dataset, the IL networks, a table, one RL run) is a folder
+``<root>/<name>-<key>/`` whose ``key`` hashes everything that determines its content:
+its kind, its effective parameters, the content hashes of the artifacts it reads and
+the source of the modules that make it (``code_version``). It is built in a staging
+folder under an exclusive lock; its ``manifest.json`` (parameters, inputs, seed, package
+versions, git commit, and the SHA-256 of every file) is written last, and only then is
+the folder renamed to its final name. So an artifact that exists under its final name is
+complete; it is reused only if its manifest records the same key and every file still
+has its recorded hash; nothing of another identity is ever touched.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import hashlib
 import io
 import json
 import os
 import platform
+import shutil
 import subprocess
 import tempfile
 import zipfile
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from functools import cached_property
 from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterator
@@ -25,7 +36,15 @@ import numpy as np
 
 from uarl.paths import ROOT
 
-PACKAGES = ("torch", "gymnasium", "highway-env", "stable-baselines3", "numpy", "pandas", "pygame-ce", "matplotlib")
+PACKAGES = ("torch", "gymnasium", "highway-env", "stable-baselines3", "numpy", "pandas", "pygame-ce", "matplotlib",
+            "pydantic", "scikit-learn")
+MANIFEST = "manifest.json"
+OUTPUT_DIRS = ("figures", "results")
+"""Tracked folders the study writes into: changes there do not make the work tree dirty."""
+
+
+class ArtifactError(RuntimeError):
+    """A missing, partial, corrupt or locked artifact (the message names the folder or file)."""
 
 
 @contextlib.contextmanager
@@ -93,11 +112,34 @@ def git_commit() -> str:
             ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True, timeout=10
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":!{d}" for d in OUTPUT_DIRS)],
+            cwd=ROOT, capture_output=True, text=True, timeout=10,
         ).stdout.strip()
         return out + ("-dirty" if dirty else "")
     except Exception:  # not a git checkout
         return "unknown"
+
+
+def dirty_files() -> list[str]:
+    """Tracked files (outside the study's output folders) that differ from the commit."""
+    try:
+        out = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":!{d}" for d in OUTPUT_DIRS)],
+            cwd=ROOT, capture_output=True, text=True, timeout=10, check=True,
+        ).stdout
+    except Exception:  # not a git checkout: nothing can be attributed to a commit
+        return ["<not a git checkout>"]
+    return [line[3:] for line in out.splitlines() if line.strip()]
+
+
+def require_clean_tree(profile: str) -> None:
+    """The paper profile writes only from a committed work tree (its manifests name a real commit)."""
+    dirty = dirty_files()
+    if dirty:
+        raise ArtifactError(
+            f"profile {profile!r} refuses to write from a dirty work tree ({', '.join(dirty[:5])}"
+            f"{' ...' if len(dirty) > 5 else ''}): commit or stash the change, or use another profile (e.g. smoke)"
+        )
 
 
 def package_versions() -> dict[str, str]:
@@ -123,13 +165,157 @@ def manifest(kind: str, params: dict, seed: int | None, **extra: Any) -> dict:
     }
 
 
-def same_params(manifest_path: str | os.PathLike, params: dict) -> bool:
-    """Does the manifest at ``manifest_path`` exist and record exactly ``params``?"""
-    path = Path(manifest_path)
-    if not path.exists():
-        return False
-    recorded = read_json(path).get("params")
-    return json.loads(json.dumps(params, sort_keys=True, default=_jsonable)) == recorded
+def canonical(obj: Any) -> Any:
+    """``obj`` as it reads back from JSON (tuples become lists, numpy scalars numbers)."""
+    return json.loads(json.dumps(obj, sort_keys=True, default=_jsonable))
+
+
+def digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(canonical(obj), sort_keys=True).encode()).hexdigest()
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def code_version(modules: tuple[str, ...]) -> str:
+    """SHA-256 of the source of the named ``uarl`` modules: a change there is a new identity."""
+    h = hashlib.sha256()
+    for m in sorted(modules):
+        h.update(m.encode() + b"\0" + (ROOT / "uarl" / f"{m}.py").read_bytes())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """One artifact: where it lives, what makes it, and whether what is there is it."""
+
+    root: Path
+    name: str
+    """Readable part of the folder name."""
+    kind: str
+    params: dict
+    """The effective parameters that determine the content."""
+    inputs: dict = field(default_factory=dict)
+    """Name -> content hash of every artifact read."""
+    code: tuple[str, ...] = ()
+    """``uarl`` modules whose source determines the content."""
+    seed: int | None = None
+    profile: str = ""
+    require_clean: bool = False
+    """Refuse to build from a dirty work tree (the paper profile)."""
+
+    @cached_property
+    def key(self) -> str:
+        return digest({"kind": self.kind, "params": self.params, "inputs": self.inputs,
+                       "code": code_version(self.code)})[:12]
+
+    @property
+    def dir(self) -> Path:
+        return Path(self.root) / f"{self.name}-{self.key}"
+
+    @property
+    def staging(self) -> Path:
+        return Path(self.root) / f".{self.name}-{self.key}.partial"
+
+    def path(self, filename: str) -> Path:
+        return self.dir / filename
+
+    def manifest(self) -> dict:
+        """The verified manifest: same key, every file present with its recorded hash."""
+        path = self.dir / MANIFEST
+        if not path.exists():
+            raise ArtifactError(f"no {self.kind} artifact at {self.dir} (no {MANIFEST}): it has not been made with these "
+                                f"parameters and inputs yet; run the notebook that makes it")
+        try:
+            man = read_json(path)
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ArtifactError(f"{path}: corrupt manifest ({e})") from None
+        if man.get("key") != self.key:
+            raise ArtifactError(f"{path}: records key {man.get('key')!r}, expected {self.key!r}")
+        for fname, h in man.get("files", {}).items():
+            f = self.dir / fname
+            if not f.exists():
+                raise ArtifactError(f"{f}: missing (listed in {path})")
+            if sha256_file(f) != h:
+                raise ArtifactError(f"{f}: content differs from its manifest (corrupt or changed): delete {self.dir} to rebuild")
+        return man
+
+    def is_valid(self) -> bool:
+        try:
+            self.manifest()
+            return True
+        except ArtifactError:
+            return False
+
+    @property
+    def content_hash(self) -> str:
+        """What a reader records as its input: the hash of this artifact's file hashes."""
+        return self.manifest()["content_hash"]
+
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """Exclusive: a second writer of the same artifact fails at once, naming the first."""
+        Path(self.root).mkdir(parents=True, exist_ok=True)
+        lock_path = Path(self.root) / f".{self.name}-{self.key}.lock"
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+                raise ArtifactError(f"{self.dir} is being written by another process (pid {holder}); "
+                                    "wait for it to finish or stop it") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            yield
+        finally:
+            os.close(fd)
+
+    @contextlib.contextmanager
+    def build(self, resume: bool = False, exclude: tuple[str, ...] = (), facts: dict | None = None, **extra: Any) -> Iterator[Path]:
+        """Yield the staging folder; on success write the manifest last and move it into place.
+
+        ``resume`` keeps a staging folder of the same identity left by an interrupted
+        build (resumable RL runs); otherwise it starts empty. Files under ``exclude``
+        (e.g. checkpoints) are deleted before the manifest is written. ``facts`` (a dict
+        the caller fills while building) and ``extra`` go into the manifest.
+        """
+        if self.require_clean:
+            require_clean_tree(self.profile)
+        with self.lock():
+            staging = self.staging
+            if staging.exists() and not resume:
+                shutil.rmtree(staging)
+            staging.mkdir(parents=True, exist_ok=True)
+            yield staging
+            for name in exclude:
+                target = staging / name
+                if target.is_dir():
+                    shutil.rmtree(target)
+                elif target.exists():
+                    target.unlink()
+            files = {str(p.relative_to(staging)): sha256_file(p) for p in sorted(staging.rglob("*"))
+                     if p.is_file() and p.name != MANIFEST and not p.name.startswith(".")}
+            man = manifest(self.kind, canonical(self.params), self.seed, key=self.key, name=self.name, profile=self.profile,
+                           inputs=self.inputs, code_version=code_version(self.code), code_modules=sorted(self.code),
+                           files=files, content_hash=digest(files), **extra, **(facts or {}))
+            write_json(staging / MANIFEST, man)
+            if self.dir.exists():  # same identity, but invalid (we hold the lock): replaced
+                shutil.rmtree(self.dir)
+            os.replace(staging, self.dir)
+
+    def ensure(self, make, reuse: bool = True, **extra: Any) -> dict:
+        """Reuse the artifact if valid, else ``make(staging_dir)`` it. Returns the manifest."""
+        if reuse and self.is_valid():
+            return self.manifest()
+        with self.build(**extra) as d:
+            make(d)
+        return self.manifest()
 
 
 def markdown_table(df, floatfmt: str = ".4g") -> str:

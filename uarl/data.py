@@ -1,22 +1,21 @@
 """Expert demonstrations: collection, storage, balancing and a torch Dataset.
 
-Layout under ``build/<profile>/data/``:
+One artifact folder ``build/<profile>/data/demos-<key>/`` (see ``uarl.artifacts``):
 
 * ``demos.npz``   ``images`` (uint8, N x 3 x H x W), ``steering``, ``throttle``, ``speed``
                   (float32), all collected samples in (map, episode, step) order;
 * ``samples.csv`` one row per sample: map, episode, step, speed, throttle, steering,
                   lateral_offset;
 * ``episodes.csv`` one row per expert episode (termination, distance, mean speed, ...);
-* ``demos.json``  the collection manifest;
-* ``balanced.npz`` ``index``: the samples kept by the paper's balancing, with
-                  ``balanced.json`` its manifest.
+* ``balanced.npz`` ``index``: the samples kept by the paper's balancing;
+* ``manifest.json`` written last, with every file's hash.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,82 +23,44 @@ import pandas as pd
 from tqdm import tqdm
 
 from uarl import artifacts
-from uarl.sim import DEFAULT_MAPS, check_image_size, check_map, make_env
+from uarl.sim import check_image_size, check_map, make_env
 
-DEMOS, SAMPLES, EPISODES, DEMOS_MANIFEST = "demos.npz", "samples.csv", "episodes.csv", "demos.json"
-BALANCED, BALANCED_MANIFEST = "balanced.npz", "balanced.json"
+DEMOS, SAMPLES, EPISODES, BALANCED = "demos.npz", "samples.csv", "episodes.csv", "balanced.npz"
 
 
-@dataclass
+@dataclass(frozen=True)
 class CollectConfig:
-    """What the expert drives and how much of it is recorded."""
+    """What the expert drives (built from the study: ``CollectConfig.of(study)``; no defaults here)."""
 
-    maps: tuple[str, ...] = DEFAULT_MAPS
+    maps: tuple[str, ...]
     """Maps to drive; every map named here is collected (the held-out one too)."""
-    episodes_per_map: int = 40
-    """Expert episodes per map."""
-    image_size: int = 64
-    """Camera side in pixels (>= 32)."""
-    seed: int = 0
+    episodes_per_map: int
+    image_size: int
+    seed: int
     """Seeds every episode (through ``episode_seed``), so the data do not depend on workers."""
-    duration: float = 40.0
-    """Episode time limit in seconds."""
-    max_distance: float = 300.0
-    """Episode distance limit in metres along the road."""
-    other_vehicles: int = 4
-    """IDM/MOBIL vehicles besides the ego."""
-    obstacles: int = 3
-    """Parked cars standing in a lane."""
+    env_kwargs: dict
+    """Scenario parameters (duration, max_distance, traffic, obstacles, waypoint tolerance)."""
     workers: int = 1
-    """Processes collecting in parallel (0: one per core)."""
+    """Processes collecting in parallel (0: one per core); does not change the data."""
 
     def __post_init__(self) -> None:
-        self.maps = tuple(self.maps)
         if not self.maps:
             raise ValueError("maps: give at least one map")
         for m in self.maps:
             check_map(m, "maps")
-        if len(set(self.maps)) != len(self.maps):
-            raise ValueError(f"maps={list(self.maps)}: each map once")
-        if not isinstance(self.episodes_per_map, (int, np.integer)) or self.episodes_per_map <= 0:
-            raise ValueError(f"episodes_per_map={self.episodes_per_map!r}: must be a positive integer")
         check_image_size(self.image_size)
-        if self.duration <= 0 or self.max_distance <= 0:
-            raise ValueError(f"duration={self.duration}, max_distance={self.max_distance}: must be > 0")
-        if self.other_vehicles < 0 or self.obstacles < 0:
-            raise ValueError(f"other_vehicles={self.other_vehicles}, obstacles={self.obstacles}: must be >= 0")
-        if self.workers < 0:
-            raise ValueError(f"workers={self.workers}: must be >= 0 (0 = one per core)")
+        if not isinstance(self.episodes_per_map, (int, np.integer)) or isinstance(self.episodes_per_map, bool) or self.episodes_per_map < 1:
+            raise ValueError(f"episodes_per_map={self.episodes_per_map!r}: must be a positive integer")
 
-    def env_config(self) -> dict:
-        return {
-            "duration": self.duration,
-            "max_distance": self.max_distance,
-            "other_vehicles": self.other_vehicles,
-            "obstacles": self.obstacles,
-        }
-
-    def identity(self) -> dict:
-        """The parameters that determine the data (``workers`` does not)."""
-        d = asdict(self)
-        d.pop("workers")
-        d["maps"] = list(self.maps)
-        return d
+    @classmethod
+    def of(cls, study) -> "CollectConfig":
+        return cls(maps=study.env.all_maps, episodes_per_map=study.data.episodes_per_map, image_size=study.env.image_size,
+                   seed=study.seed, env_kwargs=study.env.env_kwargs(study.data.duration), workers=study.data.workers)
 
 
-@dataclass
-class BalanceConfig:
-    """The paper's balancing: keep every |steer| > T; keep a 'straight' sample with prob. p."""
-
-    T_straight: float = 0.05
-    p_straight: float = 0.4
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if not (0.0 <= self.T_straight < 1.0):
-            raise ValueError(f"T_straight={self.T_straight!r}: must be in [0, 1)")
-        if not (0.0 <= self.p_straight <= 1.0):
-            raise ValueError(f"p_straight={self.p_straight!r}: must be in [0, 1]")
+def is_straight(steering: np.ndarray, T_straight: float) -> np.ndarray:
+    """|steering| <= T in the storage precision (float32), whatever the caller's dtype."""
+    return np.abs(np.asarray(steering, dtype=np.float32)) <= np.float32(T_straight)
 
 
 def episode_seed(seed: int, map_index: int, episode: int) -> int:
@@ -110,9 +71,8 @@ def _drive_episode(job: tuple) -> dict:
     """One expert episode (runs in a worker process)."""
     from uarl.expert import IDMExpert, episode_summary
 
-    map_name, map_index, episode, cfg_dict = job
-    cfg = CollectConfig(**cfg_dict)
-    env = make_env(map_name, cfg.image_size, **cfg.env_config())
+    map_name, map_index, episode, cfg = job
+    env = make_env(map_name, cfg.image_size, **cfg.env_kwargs)
     expert = IDMExpert()
     seed = episode_seed(cfg.seed, map_index, episode)
     obs, info = env.reset(seed=seed)
@@ -156,7 +116,7 @@ class Demonstrations:
 
 def collect(cfg: CollectConfig, progress: bool = True) -> Demonstrations:
     """Drive ``cfg.episodes_per_map`` expert episodes on every map; return all samples."""
-    jobs = [(m, i, e, asdict(cfg)) for i, m in enumerate(cfg.maps) for e in range(cfg.episodes_per_map)]
+    jobs = [(m, i, e, cfg) for i, m in enumerate(cfg.maps) for e in range(cfg.episodes_per_map)]
     workers = cfg.workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="expert episodes", unit="ep", disable=not progress)
     results = []
@@ -168,7 +128,7 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Demonstrations:
         # fork (Linux): workers inherit the imported modules and need no importable __main__;
         # they only run the simulator, never torch.
         method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        with mp.get_context(method).Pool(workers) as pool:
+        with mp.get_context(method).Pool(workers, initializer=die_with_parent) as pool:
             for r in pool.imap(_drive_episode, jobs, chunksize=1):  # ordered: same data for any workers
                 results.append(r)
                 bar.update()
@@ -200,8 +160,8 @@ def collect(cfg: CollectConfig, progress: bool = True) -> Demonstrations:
     )
 
 
-def save(demos: Demonstrations, directory: str | os.PathLike, cfg: CollectConfig) -> dict:
-    """Write the demonstrations atomically; the manifest goes last (it marks completion)."""
+def save(demos: Demonstrations, directory: str | os.PathLike, kept: np.ndarray) -> None:
+    """Write the demonstrations and the balanced index into ``directory`` (an artifact's staging folder)."""
     d = Path(directory)
     artifacts.save_npz(
         d / DEMOS, images=demos.images, steering=demos.steering, throttle=demos.throttle, speed=demos.speed
@@ -209,75 +169,49 @@ def save(demos: Demonstrations, directory: str | os.PathLike, cfg: CollectConfig
     for name, df in ((SAMPLES, demos.samples), (EPISODES, demos.episodes)):
         with artifacts.atomic_path(d / name) as tmp:
             df.to_csv(tmp, index=False, float_format="%.6g")
-    man = artifacts.manifest("demonstrations", cfg.identity(), cfg.seed, samples=len(demos), files=[DEMOS, SAMPLES, EPISODES])
-    artifacts.write_json(d / DEMOS_MANIFEST, man)
-    demos.manifest = man
-    return man
+    artifacts.save_npz(d / BALANCED, index=np.asarray(kept, dtype=np.int64))
 
 
-def load(directory: str | os.PathLike) -> Demonstrations:
-    d = Path(directory)
-    missing = [n for n in (DEMOS_MANIFEST, DEMOS, SAMPLES, EPISODES) if not (d / n).exists()]
-    if missing:
-        raise FileNotFoundError(
-            f"no complete dataset in {d} (missing {', '.join(missing)}): run notebooks/01_data first "
-            "(make smoke or make paper), or set reuse=False to collect"
-        )
-    with np.load(d / DEMOS) as z:
-        arrays = {k: z[k] for k in z.files}
-    return Demonstrations(
-        **arrays,
-        samples=pd.read_csv(d / SAMPLES),
-        episodes=pd.read_csv(d / EPISODES),
-        manifest=artifacts.read_json(d / DEMOS_MANIFEST),
-    )
+def _load_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as e:  # noqa: BLE001  (BadZipFile, EOFError, ValueError ...)
+        raise artifacts.ArtifactError(f"{path}: cannot be read ({type(e).__name__}: {e}); delete its folder to rebuild") from None
 
 
-def collect_or_load(cfg: CollectConfig, directory: str | os.PathLike, reuse: bool = True, progress: bool = True) -> Demonstrations:
-    """Reuse the dataset in ``directory`` if its manifest records the same parameters."""
-    d = Path(directory)
-    if reuse and artifacts.same_params(d / DEMOS_MANIFEST, cfg.identity()):
-        return load(d)
-    demos = collect(cfg, progress=progress)
-    save(demos, d, cfg)
-    return demos
+def load(artifact: "artifacts.Artifact") -> Demonstrations:
+    """The demonstrations of a verified dataset artifact (missing or corrupt: a clear error)."""
+    man = artifact.manifest()  # raises, naming the folder, if missing, partial or corrupt
+    d = artifact.dir
+    arrays = _load_npz(d / DEMOS)
+    return Demonstrations(**arrays, samples=pd.read_csv(d / SAMPLES), episodes=pd.read_csv(d / EPISODES), manifest=man)
 
 
-def balance(steering: np.ndarray, cfg: BalanceConfig) -> np.ndarray:
+def load_balanced(artifact: "artifacts.Artifact") -> np.ndarray:
+    artifact.manifest()
+    return _load_npz(artifact.dir / BALANCED)["index"]
+
+
+def balance(steering: np.ndarray, T_straight: float, p_straight: float, seed: int) -> np.ndarray:
     """Indices kept by the paper's balancing (sorted).
 
     Every sample with ``|steering| > T_straight`` is kept; each 'straight' sample
     (``|steering| <= T_straight``) is kept independently with probability ``p_straight``.
     """
-    steering = np.asarray(steering)
-    straight = np.abs(steering) <= cfg.T_straight
-    rng = np.random.default_rng(cfg.seed)
-    keep = ~straight | (rng.random(len(steering)) < cfg.p_straight)
+    if not (0 <= T_straight < 1 and 0 <= p_straight <= 1):
+        raise ValueError(f"T_straight={T_straight!r} must be in [0, 1), p_straight={p_straight!r} in [0, 1]")
+    straight = is_straight(steering, T_straight)
+    rng = np.random.default_rng(seed)
+    keep = ~straight | (rng.random(len(steering)) < p_straight)
     return np.flatnonzero(keep)
-
-
-def save_balanced(index: np.ndarray, directory: str | os.PathLike, cfg: BalanceConfig, demos_manifest: dict) -> None:
-    d = Path(directory)
-    artifacts.save_npz(d / BALANCED, index=np.asarray(index, dtype=np.int64))
-    artifacts.write_json(
-        d / BALANCED_MANIFEST,
-        artifacts.manifest("balanced", asdict(cfg), cfg.seed, kept=int(len(index)), demos=demos_manifest.get("params")),
-    )
-
-
-def load_balanced(directory: str | os.PathLike) -> np.ndarray:
-    d = Path(directory)
-    if not (d / BALANCED_MANIFEST).exists():
-        raise FileNotFoundError(f"no balanced index in {d}: run notebooks/01_data first")
-    with np.load(d / BALANCED) as z:
-        return z["index"]
 
 
 def count_table(demos: Demonstrations, kept: np.ndarray, T_straight: float) -> pd.DataFrame:
     """Samples per map before and after balancing, and their straight fractions."""
     s = demos.samples.assign(kept=False)
     s.loc[kept, "kept"] = True
-    s["straight"] = s["steering"].abs() <= T_straight
+    s["straight"] = is_straight(demos.steering, T_straight)
     rows = {}
     for m, g in list(s.groupby("map", sort=True)) + [("all", s)]:
         k = g[g["kept"]]
@@ -321,11 +255,15 @@ class SteeringDataset:
         return x[0], y[0]
 
 
-def check_heldout(maps, heldout_map: str) -> str:
-    """The held-out (evaluation) map must be one of the collected maps, with others to train on."""
-    maps = list(maps)
-    if heldout_map not in maps:
-        raise ValueError(f"heldout_map={heldout_map!r}: must be one of the collected maps {maps}")
-    if len(maps) < 2:
-        raise ValueError(f"maps={maps}: need at least one training map besides heldout_map={heldout_map!r}")
-    return heldout_map
+def die_with_parent() -> None:
+    """Worker initializer: the kernel kills this process when its parent dies (Linux), so a
+    killed notebook never leaves collection or training workers behind."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)

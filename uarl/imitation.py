@@ -5,10 +5,10 @@ episodes of the training maps are split into train and validation; every episode
 held-out map is the evaluation set. Training uses the balanced samples; so do validation
 and evaluation (the same label distribution as training).
 
-Artifacts under ``build/<profile>/imitation/``: ``best.pt`` (the best checkpoint by
-validation loss, with its config and the dataset manifest), ``history.csv`` (loss per
-epoch), ``metrics.json`` (validation and evaluation MSE/RMSE), ``splits.npz`` and
-``imitation.json`` (the manifest).
+One artifact folder ``build/<profile>/imitation/il-<key>/`` (see ``uarl.artifacts``):
+``member_<k>.pt`` (the best checkpoint by validation loss of ensemble member k, trained
+with seed ``seed + k`` on the same split; member 0 is the IL network), ``history_<k>.csv``
+(loss per epoch), ``splits.npz``, ``metrics.json`` and ``manifest.json`` (written last).
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import random
 import time
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,47 +25,20 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from uarl import artifacts
+from uarl.config import ILConfig
 from uarl.data import SteeringDataset
-from uarl.model import ResNet18Dropout, check_dropout, device
+from uarl.model import ResNet18Dropout, device
 
-CHECKPOINT, HISTORY, METRICS, SPLITS, MANIFEST = "best.pt", "history.csv", "metrics.json", "splits.npz", "imitation.json"
+HISTORY, METRICS, SPLITS = "history.csv", "metrics.json", "splits.npz"
 
 
-@dataclass
-class ILConfig:
-    """Training of the IL network."""
+def member_file(k: int) -> str:
+    """The checkpoint of ensemble member k (member 0 is *the* IL network)."""
+    return f"member_{k}.pt"
 
-    heldout_map: str = "large"
-    """Map whose episodes form the evaluation set (never trained or validated on)."""
-    dropout: float = 0.3
-    """Dropout rate during training (MC evaluation may use another, Table I)."""
-    width: int = 64
-    """Channels of the first ResNet stage (64 is ResNet18; 32 halves every stage)."""
-    huber_delta: float = 1.0
-    lr: float = 1e-3
-    weight_decay: float = 1e-5
-    batch_size: int = 128
-    max_epochs: int = 20
-    patience: int = 4
-    """Stop after this many epochs without a better validation loss."""
-    val_fraction: float = 0.2
-    """Fraction of the training maps' episodes held out for validation."""
-    flip: bool = True
-    """Augment with mirrored images and negated steering (p = 0.5 per sample)."""
-    seed: int = 0
-    device: str = "auto"
 
-    def __post_init__(self) -> None:
-        check_dropout(self.dropout, "dropout")
-        if self.huber_delta <= 0:
-            raise ValueError(f"huber_delta={self.huber_delta}: must be > 0")
-        if not (0.0 < self.val_fraction < 1.0):
-            raise ValueError(f"val_fraction={self.val_fraction}: must be in (0, 1)")
-        for name in ("batch_size", "max_epochs", "patience", "width"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
-        if self.lr <= 0:
-            raise ValueError(f"lr={self.lr}: must be > 0")
+def member_history(k: int) -> str:
+    return f"history_{k}.csv"
 
 
 def seed_everything(seed: int) -> None:
@@ -98,8 +70,9 @@ def split_by_episode(samples: pd.DataFrame, kept: np.ndarray, heldout_map: str, 
     return {"train": train_kept[~is_val], "val": train_kept[is_val], "eval": eval_idx}
 
 
-def _batches(index: np.ndarray, batch_size: int, rng: np.random.Generator | None):
-    order = rng.permutation(index) if rng is not None else index
+def _batches(index: np.ndarray, batch_size: int, rng: np.random.Generator):
+    """Shuffled training batches (each sorted: a faster gather from the image array)."""
+    order = rng.permutation(index)
     for start in range(0, len(order), batch_size):
         yield np.sort(order[start : start + batch_size])
 
@@ -115,30 +88,42 @@ def random_flip(x: torch.Tensor, y: torch.Tensor, generator: torch.Generator) ->
 
 @torch.no_grad()
 def predict(model: ResNet18Dropout, images: np.ndarray, index: np.ndarray, batch_size: int = 512) -> np.ndarray:
-    """Deterministic predictions (dropout off, BatchNorm in inference mode)."""
+    """Deterministic predictions (dropout off, BatchNorm in inference mode) of
+    ``images[index]``, in the caller's order; the model's mode is restored afterwards."""
     dataset = SteeringDataset(images, np.zeros(len(images), np.float32), device=next(model.parameters()).device)
+    index = np.asarray(index)
+    was_training = model.training
     model.eval()
-    out = [model(dataset.batch(idx)[0])[:, 0].cpu().numpy() for idx in _batches(index, batch_size, None)]
+    try:
+        out = [model(dataset.batch(index[i : i + batch_size])[0])[:, 0].cpu().numpy() for i in range(0, len(index), batch_size)]
+    finally:
+        model.train(was_training)
     return np.concatenate(out) if out else np.zeros(0, np.float32)
+
+
+def predict_batch(model: ResNet18Dropout, images: np.ndarray) -> np.ndarray:
+    """Deterministic predictions of a whole (small) batch of uint8 images."""
+    return predict(model, images, np.arange(len(images)), batch_size=max(len(images), 1))
 
 
 def train(
     cfg: ILConfig,
+    seed: int,
     images: np.ndarray,
     steering: np.ndarray,
     splits: dict[str, np.ndarray],
     out_dir: str | os.PathLike,
-    dataset_manifest: dict,
+    member: int = 0,
     progress: bool = True,
 ) -> tuple[ResNet18Dropout, pd.DataFrame, dict]:
-    """Train with early stopping on validation loss; save the best checkpoint atomically."""
+    """Train one network with early stopping on validation loss into ``out_dir`` (a staging folder)."""
     out_dir = Path(out_dir)
-    seed_everything(cfg.seed)
+    seed_everything(seed)
     dev = device(cfg.device)
     model = ResNet18Dropout(cfg.dropout, in_channels=images.shape[1], image_size=images.shape[2], width=cfg.width).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    rng = np.random.default_rng(seed)
+    gen = torch.Generator().manual_seed(seed)
     dataset = SteeringDataset(images, steering, device=dev)
     best, best_epoch, history = float("inf"), -1, []
     n_batches = -(-len(splits["train"]) // cfg.batch_size)
@@ -146,7 +131,7 @@ def train(
         t0 = time.perf_counter()
         model.train()
         total, count = 0.0, 0
-        bar = tqdm(_batches(splits["train"], cfg.batch_size, rng), total=n_batches, desc=f"epoch {epoch + 1}/{cfg.max_epochs}", disable=not progress, leave=False)
+        bar = tqdm(_batches(splits["train"], cfg.batch_size, rng), total=n_batches, desc=f"member {member} epoch {epoch + 1}/{cfg.max_epochs}", disable=not progress, leave=False)
         for idx in bar:
             x, y = dataset.batch(idx)
             if cfg.flip:
@@ -164,26 +149,27 @@ def train(
         history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "val_loss": val_loss,
                         "val_mse": float(np.mean((val_pred - val_true) ** 2)), "seconds": time.perf_counter() - t0})
         if progress:
-            print(f"epoch {epoch + 1}: train {history[-1]['train_loss']:.4f}  val {val_loss:.4f}  ({history[-1]['seconds']:.0f} s)")
-        if val_loss < best:
+            print(f"member {member} epoch {epoch + 1}: train {history[-1]['train_loss']:.4f}  val {val_loss:.4f}  ({history[-1]['seconds']:.0f} s)")
+        if np.isfinite(val_loss) and val_loss < best:
             best, best_epoch = val_loss, epoch + 1
-            save_checkpoint(model, cfg, out_dir / CHECKPOINT, dataset_manifest, epoch=best_epoch, val_loss=best)
+            save_checkpoint(model, cfg, out_dir / member_file(member), seed=seed, epoch=best_epoch, val_loss=best)
         elif epoch + 1 - best_epoch >= cfg.patience:
             break
-    model = load_checkpoint(out_dir / CHECKPOINT, device=dev)[0]
+    if best_epoch < 0:
+        raise RuntimeError(f"member {member}: no epoch gave a finite validation loss (diverged?): nothing saved")
+    model = load_checkpoint(out_dir / member_file(member), device=dev)[0]
     history = pd.DataFrame(history)
-    with artifacts.atomic_path(out_dir / HISTORY) as tmp:
+    with artifacts.atomic_path(out_dir / member_history(member)) as tmp:
         history.to_csv(tmp, index=False)
     return model, history, {"best_epoch": best_epoch, "best_val_loss": best}
 
 
-def save_checkpoint(model: ResNet18Dropout, cfg: ILConfig, path: Path, dataset_manifest: dict, **extra) -> None:
+def save_checkpoint(model: ResNet18Dropout, cfg: ILConfig, path: Path, seed: int = 0, **extra) -> None:
     payload = {
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "config": asdict(cfg),
+        "config": cfg.model_dump(mode="json"),
+        "seed": seed,
         "architecture": {"in_channels": model.in_channels, "image_size": model.image_size, "width": model.width, "dropout": cfg.dropout},
-        "dataset": dataset_manifest.get("params"),
-        "manifest": artifacts.manifest("il_checkpoint", asdict(cfg), cfg.seed),
         **extra,
     }
     with artifacts.atomic_path(path) as tmp:
@@ -208,6 +194,15 @@ def load_checkpoint(path: str | os.PathLike, device: torch.device | str = "cpu",
     model.load_state_dict(payload["state_dict"])
     model.to(device).eval()
     return model, payload
+
+
+def load_member(il_dir: str | os.PathLike, k: int, device: torch.device | str = "cpu", **check) -> tuple[ResNet18Dropout, dict]:
+    """Ensemble member k of an IL artifact folder (member 0: the IL network)."""
+    path = Path(il_dir) / member_file(k)
+    if not path.exists():
+        n = len(list(Path(il_dir).glob("member_*.pt")))
+        raise FileNotFoundError(f"no {path}: the IL artifact has {n} member(s); raise il.ensemble_size to >= {k + 1} (02_imitation)")
+    return load_checkpoint(path, device=device, **check)
 
 
 def regression_metrics(y: np.ndarray, pred: np.ndarray) -> dict[str, float]:

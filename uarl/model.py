@@ -112,14 +112,31 @@ class ResNet18Dropout(nn.Module):
                 m.p = float(p)
         return self
 
+    LAST_STAGE = 12
+    """Index in ``body`` where the last stage (two BasicBlocks + their dropouts) starts."""
+
     def features_stem(self, x: torch.Tensor) -> torch.Tensor:
         """The deterministic part before the first dropout layer."""
         return self.stem(x)
 
     def from_stem(self, h: torch.Tensor) -> torch.Tensor:
-        h = self.body(h)
+        return self.from_body(self.body(h))
+
+    def from_body(self, h: torch.Tensor) -> torch.Tensor:
         h = torch.flatten(F.adaptive_avg_pool2d(h, 1), 1)
         return self.head(self.head_dropout(h))
+
+    def features_prefix(self, x: torch.Tensor) -> torch.Tensor:
+        """Stem and the first three stages with their dropout layers off (deterministic)."""
+        h = self.stem(x)
+        for m in self.body[: self.LAST_STAGE]:
+            if not isinstance(m, MCDropout):
+                h = m(h)
+        return h
+
+    def from_prefix(self, h: torch.Tensor) -> torch.Tensor:
+        """The last stage and the head, dropout as the mode says."""
+        return self.from_body(self.body[self.LAST_STAGE :](h))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.from_stem(self.features_stem(x))
@@ -129,6 +146,17 @@ def check_dropout(p: float, name: str = "p") -> float:
     if not (0.0 <= float(p) < 1.0):
         raise ValueError(f"{name}={p!r}: dropout probability must be in [0, 1)")
     return float(p)
+
+
+@contextlib.contextmanager
+def dropout_rate(model: "ResNet18Dropout", p: float) -> Iterator["ResNet18Dropout"]:
+    """Temporarily another dropout rate (the caller's rate is restored afterwards)."""
+    before = model.dropout
+    model.set_dropout(p)
+    try:
+        yield model
+    finally:
+        model.set_dropout(before)
 
 
 @contextlib.contextmanager

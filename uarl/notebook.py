@@ -4,9 +4,11 @@
 
 reads ``notebooks/01_data.py`` (jupytext percent format), converts it to ``.ipynb`` with
 the ``uarl`` kernel, and executes it with papermill into ``build/<profile>/notebooks/``.
-Parameters come from ``params/<profile>.yaml``: its ``common`` section (passed where the
-notebook declares the name) merged with the notebook's own section (every key of which
-must be a declared parameter: a typo fails before anything runs).
+Every notebook declares two parameters, ``profile`` and ``overrides`` (dotted names ->
+values); it builds the whole validated study with ``uarl.config.load(profile, overrides)``.
+The runner validates the same study *before* starting the kernel, so a bad profile, a
+misspelt or mistyped parameter fails at once, naming the file, the parameter and what
+is allowed. The paper profile runs only from a committed work tree.
 """
 
 from __future__ import annotations
@@ -16,12 +18,9 @@ import os
 import sys
 from pathlib import Path
 
-import yaml
-
 from uarl.paths import ROOT, paths
 
 NOTEBOOKS = ROOT / "notebooks"
-PARAMS = ROOT / "params"
 KERNEL = "uarl"
 
 
@@ -42,33 +41,25 @@ def declared_parameters(source: Path) -> dict:
     return {k: v for k, v in scope.items() if not k.startswith("_")}
 
 
-def profile_parameters(name: str, profile: str, declared: dict) -> dict:
-    path = PARAMS / f"{profile}.yaml"
-    if not path.exists():
-        known = sorted(p.stem for p in PARAMS.glob("*.yaml"))
-        raise FileNotFoundError(f"profile={profile!r}: no {path}; known profiles: {known}")
-    spec = yaml.safe_load(path.read_text()) or {}
-    common, own = spec.get("common", {}) or {}, spec.get(name, {}) or {}
-    unknown = sorted(set(own) - set(declared))
-    if unknown:
-        raise ValueError(f"{path} [{name}]: {unknown} are not parameters of {name}; declared: {sorted(declared)}")
-    params = {k: v for k, v in common.items() if k in declared}
-    params.update(own)
-    params["profile"] = profile
-    return params
-
-
 def run(name: str, profile: str, overrides: dict | None = None, log_output: bool = True) -> Path:
     import jupytext
     import papermill as pm
+
+    from uarl import artifacts, config
 
     source = NOTEBOOKS / f"{name}.py"
     if not source.exists():
         raise FileNotFoundError(f"notebook={name!r}: no {source}; known: {notebook_names()}")
     declared = declared_parameters(source)
-    params = profile_parameters(name, profile, declared)
-    params.update(overrides or {})
-    out_dir = paths(profile).notebooks
+    if set(declared) != {"profile", "overrides"}:
+        raise ValueError(f"{source}: the parameters cell must declare exactly profile and overrides, found {sorted(declared)}")
+    overrides = dict(overrides or {})
+    config.load(profile, overrides)  # validates everything before any work
+    P = paths(profile)
+    if P.require_clean:
+        artifacts.require_clean_tree(profile)
+    params = {"profile": profile, "overrides": overrides}
+    out_dir = P.notebooks
     out_dir.mkdir(parents=True, exist_ok=True)
     nb = jupytext.read(source)
     nb.metadata["kernelspec"] = {"name": KERNEL, "display_name": "Python (uarl)", "language": "python"}
@@ -106,10 +97,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("notebook", help=f"one of {notebook_names()}")
     ap.add_argument("--profile", default="smoke")
     ap.add_argument("-p", "--param", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
-                    help="override a parameter (VALUE parsed as YAML)")
+                    help="override a parameter by its dotted name, e.g. -p ddpg.buffer_size 5000 (VALUE: YAML, then typed)")
     args = ap.parse_args(argv)
-    overrides = {k: yaml.safe_load(v) for k, v in args.param}
-    out = run(args.notebook, args.profile, overrides)
+    from uarl.config import ConfigError, parse_override
+
+    overrides = {k: parse_override(v) for k, v in args.param}
+    try:
+        out = run(args.notebook, args.profile, overrides)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {out.relative_to(ROOT) if out.is_relative_to(ROOT) else out}")
     return 0
 

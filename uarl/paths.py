@@ -38,8 +38,25 @@ class Paths:
         return self.root / "imitation"
 
     @property
+    def mc(self) -> Path:
+        return self.root / "mc_dropout"
+
+    @property
+    def calibration(self) -> Path:
+        return self.root / "calibration"
+
+    @property
+    def risk_study(self) -> Path:
+        return self.root / "risk_study"
+
+    @property
     def rl(self) -> Path:
         return self.root / "rl"
+
+    @property
+    def require_clean(self) -> bool:
+        """The paper profile writes only from a committed work tree."""
+        return self.profile == "paper"
 
     @property
     def notebooks(self) -> Path:

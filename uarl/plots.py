@@ -16,8 +16,10 @@ def save(fig: plt.Figure, directory: str | os.PathLike, name: str, close: bool =
     out = []
     for ext in ("png", "pdf"):
         path = Path(directory) / f"{name}.{ext}"
+        # no timestamps in the files: the same figure gives the same bytes
+        metadata = {"CreationDate": None} if ext == "pdf" else {"Software": None}
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight", metadata=metadata)
         out.append(path)
     if close:
         plt.close(fig)
@@ -149,37 +151,48 @@ def uncertainty_demo(frames: list[dict], trace: dict, ego_row: float, config_lab
     return fig
 
 
-def collision_speed_histograms(collisions, conditions=("uncertainty_aware", "baseline"), bins=None) -> plt.Figure:
-    """Fig. 4: collision-speed distribution per condition, same bins, mean marked."""
-    labels = {"uncertainty_aware": "(a) uncertainty-aware", "baseline": "(b) baseline (l_risk = 0)"}
+def _colors(conditions) -> dict:
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    return {c: cycle[i % len(cycle)] for i, c in enumerate(conditions)}
+
+
+def collision_speed_histograms(collisions, conditions, bins=None) -> plt.Figure:
+    """Fig. 4: collision-speed distribution per condition, same bins and axes, mean marked."""
+    conditions = list(conditions)
     speeds = [collisions.loc[collisions["condition"] == c, "speed"].to_numpy() for c in conditions]
     top = max([s.max() for s in speeds if len(s)] + [1.0])
     bins = np.arange(0, np.ceil(top) + 0.5, 0.5) if bins is None else bins
-    fig, axes = plt.subplots(1, len(conditions), figsize=(5 * len(conditions), 3.6), sharex=True, sharey=True)
-    for ax, c, s in zip(np.atleast_1d(axes), conditions, speeds):
-        ax.hist(s, bins=bins, color="tab:red" if c == "baseline" else "tab:green", edgecolor="white")
+    colors = _colors(conditions)
+    fig, axes = plt.subplots(1, len(conditions), figsize=(4.5 * len(conditions), 3.6), sharex=True, sharey=True, squeeze=False)
+    for i, (ax, c, s) in enumerate(zip(axes[0], conditions, speeds)):
+        ax.hist(s, bins=bins, color=colors[c], edgecolor="white")
         if len(s):
             ax.axvline(s.mean(), color="k", ls="--", label=f"mean {s.mean():.3f} m/s")
             ax.legend()
-        ax.set_title(f"{labels.get(c, c)}: {len(s)} collisions", fontsize=10)
+        ax.set_title(f"({chr(97 + i)}) {c}: {len(s)} collisions", fontsize=10)
         ax.set_xlabel("speed at impact (m/s)")
-    np.atleast_1d(axes)[0].set_ylabel("collisions")
+    axes[0][0].set_ylabel("collisions")
     fig.suptitle("Collision speed during training (paper Fig. 4)")
     fig.tight_layout()
     return fig
 
 
-def learning_curves(episodes, window: int = 50) -> plt.Figure:
-    """Return and distance per episode against training steps, mean over seeds (rolling)."""
+def learning_curves(episodes, conditions, window: int = 50) -> plt.Figure:
+    """Task reward and distance per episode against training steps (rolling, one line per seed).
+
+    The task reward is comparable across conditions; the total return is not (the
+    conditions' reward functions differ), so it is not plotted.
+    """
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
-    colors = {"baseline": "tab:red", "uncertainty_aware": "tab:green"}
-    for cond, ep in episodes.groupby("condition"):
-        for metric, ax in zip(("return", "distance"), axes):
+    colors = _colors(conditions)
+    for cond in conditions:
+        ep = episodes[episodes["condition"] == cond]
+        for metric, ax in zip(("r_task", "distance"), axes):
             for i, (_, run) in enumerate(ep.groupby("seed")):
                 run = run.sort_values("end_step")
                 smooth = run[metric].rolling(window, min_periods=1).mean()
-                ax.plot(run["end_step"], smooth, color=colors.get(cond), alpha=0.8, lw=1, label=cond if i == 0 else None)
-    for ax, metric in zip(axes, ("episode return", "distance per episode (m)")):
+                ax.plot(run["end_step"], smooth, color=colors[cond], alpha=0.8, lw=1, label=cond if i == 0 else None)
+    for ax, metric in zip(axes, ("task reward per episode", "distance per episode (m)")):
         ax.set_xlabel("training step")
         ax.set_ylabel(f"{metric} (rolling mean of {window})")
         ax.legend()
@@ -188,13 +201,34 @@ def learning_curves(episodes, window: int = 50) -> plt.Figure:
     return fig
 
 
-def variance_episode(rec: dict, marks: list[int]) -> plt.Figure:
-    """Fig. 5: Var over the frames of one episode, with camera thumbnails at marked frames."""
+def risk_signal_roc(curves: dict, table, k: int) -> plt.Figure:
+    """ROC curve of every signal, one panel per outcome; the legend gives AUROC [95% CI]."""
+    fig, axes = plt.subplots(1, len(curves), figsize=(5.2 * len(curves), 4.6), squeeze=False)
+    for ax, (outcome, per_signal) in zip(axes[0], curves.items()):
+        rows = table[(table["outcome"] == outcome) & (table["k"] == k)].set_index("signal")
+        for name, (fpr, tpr) in per_signal.items():
+            r = rows.loc[name]
+            ax.plot(fpr, tpr, lw=1.4, label=f"{name}: {r.auroc:.2f} [{r.auroc_lo:.2f}, {r.auroc_hi:.2f}]")
+        ax.plot([0, 1], [0, 1], "k:", lw=0.8)
+        n = int(rows["positives"].iloc[0]) if len(rows) else 0
+        ax.set_title(f"{outcome.replace('_', ' ')} within {k} steps ({n} positive states)", fontsize=10)
+        ax.set_xlabel("false positive rate")
+        ax.set_ylabel("true positive rate")
+        ax.legend(fontsize=7, loc="lower right", title="AUROC [95% CI]", title_fontsize=7)
+        if not per_signal:
+            ax.text(0.5, 0.5, "no positive states", ha="center", transform=ax.transAxes)
+    fig.suptitle("Does the signal rank the states before a collision? (episode-cluster bootstrap CIs)")
+    fig.tight_layout()
+    return fig
+
+
+def variance_episode(rec: dict, marks: list[int], estimator: str = "mc_dropout") -> plt.Figure:
+    """Fig. 5: the risk signal over the frames of one episode, with camera thumbnails at marked frames."""
     fig = plt.figure(figsize=(11, 5))
     gs = fig.add_gridspec(2, len(marks), height_ratios=[1.2, 1])
     ax = fig.add_subplot(gs[0, :])
-    t = np.arange(len(rec["variance"]))
-    ax.plot(t, rec["variance"], color="tab:purple", lw=1.5, label="MC-dropout variance")
+    t = np.arange(len(rec["signal"]))
+    ax.plot(t, rec["signal"], color="tab:purple", lw=1.5, label=f"{estimator} signal (Var)")
     ax2 = ax.twinx()
     ax2.plot(t, rec["speed"], color="grey", lw=1, ls=":", label="speed (m/s)")
     ax2.set_ylabel("speed (m/s)")
@@ -208,7 +242,7 @@ def variance_episode(rec: dict, marks: list[int]) -> plt.Figure:
     for i, m in enumerate(marks):
         a = fig.add_subplot(gs[1, i])
         a.imshow(np.transpose(rec["images"][m], (1, 2, 0)), interpolation="nearest")
-        a.set_title(f"frame {m}: Var {rec['variance'][m]:.4f}", fontsize=8)
+        a.set_title(f"frame {m}: Var {rec['signal'][m]:.4f}", fontsize=8)
         a.axis("off")
     fig.suptitle("Variance along an episode that ends at an obstacle (paper Fig. 5)")
     fig.tight_layout()

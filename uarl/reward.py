@@ -2,97 +2,97 @@
 
     R(s, a) = l_task * R_task(s) - l_coll * C_coll(s) - l_risk * C_risk(s)
     C_coll  = v_impact^2 * 1[collision]
-    C_risk  = v^2 * tanh(sqrt(Var(f_theta(s))))
+    C_risk  = v^2 * g(s)
 
 ``R_task`` is the scenario's waypoint reward (waypoints on the lane centre reached this
 step, ``info["waypoints"]``); ``v_impact`` the ego speed at the collision (m/s); ``v`` the
-ego speed; ``Var`` the MC-dropout variance of the trained IL network on the current
-camera image.
+ego speed; ``g`` the risk factor of a risk estimator (``uarl.risk``): the paper's is
+``tanh(sqrt(Var))`` with Var the IL network's MC-dropout variance on the current image.
 
 Two wrappers share one formula (``reward_terms``):
 
 * ``RiskAwareReward`` (a ``gymnasium.Wrapper``) for one environment;
 * ``RiskAwareVecReward`` (a stable-baselines3 ``VecEnvWrapper``) for parallel
-  environments: the variance of all environments' images is computed in **one** batched
-  MC-dropout forward per step, not once per environment.
+  environments: the risk of all environments' images is one batched estimator call per
+  step, not one per environment.
 
-Each term and Var go into ``info`` every step: ``r_task``, ``c_coll``, ``c_risk``,
-``variance`` and ``reward``.
+Each term goes into ``info`` every step: ``r_task``, ``c_coll``, ``c_risk``, ``g``,
+``signal`` (the estimator's raw signal, NaN without an estimator) and ``reward``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from uarl.uncertainty import MCConfig, mc_predict
+from uarl.config import NonNegReal
 
 
-@dataclass(frozen=True)
-class RewardCoefficients:
-    l_task: float = 1.0
-    l_coll: float = 0.1
-    l_risk: float = 0.0
+class RewardCoefficients(BaseModel):
+    """l_task, l_coll, l_risk: finite numbers >= 0 (numpy numbers welcome, booleans not)."""
 
-    def __post_init__(self) -> None:
-        for name in ("l_task", "l_coll", "l_risk"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}={v!r}: reward coefficients must be finite and >= 0")
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    l_task: NonNegReal = 1.0
+    l_coll: NonNegReal = 0.1
+    l_risk: NonNegReal = 0.0
 
 
-def reward_terms(r_task: float, crashed: bool, impact_speed: float, speed: float, variance: float, k: RewardCoefficients) -> dict[str, float]:
-    """The paper's reward and its terms for one step."""
+def reward_terms(r_task: float, crashed: bool, impact_speed: float, speed: float, g: float, k: RewardCoefficients) -> dict[str, float]:
+    """The paper's reward and its terms for one step (``g`` is ignored when ``l_risk`` is 0)."""
     c_coll = float(impact_speed) ** 2 if crashed else 0.0
-    c_risk = float(speed) ** 2 * math.tanh(math.sqrt(max(float(variance), 0.0))) if k.l_risk > 0 else 0.0
+    c_risk = 0.0
+    if k.l_risk > 0:
+        if not (math.isfinite(g) and g >= 0):
+            raise ValueError(f"risk factor g={g!r}: must be finite and >= 0 (a NaN here would poison the reward)")
+        c_risk = float(speed) ** 2 * float(g)
     reward = k.l_task * float(r_task) - k.l_coll * c_coll - k.l_risk * c_risk
-    return {"r_task": float(r_task), "c_coll": c_coll, "c_risk": c_risk, "variance": float(variance), "reward": reward}
+    return {"r_task": float(r_task), "c_coll": c_coll, "c_risk": c_risk, "g": float(g), "reward": reward}
 
 
-class VarianceEstimator:
-    """Images (B, 3, H, W) uint8 -> MC-dropout variance (B,), in one batched forward."""
+def _terms(info: dict, g: float, signal: float, k: RewardCoefficients) -> dict:
+    terms = reward_terms(info["waypoints"], info["crashed"], info["impact_speed"], info["speed"], g, k)
+    terms["signal"] = float(signal)
+    return terms
 
-    def __init__(self, model, cfg: MCConfig) -> None:
-        self.model, self.cfg = model, cfg
 
-    def __call__(self, images: np.ndarray) -> np.ndarray:
-        _, var = mc_predict(self.model, images, self.cfg, batch_size=max(len(images), 1))
-        return var
+def _check(coefficients: RewardCoefficients, estimator) -> None:
+    if coefficients.l_risk > 0 and estimator is None:
+        raise ValueError("l_risk > 0 needs a risk estimator (uarl.risk)")
 
 
 class RiskAwareReward(gym.Wrapper):
     """The risk-aware reward for one ``uarl/Town-v0`` environment."""
 
-    def __init__(self, env: gym.Env, coefficients: RewardCoefficients, estimator: VarianceEstimator | None = None):
+    def __init__(self, env: gym.Env, coefficients: RewardCoefficients, estimator=None):
         super().__init__(env)
-        if coefficients.l_risk > 0 and estimator is None:
-            raise ValueError("l_risk > 0 needs a variance estimator (the trained IL network)")
+        _check(coefficients, estimator)
         self.k, self.estimator = coefficients, estimator
 
     def step(self, action):
         obs, _, terminated, truncated, info = self.env.step(action)
-        var = float(self.estimator(obs["image"][None])[0]) if self.estimator is not None else float("nan")
-        terms = reward_terms(info["waypoints"], info["crashed"], info["impact_speed"], info["speed"], var, self.k)
-        info.update(terms)
-        return obs, terms["reward"], terminated, truncated, info
+        g, signal = (np.nan, np.nan)
+        if self.estimator is not None:
+            out = self.estimator(obs["image"][None], [info])
+            g, signal = float(out.g[0]), float(out.signal[0])
+        info.update(_terms(info, g, signal, self.k))
+        return obs, info["reward"], terminated, truncated, info
 
 
 class RiskAwareVecReward(VecEnvWrapper):
     """The risk-aware reward over a stable-baselines3 VecEnv of ``uarl/Town-v0``.
 
-    The variance of the n environments' current images is one MC-dropout call of batch n.
+    The risk of the n environments' current images is one estimator call of batch n.
     With auto-reset, the image of a finished episode is ``info["terminal_observation"]``:
     that is the state the reward refers to, so it is the one scored.
     """
 
-    def __init__(self, venv, coefficients: RewardCoefficients, estimator: VarianceEstimator | None = None):
+    def __init__(self, venv, coefficients: RewardCoefficients, estimator=None):
         super().__init__(venv)
-        if coefficients.l_risk > 0 and estimator is None:
-            raise ValueError("l_risk > 0 needs a variance estimator (the trained IL network)")
+        _check(coefficients, estimator)
         self.k, self.estimator = coefficients, estimator
 
     def reset(self):
@@ -100,17 +100,17 @@ class RiskAwareVecReward(VecEnvWrapper):
 
     def step_wait(self):
         obs, _, dones, infos = self.venv.step_wait()
+        n = len(infos)
+        g, signal = np.full(n, np.nan), np.full(n, np.nan)
         if self.estimator is not None:
             images = np.stack(
                 [info["terminal_observation"]["image"] if done and "terminal_observation" in info else obs["image"][i]
                  for i, (done, info) in enumerate(zip(dones, infos))]
             )
-            variances = self.estimator(images)
-        else:
-            variances = np.full(len(infos), np.nan)
-        rewards = np.zeros(len(infos), dtype=np.float32)
+            out = self.estimator(images, list(infos))
+            g, signal = np.asarray(out.g, dtype=np.float64), np.asarray(out.signal, dtype=np.float64)
+        rewards = np.zeros(n, dtype=np.float32)
         for i, info in enumerate(infos):
-            terms = reward_terms(info["waypoints"], info["crashed"], info["impact_speed"], info["speed"], variances[i], self.k)
-            info.update(terms)
-            rewards[i] = terms["reward"]
+            info.update(_terms(info, g[i], signal[i], self.k))
+            rewards[i] = info["reward"]
         return obs, rewards, dones, infos

@@ -144,7 +144,8 @@ MARKING = (235, 235, 235)
 EGO_COLOR = (60, 220, 80)
 TRAFFIC_COLOR = (60, 120, 230)
 PARKED_COLOR = (235, 140, 30)
-CRASHED_COLOR = (230, 30, 30)
+# A crashed vehicle is drawn like any other of its kind: a crash colour would never appear in
+# the demonstrations and would leak the collision flag into the observation.
 
 
 def _lane_points(lane, lateral: float, step: float = 1.5) -> np.ndarray:
@@ -249,8 +250,6 @@ class EgoCamera:
                 continue
             if obj is ego:
                 color = EGO_COLOR
-            elif getattr(obj, "crashed", False):
-                color = CRASHED_COLOR
             elif isinstance(obj, Obstacle):
                 color = PARKED_COLOR
             else:
@@ -296,7 +295,9 @@ class TownEnv(AbstractEnv):
     (metres travelled along the road this episode), ``lateral_offset`` (m from the lane
     centre), ``waypoints`` (centre-of-road waypoints reached this step), ``impact_speed``
     (m/s at the collision, 0 otherwise), ``hit`` ("vehicle", "obstacle" or ""), ``map``,
-    ``termination`` ("collision", "off_road", "time", "distance" or "").
+    ``termination`` ("collision", "off_road", "time", "distance" or ""), and the ground truth of
+    ``surroundings()``: ``gap`` and ``ttc`` to the nearest object ahead in the ego's path and
+    ``others_in_view``.
 
     The base reward is the task reward of the paper: the number of waypoints (every
     ``waypoint_spacing`` m along the lane centre, reached within ``waypoint_tolerance`` m
@@ -415,6 +416,14 @@ class TownEnv(AbstractEnv):
                 self.road.vehicles.append(v)
 
     # -- dynamics ---------------------------------------------------------------------
+    def step(self, action):
+        """One policy step; the action must be two finite numbers (a bad one fails before it acts)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action={action!r}: must be 2 finite numbers [throttle/brake, steering] in [-1, 1] "
+                             f"(shape (2,)), got shape {a.shape}")
+        return super().step(np.clip(a, -1.0, 1.0).astype(np.float32))
+
     def _simulate(self, action=None) -> None:
         """highway-env's loop, plus the distance along the road and the speed at impact."""
         frames = int(self.config["simulation_frequency"] // self.config["policy_frequency"])
@@ -454,6 +463,34 @@ class TownEnv(AbstractEnv):
         nearest = min(others, key=lambda o: np.linalg.norm(o.position - ego.position))
         return "obstacle" if isinstance(nearest, Obstacle) else "vehicle"
 
+    PATH_HALF_WIDTH = 2.0
+    """[m] an object is 'in the ego's path' when its centre is this close to the ego's heading line."""
+
+    def surroundings(self) -> dict[str, float]:
+        """Ground truth the camera does not label: the nearest vehicle or parked car ahead in
+        the ego's path (its bumper-to-bumper ``gap`` in m, ``inf`` if none within 100 m), the
+        time to collision ``ttc`` with it at the current closing speed (s, ``inf`` if not
+        closing), and ``others_in_view``, the other vehicles and parked cars inside the camera."""
+        ego = self.vehicle
+        c, s = math.cos(ego.heading), math.sin(ego.heading)
+        view = self.config["camera_view_m"]
+        ahead_m, behind_m = view * self.config["camera_ego_row"], view * (1 - self.config["camera_ego_row"])
+        gap, ttc, in_view = math.inf, math.inf, 0
+        for o in list(self.road.vehicles) + list(self.road.objects):
+            if o is ego:
+                continue
+            d = o.position - ego.position
+            forward, lateral = d[0] * c + d[1] * s, -d[0] * s + d[1] * c
+            if -behind_m <= forward <= ahead_m and abs(lateral) <= view / 2:
+                in_view += 1
+            if forward > 0 and abs(lateral) <= self.PATH_HALF_WIDTH and forward < 100.0:
+                g = max(forward - (ego.LENGTH + getattr(o, "LENGTH", 4.5)) / 2, 0.0)
+                if g < gap:
+                    other_speed = float(getattr(o, "speed", 0.0)) * math.cos(getattr(o, "heading", 0.0) - ego.heading)
+                    closing = float(ego.speed) - other_speed
+                    gap, ttc = g, (g / closing if closing > 1e-6 else math.inf)
+        return {"gap": gap, "ttc": ttc, "others_in_view": in_view}
+
     def _reward(self, action) -> float:
         return float(self._waypoints_step)
 
@@ -490,12 +527,21 @@ class TownEnv(AbstractEnv):
             "hit": self._hit,
             "map": self.config["map"],
             "termination": self._termination(),
+            **self.surroundings(),
         }
 
     def render(self):
         if self.render_mode != "rgb_array":
             return None
         return self.observation_type.observe()["image"].transpose(1, 2, 0).copy()
+
+
+def pixels_of_others(images: np.ndarray) -> np.ndarray:
+    """Pixels of other vehicles or parked cars in each camera frame ((B, 3, H, W) or (3, H, W))."""
+    images = np.asarray(images)
+    px = np.moveaxis(images, -3, -1)
+    hit = np.all(px == TRAFFIC_COLOR, axis=-1) | np.all(px == PARKED_COLOR, axis=-1)
+    return hit.sum(axis=(-2, -1))
 
 
 def normalise_command(command: dict[str, float]) -> np.ndarray:

@@ -16,8 +16,8 @@ def relative_change(treatment: float, baseline: float) -> float:
 
 def seed_bootstrap_relative_change(
     collisions: pd.DataFrame,
-    treatment: str = "uncertainty_aware",
-    baseline: str = "baseline",
+    treatment: str,
+    baseline: str,
     n_boot: int = 10_000,
     seed: int = 0,
     level: float = 0.95,
@@ -51,10 +51,11 @@ def seed_bootstrap_relative_change(
     return {"relative_change": point, "ci_low": float(lo), "ci_high": float(hi), "n_boot": int(len(reps))}
 
 
-def headline_table(episodes: pd.DataFrame, collisions: pd.DataFrame) -> pd.DataFrame:
-    """Per condition: collisions, mean collision speed, collisions per km, mean speed and distance."""
+def headline_table(episodes: pd.DataFrame, collisions: pd.DataFrame, conditions) -> pd.DataFrame:
+    """Per condition (in the given order): collisions, mean collision speed, collisions per km, mean speed and distance."""
     rows = {}
-    for cond, ep in episodes.groupby("condition", sort=True):
+    for cond in conditions:
+        ep = episodes[episodes["condition"] == cond]
         col = collisions[collisions["condition"] == cond]
         km = ep["distance"].clip(lower=0).sum() / 1000.0
         rows[cond] = {

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from uarl.model import ResNet18Dropout, check_dropout, mc_dropout
+from uarl.model import ResNet18Dropout, check_dropout, dropout_rate, mc_dropout
 
 VARIANCE_FLOOR = 1e-6
 """Variances are clamped to at least this before the log in the NLLs (a zero variance,
@@ -47,42 +47,55 @@ def _as_tensor(images, device) -> torch.Tensor:
 
 
 @torch.no_grad()
-def mc_samples(model: ResNet18Dropout, images, N: int, chunk: int = 4096) -> torch.Tensor:
-    """(N, B) stochastic outputs, batched: the stem once, the rest on an N*B stack."""
+def mc_samples(model: ResNet18Dropout, images, N: int, chunk: int = 4096, last_stage_only: bool = False) -> torch.Tensor:
+    """(N, B) stochastic outputs, batched: the deterministic prefix once, the rest on an N*B stack.
+
+    ``last_stage_only``: dropout only in the last stage and before the head (the first three
+    stages' dropout layers off), so the deterministic prefix is most of the network.
+    """
     dev = next(model.parameters()).device
     x = _as_tensor(images, dev)
     B = x.shape[0]
+    prefix, rest = (model.features_prefix, model.from_prefix) if last_stage_only else (model.features_stem, model.from_stem)
     with mc_dropout(model):
-        h = model.features_stem(x)  # deterministic: once for all N passes
+        h = prefix(x)  # deterministic: once for all N passes
         stack = h.unsqueeze(0).expand(N, *h.shape).reshape(N * B, *h.shape[1:])
-        out = torch.cat([model.from_stem(part) for part in torch.split(stack, chunk)])
+        out = torch.cat([rest(part) for part in torch.split(stack, chunk)])
     return out.reshape(N, B)
 
 
 @torch.no_grad()
-def mc_predict(model: ResNet18Dropout, images, cfg: MCConfig, batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and unbiased variance of the N MC-dropout outputs for every image."""
-    model.set_dropout(cfg.p)
-    if cfg.p == 0.0:  # every pass is the deterministic network: variance exactly 0
-        dev = next(model.parameters()).device
-        model.eval()
-        mean = torch.cat([model(_as_tensor(images[i : i + batch_size], dev))[:, 0].cpu() for i in range(0, len(images), batch_size)]).numpy()
-        return mean, np.zeros_like(mean)
-    means, variances = [], []
-    for start in range(0, len(images), batch_size):
-        s = mc_samples(model, images[start : start + batch_size], cfg.N)
-        means.append(s.mean(0).cpu())
-        variances.append(s.var(0, correction=1).cpu())
-    return torch.cat(means).numpy(), torch.cat(variances).numpy()
+def mc_predict(model: ResNet18Dropout, images, cfg: MCConfig, batch_size: int = 256,
+               last_stage_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and unbiased variance of the N MC-dropout outputs for every image.
+
+    The model's dropout rate and train/eval mode are the caller's again afterwards.
+    """
+    was_training = model.training
+    try:
+        with dropout_rate(model, cfg.p):
+            if cfg.p == 0.0:  # every pass is the deterministic network: variance exactly 0
+                dev = next(model.parameters()).device
+                model.eval()
+                mean = torch.cat([model(_as_tensor(images[i : i + batch_size], dev))[:, 0].cpu()
+                                  for i in range(0, len(images), batch_size)]).numpy()
+                return mean, np.zeros_like(mean)
+            means, variances = [], []
+            for start in range(0, len(images), batch_size):
+                s = mc_samples(model, images[start : start + batch_size], cfg.N, last_stage_only=last_stage_only)
+                means.append(s.mean(0).cpu())
+                variances.append(s.var(0, correction=1).cpu())
+            return torch.cat(means).numpy(), torch.cat(variances).numpy()
+    finally:
+        model.train(was_training)
 
 
 @torch.no_grad()
 def mc_predict_loop(model: ResNet18Dropout, images, cfg: MCConfig) -> tuple[np.ndarray, np.ndarray]:
     """Algorithm 1 as written: N separate stochastic forward passes."""
-    model.set_dropout(cfg.p)
     dev = next(model.parameters()).device
     x = _as_tensor(images, dev)
-    with mc_dropout(model):
+    with dropout_rate(model, cfg.p), mc_dropout(model):
         outs = torch.stack([model(x)[:, 0] for _ in range(cfg.N)])
     return outs.mean(0).cpu().numpy(), outs.var(0, correction=1).cpu().numpy()
 

@@ -1,0 +1,87 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     display_name: Python (uarl)
+#     language: python
+#     name: uarl
+# ---
+
+# %% [markdown]
+# # 05 · DDPG under every condition of the study
+#
+# Paper §III-B (MDP, reward with speed-dependent penalty, DDPG, Algorithm 2). The
+# conditions are data (`conditions:` in the profile): a name, a risk estimator
+# (`uarl.risk`) and `l_risk`; every other parameter is shared:
+#
+# `R = l_task R_task - l_coll v^2 1[collision] - l_risk v^2 g`, g the estimator's risk
+# factor (the paper's: `tanh(sqrt(Var))`, Var the IL network's MC-dropout variance).
+#
+# Every (condition, seed) run is an artifact keyed by its parameters, the content of what
+# its estimator reads and the code; runs are independent processes with a progress bar
+# each, resume from their last checkpoint if interrupted, and die with this notebook.
+
+# %% tags=["parameters"]
+profile = "smoke"
+overrides = {}
+
+# %%
+import numpy as np
+import pandas as pd
+
+from uarl import artifacts, config, pipeline, rl
+from uarl.paths import paths
+
+study = config.load(profile, overrides)
+P = paths(profile)
+dataset = pipeline.dataset(study, P)
+il = pipeline.imitation(study, P, dataset)
+calib = pipeline.calibration(study, P, dataset, il)
+runs = rl.specs(study, P, il, calib)  # fails now if an estimator's input artifact is missing or corrupt
+pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimator if r.condition.risk else "-",
+               "l_risk": r.condition.l_risk, "env_maps": r.env_maps, "steps": study.run.total_steps,
+               "done": r.artifact.is_valid()} for r in runs])
+
+# %% [markdown]
+# ## How big is the risk term?
+# The paper gives no coefficients. With the calibrated mean g of mc_dropout (03), the risk
+# cost at a cruising speed compared with the task reward there:
+
+# %%
+if calib.is_valid():
+    from uarl.risk import CALIBRATION
+
+    mean_g = artifacts.read_json(calib.path(CALIBRATION))["mean_g"]
+    v, spacing, dt = 8.0, 5.0, 0.2  # m/s, waypoint spacing (m), policy period (s)
+    task_per_step = study.reward.l_task * v * dt / spacing
+    for c in study.conditions:
+        if c.l_risk > 0:
+            risk_per_step = c.l_risk * v**2 * mean_g
+            print(f"{c.name}: at {v} m/s task reward {task_per_step:.3f}/step, risk cost {risk_per_step:.3f}/step "
+                  f"({risk_per_step / task_per_step:.0%}) at the calibrated mean g {mean_g:.4g}")
+
+# %% [markdown]
+# ## A random policy on the training maps (the yardstick for "learned to drive")
+
+# %%
+random_ref = rl.random_policy_distance(list(study.env.train_maps), study.run.random_episodes_per_map, study.seed,
+                                       study.env.image_size, **study.env.env_kwargs(study.run.duration))
+print(f"random policy: {random_ref['distance'].mean():.1f} m per episode over {len(random_ref)} episodes")
+
+# %% [markdown]
+# ## Train every run (parallel processes, one bar each)
+
+# %%
+rl.run_all(runs, workers=study.run.workers)
+
+# %% [markdown]
+# ## Did every run learn to drive?
+# In the last tenth of training, mean distance per episode against 3x the random policy's.
+
+# %%
+episodes, collisions = rl.load_logs(runs)
+learned = rl.learned_check(episodes, random_ref, study.run.total_steps)
+P.figures.mkdir(parents=True, exist_ok=True)
+artifacts.write_table(learned.set_index(["condition", "seed"]), P.figures, "learned_check")
+learned

@@ -1,0 +1,430 @@
+"""One validated configuration of the whole study, one source of defaults.
+
+A profile (``params/<profile>.yaml``) holds the values that differ from the defaults
+declared here, section by section::
+
+    seed: 0
+    env:      {train_maps: [track, oval], heldout_map: large, image_size: 64, ...}
+    data:     {episodes_per_map: 40, duration: 40.0, ...}
+    il:       {width: 32, max_epochs: 25, ensemble_size: 5, ...}
+    table1:   {...}          # 03_mc_dropout
+    calibration: {...}       # the mc_dropout reference g of the placebo estimators
+    risk_study: {...}        # 04_risk_signals
+    reward:   {l_task: 1.0, l_coll: 0.1}
+    ddpg:     {learning_rate: 1e-4, buffer_size: 20000, ...}
+    run:      {total_steps: 12000, seeds: [0, 1, 2], ...}
+    conditions:
+      - {name: baseline}
+      - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}}
+    results:  {compare_to: baseline, n_boot: 10000}
+
+Every field is typed and documented where it is declared. Unknown keys are errors at
+every level (a misspelt name never silently falls back to a default); numbers are
+finite, booleans are not numbers, integers are integers. Overrides (``-p NAME VALUE`` of
+``python -m uarl.notebook``) use dotted names (``ddpg.buffer_size``) and are validated
+like the file. Every error names the file, the parameter, the value and what is allowed,
+before any work starts.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+
+from uarl.paths import ROOT
+from uarl.sim import MAPS, MIN_IMAGE_SIZE
+
+PARAMS = ROOT / "params"
+
+
+class ConfigError(ValueError):
+    """A bad parameter: the message names the file, the parameter and the allowed values."""
+
+
+# --------------------------------------------------------------------------------------
+# Number types: no booleans, numpy scalars welcome, finite
+# --------------------------------------------------------------------------------------
+def _number(v: Any) -> Any:
+    if isinstance(v, (bool, np.bool_)):
+        raise ValueError("a number is needed, not a boolean")
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError("must be finite")
+    return v
+
+
+Real = Annotated[float, BeforeValidator(_number), AfterValidator(_finite)]
+Int = Annotated[int, BeforeValidator(_number)]
+PosReal = Annotated[Real, Field(gt=0)]
+NonNegReal = Annotated[Real, Field(ge=0)]
+Prob = Annotated[Real, Field(ge=0, le=1)]
+DropoutP = Annotated[Real, Field(ge=0, lt=1)]
+PosInt = Annotated[Int, Field(ge=1)]
+NonNegInt = Annotated[Int, Field(ge=0)]
+MapName = Literal[tuple(MAPS)]  # type: ignore[valid-type]
+Device = Literal["auto", "cpu", "cuda"]
+Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------------------
+# Sections
+# --------------------------------------------------------------------------------------
+class EnvConfig(Section):
+    """The scenario shared by every stage."""
+
+    train_maps: tuple[MapName, ...] = ("track", "oval")
+    """Maps the IL network trains on and RL drives; every one is driven."""
+    heldout_map: MapName = "large"
+    """Map for evaluation only (IL evaluation set, risk-signal study); never trained on."""
+    image_size: Annotated[Int, Field(ge=MIN_IMAGE_SIZE)] = 64
+    """Camera side in pixels."""
+    max_distance: PosReal = 300.0
+    """Episode distance limit in metres along the road."""
+    other_vehicles: NonNegInt = 4
+    """IDM/MOBIL vehicles besides the ego."""
+    obstacles: NonNegInt = 3
+    """Parked cars standing in a lane."""
+    waypoint_tolerance: PosReal = 2.5
+    """A waypoint counts when passed within this distance of the lane centre (m)."""
+
+    @model_validator(mode="after")
+    def _maps(self) -> "EnvConfig":
+        if not self.train_maps:
+            raise ValueError("train_maps: give at least one map")
+        if len(set(self.train_maps)) != len(self.train_maps):
+            raise ValueError(f"train_maps={list(self.train_maps)}: each map once")
+        if self.heldout_map in self.train_maps:
+            raise ValueError(f"heldout_map={self.heldout_map!r} is also in train_maps={list(self.train_maps)}: it must be held out")
+        return self
+
+    @property
+    def all_maps(self) -> tuple[str, ...]:
+        return tuple(self.train_maps) + (self.heldout_map,)
+
+    def env_kwargs(self, duration: float) -> dict:
+        return {"duration": float(duration), "max_distance": self.max_distance, "other_vehicles": self.other_vehicles,
+                "obstacles": self.obstacles, "waypoint_tolerance": self.waypoint_tolerance}
+
+
+class DataConfig(Section):
+    """Expert demonstrations (01_data) and the paper's balancing."""
+
+    episodes_per_map: PosInt = 40
+    """Expert episodes on every map (training maps and the held-out map)."""
+    duration: PosReal = 40.0
+    """Episode time limit in seconds."""
+    T_straight: Annotated[Real, Field(ge=0, lt=1)] = 0.05
+    """|steering| <= T_straight is 'straight'."""
+    p_straight: Prob = 0.4
+    """Probability of keeping a straight sample."""
+    workers: NonNegInt = 0
+    """Processes collecting in parallel (0: one per core); does not change the data."""
+
+
+class ILConfig(Section):
+    """The IL network and its training (02_imitation)."""
+
+    dropout: DropoutP = 0.3
+    """Dropout rate during training (MC evaluation may use another, Table I)."""
+    width: PosInt = 32
+    """Channels of the first ResNet stage (64 is ResNet18; 32 halves every stage: CPU budget)."""
+    huber_delta: PosReal = 1.0
+    lr: PosReal = 1e-3
+    weight_decay: NonNegReal = 1e-5
+    batch_size: PosInt = 128
+    max_epochs: PosInt = 20
+    patience: PosInt = 4
+    """Stop after this many epochs without a better validation loss."""
+    val_fraction: Annotated[Real, Field(gt=0, lt=1)] = 0.2
+    """Fraction of the training maps' episodes held out for validation."""
+    flip: bool = True
+    """Augment with mirrored images and negated steering (p = 0.5 per sample)."""
+    ensemble_size: PosInt = 5
+    """Networks trained with seeds seed, seed+1, ... on the same split (member 0 is the IL network)."""
+    device: Device = "auto"
+
+
+class MCPair(Section):
+    p: DropoutP
+    N: Annotated[Int, Field(ge=2)]
+    """An unbiased variance needs at least 2 MC samples."""
+
+
+class Table1Config(Section):
+    """MC-dropout evaluation (03_mc_dropout)."""
+
+    configs: tuple[MCPair, ...] = (MCPair(p=0.2, N=10), MCPair(p=0.3, N=20), MCPair(p=0.4, N=20))
+    fig3: MCPair = MCPair(p=0.3, N=20)
+    max_eval_samples: PosInt = 2000
+    max_val_samples: PosInt = 1000
+
+
+class CalibrationConfig(Section):
+    """The reference g of the placebos: mc_dropout's g on the IL validation states."""
+
+    p: DropoutP = 0.3
+    N: Annotated[Int, Field(ge=2)] = 20
+    max_states: PosInt = 1000
+    """Validation states (drawn with the study seed) whose g form the bank."""
+
+
+class RiskSpec(Section):
+    """A risk estimator by name with its parameters (see ``uarl.risk.REGISTRY``)."""
+
+    estimator: str
+    params: dict[str, Any] = {}
+
+    @model_validator(mode="after")
+    def _known(self) -> "RiskSpec":
+        from uarl.risk import REGISTRY
+
+        if self.estimator not in REGISTRY:
+            raise ValueError(f"estimator={self.estimator!r} is not a risk estimator; allowed: {sorted(REGISTRY)}")
+        model = REGISTRY[self.estimator].Params
+        try:
+            checked = model(**self.params)
+        except ValidationError as e:
+            raise ValueError(f"estimator {self.estimator!r}: " + "; ".join(_describe(err) for err in e.errors())) from None
+        object.__setattr__(self, "params", checked.model_dump())
+        return self
+
+
+class Condition(Section):
+    """One arm of the RL study: a name, a risk estimator and its coefficient."""
+
+    name: Name
+    risk: RiskSpec | None = None
+    l_risk: NonNegReal = 0.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Condition":
+        if (self.risk is None) != (self.l_risk == 0):
+            raise ValueError(f"condition {self.name!r}: l_risk={self.l_risk} with risk={self.risk and self.risk.estimator!r}; "
+                             "give both (l_risk > 0 and an estimator) or neither")
+        return self
+
+
+class RewardConfig(Section):
+    l_task: NonNegReal = 1.0
+    l_coll: NonNegReal = 0.1
+
+
+class DDPGConfig(Section):
+    """stable-baselines3 DDPG (tuned on the baseline, see README)."""
+
+    gamma: Annotated[Real, Field(gt=0, le=1)] = 0.98
+    tau: Annotated[Real, Field(gt=0, le=1)] = 0.005
+    learning_rate: PosReal = 1e-4
+    buffer_size: PosInt = 20_000
+    learning_starts: NonNegInt = 3_000
+    batch_size: PosInt = 128
+    gradient_steps: PosInt = 1
+    """Gradient steps after each step of the parallel environments."""
+    action_noise: NonNegReal = 0.15
+    net_arch: tuple[PosInt, ...] = (64, 64)
+    cnn_features: PosInt = 64
+    share_features_extractor: bool = False
+    """One CNN for actor and critic (in SB3 2.9 trained by the actor loss only)."""
+
+
+class RunConfig(Section):
+    """The DDPG runs (05_ddpg)."""
+
+    total_steps: PosInt = 15_000
+    """Environment transitions, all parallel environments together."""
+    n_envs: PosInt = 2
+    """Parallel environments; a multiple of the number of training maps (every map driven)."""
+    duration: PosReal = 40.0
+    seeds: tuple[NonNegInt, ...] = (0,)
+    checkpoint_every: PosInt = 2_000
+    record_every: PosInt = 25
+    max_recorded: NonNegInt = 40
+    random_episodes_per_map: PosInt = 5
+    """Episodes of a random policy per training map: the 'learned to drive' yardstick."""
+    workers: NonNegInt = 0
+    """Runs in parallel (0: one per core)."""
+    device: Device = "auto"
+
+    @model_validator(mode="after")
+    def _seeds(self) -> "RunConfig":
+        if not self.seeds:
+            raise ValueError("seeds: give at least one seed")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds={list(self.seeds)}: each seed once")
+        return self
+
+
+class RiskStudyConfig(Section):
+    """The risk-signal validity study (04_risk_signals)."""
+
+    policies: tuple[Literal["random", "perturbed_expert"], ...] = ("random", "perturbed_expert")
+    episodes_per_map: PosInt = 10
+    """Episodes of every policy on every map (training maps and the held-out map)."""
+    duration: PosReal = 40.0
+    horizons: tuple[PosInt, ...] = (5, 10, 25)
+    """k: 'collision (or leaving the road) within the next k steps'."""
+    signals: tuple[RiskSpec, ...] = (
+        RiskSpec(estimator="mc_dropout"), RiskSpec(estimator="mc_dropout_last"),
+        RiskSpec(estimator="ensemble"), RiskSpec(estimator="untrained"),
+    )
+    """The image-based estimators evaluated (speed, gap, time to collision and lateral offset always are)."""
+    n_boot: PosInt = 1000
+    """Episode-cluster bootstrap replicates of every AUROC."""
+    cv_folds: Annotated[Int, Field(ge=2)] = 5
+    cost_calls: PosInt = 30
+    """Timed calls (2 states each, as in a 2-env RL step) per estimator."""
+
+
+class ResultsConfig(Section):
+    compare_to: Name = "baseline"
+    """The condition every other one is compared with."""
+    n_boot: PosInt = 10_000
+
+
+class Study(Section):
+    seed: NonNegInt = 0
+    """Seeds everything: data, splits, networks, runs (with each run's own seed)."""
+    env: EnvConfig = EnvConfig()
+    data: DataConfig = DataConfig()
+    il: ILConfig = ILConfig()
+    table1: Table1Config = Table1Config()
+    calibration: CalibrationConfig = CalibrationConfig()
+    risk_study: RiskStudyConfig = RiskStudyConfig()
+    reward: RewardConfig = RewardConfig()
+    ddpg: DDPGConfig = DDPGConfig()
+    run: RunConfig = RunConfig()
+    conditions: tuple[Condition, ...] = (
+        Condition(name="baseline"),
+        Condition(name="uncertainty_aware", l_risk=0.02, risk=RiskSpec(estimator="mc_dropout")),
+    )
+    results: ResultsConfig = ResultsConfig()
+
+    @model_validator(mode="after")
+    def _cross(self) -> "Study":
+        names = [c.name for c in self.conditions]
+        if not names:
+            raise ValueError("conditions: give at least one condition")
+        if len(set(names)) != len(names):
+            raise ValueError(f"conditions: names must be unique, got {names}")
+        if self.results.compare_to not in names:
+            raise ValueError(f"results.compare_to={self.results.compare_to!r}: not a condition; allowed: {names}")
+        if self.run.n_envs % len(self.env.train_maps):
+            raise ValueError(f"run.n_envs={self.run.n_envs}: must be a multiple of the {len(self.env.train_maps)} "
+                             f"training maps {list(self.env.train_maps)} so that every map is driven equally")
+        return self
+
+    def condition(self, name: str) -> Condition:
+        for c in self.conditions:
+            if c.name == name:
+                return c
+        raise ConfigError(f"condition={name!r}: allowed {[c.name for c in self.conditions]}")
+
+
+# --------------------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------------------
+def _describe(err: dict) -> str:
+    loc = ".".join(str(x) for x in err["loc"])
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown parameter"
+    return f"{loc}={err.get('input')!r}: {msg}" if loc else msg
+
+
+def _allowed(model: type[BaseModel]) -> list[str]:
+    return sorted(model.model_fields)
+
+
+def _section_model(path: list[str]) -> type[BaseModel] | None:
+    model: Any = Study
+    for part in path:
+        field = model.model_fields.get(part) if isinstance(model, type) and issubclass(model, BaseModel) else None
+        if field is None:
+            return None
+        model = field.annotation
+    return model
+
+
+def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
+    """``spec[a][b] = value`` for ``name = "a.b"``; the name must be a declared parameter."""
+    if name == "profile":
+        raise ConfigError(f"{source}: 'profile' cannot be overridden; choose it with --profile")
+    parts = name.split(".")
+    model: Any = Study
+    for i, part in enumerate(parts):
+        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+            raise ConfigError(f"{source}: {name!r}: {'.'.join(parts[:i])} has no sub-parameters")
+        if part not in model.model_fields:
+            where = ".".join(parts[:i]) or "the study"
+            raise ConfigError(f"{source}: {name!r} is not a parameter; parameters of {where}: {_allowed(model)}")
+        model = model.model_fields[part].annotation
+    node = spec
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{source}: {name!r}: {part} is not a section")
+    node[parts[-1]] = value
+
+
+def load(profile: str, overrides: dict[str, Any] | None = None) -> Study:
+    """The study of ``params/<profile>.yaml`` with dotted-name overrides, validated."""
+    path = PARAMS / f"{profile}.yaml"
+    if not path.exists():
+        known = sorted(p.stem for p in PARAMS.glob("*.yaml"))
+        raise ConfigError(f"profile={profile!r}: no {path}; known profiles: {known}")
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({e})") from None
+    spec = {} if spec is None else spec
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{path}: must be a mapping of sections {_allowed(Study)}, got {type(spec).__name__}")
+    for name, value in (overrides or {}).items():
+        set_dotted(spec, name, value, f"override of {path.name}")
+    return validate(spec, str(path))
+
+
+def validate(spec: dict, source: str = "<parameters>") -> Study:
+    try:
+        return Study(**spec)
+    except ValidationError as e:
+        lines = [_describe(err) for err in e.errors()]
+        hint = ""
+        for err in e.errors():
+            if err["type"] == "extra_forbidden":
+                parent = _section_model([str(x) for x in err["loc"][:-1]])
+                if parent is not None:
+                    hint = f" (parameters of {'.'.join(map(str, err['loc'][:-1])) or 'the study'}: {_allowed(parent)})"
+                    break
+        raise ConfigError(f"{source}: " + "; ".join(lines) + hint) from None
+    except TypeError as e:  # a section that is not a mapping
+        raise ConfigError(f"{source}: {e}") from None
+
+
+def parse_override(value: str) -> Any:
+    """A ``-p`` value: YAML (lists, numbers, booleans), then typed by its declared field."""
+    try:
+        return yaml.safe_load(value)
+    except yaml.YAMLError:
+        return value
+
+
+def describe(study: Study, *sections: str) -> dict:
+    """The named sections as plain data (for printing in a notebook)."""
+    dump = study.model_dump(mode="json")
+    return {s: dump[s] for s in sections} if sections else dump
+

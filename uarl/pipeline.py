@@ -1,0 +1,77 @@
+"""The artifacts of the study and their identities, in data-flow order.
+
+Each function returns the ``Artifact`` of one stage for a validated ``Study``: its
+effective parameters, the content hashes of the artifacts it reads and the modules whose
+source makes it. A notebook asks for the artifact, reuses it if it is valid and builds it
+otherwise; a later notebook asks for the same artifact (same function, same study) and so
+reads exactly what the parameters name, never a leftover of other parameters.
+"""
+
+from __future__ import annotations
+
+from uarl.artifacts import Artifact
+from uarl.config import Condition, Study
+from uarl.paths import Paths
+
+DATA_CODE = ("sim", "expert", "data")
+IL_CODE = DATA_CODE + ("model", "imitation")
+MC_CODE = IL_CODE + ("uncertainty",)
+RISK_CODE = MC_CODE + ("risk",)
+RL_CODE = RISK_CODE + ("reward", "rl")
+
+
+def _artifact(P: Paths, root, name: str, kind: str, params: dict, inputs: dict, code, seed: int) -> Artifact:
+    return Artifact(root=root, name=name, kind=kind, params=params, inputs=inputs, code=code, seed=seed,
+                    profile=P.profile, require_clean=P.require_clean)
+
+
+def dataset(study: Study, P: Paths) -> Artifact:
+    d = study.data
+    params = {"seed": study.seed, "maps": list(study.env.all_maps), "image_size": study.env.image_size,
+              "env": study.env.env_kwargs(d.duration), "episodes_per_map": d.episodes_per_map,
+              "T_straight": d.T_straight, "p_straight": d.p_straight}
+    return _artifact(P, P.data, "demos", "dataset", params, {}, DATA_CODE, study.seed)
+
+
+def imitation(study: Study, P: Paths, data: Artifact) -> Artifact:
+    params = {"seed": study.seed, "heldout_map": study.env.heldout_map, **study.il.model_dump(mode="json", exclude={"device"})}
+    return _artifact(P, P.imitation, "il", "imitation", params, {"dataset": data.content_hash}, IL_CODE, study.seed)
+
+
+def mc_evaluation(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifact:
+    params = {"seed": study.seed, **study.table1.model_dump(mode="json")}
+    return _artifact(P, P.mc, "table1", "mc_evaluation", params,
+                     {"dataset": data.content_hash, "imitation": il.content_hash}, MC_CODE, study.seed)
+
+
+def calibration(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifact:
+    params = {"seed": study.seed, **study.calibration.model_dump(mode="json")}
+    return _artifact(P, P.calibration, "calibration", "risk_calibration", params,
+                     {"dataset": data.content_hash, "imitation": il.content_hash}, RISK_CODE, study.seed)
+
+
+def risk_study(study: Study, P: Paths, data: Artifact, il: Artifact, calib: Artifact) -> Artifact:
+    params = {"seed": study.seed, "env": study.env.model_dump(mode="json"), **study.risk_study.model_dump(mode="json")}
+    return _artifact(P, P.risk_study, "signals", "risk_signal_study", params,
+                     {"imitation": il.content_hash, "calibration": calib.content_hash}, RISK_CODE + ("riskstudy",), study.seed)
+
+
+def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None) -> dict[str, Artifact]:
+    """The artifacts a condition's risk estimator reads (none for the baseline or the oracle)."""
+    from uarl.risk import REGISTRY
+
+    if condition.risk is None:
+        return {}
+    named = {"imitation": il, "calibration": calib}
+    return {n: named[n] for n in REGISTRY[condition.risk.estimator].needs}
+
+
+def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict[str, Artifact]) -> Artifact:
+    """One DDPG run: (condition, seed) and every parameter that changes what it logs."""
+    params = {
+        "seed": int(seed), "condition": condition.model_dump(mode="json"), "env": study.env.model_dump(mode="json"),
+        "reward": study.reward.model_dump(mode="json"), "ddpg": study.ddpg.model_dump(mode="json"),
+        "run": study.run.model_dump(mode="json", exclude={"seeds", "workers", "device", "random_episodes_per_map"}),
+    }
+    hashes = {k: a.content_hash for k, a in sorted(inputs.items())}
+    return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, RL_CODE, int(seed))

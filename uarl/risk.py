@@ -1,0 +1,265 @@
+"""Risk estimators: a batch of camera images plus each state's ``info`` -> a risk factor g >= 0.
+
+The reward's risk term is ``l_risk * v^2 * g``; the paper's ``g = tanh(sqrt(Var))`` with Var
+the IL network's MC-dropout variance is one estimator among several, so that the study
+can run controls:
+
+============== ==================================================================== =========
+name           g                                                                    reads
+============== ==================================================================== =========
+mc_dropout     tanh(sqrt(Var)), Var of N MC-dropout passes (every dropout layer)    IL
+mc_dropout_last tanh(sqrt(Var)), dropout only in the last stage and the head; the   IL
+               deterministic prefix runs once for all N passes (cheaper; validated
+               by the risk-signal study, not assumed equivalent)
+ensemble       tanh(sqrt(Var)), Var of the K ensemble members' predictions           IL
+constant       placebo: the calibrated mean g of mc_dropout (no information)        calib.
+shuffled       placebo: g drawn from a bank of mc_dropout g of other states         calib.
+untrained      placebo: MC dropout of a randomly initialised network of the same    calib.
+               architecture, rescaled to the calibrated mean g
+oracle         positive control (privileged): tanh(ttc_scale / time to collision)   -
+============== ==================================================================== =========
+
+Every estimator returns ``RiskOutput(g, signal)``: ``signal`` is the raw quantity
+(a variance, a time to collision) for the logs and the risk-signal study. The
+calibration (``calibration.json`` + ``bank.npz``, made by 03_mc_dropout) is mc_dropout's g
+on the IL validation states.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+CALIBRATION, BANK = "calibration.json", "bank.npz"
+
+
+class RiskOutput(NamedTuple):
+    g: np.ndarray
+    """(B,) risk factors >= 0 used as ``l_risk * v^2 * g``."""
+    signal: np.ndarray
+    """(B,) the raw signal (variance, time to collision, ...)."""
+
+
+class _Params(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+@dataclass
+class RiskContext:
+    """What estimators may read: the IL artifact's folder, the calibration, a seed, a device."""
+
+    il_dir: Path | None = None
+    calibration_dir: Path | None = None
+    seed: int = 0
+    device: str = "auto"
+    _calibration: dict | None = field(default=None, repr=False)
+
+    def calibration(self) -> dict:
+        if self._calibration is None:
+            from uarl import artifacts
+
+            if self.calibration_dir is None:
+                raise ValueError("this estimator needs the risk calibration (made by 03_mc_dropout)")
+            cal = artifacts.read_json(Path(self.calibration_dir) / CALIBRATION)
+            with np.load(Path(self.calibration_dir) / BANK) as z:
+                cal["bank"] = z["g"]
+            self._calibration = cal
+        return self._calibration
+
+
+class Estimator:
+    """Base class: ``estimator(images, infos) -> RiskOutput``."""
+
+    name: ClassVar[str]
+    needs: ClassVar[tuple[str, ...]] = ()
+    """Artifacts the estimator reads: "imitation" and/or "calibration"."""
+    Params: ClassVar[type[_Params]] = _Params
+
+    def __init__(self, params: dict, ctx: RiskContext) -> None:
+        self.params = self.Params(**params)
+        self.ctx = ctx
+
+    def __call__(self, images: np.ndarray, infos: list[dict]) -> RiskOutput:
+        raise NotImplementedError
+
+
+REGISTRY: dict[str, type[Estimator]] = {}
+
+
+def register(cls: type[Estimator]) -> type[Estimator]:
+    REGISTRY[cls.name] = cls
+    return cls
+
+
+def build(estimator: str, params: dict, ctx: RiskContext) -> Estimator:
+    if estimator not in REGISTRY:
+        raise ValueError(f"estimator={estimator!r} is not a risk estimator; allowed: {sorted(REGISTRY)}")
+    return REGISTRY[estimator](params, ctx)
+
+
+def g_of_variance(var: np.ndarray) -> np.ndarray:
+    """The paper's mapping of a variance to a risk factor: tanh(sqrt(Var))."""
+    var = np.asarray(var, dtype=np.float64)
+    if not np.all(np.isfinite(var)):
+        raise ValueError(f"non-finite variance {var[~np.isfinite(var)][:3]}: the risk factor would be NaN")
+    return np.tanh(np.sqrt(np.maximum(var, 0.0)))
+
+
+def _load_il(ctx: RiskContext, member: int = 0):
+    from uarl.imitation import load_member
+    from uarl.model import device
+
+    if ctx.il_dir is None:
+        raise ValueError("this estimator needs the IL networks (made by 02_imitation)")
+    return load_member(ctx.il_dir, member, device=device(ctx.device))[0]
+
+
+class _MC(_Params):
+    p: float = Field(0.3, ge=0, lt=1)
+    N: int = Field(20, ge=2)
+
+
+@register
+class MCDropout(Estimator):
+    name = "mc_dropout"
+    needs = ("imitation",)
+    Params = _MC
+    last_stage_only = False
+
+    def __init__(self, params: dict, ctx: RiskContext) -> None:
+        super().__init__(params, ctx)
+        self.model = _load_il(ctx)
+
+    def variance(self, images: np.ndarray) -> np.ndarray:
+        from uarl.uncertainty import MCConfig, mc_predict
+
+        cfg = MCConfig(self.params.p, self.params.N)
+        return mc_predict(self.model, images, cfg, batch_size=max(len(images), 1), last_stage_only=self.last_stage_only)[1]
+
+    def __call__(self, images, infos) -> RiskOutput:
+        var = self.variance(images)
+        return RiskOutput(g_of_variance(var), var)
+
+
+@register
+class MCDropoutLast(MCDropout):
+    name = "mc_dropout_last"
+    last_stage_only = True
+
+
+class _Ensemble(_Params):
+    K: int = Field(5, ge=2)
+
+
+@register
+class Ensemble(Estimator):
+    name = "ensemble"
+    needs = ("imitation",)
+    Params = _Ensemble
+
+    def __init__(self, params: dict, ctx: RiskContext) -> None:
+        super().__init__(params, ctx)
+        self.models = [_load_il(ctx, k) for k in range(self.params.K)]
+
+    def __call__(self, images, infos) -> RiskOutput:
+        from uarl.imitation import predict_batch
+
+        preds = np.stack([predict_batch(m, images) for m in self.models])
+        var = preds.var(axis=0, ddof=1)
+        return RiskOutput(g_of_variance(var), var)
+
+
+@register
+class Constant(Estimator):
+    name = "constant"
+    needs = ("calibration",)
+
+    def __call__(self, images, infos) -> RiskOutput:
+        g = np.full(len(images), float(self.ctx.calibration()["mean_g"]))
+        return RiskOutput(g, g.copy())
+
+
+@register
+class Shuffled(Estimator):
+    name = "shuffled"
+    needs = ("calibration",)
+
+    def __init__(self, params: dict, ctx: RiskContext) -> None:
+        super().__init__(params, ctx)
+        self.rng = np.random.default_rng([ctx.seed, 0x5F])
+
+    def __call__(self, images, infos) -> RiskOutput:
+        bank = self.ctx.calibration()["bank"]
+        g = bank[self.rng.integers(len(bank), size=len(images))].astype(np.float64)
+        return RiskOutput(g, g.copy())
+
+
+@register
+class Untrained(Estimator):
+    name = "untrained"
+    needs = ("calibration",)
+
+    def __init__(self, params: dict, ctx: RiskContext) -> None:
+        super().__init__(params, ctx)
+        cal = ctx.calibration()
+        self.model = untrained_network(cal["architecture"], cal["untrained_seed"], ctx.device)
+        self.cfg = (cal["p"], cal["N"])
+        self.scale = float(cal["untrained_scale"])
+
+    def __call__(self, images, infos) -> RiskOutput:
+        from uarl.uncertainty import MCConfig, mc_predict
+
+        var = mc_predict(self.model, images, MCConfig(*self.cfg), batch_size=max(len(images), 1))[1]
+        return RiskOutput(self.scale * g_of_variance(var), var)
+
+
+def untrained_network(architecture: dict, seed: int, device: str = "auto"):
+    """A randomly initialised network of the IL architecture (the same seed, the same weights)."""
+    import torch
+
+    from uarl.model import ResNet18Dropout
+    from uarl.model import device as pick
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = ResNet18Dropout(architecture["dropout"], in_channels=architecture["in_channels"],
+                                image_size=architecture["image_size"], width=architecture["width"])
+    return model.to(pick(device)).eval()
+
+
+class _Oracle(_Params):
+    ttc_scale: float = Field(1.0, gt=0)
+    """Seconds: g = tanh(ttc_scale / ttc), 0.76 at ttc = ttc_scale, 0 with nothing closing in."""
+
+
+@register
+class Oracle(Estimator):
+    name = "oracle"
+    Params = _Oracle
+
+    def __call__(self, images, infos) -> RiskOutput:
+        ttc = np.array([float(i["ttc"]) for i in infos], dtype=np.float64)
+        with np.errstate(divide="ignore"):
+            g = np.tanh(self.params.ttc_scale / np.maximum(ttc, 1e-6))
+        return RiskOutput(g, ttc)
+
+
+def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, batch_size: int = 256) -> tuple[dict, np.ndarray]:
+    """mc_dropout's g on ``images`` (the bank), its mean, and the untrained placebo's rescaling."""
+    from uarl.uncertainty import MCConfig, mc_predict
+
+    cfg = MCConfig(p, N)
+    g = g_of_variance(mc_predict(model, images, cfg, batch_size=batch_size)[1])
+    arch = {"in_channels": model.in_channels, "image_size": model.image_size, "width": model.width, "dropout": model.dropout}
+    raw = untrained_network(arch, untrained_seed, str(next(model.parameters()).device))
+    g_u = g_of_variance(mc_predict(raw, images, cfg, batch_size=batch_size)[1])
+    mean_g, mean_u = float(g.mean()), float(g_u.mean())
+    info = {"p": p, "N": N, "n_states": int(len(images)), "mean_g": mean_g, "sd_g": float(g.std()),
+            "architecture": arch, "untrained_seed": int(untrained_seed), "untrained_mean_g_raw": mean_u,
+            "untrained_scale": mean_g / mean_u if mean_u > 0 else math.nan}
+    return info, g.astype(np.float32)

@@ -1,0 +1,282 @@
+"""The risk-signal validity study: does a signal predict a collision (or leaving the road) soon?
+
+Cheap and direct, before any RL: roll out policies that get into trouble, log every state
+with every estimator's signal and the simulator's ground truth, and ask how well each
+signal alone ranks the states that are followed by a collision within k steps.
+
+* Policies: ``random`` (uniform actions) and ``perturbed_expert`` (the IDM/MOBIL expert
+  with perturbation windows of 2-6 s: a held steering drift that takes it out of its lane,
+  or braking disabled so that it runs up to whatever is ahead).
+* States: the state in which the policy acts (t = 0 .. T-1); the terminal (crash) frame
+  itself is never a row. Labels: ``collision`` within k means the episode ends in a
+  collision and T - t <= k; ``off_road`` likewise.
+* Metrics: AUROC and AUPRC of each signal alone (larger = riskier; gap and time to
+  collision are negated), with episode-cluster bootstrap 95% intervals (whole episodes
+  resampled: the states of one episode are not independent); the AUROC gain of adding an
+  uncertainty signal to a logistic model on speed, gap and lateral offset, out-of-fold by
+  episode (GroupKFold); each estimator's cost in ms per state (batches of 2, as in a
+  2-env RL step), measured in the same run.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+GROUND_TRUTH = ("speed", "gap", "ttc", "lateral_offset")
+"""Signals from the simulator, evaluated beside the image-based estimators."""
+CLIP = {"gap": 100.0, "ttc": 100.0}
+"""'Nothing ahead' (inf) becomes this (m, s) in scores and features."""
+
+
+class PerturbedExpert:
+    """The expert with perturbation windows (a held steering drift, or braking disabled)."""
+
+    def __init__(self, rng: np.random.Generator, start_prob: float = 0.06) -> None:
+        from uarl.expert import IDMExpert
+
+        self.expert, self.rng, self.start_prob = IDMExpert(), rng, start_prob
+        self.mode, self.left, self.drift = "", 0, 0.0
+
+    def __call__(self, env) -> tuple[np.ndarray, str]:
+        a = self.expert(env).copy()
+        if self.left == 0 and self.rng.random() < self.start_prob:
+            self.mode = str(self.rng.choice(["drift", "no_brake"]))
+            self.left = int(self.rng.integers(10, 31))  # 2-6 s at 5 Hz
+            self.drift = float(self.rng.choice([-1.0, 1.0]) * self.rng.uniform(0.1, 0.4))
+        mode = ""
+        if self.left > 0:
+            mode = self.mode
+            if mode == "drift":
+                a[1] = np.clip(a[1] + self.drift, -1, 1)
+            else:
+                a[0] = max(a[0], 0.5)
+            self.left -= 1
+        return a, mode
+
+
+def _episode(job: tuple) -> dict:
+    from uarl.data import episode_seed
+    from uarl.sim import make_env
+
+    policy, map_name, map_index, episode, seed, image_size, env_kwargs = job
+    s = episode_seed(seed, 100 * (1 + ["random", "perturbed_expert"].index(policy)) + map_index, episode)
+    env = make_env(map_name, image_size, **env_kwargs)
+    rng = np.random.default_rng(s)
+    obs, info = env.reset(seed=s)
+    env.action_space.seed(s)
+    actor = PerturbedExpert(rng) if policy == "perturbed_expert" else None
+    rows, images, done = [], [], False
+    while not done:
+        if actor is None:
+            action, mode = env.action_space.sample(), "random"
+        else:
+            action, mode = actor(env)
+        images.append(obs["image"])
+        rows.append({"policy": policy, "map": map_name, "episode": episode, "t": len(rows), "speed": info["speed"],
+                     "throttle": float(action[0]), "steering": float(action[1]), "perturbation": mode,
+                     "gap": info["gap"], "ttc": info["ttc"], "lateral_offset": info["lateral_offset"],
+                     "others_in_view": info["others_in_view"]})
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    env.close()
+    df = pd.DataFrame(rows)
+    df["termination"] = info["termination"]
+    df["steps_to_end"] = len(df) - df["t"]
+    return {"rows": df, "images": np.asarray(images, dtype=np.uint8)}
+
+
+def rollouts(policies, maps, episodes_per_map: int, seed: int, image_size: int, env_kwargs: dict,
+             workers: int = 0, progress: bool = True) -> tuple[pd.DataFrame, np.ndarray]:
+    """Every policy x map x episode, in parallel processes (the order, hence the data, fixed)."""
+    from uarl.data import die_with_parent
+
+    jobs = [(p, m, i, e, seed, image_size, env_kwargs) for p in policies for i, m in enumerate(maps) for e in range(episodes_per_map)]
+    workers = workers or os.cpu_count() or 1
+    bar = tqdm(total=len(jobs), desc="rollouts", unit="ep", disable=not progress)
+    out = []
+    if workers == 1:
+        for j in jobs:
+            out.append(_episode(j))
+            bar.update()
+    else:
+        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+        with mp.get_context(method).Pool(workers, initializer=die_with_parent) as pool:
+            for r in pool.imap(_episode, jobs, chunksize=1):
+                out.append(r)
+                bar.update()
+    bar.close()
+    rows = pd.concat([r["rows"] for r in out], ignore_index=True)
+    rows.insert(0, "episode_id", rows.groupby(["policy", "map", "episode"], sort=False).ngroup())
+    return rows, np.concatenate([r["images"] for r in out])
+
+
+def add_labels(rows: pd.DataFrame, horizons) -> pd.DataFrame:
+    rows = rows.copy()
+    for outcome, end in (("collision", "collision"), ("off_road", "off_road")):
+        for k in horizons:
+            rows[f"{outcome}_{k}"] = ((rows["termination"] == end) & (rows["steps_to_end"] <= k)).astype(int)
+    return rows
+
+
+def compute_signals(estimators: dict, images: np.ndarray, infos: list[dict], seed: int, chunk: int = 128,
+                    progress: bool = True) -> dict[str, np.ndarray]:
+    """Every estimator's raw signal on every state (seeded per estimator)."""
+    import torch
+
+    out = {}
+    for name, est in estimators.items():
+        torch.manual_seed(seed)
+        parts = []
+        for i in tqdm(range(0, len(images), chunk), desc=name, disable=not progress, leave=False):
+            parts.append(np.asarray(est(images[i : i + chunk], infos[i : i + chunk]).signal, dtype=np.float64))
+        out[name] = np.concatenate(parts) if parts else np.zeros(0)
+    return out
+
+
+def cost_ms_per_state(estimators: dict, images: np.ndarray, infos: list[dict], calls: int, batch: int = 2) -> dict[str, float]:
+    """Wall ms per state of each estimator on batches of ``batch`` states, interleaved in one loop."""
+    rng = np.random.default_rng(0)
+    times = {n: 0.0 for n in estimators}
+    for n, est in estimators.items():  # warm-up
+        est(images[:batch], infos[:batch])
+    for _ in range(calls):
+        idx = rng.integers(len(images), size=batch)
+        for n, est in estimators.items():
+            t = time.perf_counter()
+            est(images[idx], [infos[i] for i in idx])
+            times[n] += time.perf_counter() - t
+    return {n: 1000 * t / (calls * batch) for n, t in times.items()}
+
+
+def scores(rows: pd.DataFrame, signals: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Each signal as a score where larger = riskier."""
+    out = {name: np.asarray(v, dtype=np.float64) for name, v in signals.items()}
+    out["speed"] = rows["speed"].to_numpy(float)
+    out["gap"] = -np.minimum(rows["gap"].to_numpy(float), CLIP["gap"])
+    out["ttc"] = -np.minimum(rows["ttc"].to_numpy(float), CLIP["ttc"])
+    out["lateral_offset"] = np.abs(rows["lateral_offset"].to_numpy(float))
+    return out
+
+
+@dataclass
+class _Clusters:
+    index: list[np.ndarray]
+
+    @classmethod
+    def of(cls, episode_id: np.ndarray) -> "_Clusters":
+        order = np.argsort(episode_id, kind="stable")
+        _, starts = np.unique(episode_id[order], return_index=True)
+        return cls(np.split(order, starts[1:]))
+
+    def resample(self, rng: np.random.Generator) -> np.ndarray:
+        pick = rng.integers(len(self.index), size=len(self.index))
+        return np.concatenate([self.index[i] for i in pick])
+
+
+def _auc(y, s) -> float:
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(y, s)) if 0 < y.sum() < len(y) else float("nan")
+
+
+def _ap(y, s) -> float:
+    from sklearn.metrics import average_precision_score
+
+    return float(average_precision_score(y, s)) if 0 < y.sum() < len(y) else float("nan")
+
+
+def _ci(reps: list[float]) -> tuple[float, float]:
+    r = np.asarray(reps, dtype=float)
+    r = r[np.isfinite(r)]
+    return (float(np.quantile(r, 0.025)), float(np.quantile(r, 0.975))) if len(r) >= 10 else (np.nan, np.nan)
+
+
+def auroc_table(rows: pd.DataFrame, score: dict[str, np.ndarray], horizons, n_boot: int, seed: int,
+                cost: dict[str, float], subsets: dict[str, np.ndarray]) -> pd.DataFrame:
+    """One row per subset x signal x outcome x k: AUROC with its cluster-bootstrap CI, AUPRC, cost."""
+    out = []
+    for subset, mask in subsets.items():
+        sub = rows[mask]
+        clusters = _Clusters.of(sub["episode_id"].to_numpy())
+        for outcome in ("collision", "off_road"):
+            for k in horizons:
+                y = sub[f"{outcome}_{k}"].to_numpy()
+                rng = np.random.default_rng([seed, k, outcome == "collision"])
+                boots = [clusters.resample(rng) for _ in range(n_boot)]
+                for name, s_all in score.items():
+                    s = s_all[mask]
+                    lo, hi = _ci([_auc(y[b], s[b]) for b in boots])
+                    out.append({"subset": subset, "signal": name, "outcome": outcome, "k": k, "auroc": _auc(y, s),
+                                "auroc_lo": lo, "auroc_hi": hi, "auprc": _ap(y, s), "base_rate": float(y.mean()),
+                                "positives": int(y.sum()), "states": int(len(y)), "episodes": len(clusters.index),
+                                "ms_per_state": cost.get(name, 0.0)})
+    return pd.DataFrame(out)
+
+
+def _features(rows: pd.DataFrame) -> np.ndarray:
+    return np.column_stack([rows["speed"].to_numpy(float), np.minimum(rows["gap"].to_numpy(float), CLIP["gap"]),
+                            np.abs(rows["lateral_offset"].to_numpy(float))])
+
+
+def _oof(X: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int) -> np.ndarray:
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import GroupKFold
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    p = np.full(len(y), np.nan)
+    for train, test in GroupKFold(n_splits=folds).split(X, y, groups):
+        if y[train].min() == y[train].max():
+            continue
+        model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=1000))
+        model.fit(X[train], y[train])
+        p[test] = model.predict_proba(X[test])[:, 1]
+    return p
+
+
+def logistic_gain(rows: pd.DataFrame, signals: dict[str, np.ndarray], horizons, folds: int, n_boot: int, seed: int) -> pd.DataFrame:
+    """AUROC of speed + gap + |lateral offset| with and without each uncertainty signal (out of fold by episode)."""
+    base = _features(rows)
+    groups = rows["episode_id"].to_numpy()
+    folds = min(folds, len(np.unique(groups)))
+    clusters = _Clusters.of(groups)
+    out = []
+    for outcome in ("collision", "off_road"):
+        for k in horizons:
+            y = rows[f"{outcome}_{k}"].to_numpy()
+            if not 0 < y.sum() < len(y) or folds < 2:
+                for name in signals:
+                    out.append({"signal": name, "outcome": outcome, "k": k, "auroc_base": np.nan, "auroc_with": np.nan,
+                                "gain": np.nan, "gain_lo": np.nan, "gain_hi": np.nan})
+                continue
+            p0 = _oof(base, y, groups, folds)
+            rng = np.random.default_rng([seed, k, 7])
+            boots = [clusters.resample(rng) for _ in range(n_boot)]
+            for name, sig in signals.items():
+                p1 = _oof(np.column_stack([base, np.asarray(sig, float)]), y, groups, folds)
+                ok = np.isfinite(p0) & np.isfinite(p1)
+                a0, a1 = _auc(y[ok], p0[ok]), _auc(y[ok], p1[ok])
+                reps = []
+                for b in boots:
+                    b = b[ok[b]]
+                    reps.append(_auc(y[b], p1[b]) - _auc(y[b], p0[b]))
+                lo, hi = _ci(reps)
+                out.append({"signal": name, "outcome": outcome, "k": k, "auroc_base": a0, "auroc_with": a1,
+                            "gain": a1 - a0, "gain_lo": lo, "gain_hi": hi})
+    return pd.DataFrame(out)
+
+
+def roc_curves(rows: pd.DataFrame, score: dict[str, np.ndarray], outcome: str, k: int) -> dict[str, tuple]:
+    from sklearn.metrics import roc_curve
+
+    y = rows[f"{outcome}_{k}"].to_numpy()
+    if not 0 < y.sum() < len(y):
+        return {}
+    return {name: roc_curve(y, s)[:2] for name, s in score.items()}
