@@ -18,7 +18,7 @@ def test_recorded_action_is_the_applied_action():
 
 
 def test_expert_over_50_episodes_is_safe_and_keeps_speed():
-    cfg = CollectConfig(episodes_per_map=17, workers=2, duration=40.0)  # 51 episodes on the 3 default maps
+    cfg = CollectConfig(("track", "large", "oval"), 17, 64, 0, {"duration": 40.0}, workers=2)  # 51 episodes on 3 maps
     episodes = collect(cfg, progress=False).episodes
     stats = expert_statistics(episodes, speed_limit=10.0).loc["all"]
     print(stats)

@@ -41,6 +41,8 @@ def test_random_flip_mirrors_images_and_negates_steering():
 
 def test_training_learns_and_checkpoint_round_trips(tmp_path):
     """A tiny network learns a steering signal that is visible in the image."""
+    from uarl.config import ILConfig
+
     rng = np.random.default_rng(0)
     n = 256
     steer = rng.uniform(-0.8, 0.8, n).astype(np.float32)
@@ -49,17 +51,31 @@ def test_training_learns_and_checkpoint_round_trips(tmp_path):
     images[np.arange(n), :, :, cols] = 255  # a bright column whose position encodes steering
     s = pd.DataFrame({"map": ["track"] * 128 + ["large"] * 128, "episode": np.arange(n) // 16, "step": np.arange(n) % 16})
     splits = imitation.split_by_episode(s, np.arange(n), "large", 0.25, 0)
-    cfg = imitation.ILConfig(width=8, max_epochs=12, patience=12, batch_size=32, lr=3e-3, flip=True, dropout=0.1)
-    model, history, best = imitation.train(cfg, images, steer, splits, tmp_path, {"params": {"x": 1}}, progress=False)
+    cfg = ILConfig(width=8, max_epochs=12, patience=12, batch_size=32, lr=3e-3, flip=True, dropout=0.1)
+    model, history, best = imitation.train(cfg, 0, images, steer, splits, tmp_path, member=1, progress=False)
     assert history["train_loss"].iloc[-1] < 0.5 * history["train_loss"].iloc[0]
-    loaded, payload = imitation.load_checkpoint(tmp_path / imitation.CHECKPOINT, image_size=32, in_channels=3)
-    assert payload["dataset"] == {"x": 1} and payload["epoch"] == best["best_epoch"]
+    loaded, payload = imitation.load_member(tmp_path, 1, image_size=32, in_channels=3)
+    assert payload["epoch"] == best["best_epoch"] and payload["seed"] == 0
     idx = splits["val"]
     assert np.allclose(imitation.predict(loaded, images, idx), imitation.predict(model, images, idx), atol=1e-5)
     with pytest.raises(ValueError, match="trained on 32px images, but image_size=64"):
-        imitation.load_checkpoint(tmp_path / imitation.CHECKPOINT, image_size=64)
-    with pytest.raises(ValueError, match="expects 3 input channels"):
-        imitation.load_checkpoint(tmp_path / imitation.CHECKPOINT, in_channels=1)
+        imitation.load_member(tmp_path, 1, image_size=64)
+    with pytest.raises(FileNotFoundError, match="ensemble_size to >= 3"):
+        imitation.load_member(tmp_path, 2)
+
+
+def test_predict_keeps_the_callers_order_and_mode():
+    from uarl.model import ResNet18Dropout
+
+    torch.manual_seed(0)
+    model = ResNet18Dropout(0.3, width=8, image_size=32)
+    images = (np.random.default_rng(0).random((10, 3, 32, 32)) * 255).astype(np.uint8)
+    idx = np.array([7, 2, 9, 0, 5])
+    model.train()
+    out = imitation.predict(model, images, idx, batch_size=2)
+    assert model.training  # the caller's mode is back
+    single = np.array([imitation.predict(model, images, np.array([i]))[0] for i in idx])
+    assert np.allclose(out, single, atol=1e-5)
 
 
 def test_missing_checkpoint_names_the_notebook(tmp_path):
@@ -68,7 +84,11 @@ def test_missing_checkpoint_names_the_notebook(tmp_path):
 
 
 def test_bad_il_config():
-    with pytest.raises(ValueError, match=r"dropout=1.2"):
-        imitation.ILConfig(dropout=1.2)
-    with pytest.raises(ValueError, match=r"val_fraction=0"):
-        imitation.ILConfig(val_fraction=0)
+    from pydantic import ValidationError
+
+    from uarl.config import ILConfig
+
+    with pytest.raises(ValidationError, match=r"dropout"):
+        ILConfig(dropout=1.2)
+    with pytest.raises(ValidationError, match=r"val_fraction"):
+        ILConfig(val_fraction=0)

@@ -1,21 +1,48 @@
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import tiny_il
 
-from uarl import rl
-from uarl.rl import RLConfig
+from uarl import config, rl
+from uarl.artifacts import Artifact, ArtifactError
 
-TINY = dict(total_steps=400, n_envs=2, maps=("oval", "track"), buffer_size=1000, learning_starts=60, batch_size=16,
-            net_arch=(16,), cnn_features=16, checkpoint_every=100, record_every=3, max_recorded=5, duration=8.0)
+TINY = {"run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 100, "record_every": 3,
+                "max_recorded": 5, "seeds": [3]},
+        "ddpg": {"buffer_size": 1000, "learning_starts": 60, "batch_size": 16, "net_arch": [16], "cnn_features": 16},
+        "conditions": [{"name": "baseline"},
+                       {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}}]}
+
+
+def _study(**sections):
+    spec = json.loads(json.dumps(TINY))
+    for k, v in sections.items():
+        spec[k] = {**spec.get(k, {}), **v} if isinstance(v, dict) else v
+    return config.validate(spec)
+
+
+def _paths(tmp_path):
+    return SimpleNamespace(profile="test", rl=tmp_path / "rl", require_clean=False)
+
+
+def _il_artifacts(tmp_path, seed=0):
+    """A real IL artifact (tiny members) and a calibration artifact, built like the notebooks do."""
+    il = Artifact(root=tmp_path / "il", name="il", kind="imitation", params={"seed": seed}, code=("model",))
+    il.ensure(lambda d: tiny_il(d, members=1) and None)
+    cal = Artifact(root=tmp_path / "cal", name="calibration", kind="risk_calibration", params={"seed": seed})
+    import shutil
+
+    cal.ensure(lambda d: [shutil.copy(f, d) for f in (il.dir / "calibration").iterdir()])
+    return il, cal
 
 
 def _check_logs(run_dir: Path, total: int):
@@ -23,23 +50,30 @@ def _check_logs(run_dir: Path, total: int):
     col = pd.read_csv(run_dir / rl.COLLISIONS)
     assert list(ep["episode"]) == list(range(len(ep))), "episodes lost or duplicated"
     assert ep["end_step"].is_monotonic_increasing and ep["end_step"].max() <= total
-    crashed = ep[ep["collision"]]
-    assert sorted(col["episode"]) == sorted(crashed["episode"]), "collisions and episodes disagree"
-    assert col["episode"].is_unique
+    assert sorted(col["episode"]) == sorted(ep[ep["collision"]]["episode"]), "collisions and episodes disagree"
     return ep, col
 
 
+def test_envs_drive_every_training_map_and_never_the_heldout_map(tmp_path):
+    study = _study(run={"n_envs": 4}, conditions=[{"name": "baseline"}])
+    spec = rl.specs(study, _paths(tmp_path))[0]
+    assert spec.env_maps == ["track", "oval", "track", "oval"]
+    assert study.env.heldout_map not in spec.env_maps
+
+
 def test_killed_run_resumes_from_its_checkpoint_without_losing_or_duplicating_logs(tmp_path):
-    cfg = RLConfig(condition="baseline", seed=3, **TINY)
-    run_dir = tmp_path / cfg.name
-    code = f"import json; from uarl.rl import RLConfig, run; run(RLConfig(**json.loads({json.dumps(json.dumps(asdict(cfg)))})), {str(run_dir)!r}, threads=1)"
+    study = _study(conditions=[{"name": "baseline"}])
+    spec = rl.specs(study, _paths(tmp_path))[0]
+    (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
+    code = f"import pickle; from uarl.rl import run; run(pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb')), threads=1)"
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
-    state_file = run_dir / "checkpoint" / rl.STATE
+    staging = spec.artifact.staging
+    state_file = staging / rl.CHECKPOINT_DIR / rl.STATE
     deadline = time.time() + 240
     try:
         while time.time() < deadline:  # wait for a checkpoint and some steps past it
             if state_file.exists():
-                prog = json.loads((run_dir / rl.PROGRESS).read_text())
+                prog = json.loads((staging / rl.PROGRESS).read_text())
                 if prog["steps"] >= json.loads(state_file.read_text())["step"] + 60:
                     break
             assert proc.poll() is None, "the run ended before it could be killed"
@@ -50,72 +84,92 @@ def test_killed_run_resumes_from_its_checkpoint_without_losing_or_duplicating_lo
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     state = json.loads(state_file.read_text())
-    assert 0 < state["step"] < cfg.total_steps and not (run_dir / rl.RUN_MANIFEST).exists()
-    before = pd.read_csv(run_dir / rl.EPISODES)
+    assert 0 < state["step"] < study.run.total_steps and not spec.artifact.dir.exists()
+    before = pd.read_csv(staging / rl.EPISODES)
     assert len(before) == state["episodes"]
-    rl.run(cfg, run_dir, threads=1)  # started again with the same parameters
-    manifest = json.loads((run_dir / rl.RUN_MANIFEST).read_text())
-    assert manifest["resumed_from"] == state["step"] and manifest["steps"] >= cfg.total_steps
-    ep, _ = _check_logs(run_dir, manifest["steps"])
-    pd.testing.assert_frame_equal(ep.iloc[: len(before)].reset_index(drop=True), before, check_dtype=False)  # kept as they were
+    out = rl.run(spec, threads=1)  # started again with the same parameters
+    assert out == spec.artifact.dir and not staging.exists()
+    man = spec.artifact.manifest()
+    assert man["resumed_from"] == state["step"] and man["steps"] >= study.run.total_steps
+    assert man["env_maps"] == ["track", "oval"] and not (out / rl.CHECKPOINT_DIR).exists()
+    ep, _ = _check_logs(out, man["steps"])
+    pd.testing.assert_frame_equal(ep.iloc[: len(before)].reset_index(drop=True), before, check_dtype=False)
     assert len(ep) > len(before)
-    assert all(int(f.stem[3:]) in set(ep["episode"]) for f in (run_dir / "recorded").glob("*.npz"))
 
 
-def test_uncertainty_aware_run_logs_variance_and_risk(tmp_path):
-    import torch
-
-    from uarl.imitation import ILConfig, save_checkpoint
-    from uarl.model import ResNet18Dropout
-
-    il = tmp_path / "il.pt"
-    save_checkpoint(ResNet18Dropout(0.3, width=8, image_size=64), ILConfig(width=8), il, {"params": {}})
-    cfg = RLConfig(condition="uncertainty_aware", seed=0, il_checkpoint=str(il), mc_N=4, l_risk=0.05, **{**TINY, "total_steps": 160})
-    rl.run(cfg, tmp_path / cfg.name, threads=1)
-    ep, _ = _check_logs(tmp_path / cfg.name, 160)
-    assert ep["mean_variance"].notna().all() and (ep["mean_variance"] > 0).all()
-    assert (ep["c_risk"] > 0).any()
-    recs = rl.load_recordings(tmp_path / cfg.name)
-    assert recs and all(len(r["variance"]) == len(r["images"]) and r["images"].shape[1:] == (3, 64, 64) for r in recs)
-    assert torch.get_num_threads() >= 1
-
-
-def test_study_conditions_differ_only_in_condition():
-    runs = rl.study(RLConfig(il_checkpoint="x.pt"), seeds=[0, 1])
-    assert [r.name for r in runs] == ["baseline_seed0", "baseline_seed1", "uncertainty_aware_seed0", "uncertainty_aware_seed1"]
-    a, b = asdict(runs[0]), asdict(runs[2])
-    assert {k for k in a if a[k] != b[k]} == {"condition"}
-    assert runs[0].coefficients().l_risk == 0 and runs[2].coefficients().l_risk > 0
+def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_path):
+    study = _study(run={"total_steps": 160})
+    il, cal = _il_artifacts(tmp_path)
+    base, aware = rl.specs(study, _paths(tmp_path), il, cal)
+    rl.run(aware, threads=1)
+    ep, _ = _check_logs(aware.artifact.dir, 160)
+    assert ep["mean_g"].notna().all() and (ep["mean_g"] > 0).all() and (ep["c_risk"] > 0).any()
+    assert aware.artifact.manifest()["inputs"] == {"imitation": il.content_hash}
+    recs = rl.load_recordings(aware.artifact.dir)
+    assert recs and all(len(r["signal"]) == len(r["images"]) and r["images"].shape[1:] == (3, 64, 64) for r in recs)
+    # another IL network (retrained): the aware run is another identity; the baseline is not
+    il2, cal2 = _il_artifacts(tmp_path / "other", seed=1)
+    base2, aware2 = rl.specs(study, _paths(tmp_path), il2, cal2)
+    assert aware2.artifact.key != aware.artifact.key and not aware2.artifact.is_valid()
+    assert base2.artifact.key == base.artifact.key
 
 
-@pytest.mark.parametrize(
-    "kwargs, match",
-    [
-        ({"condition": "reckless"}, r"condition='reckless'.*baseline"),
-        ({"l_coll": -0.5}, r"l_coll=-0.5"),
-        ({"mc_p": 1.0}, r"mc_p=1.0"),
-        ({"mc_N": 1}, r"mc_N=1"),
-        ({"maps": ("moon",)}, r"maps='moon'"),
-        ({"condition": "uncertainty_aware", "l_risk": 0.0}, r"l_risk=0.0"),
-    ],
-)
-def test_bad_rl_config(kwargs, match):
-    with pytest.raises(ValueError, match=match):
-        RLConfig(**kwargs)
+def test_logs_are_read_for_exactly_the_named_runs(tmp_path):
+    short = _study(conditions=[{"name": "baseline"}], run={"total_steps": 100})
+    leftover = _study(conditions=[{"name": "baseline"}], run={"total_steps": 120})
+    P = _paths(tmp_path)
+    [s_short] = rl.specs(short, P)
+    [s_left] = rl.specs(leftover, P)
+    rl.run(s_left, threads=1)  # a leftover of other parameters
+    with pytest.raises(ArtifactError, match=r"runs \['baseline_seed3'\] are missing"):
+        rl.load_logs([s_short])
+    rl.run(s_short, threads=1)
+    assert s_left.artifact.is_valid() and s_short.artifact.is_valid()  # nothing of another identity deleted
+    ep, _ = rl.load_logs([s_short])
+    assert ep["end_step"].max() <= 100
 
 
-def test_missing_or_mismatched_il_checkpoint_fails_before_training(tmp_path):
-    cfg = RLConfig(condition="uncertainty_aware", il_checkpoint=str(tmp_path / "none.pt"))
-    with pytest.raises(FileNotFoundError, match="02_imitation"):
-        rl.run_all([cfg], tmp_path / "rl")
+def test_a_second_writer_of_the_same_run_fails_clearly(tmp_path):
+    [spec] = rl.specs(_study(conditions=[{"name": "baseline"}]), _paths(tmp_path))
+    with spec.artifact.lock():
+        with pytest.raises(ArtifactError, match=r"being written by another process \(pid \d+\)"):
+            rl.run(spec, threads=1)
+
+
+def test_killing_the_parent_leaves_no_worker_behind(tmp_path):
+    study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 20_000})
+    [spec] = rl.specs(study, _paths(tmp_path))
+    (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
+    code = (f"import pickle; from uarl.rl import run_all; "
+            f"run_all([pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb'))], workers=1, progress=False)")
+    parent = subprocess.Popen([sys.executable, "-c", code])
+    progress = spec.artifact.staging / rl.PROGRESS
+    deadline = time.time() + 240
+    while not progress.exists():
+        assert time.time() < deadline and parent.poll() is None
+        time.sleep(0.2)
+    worker = json.loads(progress.read_text())["pid"]
+    parent.kill()
+    parent.wait()
+    deadline = time.time() + 30
+    while time.time() < deadline:
+        try:
+            state = Path(f"/proc/{worker}/stat").read_text().split()[2]
+        except FileNotFoundError:
+            break
+        if state == "Z":
+            break
+        time.sleep(0.2)
+    else:
+        os.kill(worker, signal.SIGKILL)
+        pytest.fail(f"worker {worker} outlived its parent")
+
+
+def test_missing_il_artifact_fails_before_training(tmp_path):
+    il = Artifact(root=tmp_path / "il", name="il", kind="imitation", params={})
+    with pytest.raises(ArtifactError, match="no imitation artifact"):
+        rl.specs(_study(), _paths(tmp_path), il, il)
     assert not (tmp_path / "rl").exists()
-    from uarl.imitation import ILConfig, save_checkpoint
-    from uarl.model import ResNet18Dropout
-
-    il = tmp_path / "il48.pt"
-    save_checkpoint(ResNet18Dropout(0.3, width=8, image_size=48), ILConfig(width=8), il, {"params": {}})
-    with pytest.raises(ValueError, match="trained on 48px images, but image_size=64"):
-        rl.run_all([RLConfig(condition="uncertainty_aware", il_checkpoint=str(il))], tmp_path / "rl")
 
 
 def test_random_policy_reference():

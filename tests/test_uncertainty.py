@@ -78,7 +78,10 @@ def test_zero_dropout_gives_zero_variance_and_the_deterministic_output(net):
     with torch.no_grad():
         det = net.eval()(x)[:, 0].numpy()
     assert np.allclose(mean, det, atol=1e-5)
-    samples = uncertainty.mc_samples(net, x, 5).numpy()  # the batched path itself: equal to rounding
+    from uarl.model import dropout_rate
+
+    with dropout_rate(net, 0.0):
+        samples = uncertainty.mc_samples(net, x, 5).numpy()  # the batched path itself: equal to rounding
     assert np.all(samples.var(axis=0, ddof=1) < 1e-10)
 
 
@@ -111,3 +114,30 @@ def test_paper_nll_is_the_printed_formula():
 def test_bad_mc_config(p, N, match):
     with pytest.raises(ValueError, match=match):
         MCConfig(p, N)
+
+
+def test_mc_predict_restores_the_callers_dropout_rate_and_mode(net):
+    x = torch.rand(3, 3, 32, 32)
+    for cfg in (MCConfig(0.0, 5), MCConfig(0.4, 5)):
+        for train in (True, False):
+            net.set_dropout(0.3).train(train)
+            uncertainty.mc_predict(net, x, cfg)
+            assert net.dropout == 0.3 and net.training == train, (cfg, train)
+            uncertainty.mc_predict_loop(net, x, cfg)
+            assert net.dropout == 0.3 and net.training == train, (cfg, train)
+    net.eval()
+
+
+def test_last_stage_estimator_has_a_deterministic_prefix(net):
+    x = torch.rand(4, 3, 32, 32)
+    with torch.no_grad(), mc_dropout(net):
+        assert torch.equal(net.features_prefix(x), net.features_prefix(x))  # no dropout before the last stage
+    torch.manual_seed(0)
+    mean, var = uncertainty.mc_predict(net, x, MCConfig(0.3, 20), last_stage_only=True)
+    torch.manual_seed(0)
+    _, var_full = uncertainty.mc_predict(net, x, MCConfig(0.3, 20))
+    assert mean.shape == var.shape == (4,) and np.all(var > 0)
+    assert not np.allclose(var, var_full)  # another estimator, not assumed equivalent
+    with torch.no_grad():
+        net.eval()
+        assert torch.allclose(net.from_prefix(net.features_prefix(x)), net(x), atol=1e-5)

@@ -1,0 +1,91 @@
+"""Bad input fails before any work, naming the file, the parameter and what is allowed."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from uarl import config
+from uarl.config import ConfigError
+
+
+def test_profiles_validate_and_keep_the_heldout_map_out_of_training():
+    for profile in ("smoke", "paper"):
+        s = config.load(profile)
+        assert s.env.heldout_map not in s.env.train_maps
+        assert s.run.n_envs % len(s.env.train_maps) == 0
+    assert config.Study().env.train_maps == ("track", "oval")  # the one default
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        ({"ddpg.lr": 1e-4}, r"smoke\.yaml.*'ddpg\.lr' is not a parameter.*learning_rate"),
+        ({"data.episodes": 3}, r"'data\.episodes' is not a parameter.*episodes_per_map"),
+        ({"profile": "paper"}, r"'profile' cannot be overridden"),
+        ({"run.seeds": [-1]}, r"run\.seeds\.0=-1.*greater than or equal to 0"),
+        ({"run.seeds": [1.5]}, r"run\.seeds\.0=1\.5.*integer"),
+        ({"ddpg.batch_size": 2.5}, r"ddpg\.batch_size=2\.5.*integer"),
+        ({"data.duration": float("nan")}, r"data\.duration=nan.*finite"),
+        ({"run.duration": float("inf")}, r"run\.duration=inf.*finite"),
+        ({"reward.l_coll": True}, r"reward\.l_coll=True.*not a boolean"),
+        ({"env.train_maps": []}, r"train_maps: give at least one map"),
+        ({"env.train_maps": ["track", "moon"]}, r"env\.train_maps\.1='moon'.*'track', 'large' or 'oval'"),
+        ({"env.train_maps": ["track", "large"]}, r"heldout_map='large' is also in train_maps"),
+        ({"run.n_envs": 3}, r"run\.n_envs=3: must be a multiple of the 2 training maps"),
+        ({"conditions": [{"name": "a", "l_risk": 0.1, "risk": {"estimator": "mc_dropout", "params": {"N": 2.7}}}]},
+         r"estimator 'mc_dropout': N=2\.7.*integer"),
+        ({"conditions": [{"name": "a", "l_risk": 0.1, "risk": {"estimator": "crystal_ball"}}]},
+         r"estimator='crystal_ball'.*allowed.*mc_dropout"),
+        ({"conditions": [{"name": "a", "l_risk": 0.1}]}, r"give both"),
+        ({"results.compare_to": "nobody"}, r"compare_to='nobody': not a condition"),
+    ],
+)
+def test_bad_overrides_fail_with_file_parameter_and_allowed_values(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        config.load("smoke", overrides)
+
+
+def test_override_values_are_typed_by_their_declared_field():
+    s = config.load("smoke", {"ddpg.learning_rate": config.parse_override("1e-4"), "run.seeds": config.parse_override("[0, 1]")})
+    assert s.ddpg.learning_rate == 1e-4 and isinstance(s.ddpg.learning_rate, float)
+    assert s.run.seeds == (0, 1)
+    assert config.load("smoke", {"reward.l_task": np.float32(2.0)}).reward.l_task == 2.0  # numpy numbers are numbers
+
+
+def test_unknown_keys_in_a_profile_file_are_errors(tmp_path, monkeypatch):
+    monkeypatch.setattr(config, "PARAMS", tmp_path)
+    (tmp_path / "typo.yaml").write_text("seed: 0\ncommon: {maps: [track]}\n")
+    with pytest.raises(ConfigError, match=r"typo\.yaml: common=.*unknown parameter.*parameters of the study"):
+        config.load("typo")
+    (tmp_path / "nested.yaml").write_text("ddpg: {bufer_size: 10}\n")
+    with pytest.raises(ConfigError, match=r"ddpg\.bufer_size=10: unknown parameter.*buffer_size"):
+        config.load("nested")
+    (tmp_path / "list.yaml").write_text("- a\n- b\n")
+    with pytest.raises(ConfigError, match=r"list\.yaml: must be a mapping of sections"):
+        config.load("list")
+    with pytest.raises(ConfigError, match=r"profile='nope'.*known profiles"):
+        config.load("nope")
+
+
+def test_notebook_cli_rejects_a_bad_parameter_before_running():
+    out = subprocess.run([sys.executable, "-m", "uarl.notebook", "01_data", "--profile", "smoke", "-p", "data.episodez", "3"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "'data.episodez' is not a parameter" in out.stderr and "episodes_per_map" in out.stderr
+    out = subprocess.run([sys.executable, "-m", "uarl.notebook", "01_data", "--profile", "smoke", "-p", "profile", "paper"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "'profile' cannot be overridden" in out.stderr
+
+
+def test_paper_profile_refuses_a_dirty_work_tree(monkeypatch):
+    from uarl import artifacts
+
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: ["uarl/rl.py"])
+    with pytest.raises(artifacts.ArtifactError, match=r"profile 'paper' refuses to write from a dirty work tree \(uarl/rl\.py"):
+        artifacts.require_clean_tree("paper")
+    art = artifacts.Artifact(root=artifacts.ROOT / "build" / "never", name="x", kind="x", params={}, profile="paper", require_clean=True)
+    with pytest.raises(artifacts.ArtifactError, match="dirty work tree"):
+        with art.build():
+            pass
+    assert not art.dir.exists()

@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+from helpers import tiny_il
+
+from uarl import risk
+from uarl.config import RiskSpec
+
+
+@pytest.fixture(scope="module")
+def ctx(tmp_path_factory):
+    d = tiny_il(tmp_path_factory.mktemp("il"))
+    return risk.RiskContext(il_dir=d, calibration_dir=d / "calibration", seed=0, device="cpu")
+
+
+@pytest.fixture(scope="module")
+def images():
+    return (np.random.default_rng(1).random((5, 3, 64, 64)) * 255).astype(np.uint8)
+
+
+INFOS = [{"ttc": t, "gap": 5.0} for t in (np.inf, 4.0, 1.0, 0.5, 0.1)]
+
+
+@pytest.mark.parametrize("name, params", [("mc_dropout", {"N": 6}), ("mc_dropout_last", {"N": 6}), ("ensemble", {"K": 2}),
+                                          ("constant", {}), ("shuffled", {}), ("untrained", {}), ("oracle", {})])
+def test_every_estimator_gives_a_finite_nonnegative_g_per_state(ctx, images, name, params):
+    out = risk.build(name, RiskSpec(estimator=name, params=params).params, ctx)(images, INFOS)
+    assert out.g.shape == out.signal.shape == (5,)
+    assert np.all(np.isfinite(out.g)) and np.all(out.g >= 0)
+
+
+def test_placebos_are_calibrated_on_mc_dropout(ctx, images):
+    cal = ctx.calibration()
+    const = risk.build("constant", {}, ctx)(images, INFOS).g
+    assert np.allclose(const, cal["mean_g"]) and cal["mean_g"] == pytest.approx(cal["bank"].mean(), rel=1e-5)
+    shuffled = risk.build("shuffled", {}, ctx)(np.repeat(images, 40, axis=0), INFOS * 40).g
+    assert set(np.round(shuffled, 6)) <= set(np.round(cal["bank"].astype(float), 6))  # drawn from the bank
+    again = risk.build("shuffled", {}, ctx)(np.repeat(images, 40, axis=0), INFOS * 40).g
+    assert np.array_equal(shuffled, again)  # seeded
+    assert cal["untrained_scale"] > 0 and np.isfinite(cal["untrained_scale"])
+
+
+def test_untrained_network_is_the_same_for_the_same_seed_and_not_the_il_network(ctx):
+    import torch
+
+    arch = ctx.calibration()["architecture"]
+    a, b = risk.untrained_network(arch, 5, "cpu"), risk.untrained_network(arch, 5, "cpu")
+    assert all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), b.state_dict().values()))
+    from uarl.imitation import load_member
+
+    il = load_member(ctx.il_dir, 0)[0]
+    assert not all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), il.state_dict().values()))
+
+
+def test_oracle_rises_as_the_time_to_collision_falls(ctx, images):
+    g = risk.build("oracle", {"ttc_scale": 1.0}, ctx)(images, INFOS).g
+    assert g[0] == 0.0 and np.all(np.diff(g) > 0) and g[-1] < 1.0
+
+
+def test_ensemble_variance_is_zero_for_identical_members(tmp_path, images):
+    import shutil
+
+    from uarl import imitation
+
+    d = tiny_il(tmp_path, members=1)
+    shutil.copy(d / imitation.member_file(0), d / imitation.member_file(1))
+    out = risk.build("ensemble", {"K": 2}, risk.RiskContext(il_dir=d))(images, INFOS)
+    assert np.allclose(out.signal, 0, atol=1e-10)
+
+
+def test_nonfinite_variance_is_refused():
+    with pytest.raises(ValueError, match="non-finite variance"):
+        risk.g_of_variance(np.array([0.1, np.nan]))
+
+
+def test_estimator_needing_an_artifact_says_which(images):
+    with pytest.raises(ValueError, match="needs the IL networks"):
+        risk.build("mc_dropout", {}, risk.RiskContext())
+    with pytest.raises(ValueError, match="needs the risk calibration"):
+        risk.build("constant", {}, risk.RiskContext())(images, INFOS)
