@@ -6,12 +6,13 @@ from uarl.notebook import notebook_names, run
 from uarl.paths import paths
 
 EXPECTED = {
-    "01_data": ["fig2_steering_distribution.png", "fig2_steering_distribution.pdf", "camera_frames.png"],
-    "02_imitation": ["il_training_curves.png", "il_predicted_vs_true.png"],
+    "01_data": ["fig2_steering_distribution.png", "fig2_steering_distribution.pdf", "camera_frames.png", "expert_statistics.md"],
+    "02_imitation": ["il_training_curves.png", "il_predicted_vs_true.png", "il_metrics.md"],
     "03_mc_dropout": ["table1_mc_dropout.csv", "table1_mc_dropout.md", "fig3_uncertainty_demo.png", "fig3_uncertainty_demo.pdf"],
-    "04_ddpg": [],
-    "05_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md",
-                   "fig5_variance_episode.png", "fig6_variance_states.png", "learning_curves.png"],
+    "04_risk_signals": ["risk_signal.csv", "risk_signal.md", "risk_signal_gain.md", "fig_risk_signal_roc.png"],
+    "05_ddpg": ["learned_check.md"],
+    "06_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md",
+                   "fig5_variance_episode.png", "fig6_variance_states.png", "learning_curves.png", "manifest.json"],
 }
 
 
@@ -25,8 +26,36 @@ def test_notebook_runs_at_smoke_scale(name):
 
 
 def test_unknown_profile_fails_fast():
-    with pytest.raises(FileNotFoundError, match="profile='nope'"):
+    from uarl.config import ConfigError
+
+    with pytest.raises(ConfigError, match="profile='nope'"):
         run("01_data", "nope")
+
+
+def test_risk_signal_table_has_every_signal_outcome_and_horizon():
+    import pandas as pd
+
+    from uarl.config import load
+
+    t = pd.read_csv(paths("smoke").figures / "risk_signal.csv")
+    assert list(t.columns[:8]) == ["signal", "outcome", "k", "auroc", "auroc_lo", "auroc_hi", "auprc", "ms_per_state"]
+    rs = load("smoke").risk_study
+    signals = {s.estimator for s in rs.signals} | {"speed", "gap", "ttc", "lateral_offset"}
+    assert set(t["signal"]) == signals and set(t["outcome"]) == {"collision", "off_road"} and set(t["k"]) == set(rs.horizons)
+    assert (t.loc[t["signal"] == "mc_dropout", "ms_per_state"] > 0).all()
+
+
+def test_smoke_runs_drive_only_training_maps():
+    import json
+
+    from uarl.config import load
+
+    study = load("smoke")
+    manifests = list((paths("smoke").rl).glob("*/manifest.json"))
+    assert len(manifests) >= len(study.conditions)
+    for m in manifests:
+        maps = json.loads(m.read_text())["env_maps"]
+        assert study.env.heldout_map not in maps and set(maps) == set(study.env.train_maps)
 
 
 def test_table1_has_the_three_paper_configs():
@@ -41,6 +70,8 @@ def test_table1_has_the_three_paper_configs():
 def test_headline_has_both_conditions():
     import pandas as pd
 
+    from uarl.config import load
+
     h = pd.read_csv(paths("smoke").figures / "headline.csv", index_col=0)
-    assert set(h.index) == {"baseline", "uncertainty_aware"}
-    assert {"collisions", "mean_collision_speed", "collisions_per_km", "ci95_low", "ci95_high"} <= set(h.columns)
+    assert list(h.index) == [c.name for c in load("smoke").conditions]
+    assert {"collisions", "mean_collision_speed", "collisions_per_km", "ci95_low", "ci95_high", "change_vs_baseline"} <= set(h.columns)

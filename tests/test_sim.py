@@ -121,3 +121,47 @@ def test_braking_stops_the_ego_without_reversing():
         obs, _, terminated, truncated, info = env.step(np.array([-1.0, 0.0], dtype=np.float32))
         assert info["speed"] >= 0.0
     assert info["speed"] == 0.0 and obs["speed"][0] == 0.0 and not terminated
+
+
+def test_a_crashed_vehicle_is_drawn_like_any_other_of_its_kind():
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from uarl.sim import TRAFFIC_COLOR, pixels_of_others
+
+    env = make_env("oval", obstacles=0, other_vehicles=0)
+    env.reset(seed=0)
+    town = env.unwrapped
+    ego = town.vehicle
+    ahead = ego.position + 10.0 * np.array([math.cos(ego.heading), math.sin(ego.heading)])
+    other = IDMVehicle(town.road, ahead, ego.heading, speed=0.0)
+    town.road.vehicles.append(other)
+    before = town.observation_type.observe()["image"]
+    other.crashed = True
+    after = town.observation_type.observe()["image"]
+    assert np.array_equal(before, after)  # the crash flag does not show
+    assert pixels_of_others(after) > 0
+    assert np.all(after.reshape(3, -1).T[np.all(before.reshape(3, -1).T == TRAFFIC_COLOR, axis=1)] == TRAFFIC_COLOR)
+
+
+@pytest.mark.parametrize("action", [np.array([np.nan, 0.0]), np.array([0.2, np.inf]), np.zeros(3), np.zeros((1, 2)), [0.1]])
+def test_bad_actions_fail_before_they_act_and_leave_the_env_usable(action):
+    env = make_env("oval")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action=.*2 finite numbers"):
+        env.step(action)
+    obs, *_ , info = env.step(np.array([0.2, 0.0], np.float32))
+    assert np.isfinite(info["speed"]) and np.isfinite(env.unwrapped.vehicle.position).all()
+    assert_not_blank(obs["image"])
+
+
+def test_surroundings_report_the_gap_and_time_to_collision_ahead():
+    env = make_env("oval", obstacles=0, other_vehicles=0)
+    _, info = env.reset(seed=0)
+    assert info["gap"] == math.inf and info["ttc"] == math.inf and info["others_in_view"] == 0
+    town: TownEnv = env.unwrapped
+    ego = town.vehicle
+    ahead = ego.position + 15.0 * np.array([math.cos(ego.heading), math.sin(ego.heading)])
+    town.road.objects.append(ParkedCar(town.road, ahead, ego.heading))
+    s = town.surroundings()
+    assert s["gap"] == pytest.approx(15.0 - (ego.LENGTH + ParkedCar.LENGTH) / 2, abs=0.01)
+    assert s["ttc"] == pytest.approx(s["gap"] / ego.speed, rel=1e-6) and s["others_in_view"] == 1

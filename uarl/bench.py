@@ -76,26 +76,34 @@ def bench_mc(states: int = 64, width: int = 32) -> None:
 
 
 def bench_rl(steps: int = 400, width: int = 32) -> None:
+    import shutil
     import tempfile
     from pathlib import Path
+    from types import SimpleNamespace
 
-    from uarl import artifacts, rl
-    from uarl.imitation import ILConfig, save_checkpoint
+    import torch
+
+    from uarl import artifacts, config, rl
+    from uarl.imitation import member_file, save_checkpoint
     from uarl.model import ResNet18Dropout
 
     print(f"== DDPG training steps/s, baseline vs uncertainty-aware ({steps} steps each, IL width {width}, N=20) ==")
+    study = config.validate({"run": {"total_steps": steps + 100, "checkpoint_every": 10**9},
+                             "ddpg": {"learning_starts": 100, "buffer_size": 2000}})
     with tempfile.TemporaryDirectory() as d:
-        il = Path(d) / "il.pt"
-        save_checkpoint(ResNet18Dropout(0.3, width=width), ILConfig(width=width), il, {"params": {}})
+        il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})
+        il.ensure(lambda out: save_checkpoint(ResNet18Dropout(0.3, width=width), study.il, out / member_file(0)))
+        P = SimpleNamespace(profile="bench", rl=Path(d) / "rl", require_clean=False)
         rates = {}
-        for cond in rl.CONDITIONS:
-            cfg = rl.RLConfig(condition=cond, total_steps=steps + 100, learning_starts=100, buffer_size=2000,
-                              checkpoint_every=10**9, il_checkpoint=str(il))
-            out = rl.run(cfg, Path(d) / cond, threads=1)
-            man = artifacts.read_json(out / rl.RUN_MANIFEST)
-            rates[cond] = _rate(man["steps"], man["seconds"])
-            print(f"  {cond:18s} {rates[cond]:6.1f} steps/s (one thread)")
-        print(f"  uncertainty-aware / baseline = {rates['uncertainty_aware'] / rates['baseline']:.2f}x (goal >= 0.66x)")
+        for spec in rl.specs(study, P, il, il):
+            torch.manual_seed(0)
+            out = rl.run(spec, threads=1)
+            man = spec.artifact.manifest()
+            rates[spec.condition.name] = _rate(man["steps"], man["seconds"])
+            print(f"  {spec.condition.name:18s} {rates[spec.condition.name]:6.1f} steps/s (one thread)")
+            shutil.rmtree(out)
+        a, b = list(rates)
+        print(f"  {b} / {a} = {rates[b] / rates[a]:.2f}x")
 
 
 SECTIONS = {"sim": bench_sim, "data": bench_data, "mc": bench_mc, "rl": bench_rl}
