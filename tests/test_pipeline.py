@@ -1,0 +1,62 @@
+"""Artifact identities: what changes an artifact's key, and what does not."""
+
+from types import SimpleNamespace
+
+import pytest
+
+from uarl import artifacts, config, pipeline
+from uarl.artifacts import Artifact
+
+
+def _P(tmp_path):
+    return SimpleNamespace(profile="t", data=tmp_path / "data", imitation=tmp_path / "il", mc=tmp_path / "mc",
+                           calibration=tmp_path / "cal", risk_study=tmp_path / "rs", rl=tmp_path / "rl", require_clean=False)
+
+
+def _fake(tmp_path, name, content: bytes) -> Artifact:
+    a = Artifact(root=tmp_path / "inputs", name=name, kind="x", params={"content": content.decode()})
+    a.ensure(lambda d: (d / "f.bin").write_bytes(content))
+    return a
+
+
+def test_the_heldout_map_is_one_parameter_and_part_of_the_il_identity(tmp_path):
+    P = _P(tmp_path)
+    data = _fake(tmp_path, "data", b"abc")
+    a = pipeline.imitation(config.load("smoke"), P, data)
+    b = pipeline.imitation(config.load("smoke", {"env.heldout_map": "oval", "env.train_maps": ["track", "large"]}), P, data)
+    assert a.key != b.key  # 03 can never read an IL network trained with another held-out map
+
+
+def test_identity_follows_input_content_not_paths(tmp_path):
+    P = _P(tmp_path)
+    study = config.load("smoke")
+    d1, d2 = _fake(tmp_path, "d1", b"one"), _fake(tmp_path, "d2", b"two")
+    assert pipeline.imitation(study, P, d1).key != pipeline.imitation(study, P, d2).key
+    assert pipeline.imitation(study, P, d1).key == pipeline.imitation(study, P, d1).key
+    # parameters that do not change the content do not change the identity
+    assert pipeline.dataset(study, P).key == pipeline.dataset(config.load("smoke", {"data.workers": 1}), P).key
+    assert pipeline.dataset(study, P).key != pipeline.dataset(config.load("smoke", {"data.p_straight": 0.5}), P).key
+
+
+def test_identity_follows_the_code(tmp_path, monkeypatch):
+    (tmp_path / "uarl").mkdir()
+    (tmp_path / "uarl" / "m.py").write_text("x = 1\n")
+    monkeypatch.setattr(artifacts, "ROOT", tmp_path)
+    a = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, code=("m",)).key
+    (tmp_path / "uarl" / "m.py").write_text("x = 2\n")
+    b = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, code=("m",))
+    assert a != b.key
+
+
+def test_a_corrupt_manifest_or_changed_file_is_never_reused(tmp_path):
+    a = _fake(tmp_path, "d", b"xyz")
+    assert a.is_valid()
+    (a.dir / "f.bin").write_bytes(b"xyZ")
+    with pytest.raises(artifacts.ArtifactError, match=r"f\.bin: content differs"):
+        a.manifest()
+    (a.dir / artifacts.MANIFEST).write_text("{not json")
+    with pytest.raises(artifacts.ArtifactError, match="corrupt manifest"):
+        a.manifest()
+    made = []
+    a.ensure(lambda d: made.append((d / "f.bin").write_bytes(b"xyz")))
+    assert made and a.is_valid()  # rebuilt under the same identity
