@@ -17,10 +17,11 @@ def test_manifest_records_what_made_it(tmp_path):
     m = artifacts.manifest("thing", {"a": 1}, seed=7)
     assert m["params"] == {"a": 1} and m["seed"] == 7 and m["git_commit"]
     assert {"python", "torch", "numpy"} <= set(m["packages"])
-    artifacts.write_json(tmp_path / "m.json", m)
-    assert artifacts.same_params(tmp_path / "m.json", {"a": 1})
-    assert not artifacts.same_params(tmp_path / "m.json", {"a": 2})
-    assert not artifacts.same_params(tmp_path / "none.json", {"a": 1})
+    a = artifacts.Artifact(root=tmp_path, name="thing", kind="thing", params={"a": 1}, seed=7)
+    man = a.ensure(lambda d: (d / "x.txt").write_text("hello"))
+    assert man["params"] == {"a": 1} and man["key"] == a.key and man["files"] == {"x.txt": artifacts.sha256_file(a.path("x.txt"))}
+    assert a.dir.name == f"thing-{a.key}" and not a.staging.exists()
+    assert artifacts.Artifact(root=tmp_path, name="thing", kind="thing", params={"a": 2}).key != a.key
 
 
 def test_tables_are_written_as_csv_and_markdown(tmp_path):

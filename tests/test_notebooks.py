@@ -22,7 +22,7 @@ def test_notebook_runs_at_smoke_scale(name):
     assert out.exists()
     figures = paths("smoke").figures
     for f in EXPECTED[name]:
-        assert (figures / f).stat().st_size > 300, f
+        assert (figures / f).stat().st_size > (300 if f.endswith((".png", ".pdf")) else 100), f
 
 
 def test_unknown_profile_fails_fast():

@@ -100,6 +100,30 @@ def _drive_episode(job: tuple) -> dict:
     }
 
 
+def simulate_in_parallel(fn, jobs: list, workers: int, desc: str, progress: bool = True) -> list:
+    """``[fn(job) for job in jobs]`` over ``workers`` processes (0: one per core), in order
+    (so the results do not depend on the worker count), with a progress bar.
+
+    fork (Linux): workers inherit the imported modules and need no importable __main__;
+    they only run the simulator, never torch. They die with their parent.
+    """
+    workers = workers or os.cpu_count() or 1
+    bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress)
+    results = []
+    if workers == 1:
+        for job in jobs:
+            results.append(fn(job))
+            bar.update()
+    else:
+        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+        with mp.get_context(method).Pool(workers, initializer=die_with_parent) as pool:
+            for r in pool.imap(fn, jobs, chunksize=1):
+                results.append(r)
+                bar.update()
+    bar.close()
+    return results
+
+
 @dataclass
 class Demonstrations:
     images: np.ndarray
@@ -117,22 +141,7 @@ class Demonstrations:
 def collect(cfg: CollectConfig, progress: bool = True) -> Demonstrations:
     """Drive ``cfg.episodes_per_map`` expert episodes on every map; return all samples."""
     jobs = [(m, i, e, cfg) for i, m in enumerate(cfg.maps) for e in range(cfg.episodes_per_map)]
-    workers = cfg.workers or os.cpu_count() or 1
-    bar = tqdm(total=len(jobs), desc="expert episodes", unit="ep", disable=not progress)
-    results = []
-    if workers == 1:
-        for job in jobs:
-            results.append(_drive_episode(job))
-            bar.update()
-    else:
-        # fork (Linux): workers inherit the imported modules and need no importable __main__;
-        # they only run the simulator, never torch.
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        with mp.get_context(method).Pool(workers, initializer=die_with_parent) as pool:
-            for r in pool.imap(_drive_episode, jobs, chunksize=1):  # ordered: same data for any workers
-                results.append(r)
-                bar.update()
-    bar.close()
+    results = simulate_in_parallel(_drive_episode, jobs, cfg.workers, "expert episodes", progress)
     samples = pd.concat(
         [
             pd.DataFrame(

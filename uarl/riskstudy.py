@@ -20,8 +20,6 @@ signal alone ranks the states that are followed by a collision within k steps.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 import time
 from dataclasses import dataclass
 
@@ -95,23 +93,10 @@ def _episode(job: tuple) -> dict:
 def rollouts(policies, maps, episodes_per_map: int, seed: int, image_size: int, env_kwargs: dict,
              workers: int = 0, progress: bool = True) -> tuple[pd.DataFrame, np.ndarray]:
     """Every policy x map x episode, in parallel processes (the order, hence the data, fixed)."""
-    from uarl.data import die_with_parent
+    from uarl.data import simulate_in_parallel
 
     jobs = [(p, m, i, e, seed, image_size, env_kwargs) for p in policies for i, m in enumerate(maps) for e in range(episodes_per_map)]
-    workers = workers or os.cpu_count() or 1
-    bar = tqdm(total=len(jobs), desc="rollouts", unit="ep", disable=not progress)
-    out = []
-    if workers == 1:
-        for j in jobs:
-            out.append(_episode(j))
-            bar.update()
-    else:
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        with mp.get_context(method).Pool(workers, initializer=die_with_parent) as pool:
-            for r in pool.imap(_episode, jobs, chunksize=1):
-                out.append(r)
-                bar.update()
-    bar.close()
+    out = simulate_in_parallel(_episode, jobs, workers, "rollouts", progress)
     rows = pd.concat([r["rows"] for r in out], ignore_index=True)
     rows.insert(0, "episode_id", rows.groupby(["policy", "map", "episode"], sort=False).ngroup())
     return rows, np.concatenate([r["images"] for r in out])
