@@ -46,11 +46,7 @@ config.describe(study, "il")
 # %%
 def make(d):
     artifacts.save_npz(d / imitation.SPLITS, **splits)
-    metrics = {}
-    for k in range(study.il.ensemble_size):
-        model, history, best = imitation.train(study.il, study.seed + k, demos.images, demos.steering, splits, d, member=k)
-        metrics[f"member_{k}"] = {**best, **{s: imitation.regression_metrics(demos.steering[splits[s]], imitation.predict(model, demos.images, splits[s]))
-                                             for s in ("val", "eval")}}
+    metrics = imitation.train_ensemble(study.il, study.seed, dataset.path(data.DEMOS), splits, d)
     artifacts.write_json(d / imitation.METRICS, metrics)
 
 

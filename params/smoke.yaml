@@ -17,6 +17,7 @@ calibration:
   max_states: 100
 risk_study:
   episodes_per_map: 1
+  policy_episodes_per_map: 1
   duration: 12.0
   n_boot: 30
   cv_folds: 2

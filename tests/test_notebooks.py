@@ -11,8 +11,9 @@ EXPECTED = {
     "03_mc_dropout": ["table1_mc_dropout.csv", "table1_mc_dropout.md", "fig3_uncertainty_demo.png", "fig3_uncertainty_demo.pdf"],
     "04_risk_signals": ["risk_signal.csv", "risk_signal.md", "risk_signal_gain.md", "fig_risk_signal_roc.png"],
     "05_ddpg": ["learned_check.md"],
-    "06_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md",
+    "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md",
                    "fig5_variance_episode.png", "fig6_variance_states.png", "learning_curves.png", "manifest.json"],
+    "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],
 }
 
 

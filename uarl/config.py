@@ -155,6 +155,8 @@ class ILConfig(Section):
     """Augment with mirrored images and negated steering (p = 0.5 per sample)."""
     ensemble_size: PosInt = 5
     """Networks trained with seeds seed, seed+1, ... on the same split (member 0 is the IL network)."""
+    workers: NonNegInt = 0
+    """Members trained at a time, one torch thread each (0: one per core); does not change the networks."""
     device: Device = "auto"
 
 
@@ -274,6 +276,8 @@ class RiskStudyConfig(Section):
     policies: tuple[Literal["random", "perturbed_expert"], ...] = ("random", "perturbed_expert")
     episodes_per_map: PosInt = 10
     """Episodes of every policy on every map (training maps and the held-out map)."""
+    policy_episodes_per_map: PosInt = 3
+    """Episodes of every trained DDPG run (with its training noise) on every map (07_policy_signals)."""
     duration: PosReal = 40.0
     horizons: tuple[PosInt, ...] = (5, 10, 25)
     """k: 'collision (or leaving the road) within the next k steps'."""

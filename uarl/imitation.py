@@ -205,6 +205,43 @@ def load_member(il_dir: str | os.PathLike, k: int, device: torch.device | str = 
     return load_checkpoint(path, device=device, **check)
 
 
+def _train_member(job: tuple) -> tuple[int, dict]:
+    cfg_dump, seed, demos_path, splits, out_dir, member, progress = job
+    torch.set_num_threads(1)  # one thread per member: faster than members sharing threads, and the same numbers
+    with np.load(demos_path) as z:
+        images, steering = z["images"], z["steering"]
+    model, _, best = train(ILConfig(**cfg_dump), seed, images, steering, splits, out_dir, member=member, progress=progress)
+    return member, {**best, **{s: regression_metrics(steering[splits[s]], predict(model, images, splits[s])) for s in ("val", "eval")}}
+
+
+def train_ensemble(cfg: ILConfig, seed: int, demos_path: str | os.PathLike, splits: dict[str, np.ndarray],
+                   out_dir: str | os.PathLike, progress: bool = True) -> dict:
+    """Train the ``cfg.ensemble_size`` members (seeds seed, seed+1, ...), up to ``cfg.workers``
+    at a time in processes that die with their parent; returns each member's metrics."""
+    import multiprocessing as mp
+
+    from uarl.data import die_with_parent
+
+    k = cfg.ensemble_size
+    workers = min(cfg.workers or os.cpu_count() or 1, k)
+    jobs = [(cfg.model_dump(), seed + m, str(demos_path), splits, str(out_dir), m, progress and workers == 1) for m in range(k)]
+    bar = tqdm(total=k, desc="ensemble members", unit="net", disable=not progress)
+    out = {}
+    if workers == 1:
+        for job in jobs:
+            m, metrics = _train_member(job)
+            out[m] = metrics
+            bar.update()
+    else:
+        with mp.get_context("spawn").Pool(workers, initializer=die_with_parent) as pool:
+            for m, metrics in pool.imap_unordered(_train_member, jobs):
+                out[m] = metrics
+                bar.update()
+                bar.set_postfix(last=f"member {m}: val RMSE {metrics['val']['RMSE']:.3f}")
+    bar.close()
+    return {f"member_{m}": out[m] for m in sorted(out)}
+
+
 def regression_metrics(y: np.ndarray, pred: np.ndarray) -> dict[str, float]:
     mse = float(np.mean((np.asarray(y) - np.asarray(pred)) ** 2))
     return {"MSE": mse, "RMSE": float(np.sqrt(mse)), "L1": float(np.mean(np.abs(np.asarray(y) - pred))), "n": int(len(y))}

@@ -34,7 +34,7 @@ def dataset(study: Study, P: Paths) -> Artifact:
 
 
 def imitation(study: Study, P: Paths, data: Artifact) -> Artifact:
-    params = {"seed": study.seed, "heldout_map": study.env.heldout_map, **study.il.model_dump(mode="json", exclude={"device"})}
+    params = {"seed": study.seed, "heldout_map": study.env.heldout_map, **study.il.model_dump(mode="json", exclude={"device", "workers"})}
     return _artifact(P, P.imitation, "il", "imitation", params, {"dataset": data.content_hash}, IL_CODE, study.seed)
 
 
@@ -54,6 +54,16 @@ def risk_study(study: Study, P: Paths, data: Artifact, il: Artifact, calib: Arti
     params = {"seed": study.seed, "env": study.env.model_dump(mode="json"), **study.risk_study.model_dump(mode="json")}
     return _artifact(P, P.risk_study, "signals", "risk_signal_study", params,
                      {"imitation": il.content_hash, "calibration": calib.content_hash}, RISK_CODE + ("riskstudy",), study.seed)
+
+
+def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: list) -> Artifact:
+    """The risk-signal study on the trained DDPG policies' own trajectories (after 05_ddpg)."""
+    params = {"seed": study.seed, "env": study.env.model_dump(mode="json"), "noise": study.ddpg.action_noise,
+              **study.risk_study.model_dump(mode="json", exclude={"policies", "episodes_per_map", "cost_calls"})}
+    inputs = {"imitation": il.content_hash, "calibration": calib.content_hash,
+              **{r.artifact.dir.name: r.artifact.content_hash for r in runs}}
+    return _artifact(P, P.risk_study, "policy_signals", "policy_signal_study", params, inputs,
+                     RISK_CODE + ("riskstudy",), study.seed)
 
 
 def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None) -> dict[str, Artifact]:

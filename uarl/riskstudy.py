@@ -59,25 +59,53 @@ class PerturbedExpert:
         return a, mode
 
 
+_POLICIES: dict = {}
+
+
+class TrainedPolicy:
+    """A trained DDPG actor with its training exploration noise (Gaussian, sd ``noise``)."""
+
+    def __init__(self, model_path: str, noise: float, rng: np.random.Generator) -> None:
+        if model_path not in _POLICIES:
+            import torch
+            from stable_baselines3 import DDPG
+
+            torch.set_num_threads(1)
+            _POLICIES[model_path] = DDPG.load(model_path, device="cpu")
+        self.model, self.noise, self.rng = _POLICIES[model_path], float(noise), rng
+
+    def __call__(self, obs) -> np.ndarray:
+        a = self.model.predict(obs, deterministic=True)[0]
+        return np.clip(a + self.rng.normal(0.0, self.noise, size=a.shape), -1, 1).astype(np.float32)
+
+
 def _episode(job: tuple) -> dict:
+    """One episode of a policy: "random", "perturbed_expert" or (name, model_path, noise) of a DDPG run."""
     from uarl.data import episode_seed
     from uarl.sim import make_env
 
-    policy, map_name, map_index, episode, seed, image_size, env_kwargs = job
-    s = episode_seed(seed, 100 * (1 + ["random", "perturbed_expert"].index(policy)) + map_index, episode)
+    policy, policy_index, map_name, map_index, episode, seed, image_size, env_kwargs = job
+    s = episode_seed(seed, 100 * (1 + policy_index) + map_index, episode)
     env = make_env(map_name, image_size, **env_kwargs)
     rng = np.random.default_rng(s)
     obs, info = env.reset(seed=s)
     env.action_space.seed(s)
-    actor = PerturbedExpert(rng) if policy == "perturbed_expert" else None
+    actor, label = None, policy
+    if isinstance(policy, tuple):
+        label, path, noise = policy
+        actor = TrainedPolicy(path, noise, rng)
+    elif policy == "perturbed_expert":
+        actor = PerturbedExpert(rng)
     rows, images, done = [], [], False
     while not done:
         if actor is None:
             action, mode = env.action_space.sample(), "random"
+        elif isinstance(actor, TrainedPolicy):
+            action, mode = actor(obs), "training noise"
         else:
             action, mode = actor(env)
         images.append(obs["image"])
-        rows.append({"policy": policy, "map": map_name, "episode": episode, "t": len(rows), "speed": info["speed"],
+        rows.append({"policy": label, "map": map_name, "episode": episode, "t": len(rows), "speed": info["speed"],
                      "throttle": float(action[0]), "steering": float(action[1]), "perturbation": mode,
                      "gap": info["gap"], "ttc": info["ttc"], "lateral_offset": info["lateral_offset"],
                      "others_in_view": info["others_in_view"]})
@@ -91,11 +119,17 @@ def _episode(job: tuple) -> dict:
 
 
 def rollouts(policies, maps, episodes_per_map: int, seed: int, image_size: int, env_kwargs: dict,
-             workers: int = 0, progress: bool = True) -> tuple[pd.DataFrame, np.ndarray]:
-    """Every policy x map x episode, in parallel processes (the order, hence the data, fixed)."""
+             workers: int = 0, progress: bool = True, first_index: int = 0) -> tuple[pd.DataFrame, np.ndarray]:
+    """Every policy x map x episode, in parallel processes (the order, hence the data, fixed).
+
+    A policy is "random", "perturbed_expert" or ``(name, model_path, noise)`` of a trained
+    DDPG run (run those with ``workers=1``: torch in forked workers is not safe).
+    Policy i's episodes are seeded with ``first_index + i``.
+    """
     from uarl.data import simulate_in_parallel
 
-    jobs = [(p, m, i, e, seed, image_size, env_kwargs) for p in policies for i, m in enumerate(maps) for e in range(episodes_per_map)]
+    jobs = [(p, first_index + j, m, i, e, seed, image_size, env_kwargs) for j, p in enumerate(policies)
+            for i, m in enumerate(maps) for e in range(episodes_per_map)]
     out = simulate_in_parallel(_episode, jobs, workers, "rollouts", progress)
     rows = pd.concat([r["rows"] for r in out], ignore_index=True)
     rows.insert(0, "episode_id", rows.groupby(["policy", "map", "episode"], sort=False).ngroup())

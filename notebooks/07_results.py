@@ -9,7 +9,7 @@
 # ---
 
 # %% [markdown]
-# # 06 · Results: collision speed, headline table, risk figures
+# # 07 · Results: collision speed, headline table, risk figures
 #
 # Paper §IV-B. Reads the logs of exactly the runs the parameters name (no training, no
 # leftovers of other settings): Fig. 4 (collision speed per condition), the headline
@@ -120,7 +120,8 @@ else:
 
 # %%
 inputs = {"dataset": dataset.content_hash, "imitation": il.content_hash, **{r.artifact.dir.name: r.artifact.content_hash for r in runs}}
-for a in (pipeline.mc_evaluation(study, P, dataset, il), calib, pipeline.risk_study(study, P, dataset, il, calib)):
+for a in (pipeline.mc_evaluation(study, P, dataset, il), calib, pipeline.risk_study(study, P, dataset, il, calib),
+          pipeline.policy_signals(study, P, il, calib, runs)):
     if a.is_valid():
         inputs[a.dir.name] = a.content_hash
 artifacts.write_json(P.figures / "manifest.json", artifacts.manifest(
