@@ -24,6 +24,10 @@ def test_notebook_runs_at_smoke_scale(name):
     figures = paths("smoke").figures
     for f in EXPECTED[name]:
         assert (figures / f).stat().st_size > (300 if f.endswith((".png", ".pdf")) else 100), f
+    import json
+
+    record = json.loads((figures / "manifests" / f"{name}.json").read_text())  # what this run wrote, with hashes
+    assert set(EXPECTED[name]) <= set(record["figures"]) and record["notebook"] == name and record["git_commit"]
 
 
 def test_unknown_profile_fails_fast():

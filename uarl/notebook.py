@@ -54,7 +54,7 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
     if set(declared) != {"profile", "overrides"}:
         raise ValueError(f"{source}: the parameters cell must declare exactly profile and overrides, found {sorted(declared)}")
     overrides = dict(overrides or {})
-    config.load(profile, overrides)  # validates everything before any work
+    study = config.load(profile, overrides)  # validates everything before any work
     P = paths(profile)
     if P.require_clean:
         artifacts.require_clean_tree(profile)
@@ -69,6 +69,7 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
     output = out_dir / f"{name}.ipynb"
     failed = out_dir / f"{name}.failed.ipynb"
     running = out_dir / f".{name}.running.ipynb"
+    before = _snapshot(P.figures)
     try:
         pm.execute_notebook(
             str(source_ipynb),
@@ -89,7 +90,16 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
         raise
     os.replace(running, output)
     failed.unlink(missing_ok=True)
+    written = {f: artifacts.sha256_file(P.figures / f) for f, t in sorted(_snapshot(P.figures).items()) if before.get(f) != t}
+    artifacts.write_json(P.figures / "manifests" / f"{name}.json", artifacts.manifest(
+        "notebook_figures", study.model_dump(mode="json"), study.seed, notebook=name, profile=profile,
+        overrides=overrides, figures=written))
     return output
+
+
+def _snapshot(folder: Path) -> dict[str, int]:
+    """File -> modification time of the figures and tables directly in ``folder``."""
+    return {f.name: f.stat().st_mtime_ns for f in folder.glob("*") if f.is_file() and not f.name.startswith(".")} if folder.exists() else {}
 
 
 def main(argv: list[str] | None = None) -> int:
