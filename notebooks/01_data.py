@@ -28,13 +28,11 @@ overrides = {}
 # %%
 from uarl import config, data, pipeline, plots
 from uarl.expert import expert_statistics
-from uarl.paths import paths
 from uarl.sim import TownEnv
 
-study = config.load(profile, overrides)  # validated before any work
-P = paths(profile)
-P.figures.mkdir(parents=True, exist_ok=True)
-dataset = pipeline.dataset(study, P)
+S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+dataset = S.dataset
 speed_limit = TownEnv.default_config()["speed_limit"]
 print(f"profile {profile!r}: dataset {dataset.dir}, figures in {P.figures}")
 config.describe(study, "seed", "env", "data")

@@ -23,20 +23,17 @@ profile = "smoke"
 overrides = {}
 
 # %%
-import numpy as np
 import pandas as pd
 import torch
 
 from uarl import artifacts, config, data, imitation, pipeline, plots
-from uarl.paths import paths
 
-study = config.load(profile, overrides)
-P = paths(profile)
-P.figures.mkdir(parents=True, exist_ok=True)
-dataset = pipeline.dataset(study, P)
+S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+dataset = S.dataset
 demos, kept = data.load(dataset), data.load_balanced(dataset)  # clear errors if 01_data has not run
 splits = imitation.split_by_episode(demos.samples, kept, study.env.heldout_map, study.il.val_fraction, study.seed)
-il = pipeline.imitation(study, P, dataset)
+il = S.il
 print({k: len(v) for k, v in splits.items()}, "samples; device", imitation.device(study.il.device), "; torch threads", torch.get_num_threads())
 config.describe(study, "il")
 

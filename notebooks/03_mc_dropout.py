@@ -28,16 +28,13 @@ import numpy as np
 import pandas as pd
 import torch
 
-from uarl import artifacts, config, data, imitation, pipeline, plots, risk, uncertainty
-from uarl.paths import paths
+from uarl import artifacts, data, imitation, pipeline, plots, risk, uncertainty
 from uarl.sim import TownEnv
 from uarl.sim import pixels_of_others as others_in_view
 
-study = config.load(profile, overrides)
-P = paths(profile)
-P.figures.mkdir(parents=True, exist_ok=True)
-dataset = pipeline.dataset(study, P)
-il = pipeline.imitation(study, P, dataset)
+S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+dataset, il = S.dataset, S.il
 demos = data.load(dataset)
 il.manifest()  # a clear error if 02_imitation has not run with these parameters
 with np.load(il.path(imitation.SPLITS)) as z:
@@ -142,7 +139,7 @@ plots.save(fig, P.figures, "fig3_uncertainty_demo", close=False)
 # the `untrained` placebo (a randomly initialised network) is rescaled to the same mean.
 
 # %%
-calib = pipeline.calibration(study, P, dataset, il)
+calib = S.calib
 cal_cfg = study.calibration
 
 

@@ -32,14 +32,10 @@ import pandas as pd
 import torch
 
 from uarl import artifacts, config, pipeline, plots, risk, riskstudy
-from uarl.paths import paths
 
-study = config.load(profile, overrides)
-P = paths(profile)
-P.figures.mkdir(parents=True, exist_ok=True)
-dataset = pipeline.dataset(study, P)
-il = pipeline.imitation(study, P, dataset)
-calib = pipeline.calibration(study, P, dataset, il)
+S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+dataset, il, calib = S.dataset, S.il, S.calib
 rs = study.risk_study
 art = pipeline.risk_study(study, P, dataset, il, calib)
 ctx = risk.RiskContext(il_dir=il.dir, calibration_dir=calib.dir, seed=study.seed, device=study.il.device)

@@ -27,18 +27,13 @@ profile = "smoke"
 overrides = {}
 
 # %%
-import numpy as np
 import pandas as pd
 
-from uarl import artifacts, config, pipeline, rl
-from uarl.paths import paths
+from uarl import artifacts, pipeline, rl
 
-study = config.load(profile, overrides)
-P = paths(profile)
-dataset = pipeline.dataset(study, P)
-il = pipeline.imitation(study, P, dataset)
-calib = pipeline.calibration(study, P, dataset, il)
-runs = rl.specs(study, P, il, calib)  # fails now if an estimator's input artifact is missing or corrupt
+S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+calib, runs = S.calib, S.runs  # fails now if an estimator's input artifact is missing or corrupt
 pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimator if r.condition.risk else "-",
                "l_risk": r.condition.l_risk, "env_maps": r.env_maps, "steps": study.run.total_steps,
                "done": r.artifact.is_valid()} for r in runs])
@@ -82,6 +77,5 @@ rl.run_all(runs, workers=study.run.workers)
 # %%
 episodes, collisions = rl.load_logs(runs)
 learned = rl.learned_check(episodes, random_ref, study.run.total_steps)
-P.figures.mkdir(parents=True, exist_ok=True)
 artifacts.write_table(learned.set_index(["condition", "seed"]), P.figures, "learned_check")
 learned

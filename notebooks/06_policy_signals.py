@@ -25,18 +25,12 @@ overrides = {}
 # %%
 import numpy as np
 import pandas as pd
-import torch
 
-from uarl import artifacts, config, pipeline, risk, riskstudy, rl
-from uarl.paths import paths
+from uarl import artifacts, pipeline, risk, riskstudy, rl
 
-study = config.load(profile, overrides)
-P = paths(profile)
-P.figures.mkdir(parents=True, exist_ok=True)
-dataset = pipeline.dataset(study, P)
-il = pipeline.imitation(study, P, dataset)
-calib = pipeline.calibration(study, P, dataset, il)
-runs = rl.specs(study, P, il, calib)
+S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+il, calib, runs = S.il, S.calib, S.runs
 rl.load_logs(runs)  # every named run must be complete (a clear error otherwise)
 rs = study.risk_study
 art = pipeline.policy_signals(study, P, il, calib, runs)

@@ -23,19 +23,13 @@ overrides = {}
 
 # %%
 import numpy as np
-import pandas as pd
 
-from uarl import artifacts, config, pipeline, plots, rl, stats
-from uarl.paths import paths
+from uarl import artifacts, pipeline, plots, rl, stats
 from uarl.sim import pixels_of_others
 
-study = config.load(profile, overrides)
-P = paths(profile)
-P.figures.mkdir(parents=True, exist_ok=True)
-dataset = pipeline.dataset(study, P)
-il = pipeline.imitation(study, P, dataset)
-calib = pipeline.calibration(study, P, dataset, il)
-runs = rl.specs(study, P, il, calib)
+S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+dataset, il, calib, runs = S.dataset, S.il, S.calib, S.runs
 episodes, collisions = rl.load_logs(runs)  # exactly these runs, each verified
 conditions = [c.name for c in study.conditions]
 ref = study.results.compare_to

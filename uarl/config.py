@@ -29,7 +29,6 @@ before any work starts.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np

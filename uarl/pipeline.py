@@ -9,6 +9,8 @@ reads exactly what the parameters name, never a leftover of other parameters.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 from uarl.artifacts import Artifact
 from uarl.config import Condition, Study
 from uarl.paths import Paths
@@ -85,3 +87,35 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
     }
     hashes = {k: a.content_hash for k, a in sorted(inputs.items())}
     return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, RL_CODE, int(seed))
+
+
+class Stages:
+    """A notebook's view of the study: the validated ``study``, its ``Paths`` and, on first
+    access, each upstream artifact (so a notebook asks only for what exists by its turn)."""
+
+    def __init__(self, profile: str, overrides: dict | None = None) -> None:
+        from uarl import config
+        from uarl.paths import paths
+
+        self.study = config.load(profile, overrides)  # validated before any work
+        self.P = paths(profile)
+        self.P.figures.mkdir(parents=True, exist_ok=True)
+
+    @cached_property
+    def dataset(self) -> Artifact:
+        return dataset(self.study, self.P)
+
+    @cached_property
+    def il(self) -> Artifact:
+        return imitation(self.study, self.P, self.dataset)
+
+    @cached_property
+    def calib(self) -> Artifact:
+        return calibration(self.study, self.P, self.dataset, self.il)
+
+    @cached_property
+    def runs(self) -> list:
+        """Every (condition, seed) run; fails now if an estimator's input artifact is missing or corrupt."""
+        from uarl import rl
+
+        return rl.specs(self.study, self.P, self.il, self.calib)
