@@ -11,7 +11,7 @@ from uarl.config import ConfigError
 
 
 def test_profiles_validate_and_keep_the_heldout_map_out_of_training():
-    for profile in ("smoke", "paper"):
+    for profile in ("smoke", "pilot", "paper"):
         s = config.load(profile)
         assert s.env.heldout_map not in s.env.train_maps
         assert s.run.n_envs % len(s.env.train_maps) == 0
