@@ -50,8 +50,12 @@ def test_identity_follows_the_code(tmp_path, monkeypatch):
 
 def test_a_corrupt_manifest_or_changed_file_is_never_reused(tmp_path):
     a = _fake(tmp_path, "d", b"xyz")
-    assert a.is_valid()
-    (a.dir / "f.bin").write_bytes(b"xyZ")
+    assert a.is_valid() and a.is_valid()  # the second check uses the verified stamp
+    import os
+
+    st = (a.dir / "f.bin").stat()
+    (a.dir / "f.bin").write_bytes(b"xyZ")  # same size; a different modification time
+    os.utime(a.dir / "f.bin", ns=(st.st_atime_ns, st.st_mtime_ns + 1))
     with pytest.raises(artifacts.ArtifactError, match=r"f\.bin: content differs"):
         a.manifest()
     (a.dir / artifacts.MANIFEST).write_text("{not json")

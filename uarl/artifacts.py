@@ -190,6 +190,10 @@ def code_version(modules: tuple[str, ...]) -> str:
     return h.hexdigest()
 
 
+_VERIFIED: dict[str, tuple] = {}
+"""Folder -> (name, size, mtime) of its manifest and files when their hashes were last verified."""
+
+
 @dataclass(frozen=True)
 class Artifact:
     """One artifact: where it lives, what makes it, and whether what is there is it."""
@@ -237,12 +241,18 @@ class Artifact:
             raise ArtifactError(f"{path}: corrupt manifest ({e})") from None
         if man.get("key") != self.key:
             raise ArtifactError(f"{path}: records key {man.get('key')!r}, expected {self.key!r}")
-        for fname, h in man.get("files", {}).items():
+        files = man.get("files", {})
+        missing = [self.dir / f for f in files if not (self.dir / f).exists()]
+        if missing:
+            raise ArtifactError(f"{missing[0]}: missing (listed in {path})")
+        stamp = tuple((f, st.st_size, st.st_mtime_ns) for f in [MANIFEST, *sorted(files)] for st in [(self.dir / f).stat()])
+        if _VERIFIED.get(str(self.dir)) == stamp:  # hashed before and untouched since: not hashed again
+            return man
+        for fname, h in files.items():
             f = self.dir / fname
-            if not f.exists():
-                raise ArtifactError(f"{f}: missing (listed in {path})")
             if sha256_file(f) != h:
                 raise ArtifactError(f"{f}: content differs from its manifest (corrupt or changed): delete {self.dir} to rebuild")
+        _VERIFIED[str(self.dir)] = stamp
         return man
 
     def is_valid(self) -> bool:
