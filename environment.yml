@@ -24,3 +24,4 @@ dependencies:
       - pydantic==2.14.3
       - scikit-learn==1.9.1
       - scipy==1.17.1
+      - ray==2.61.0

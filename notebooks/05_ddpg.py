@@ -68,7 +68,7 @@ print(f"random policy: {random_ref['distance'].mean():.1f} m per episode over {l
 # ## Train every run (parallel processes, one bar each)
 
 # %%
-rl.run_all(runs, workers=study.run.workers)
+rl.run_all(runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 
 # %% [markdown]
 # ## Did every run learn to drive?

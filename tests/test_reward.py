@@ -76,3 +76,44 @@ def test_vec_wrapper_scores_all_envs_in_one_call():
 def test_risk_without_estimator_fails():
     with pytest.raises(ValueError, match="needs a risk estimator"):
         RiskAwareReward(make_env("oval"), RewardCoefficients(l_risk=0.1))
+
+
+class CountingRisk:
+    """g = the step count of the call (so a held value is visible)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, images, infos):
+        from uarl.risk import RiskOutput
+
+        self.calls.append(len(images))
+        g = np.full(len(images), float(len(self.calls)))
+        return RiskOutput(g, g.copy())
+
+
+def test_risk_every_k_steps_holds_the_value_and_rescores_every_episode_end():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from uarl.sim import make_env as mk
+
+    est = CountingRisk()
+    venv = RiskAwareVecReward(DummyVecEnv([lambda: mk("oval", duration=1.0)]), RewardCoefficients(l_risk=0.05), est, every=3)
+    venv.seed(0)
+    venv.reset()
+    seen = []
+    for _ in range(12):
+        venv.step_async(np.array([[0.3, 0.0]], np.float32))
+        _, _, dones, infos = venv.step_wait()
+        seen.append((infos[0]["g"], bool(dones[0])))
+    # 1 s episodes at 5 Hz: 5 steps each; scored at steps 1, 4 and the last (5) of every episode
+    assert [g for g, _ in seen[:5]] == [1, 1, 1, 2, 3] and seen[4][1]
+    assert [g for g, _ in seen[5:10]] == [4, 4, 4, 5, 6] and seen[9][1]
+    assert len(est.calls) == 7 < 12
+
+
+def test_risk_every_must_be_a_positive_integer():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    with pytest.raises(ValueError, match="every=0"):
+        RiskAwareVecReward(DummyVecEnv([lambda: make_env("oval")]), RewardCoefficients(l_risk=0.05), FixedRisk(0.1), every=0)

@@ -18,7 +18,8 @@ from uarl.artifacts import Artifact, ArtifactError
 
 TINY = {"run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 100, "record_every": 3,
                 "max_recorded": 5, "seeds": [3]},
-        "ddpg": {"buffer_size": 1000, "learning_starts": 60, "batch_size": 16, "net_arch": [16], "cnn_features": 16},
+        "ddpg": {"buffer_size": 1000, "learning_starts": 60, "batch_size": 16, "net_arch": [16], "cnn_features": 16,
+                 "encoder": "cnn", "actor_warmup": 0},
         "conditions": [{"name": "baseline"},
                        {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}}]}
 
@@ -172,6 +173,104 @@ def test_missing_il_artifact_fails_before_training(tmp_path):
     assert not (tmp_path / "rl").exists()
 
 
+def test_il_features_runs_see_the_frozen_il_features_and_still_record_camera_frames(tmp_path):
+    study = _study(ddpg={"encoder": "il_features", "actor_warmup": 20}, run={"total_steps": 200, "diagnostics_every": 40})
+    il, cal = _il_artifacts(tmp_path)
+    base, aware = rl.specs(study, _paths(tmp_path), il, cal)
+    rl.run(base, threads=1)
+    man = base.artifact.manifest()
+    assert man["inputs"] == {"imitation": il.content_hash}  # the baseline reads the IL network too
+    assert man["cpu_ms_per_transition"] > 0
+    from stable_baselines3 import DDPG
+
+    model = DDPG.load(base.artifact.path("final_model.zip"), device="cpu")
+    assert set(model.observation_space.spaces) == {"features", "speed"}
+    assert model.observation_space["features"].shape == (64,)  # 8 x width 8 of the tiny IL network
+    recs = rl.load_recordings(base.artifact.dir)
+    assert recs and all(r["images"].shape[1:] == (3, 64, 64) and r["images"].std() > 0 for r in recs)
+    diag = pd.read_csv(base.artifact.path(rl.DIAGNOSTICS))
+    assert list(diag["step"]) == [40, 80, 120, 160, 200]
+    after = diag[diag["step"] > study.ddpg.learning_starts]
+    assert np.isfinite(after["q_mean"]).all() and (after["updates"] > 0).all()
+    assert ((diag["exec_brake_frac"] >= 0) & (diag["exec_brake_frac"] <= 1)).all()
+    # another IL network: the baseline is another identity too (it sees that network's features)
+    il2, cal2 = _il_artifacts(tmp_path / "other", seed=1)
+    assert rl.specs(study, _paths(tmp_path), il2, cal2)[0].artifact.key != base.artifact.key
+
+
+def test_il_features_without_the_il_artifact_fails_naming_the_encoder(tmp_path):
+    with pytest.raises(ValueError, match="ddpg.encoder='il_features' needs the imitation artifact"):
+        rl.specs(_study(ddpg={"encoder": "il_features"}, conditions=[{"name": "baseline"}]), _paths(tmp_path))
+
+
+def test_ray_backend_gives_the_same_logs_as_the_local_pool(tmp_path):
+    study = _study(run={"total_steps": 120})
+    il, cal = _il_artifacts(tmp_path)
+    local = rl.specs(study, _paths(tmp_path / "local"), il, cal)
+    remote = rl.specs(study, _paths(tmp_path / "ray"), il, cal)
+    rl.run_all(local, workers=2, progress=False)
+    out = rl.run_all(remote, progress=False, backend="ray")
+    assert [p.name for p in out] == [r.artifact.dir.name for r in local]  # same identities
+    for a, b in zip(local, remote):
+        for f in (rl.EPISODES, rl.COLLISIONS):
+            pd.testing.assert_frame_equal(pd.read_csv(a.artifact.path(f)), pd.read_csv(b.artifact.path(f)))
+    with pytest.raises(ValueError, match="backend='dask'"):
+        rl.run_all(local, backend="dask")
+
+
+def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
+    import threading
+
+    study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 400, "checkpoint_every": 100})
+    [spec] = rl.specs(study, _paths(tmp_path))
+    staging, killed = spec.artifact.staging, []
+
+    def killer():
+        state_file = staging / rl.CHECKPOINT_DIR / rl.STATE
+        deadline = time.time() + 240
+        while time.time() < deadline and not killed:
+            try:
+                prog = json.loads((staging / rl.PROGRESS).read_text())
+                if state_file.exists() and prog["steps"] >= json.loads(state_file.read_text())["step"] + 40:
+                    os.kill(prog["pid"], signal.SIGKILL)
+                    killed.append(prog["pid"])
+            except (FileNotFoundError, json.JSONDecodeError, ProcessLookupError):
+                pass
+            time.sleep(0.1)
+
+    t = threading.Thread(target=killer)
+    t.start()
+    try:
+        [out] = rl.run_all([spec], progress=False, backend="ray")
+    finally:
+        killed.append(None)
+        t.join()
+    man = spec.artifact.manifest()
+    assert killed[0] is not None and man["resumed_from"] is not None and man["resumed_from"] > 0
+    _check_logs(out, man["steps"])
+
+
 def test_random_policy_reference():
     df = rl.random_policy_distance(["oval"], 3, seed=0, duration=10.0)
     assert len(df) == 3 and (df["distance"] >= 0).all()
+
+
+def test_compare_table_of_finished_runs_at_equal_transitions(tmp_path):
+    from uarl import compare
+
+    a = _study(conditions=[{"name": "baseline"}], run={"total_steps": 120, "seeds": [0, 1]})
+    b = _study(conditions=[{"name": "baseline"}], run={"total_steps": 100, "seeds": [0]})
+    runs_a, [run_b] = rl.specs(a, _paths(tmp_path)), rl.specs(b, _paths(tmp_path / "b"))
+    for r in runs_a + [run_b]:
+        rl.run(r, threads=1)
+    per, summary = compare.table({"a": [r.artifact.dir for r in runs_a]}, random_distance=1e-3)
+    assert list(per["seed"]) == [0, 1] and summary.loc["a", "seeds"] == 2
+    assert summary.loc["a", "learned_to_drive"] == 2  # every run beats a random policy that does not move
+    assert (per["cpu_ms_per_transition"] > 0).all()
+    _, none = compare.table({"a": [r.artifact.dir for r in runs_a]}, random_distance=1e6)
+    assert none.loc["a", "learned_to_drive"] == 0
+    with pytest.raises(ValueError, match="equal transitions"):
+        compare.table({"a": [runs_a[0].artifact.dir], "b": [run_b.artifact.dir]}, random_distance=1.0)
+    (runs_a[0].artifact.dir / rl.EPISODES).write_text("corrupt\n")
+    with pytest.raises(ArtifactError, match="does not match the manifest"):
+        compare.table({"a": [runs_a[0].artifact.dir]}, random_distance=1.0)

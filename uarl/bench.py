@@ -62,6 +62,7 @@ def bench_mc(states: int = 64, width: int = 32) -> None:
     model = ResNet18Dropout(0.3, width=width).eval()
     images = (torch.rand(states, 3, 64, 64) * 255).to(torch.uint8).numpy()
     print(f"== MC dropout ({states} states, ResNet18-dropout width {width}, {torch.get_num_threads()} threads) ==")
+    res = {}
     for N in (10, 20):
         cfg = MCConfig(0.3, N)
         mc_predict(model, images[:8], cfg)  # warm-up
@@ -73,9 +74,31 @@ def bench_mc(states: int = 64, width: int = 32) -> None:
             mc_predict_loop(model, images[i : i + 1], cfg)
         loop = _rate(states, time.perf_counter() - t)
         print(f"  N={N:2d}: batched {batched:7.1f} states/s, loop {loop:7.1f} states/s, ratio {batched / loop:.2f}x (goal >= 3x at N=20)")
+        res[f"mc_batched_over_loop_N{N}"] = batched / loop
+    res["mc_batched_over_loop"] = res["mc_batched_over_loop_N20"]
+    return res
 
 
-def bench_rl(steps: int = 400, width: int = 32) -> None:
+REFERENCE = {"ddpg": {"encoder": "cnn", "actor_warmup": 0, "preact_l2": 0.0}, "run": {"risk_every": 1}}
+"""The configuration the project had before issue 8 (end-to-end CNN, plain SB3 update, Var every step)."""
+REFERENCE_AWARE = {"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"p": 0.3, "N": 20}}}
+
+
+def _merge(a: dict, b: dict) -> dict:
+    out = {**a}
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32, profile: str = "paper") -> dict:
+    """CPU ms per transition once updates run: today's configuration against the reference, interleaved.
+
+    Four configurations (reference / new default x baseline / uncertainty-aware, the aware
+    condition the profile's first risk condition) are run ``reps`` times in turn in this one
+    process (one torch thread), each ``warmup`` transitions of random actions then ``steps``
+    transitions with updates; the figure is the median CPU time per transition after the warm-up.
+    """
     import shutil
     import tempfile
     from pathlib import Path
@@ -87,36 +110,93 @@ def bench_rl(steps: int = 400, width: int = 32) -> None:
     from uarl.imitation import member_file, save_checkpoint
     from uarl.model import ResNet18Dropout
 
-    print(f"== DDPG training steps/s, baseline vs uncertainty-aware ({steps} steps each, IL width {width}, N=20) ==")
-    study = config.validate({"run": {"total_steps": steps + 100, "checkpoint_every": 10**9},
-                             "ddpg": {"learning_starts": 100, "buffer_size": 2000}})
+    torch.set_num_threads(1)
+    study_p = config.load(profile)
+    aware = next((c for c in study_p.conditions if c.risk is not None and c.l_risk > 0), None)
+    aware = aware.model_dump(mode="json") if aware is not None else REFERENCE_AWARE
+    base = {"env": study_p.env.model_dump(mode="json"), "ddpg": {**study_p.ddpg.model_dump(mode="json"),
+            "learning_starts": warmup, "buffer_size": 5000},
+            "run": {**study_p.run.model_dump(mode="json"), "total_steps": warmup + steps, "checkpoint_every": 10**9,
+                    "seeds": [0], "max_recorded": 0}, "conditions": [{"name": "baseline"}, aware]}
+    configs = {"reference": config.validate(_merge(base, REFERENCE)), "new": config.validate(base)}
+    print(f"== DDPG CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread, "
+          f"profile {profile}: {study_p.ddpg.encoder}, risk_every {study_p.run.risk_every}) ==")
+    ms: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as d:
         il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})
-        il.ensure(lambda out: save_checkpoint(ResNet18Dropout(0.3, width=width), study.il, out / member_file(0)))
-        P = SimpleNamespace(profile="bench", rl=Path(d) / "rl", require_clean=False)
-        rates = {}
-        for spec in rl.specs(study, P, il, il):
-            torch.manual_seed(0)
-            out = rl.run(spec, threads=1)
-            man = spec.artifact.manifest()
-            rates[spec.condition.name] = _rate(man["steps"], man["seconds"])
-            print(f"  {spec.condition.name:18s} {rates[spec.condition.name]:6.1f} steps/s (one thread)")
-            shutil.rmtree(out)
-        a, b = list(rates)
-        print(f"  {b} / {a} = {rates[b] / rates[a]:.2f}x")
+        il.ensure(lambda out: save_checkpoint(ResNet18Dropout(0.3, width=width), study_p.il, out / member_file(0)))
+        for rep in range(reps):
+            for label, study in configs.items():
+                P = SimpleNamespace(profile="bench", rl=Path(d) / f"rl{rep}", require_clean=False)
+                for spec, kind in zip(rl.specs(study, P, il, il), ("baseline", "aware")):
+                    torch.manual_seed(rep)
+                    out = rl.run(spec, threads=1)
+                    ms.setdefault(f"{label}_{kind}", []).append(spec.artifact.manifest()["cpu_ms_per_transition"])
+                    shutil.rmtree(out)
+            print("  rep", rep + 1, {k: round(v[-1], 1) for k, v in ms.items()})
+    med = {k: float(np.median(v)) for k, v in ms.items()}
+    res = {
+        "rl_reference_transitions_per_cpu_s": 1000 / med["reference_baseline"],
+        "rl_baseline_transitions_per_cpu_s": 1000 / med["new_baseline"],
+        "rl_reference_aware_transitions_per_cpu_s": 1000 / med["reference_aware"],
+        "rl_aware_transitions_per_cpu_s": 1000 / med["new_aware"],
+        "rl_speedup_vs_reference": float(np.median(np.array(ms["reference_baseline"]) / np.array(ms["new_baseline"]))),
+        "rl_aware_speedup_vs_reference": float(np.median(np.array(ms["reference_aware"]) / np.array(ms["new_aware"]))),
+        "rl_aware_over_baseline": float(np.median(np.array(ms["new_aware"]) / np.array(ms["new_baseline"]))),
+        "rl_cpu_ms_per_transition": {k: [round(x, 2) for x in v] for k, v in ms.items()},
+    }
+    for k, v in med.items():
+        print(f"  {k:20s} {v:6.1f} ms/transition  ({1000 / v:5.1f} transitions per CPU-s)")
+    print(f"  new / reference speed-up: baseline {res['rl_speedup_vs_reference']:.2f}x (goal >= 4), "
+          f"aware {res['rl_aware_speedup_vs_reference']:.2f}x (goal >= 3); aware / baseline cost {res['rl_aware_over_baseline']:.2f}")
+    # the profile's RL work at these costs
+    n_runs = {c.name: len(study_p.run.seeds) for c in study_p.conditions}
+    cost = {c.name: med["new_aware"] if (c.risk is not None and c.l_risk > 0) else med["new_baseline"] for c in study_p.conditions}
+    core_h = sum(n_runs[c] * study_p.run.total_steps * cost[c] for c in n_runs) / 1000 / 3600
+    cores = os.cpu_count() or 1
+    res.update({"paper_rl_core_hours_estimate": core_h, "paper_rl_wall_hours_estimate_here": core_h / min(cores, sum(n_runs.values())),
+                "paper_rl_runs": sum(n_runs.values()), "paper_rl_transitions_per_run": study_p.run.total_steps})
+    print(f"  {profile} profile RL: {sum(n_runs.values())} runs x {study_p.run.total_steps} transitions ~ {core_h:.2f} core-hours, "
+          f"~{res['paper_rl_wall_hours_estimate_here']:.2f} h wall on {cores} cores")
+    return res
 
 
 SECTIONS = {"sim": bench_sim, "data": bench_data, "mc": bench_mc, "rl": bench_rl}
 
 
+BENCH_JSON = "build/bench/bench.json"
+
+
 def main(argv: list[str]) -> int:
+    """Run the sections (all by default), print them, and write ``build/bench/bench.json``."""
+    import json
+    import platform
+
+    import torch
+
+    from uarl import artifacts
+    from uarl.model import device
+    from uarl.paths import ROOT
+
     names = argv or list(SECTIONS)
     unknown = [n for n in names if n not in SECTIONS]
     if unknown:
         print(f"unknown sections {unknown}; known: {list(SECTIONS)}", file=sys.stderr)
         return 2
+    torch.set_num_threads(1)  # one thread per process: 2 threads per run were 5-20x slower here
+    dev = device("auto")
+    out: dict = {"sections": names, "device": str(dev), "device_name": torch.cuda.get_device_name(0) if dev.type == "cuda" else platform.processor() or platform.machine(),
+                 "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(), "git_commit": artifacts.git_commit(),
+                 "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     for n in names:
-        SECTIONS[n]()
+        res = SECTIONS[n]()
+        if isinstance(res, dict):
+            out.update(res)
+    path = ROOT / BENCH_JSON
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with artifacts.atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(out, indent=2, sort_keys=True) + "\n")
+    print(f"wrote {path}")
     return 0
 
 

@@ -236,10 +236,20 @@ class DDPGConfig(Section):
     gradient_steps: PosInt = 1
     """Gradient steps after each step of the parallel environments."""
     action_noise: NonNegReal = 0.15
+    actor_warmup: NonNegInt = 1000
+    """Gradient steps at the start that update only the critic (``uarl.ddpg``): the actor starts
+    from a critic that has seen the data instead of saturating on an untrained one."""
+    preact_l2: NonNegReal = 0.0
+    """Weight of mean(pre-tanh actor output^2) in the actor loss (0: none)."""
+    encoder: Literal["il_features", "cnn"] = "il_features"
+    """How actor and critic see the camera. ``il_features``: the frozen IL network's pooled
+    features (computed once per step; MLPs on features + speed; ``uarl.encoder``).
+    ``cnn``: the reference, an SB3 CNN on the image trained end to end by the DDPG losses."""
     net_arch: tuple[PosInt, ...] = (64, 64)
     cnn_features: PosInt = 64
+    """Output size of the CNN (``encoder: cnn`` only)."""
     share_features_extractor: bool = False
-    """One CNN for actor and critic (in SB3 2.9 trained by the actor loss only)."""
+    """One CNN for actor and critic (``encoder: cnn``; in SB3 2.9 trained by the actor loss only)."""
 
 
 class RunConfig(Section):
@@ -257,8 +267,18 @@ class RunConfig(Section):
     random_episodes_per_map: PosInt = 5
     """Episodes of a random policy per training map: the 'learned to drive' yardstick."""
     workers: NonNegInt = 0
-    """Runs in parallel (0: one per core)."""
+    """Runs in parallel (0: one per core; local backend)."""
     device: Device = "auto"
+    """Where the DDPG updates and the risk forward run ("auto": CUDA when present)."""
+    backend: Literal["local", "ray"] = "local"
+    """How the runs are fanned out: a local process pool, or one Ray task per run."""
+    ray_address: str | None = None
+    """Ray cluster to join (e.g. "10.0.0.1:6379" after ``ray start --head``); None: a local Ray instance."""
+    risk_every: PosInt = 1
+    """The risk estimator runs on an environment's state every k-th step of its episode (first
+    and last step always) and holds its value in between (k times fewer risk forwards)."""
+    diagnostics_every: PosInt = 500
+    """Steps between two rows of ``diagnostics.csv`` (critic Q, actor pre-tanh, actions)."""
 
     @model_validator(mode="after")
     def _seeds(self) -> "RunConfig":

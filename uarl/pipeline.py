@@ -19,7 +19,7 @@ DATA_CODE = ("sim", "expert", "data")
 IL_CODE = DATA_CODE + ("model", "imitation")
 MC_CODE = IL_CODE + ("uncertainty",)
 RISK_CODE = MC_CODE + ("risk",)
-RL_CODE = RISK_CODE + ("reward", "rl")
+RL_CODE = RISK_CODE + ("reward", "encoder", "ddpg", "rl")
 
 
 def _artifact(P: Paths, root, name: str, kind: str, params: dict, inputs: dict, code, seed: int) -> Artifact:
@@ -68,14 +68,15 @@ def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: 
                      RISK_CODE + ("riskstudy",), study.seed)
 
 
-def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None) -> dict[str, Artifact]:
-    """The artifacts a condition's risk estimator reads (none for the baseline or the oracle)."""
+def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None, encoder: str = "cnn") -> dict[str, Artifact]:
+    """The artifacts a run reads: its risk estimator's, and the IL networks for ``encoder: il_features``."""
     from uarl.risk import REGISTRY
 
-    if condition.risk is None:
-        return {}
     named = {"imitation": il, "calibration": calib}
-    return {n: named[n] for n in REGISTRY[condition.risk.estimator].needs}
+    needs = set(REGISTRY[condition.risk.estimator].needs) if condition.risk is not None else set()
+    if encoder == "il_features":
+        needs.add("imitation")
+    return {n: named[n] for n in sorted(needs)}
 
 
 def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict[str, Artifact]) -> Artifact:
@@ -83,7 +84,8 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
     params = {
         "seed": int(seed), "condition": condition.model_dump(mode="json"), "env": study.env.model_dump(mode="json"),
         "reward": study.reward.model_dump(mode="json"), "ddpg": study.ddpg.model_dump(mode="json"),
-        "run": study.run.model_dump(mode="json", exclude={"seeds", "workers", "device", "random_episodes_per_map"}),
+        "run": study.run.model_dump(mode="json", exclude={"seeds", "workers", "device", "backend", "ray_address",
+                                                          "random_episodes_per_map"}),
     }
     hashes = {k: a.content_hash for k, a in sorted(inputs.items())}
     return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, RL_CODE, int(seed))

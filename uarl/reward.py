@@ -88,27 +88,43 @@ class RiskAwareVecReward(VecEnvWrapper):
     The risk of the n environments' current images is one estimator call of batch n.
     With auto-reset, the image of a finished episode is ``info["terminal_observation"]``:
     that is the state the reward refers to, so it is the one scored.
+
+    ``every`` = k > 1 evaluates the estimator on an environment's state only every k-th
+    step of its episode (its first step and its last, the collision frame, always), and
+    holds the last value in between: ~k times fewer risk forwards (``run.risk_every``).
     """
 
-    def __init__(self, venv, coefficients: RewardCoefficients, estimator=None):
+    def __init__(self, venv, coefficients: RewardCoefficients, estimator=None, every: int = 1):
         super().__init__(venv)
         _check(coefficients, estimator)
-        self.k, self.estimator = coefficients, estimator
+        if int(every) != every or every < 1:
+            raise ValueError(f"every={every!r}: the risk estimator runs every k-th step, k an integer >= 1")
+        self.k, self.estimator, self.every = coefficients, estimator, int(every)
+        n = venv.num_envs
+        self._age = np.full(n, -1)  # steps since env i's risk was computed (-1: new episode)
+        self._g, self._signal = np.full(n, np.nan), np.full(n, np.nan)
 
     def reset(self):
+        self._age[:] = -1
         return self.venv.reset()
 
     def step_wait(self):
         obs, _, dones, infos = self.venv.step_wait()
         n = len(infos)
-        g, signal = np.full(n, np.nan), np.full(n, np.nan)
         if self.estimator is not None:
-            images = np.stack(
-                [info["terminal_observation"]["image"] if done and "terminal_observation" in info else obs["image"][i]
-                 for i, (done, info) in enumerate(zip(dones, infos))]
-            )
-            out = self.estimator(images, list(infos))
-            g, signal = np.asarray(out.g, dtype=np.float64), np.asarray(out.signal, dtype=np.float64)
+            due = [i for i in range(n) if dones[i] or self._age[i] < 0 or self._age[i] + 1 >= self.every]
+            if due:
+                images = np.stack(
+                    [infos[i]["terminal_observation"]["image"] if dones[i] and "terminal_observation" in infos[i] else obs["image"][i]
+                     for i in due]
+                )
+                out = self.estimator(images, [infos[i] for i in due])
+                self._g[due] = np.asarray(out.g, dtype=np.float64)
+                self._signal[due] = np.asarray(out.signal, dtype=np.float64)
+            self._age += 1
+            self._age[due] = 0
+            self._age[np.asarray(dones, dtype=bool)] = -1
+        g, signal = self._g.copy(), self._signal.copy()
         rewards = np.zeros(n, dtype=np.float32)
         for i, info in enumerate(infos):
             info.update(_terms(info, g[i], signal[i], self.k))

@@ -65,22 +65,30 @@ _POLICIES: dict = {}
 class TrainedPolicy:
     """A trained DDPG actor with its training exploration noise (Gaussian, sd ``noise``)."""
 
-    def __init__(self, model_path: str, noise: float, rng: np.random.Generator) -> None:
-        if model_path not in _POLICIES:
+    def __init__(self, model_path: str, noise: float, rng: np.random.Generator, il_dir: str | None = None) -> None:
+        """``il_dir``: the run saw the frozen IL features of that IL artifact (``ddpg.encoder: il_features``)."""
+        key = (model_path, il_dir)
+        if key not in _POLICIES:
             import torch
             from stable_baselines3 import DDPG
 
+            from uarl.encoder import ILFeatures
+
             torch.set_num_threads(1)
-            _POLICIES[model_path] = DDPG.load(model_path, device="cpu")
-        self.model, self.noise, self.rng = _POLICIES[model_path], float(noise), rng
+            _POLICIES[key] = (DDPG.load(model_path, device="cpu"), ILFeatures(il_dir, "cpu") if il_dir else None)
+        (self.model, self.encoder), self.noise, self.rng = _POLICIES[key], float(noise), rng
 
     def __call__(self, obs) -> np.ndarray:
+        if self.encoder is not None:
+            from uarl.encoder import to_features
+
+            obs = to_features(obs, self.encoder)
         a = self.model.predict(obs, deterministic=True)[0]
         return np.clip(a + self.rng.normal(0.0, self.noise, size=a.shape), -1, 1).astype(np.float32)
 
 
 def _episode(job: tuple) -> dict:
-    """One episode of a policy: "random", "perturbed_expert" or (name, model_path, noise) of a DDPG run."""
+    """One episode of a policy: "random", "perturbed_expert" or (name, model_path, noise, il_dir) of a DDPG run."""
     from uarl.data import episode_seed
     from uarl.sim import make_env
 
@@ -92,8 +100,8 @@ def _episode(job: tuple) -> dict:
     env.action_space.seed(s)
     actor, label = None, policy
     if isinstance(policy, tuple):
-        label, path, noise = policy
-        actor = TrainedPolicy(path, noise, rng)
+        label, path, noise, il_dir = policy
+        actor = TrainedPolicy(path, noise, rng, il_dir)
     elif policy == "perturbed_expert":
         actor = PerturbedExpert(rng)
     rows, images, done = [], [], False
@@ -122,8 +130,8 @@ def rollouts(policies, maps, episodes_per_map: int, seed: int, image_size: int, 
              workers: int = 0, progress: bool = True, first_index: int = 0) -> tuple[pd.DataFrame, np.ndarray]:
     """Every policy x map x episode, in parallel processes (the order, hence the data, fixed).
 
-    A policy is "random", "perturbed_expert" or ``(name, model_path, noise)`` of a trained
-    DDPG run (run those with ``workers=1``: torch in forked workers is not safe).
+    A policy is "random", "perturbed_expert" or ``(name, model_path, noise, il_dir)`` of a trained
+    DDPG run (``il_dir`` None, or the IL artifact whose frozen features the run saw) (run those with ``workers=1``: torch in forked workers is not safe).
     Policy i's episodes are seeded with ``first_index + i``.
     """
     from uarl.data import simulate_in_parallel

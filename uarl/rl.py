@@ -1,8 +1,11 @@
 """DDPG runs of both conditions (paper §III-B, Algorithm 2), with logs and resumable checkpoints.
 
-DDPG is stable-baselines3's (``MultiInputPolicy``: a CNN on the camera image, the speed
-concatenated): state = (image, speed), action = (throttle/brake, steering), Gaussian
-exploration noise, replay buffer, target networks with soft updates (tau).
+DDPG is stable-baselines3's (``uarl.ddpg``: its update, with an optional critic-only warm-up
+and pre-tanh penalty): state = (image, speed), action = (throttle/brake, steering), Gaussian
+exploration noise, replay buffer, target networks with soft updates (tau). The image reaches
+actor and critic as the frozen IL network's features (``ddpg.encoder: il_features``,
+``uarl.encoder``: MLPs on features + speed) or through an SB3 CNN trained end to end
+(``encoder: cnn``, the reference).
 
 A *run* is one (condition, seed). A condition is data (``uarl.config.Condition``): a name,
 a risk estimator (``uarl.risk``) and ``l_risk``; every condition of a study shares every
@@ -22,8 +25,12 @@ Files of a run, in its artifact folder ``build/<profile>/rl/<condition>_seed<k>-
                      checkpoint, so a run killed and started again resumes from its last
                      checkpoint and neither loses nor duplicates a logged episode or
                      collision (episodes in flight at the checkpoint are abandoned);
+* ``diagnostics.csv`` every ``diagnostics_every`` steps: the executed actions (mean throttle,
+                     braking and saturated fractions, mean |steering|) and, on a replay batch,
+                     the critic's Q (mean, sd) and the actor's pre-tanh outputs and saturation;
 * ``progress.json``  steps, episodes and collisions so far (read by the progress bars);
-* ``manifest.json``  written last (with ``env_maps``, ``steps``, ``resumed_from``).
+* ``manifest.json``  written last (with ``env_maps``, ``steps``, ``resumed_from`` and
+                     ``cpu_ms_per_transition``, the CPU cost once updates run).
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ from uarl.config import Condition, Study
 from uarl.reward import RewardCoefficients
 
 EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
+DIAGNOSTICS = "diagnostics.csv"
 CHECKPOINT_DIR = "checkpoint"
 
 
@@ -79,10 +87,11 @@ def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = 
 
     out = []
     for c in study.conditions:
-        inputs = pipeline.run_inputs(c, il, calib)
+        inputs = pipeline.run_inputs(c, il, calib, study.ddpg.encoder)
         for name, a in inputs.items():
             if a is None:
-                raise ValueError(f"condition {c.name!r} ({c.risk.estimator}) needs the {name} artifact")
+                why = f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None else "ddpg.encoder='il_features'"
+                raise ValueError(f"{why} needs the {name} artifact")
             a.manifest()  # missing or corrupt: fail now, before any training
         for seed in study.run.seeds:
             out.append(RunSpec(study, c, int(seed), pipeline.rl_run(study, P, c, seed, inputs),
@@ -106,8 +115,21 @@ def make_estimator(spec: RunSpec):
     return build(spec.condition.risk.estimator, spec.condition.risk.params, ctx)
 
 
-def make_vec_env(spec: RunSpec):
-    """n_envs environments; env i drives ``train_maps[i % len(train_maps)]`` (every map equally)."""
+def make_encoder(spec: RunSpec):
+    """The frozen IL encoder of ``ddpg.encoder: il_features`` (None for ``cnn``)."""
+    if spec.study.ddpg.encoder != "il_features":
+        return None
+    from uarl.encoder import ILFeatures
+
+    return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device)
+
+
+def make_vec_env(spec: RunSpec, encoder=None):
+    """n_envs environments; env i drives ``train_maps[i % len(train_maps)]`` (every map equally).
+
+    Reward: the risk-aware reward of the run's condition (its estimator reads the images);
+    then, with ``encoder: il_features``, the images are replaced by the IL features.
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from uarl.reward import RiskAwareVecReward
@@ -120,12 +142,18 @@ def make_vec_env(spec: RunSpec):
         return lambda: make_env(m, size, **kwargs)
 
     venv = DummyVecEnv([factory(m) for m in spec.env_maps])
-    return RiskAwareVecReward(venv, spec.coefficients(), make_estimator(spec))
+    venv = RiskAwareVecReward(venv, spec.coefficients(), make_estimator(spec), every=spec.study.run.risk_every)
+    if encoder is not None:
+        from uarl.encoder import FeatureObservation
+
+        venv = FeatureObservation(venv, encoder)
+    return venv
 
 
 def _new_model(spec: RunSpec, venv):
-    from stable_baselines3 import DDPG
     from stable_baselines3.common.noise import NormalActionNoise
+
+    from uarl.ddpg import DDPG
 
     from uarl.model import device
 
@@ -143,8 +171,11 @@ def _new_model(spec: RunSpec, venv):
         train_freq=1,
         gradient_steps=a.gradient_steps,
         action_noise=NormalActionNoise(np.zeros(n_actions), a.action_noise * np.ones(n_actions)),
-        policy_kwargs={"net_arch": list(a.net_arch), "features_extractor_kwargs": {"cnn_output_dim": a.cnn_features},
-                       "share_features_extractor": a.share_features_extractor},
+        actor_warmup=a.actor_warmup,
+        preact_l2=a.preact_l2,
+        policy_kwargs=({"net_arch": list(a.net_arch), "features_extractor_kwargs": {"cnn_output_dim": a.cnn_features},
+                        "share_features_extractor": a.share_features_extractor} if a.encoder == "cnn"
+                       else {"net_arch": list(a.net_arch)}),
         seed=spec.seed,
         device=device(spec.study.run.device),
         verbose=0,
@@ -172,6 +203,8 @@ class RunLogger:
         self.next_episode, self.recorded = next_episode, recorded
         self.acc = [self._blank() for _ in range(spec.study.run.n_envs)]
         self.frames: list[dict] = []
+        self.diagnostics: list[dict] = []
+        self._window = {"n": 0, "throttle": 0.0, "brake": 0, "steer_abs": 0.0, "saturated": 0}
 
     @staticmethod
     def _blank() -> dict:
@@ -179,6 +212,12 @@ class RunLogger:
 
     def step(self, step: int, actions: np.ndarray, new_obs: dict, dones: np.ndarray, infos: list[dict]) -> None:
         run = self.spec.study.run
+        w, a_ = self._window, np.asarray(actions, dtype=np.float64)
+        w["n"] += len(a_)
+        w["throttle"] += float(a_[:, 0].sum())
+        w["brake"] += int((a_[:, 0] < 0).sum())
+        w["steer_abs"] += float(np.abs(a_[:, 1]).sum())
+        w["saturated"] += int((np.abs(a_) > 0.95).any(axis=1).sum())
         for i, (done, info) in enumerate(zip(dones, infos)):
             a = self.acc[i]
             a["return"] += info["reward"]
@@ -191,7 +230,10 @@ class RunLogger:
                 a["g"].append(info["g"])
                 a["signal"].append(info["signal"])
             if i == 0:
-                image = info["terminal_observation"]["image"] if done and "terminal_observation" in info else new_obs["image"][0]
+                if "camera" in info:  # encoder il_features: the observation holds features, the image is here
+                    image = info["camera"]
+                else:
+                    image = info["terminal_observation"]["image"] if done and "terminal_observation" in info else new_obs["image"][0]
                 self.frames.append({"image": image, "throttle": float(actions[0][0]), "steering": float(actions[0][1]),
                                     **{k: info[k] for k in self.FRAME_KEYS if k in info}})
             if not done:
@@ -228,12 +270,55 @@ class RunLogger:
         )
         self.recorded += 1
 
+    def diagnose(self, step: int, model) -> None:
+        """One row of ``diagnostics.csv``: the executed actions since the last row, and the
+        critic's Q and the actor's pre-tanh outputs on a replay batch (drawn with its own RNG,
+        so the diagnostics never change the training's random stream)."""
+        w = self._window
+        row = {"step": step, "updates": int(getattr(model, "_n_updates", 0)),
+               "exec_throttle_mean": w["throttle"] / max(w["n"], 1), "exec_brake_frac": w["brake"] / max(w["n"], 1),
+               "exec_steer_abs_mean": w["steer_abs"] / max(w["n"], 1), "exec_saturated_frac": w["saturated"] / max(w["n"], 1)}
+        row.update(replay_diagnostics(model, np.random.default_rng([self.spec.seed, step, 0xD1A6])))
+        self.diagnostics.append(row)
+        self._window = {"n": 0, "throttle": 0.0, "brake": 0, "steer_abs": 0.0, "saturated": 0}
+
     def flush(self) -> None:
+        _write_csv(pd.DataFrame(self.diagnostics), self.dir / DIAGNOSTICS)
         _write_csv(pd.DataFrame(self.episodes, columns=self.EPISODE_COLUMNS), self.dir / EPISODES)
         _write_csv(pd.DataFrame(self.collisions, columns=self.COLLISION_COLUMNS), self.dir / COLLISIONS)
 
     def progress(self, step: int, total: int) -> dict:
         return {"steps": step, "total": total, "episodes": len(self.episodes), "collisions": len(self.collisions), "pid": os.getpid()}
+
+
+DIAGNOSTIC_BATCH = 256
+
+
+def replay_diagnostics(model, rng: np.random.Generator) -> dict:
+    """Critic Q (mean, sd) and actor statistics on a batch of replay states (NaN while it is too small)."""
+    import torch
+
+    buf = model.replay_buffer
+    n_pos = buf.buffer_size if buf.full else buf.pos
+    keys = ("q_mean", "q_sd", "actor_pre_tanh_abs_throttle", "actor_pre_tanh_abs_steer", "actor_saturated_frac",
+            "actor_throttle_mean", "actor_steer_abs_mean")
+    n = min(DIAGNOSTIC_BATCH, n_pos * buf.n_envs)
+    if n < 16:
+        return dict.fromkeys(keys, np.nan)
+    pos = rng.integers(n_pos, size=n)
+    env = rng.integers(buf.n_envs, size=n)
+    dev = model.device
+    obs = {k: torch.as_tensor(v[pos, env]).to(dev) for k, v in buf.observations.items()}
+    actions = torch.as_tensor(buf.actions[pos, env]).to(dev)
+    with torch.no_grad():
+        q = model.critic(obs, actions)[0][:, 0]
+        actor = model.actor
+        pre = actor.mu[:-1](actor.extract_features(obs, actor.features_extractor))
+        act = torch.tanh(pre)
+    pre_abs = pre.abs().mean(0).cpu().numpy()
+    return {"q_mean": float(q.mean()), "q_sd": float(q.std()), "actor_pre_tanh_abs_throttle": float(pre_abs[0]),
+            "actor_pre_tanh_abs_steer": float(pre_abs[1]), "actor_saturated_frac": float((act.abs() > 0.95).any(1).float().mean()),
+            "actor_throttle_mean": float(act[:, 0].mean()), "actor_steer_abs_mean": float(act[:, 1].abs().mean())}
 
 
 class _Stopped(Exception):
@@ -259,8 +344,9 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
     steps, like a killed process, except that nothing after the last checkpoint is written.
     """
     import torch
-    from stable_baselines3 import DDPG
     from stable_baselines3.common.callbacks import BaseCallback
+
+    from uarl.ddpg import DDPG
 
     from uarl.imitation import seed_everything
     from uarl.model import device
@@ -280,22 +366,25 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 for f in staging.iterdir():
                     shutil.rmtree(f) if f.is_dir() else f.unlink()
             seed_everything(spec.seed)
-            venv = make_vec_env(spec)
+            venv = make_vec_env(spec, make_encoder(spec))
             ckpt = staging / CHECKPOINT_DIR
             if state is None:
                 model = _new_model(spec, venv)
-                episodes, collisions, next_episode, recorded = [], [], 0, 0
+                episodes, collisions, diagnostics, next_episode, recorded = [], [], [], 0, 0
             else:
                 model = DDPG.load(ckpt / state["model"], env=venv, device=device(run_cfg.device))
                 model.load_replay_buffer(ckpt / state["replay"])
                 episodes = pd.read_csv(staging / EPISODES).to_dict("records") if state["episodes"] else []
                 collisions = pd.read_csv(staging / COLLISIONS).to_dict("records") if state["collisions"] else []
                 episodes, collisions = episodes[: state["episodes"]], collisions[: state["collisions"]]
+                diagnostics = pd.read_csv(staging / DIAGNOSTICS).to_dict("records")[: state.get("diagnostics", 0)] \
+                    if state.get("diagnostics") else []
                 next_episode, recorded = state["next_episode"], state["recorded"]
                 for f in (staging / "recorded").glob("ep_*.npz"):  # recorded after the checkpoint: will be re-recorded
                     if int(f.stem[3:]) >= next_episode:
                         f.unlink()
             logger = RunLogger(spec, staging, episodes, collisions, next_episode, recorded)
+            logger.diagnostics = diagnostics
 
             def checkpoint(step: int) -> None:
                 logger.flush()
@@ -309,7 +398,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 artifacts.write_json(ckpt / STATE, {
                     "key": art.key, "step": step, "model": model_name, "replay": replay_name,
                     "episodes": len(logger.episodes), "collisions": len(logger.collisions),
-                    "next_episode": logger.next_episode, "recorded": logger.recorded,
+                    "diagnostics": len(logger.diagnostics), "next_episode": logger.next_episode, "recorded": logger.recorded,
                 })
                 for f in ckpt.iterdir():  # older checkpoints
                     if f.name not in (model_name, replay_name, STATE) and not f.name.startswith("."):
@@ -317,12 +406,20 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
 
             start = model.num_timesteps
             total, n_envs, every = run_cfg.total_steps, run_cfg.n_envs, run_cfg.checkpoint_every
+            diag_every = run_cfg.diagnostics_every
             limit = total if stop_after is None else min(total, start + stop_after)
+
+            learning_starts = spec.study.ddpg.learning_starts
+            clock: dict = {}  # CPU time of this process once updates run (steady-state cost per transition)
 
             class Callback(BaseCallback):
                 def _on_step(self) -> bool:
                     step = self.num_timesteps
+                    if step >= learning_starts + n_envs and "cpu0" not in clock:
+                        clock.update(cpu0=time.process_time(), step0=step)
                     logger.step(step, self.locals["actions"], self.locals["new_obs"], self.locals["dones"], self.locals["infos"])
+                    if step // diag_every > (step - n_envs) // diag_every:
+                        logger.diagnose(step, model)
                     if step // every > (step - n_envs) // every and step < total:
                         checkpoint(step)
                     if step % (10 * n_envs) == 0:
@@ -343,6 +440,8 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
             artifacts.write_json(staging / PROGRESS, {k: v for k, v in logger.progress(step, total).items() if k != "pid"})
             facts.update(steps=step, resumed_from=(state or {}).get("step"), episodes=len(logger.episodes),
                          collisions=len(logger.collisions), seconds=time.perf_counter() - t0)
+            if "cpu0" in clock and step > clock["step0"]:  # this sitting's steady state (after learning_starts)
+                facts["cpu_ms_per_transition"] = 1000 * (time.process_time() - clock["cpu0"]) / (step - clock["step0"])
     except _Stopped:
         return art.staging
     return art.dir
@@ -353,43 +452,107 @@ def _run_job(args: tuple) -> str:
     return str(run(spec, threads=threads))
 
 
-def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True) -> list[Path]:
-    """Every run as an independent process (up to ``workers``, 0 = one per core), with a bar each.
+def _poll_bars(bars, runs, total: int) -> None:
+    for bar, r in zip(bars, runs):
+        for p in (r.artifact.staging / PROGRESS, r.artifact.dir / PROGRESS):
+            try:
+                info = artifacts.read_json(p)
+            except (FileNotFoundError, json.JSONDecodeError):
+                continue
+            bar.n = min(info["steps"], total)
+            bar.set_postfix(episodes=info["episodes"], collisions=info["collisions"], refresh=False)
+            bar.refresh()
 
-    Workers die with the notebook process (PR_SET_PDEATHSIG): killing it leaves no training behind.
+
+def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backend: str = "local",
+            address: str | None = None, max_retries: int = 3) -> list[Path]:
+    """Every run as an independent task, with a progress bar each; returns the run folders.
+
+    ``backend="local"``: a process pool on this machine (up to ``workers``, 0 = one per
+    core); workers die with the notebook process (PR_SET_PDEATHSIG). ``backend="ray"``: one
+    Ray task per run with one CPU (one GPU where the run's device is CUDA): a local Ray
+    instance, or the cluster at ``address`` (``ray start --head`` / ``ray start --address``;
+    the build folder must be the same shared path on every node). A task whose worker dies
+    is retried (``max_retries``) and resumes from its run's last checkpoint. Both backends
+    run the same ``run(spec)``: same identities, same logs.
     """
     from tqdm import tqdm
-
-    from uarl.data import die_with_parent
 
     names = [r.artifact.dir.name for r in runs]
     if len(set(names)) != len(names):
         raise ValueError(f"runs must be distinct: {names}")
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend={backend!r}: allowed 'local' or 'ray'")
+    if not runs:
+        return []
+    total = runs[0].study.run.total_steps
+    bars = [tqdm(total=total, desc=r.name, position=i, unit="step", disable=not progress, leave=True) for i, r in enumerate(runs)]
+    try:
+        if backend == "ray":
+            out = _run_all_ray(runs, bars, total, address, max_retries)
+        else:
+            out = _run_all_local(runs, bars, total, workers)
+    finally:
+        for b in bars:
+            b.close()
+    return out
+
+
+def _run_all_local(runs, bars, total: int, workers: int) -> list[Path]:
+    from uarl.data import die_with_parent
+
     cores = os.cpu_count() or 1
     workers = min(workers or cores, len(runs))
     threads = max(1, cores // workers)
-    total = runs[0].study.run.total_steps if runs else 0
-    bars = [tqdm(total=total, desc=r.name, position=i, unit="step", disable=not progress, leave=True) for i, r in enumerate(runs)]
     ctx = mp.get_context("spawn")  # torch in the workers: no fork after torch has started threads
     with ctx.Pool(workers, initializer=die_with_parent) as pool:
         pending = [pool.apply_async(_run_job, ((r, threads),)) for r in runs]
         while True:
-            for bar, r in zip(bars, runs):
-                for p in (r.artifact.staging / PROGRESS, r.artifact.dir / PROGRESS):
-                    try:
-                        info = artifacts.read_json(p)
-                    except (FileNotFoundError, json.JSONDecodeError):
-                        continue
-                    bar.n = min(info["steps"], total)
-                    bar.set_postfix(episodes=info["episodes"], collisions=info["collisions"], refresh=False)
-                    bar.refresh()
+            _poll_bars(bars, runs, total)
             if all(p.ready() for p in pending):
                 break
             time.sleep(1.0)
         out = [Path(p.get()) for p in pending]  # re-raises a worker's exception
-    for b in bars:
-        b.close()
+    _poll_bars(bars, runs, total)
     return out
+
+
+def _ray_job(spec: RunSpec) -> str:
+    from uarl.data import die_with_parent
+
+    die_with_parent()
+    return str(run(spec, threads=1))
+
+
+def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) -> list[Path]:
+    import ray
+
+    from uarl.model import device
+
+    started = not ray.is_initialized()
+    if started:
+        # the package travels to the workers through the working directory only on a cluster;
+        # locally the workers import it from this environment like the notebook does
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False,
+                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}})
+    try:
+        gpus = 1 if device(runs[0].study.run.device).type == "cuda" else 0
+        task = ray.remote(num_cpus=1, num_gpus=gpus, max_retries=max_retries)(_ray_job)
+        pending = {task.remote(r): i for i, r in enumerate(runs)}
+        out: list[Path | None] = [None] * len(runs)
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=len(pending), timeout=1.0)
+            for ref in done:
+                out[pending.pop(ref)] = Path(ray.get(ref))  # re-raises a task's exception
+            _poll_bars(bars, runs, total)
+    finally:
+        if started:
+            ray.shutdown()
+    for r, p in zip(runs, out):
+        if not r.artifact.is_valid():
+            raise artifacts.ArtifactError(f"{r.name}: the Ray task finished but {r.artifact.dir} is not a valid run here: "
+                                          "on a cluster the build folder must be one shared path on every node")
+    return [p for p in out if p is not None]
 
 
 # --------------------------------------------------------------------------------------

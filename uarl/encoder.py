@@ -1,0 +1,103 @@
+"""The RL agent's view of the camera: the frozen IL network's features (``ddpg.encoder: il_features``).
+
+With ``encoder: cnn`` (the reference, the paper's end-to-end layout) stable-baselines3's
+CNN reads the 3 x 64 x 64 image and is trained by the DDPG losses: every gradient step
+runs three CNNs forward and two backward on a batch of 128 images, ~88% of a transition's
+CPU time. With ``encoder: il_features`` the image is mapped once per environment step to
+the imitation network's pooled last-stage activations (member 0 of 02_imitation, eval
+mode, dropout off: a deterministic 8 x width vector, 256 numbers at width 32), and actor
+and critic are MLPs on (features, speed). The IL network already learned, from the expert's
+demonstrations, which image content matters for steering; the DDPG update then has no CNN
+at all and the replay buffer stores 1 KiB per state instead of 12 KiB.
+
+The features are what ``model.head`` reads: ``avgpool(body(stem(x)))`` with every dropout
+layer inactive. Baseline and uncertainty-aware runs use the same frozen encoder, so the
+conditions still differ only in their reward.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+FEATURES = "features"
+
+
+class ILFeatures:
+    """uint8 images (B, C, H, W) -> float32 features (B, dim) of the frozen IL network."""
+
+    def __init__(self, il_dir: str | Path, device: str = "auto", member: int = 0) -> None:
+        import torch
+
+        from uarl.imitation import load_member
+        from uarl.model import device as pick
+
+        self.device = pick(device)
+        self.model = load_member(il_dir, member, device=self.device)[0].eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        self.dim = int(self.model.head.in_features)
+        self._torch = torch
+
+    def __call__(self, images: np.ndarray) -> np.ndarray:
+        torch = self._torch
+        m = self.model
+        with torch.inference_mode():
+            x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).float().div_(255.0)
+            m.eval()  # dropout layers are identities in eval mode (mc is False)
+            h = m.body(m.stem(x))
+            return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(h, 1), 1).float().cpu().numpy()
+
+
+def feature_space(dim: int) -> gym.spaces.Box:
+    return gym.spaces.Box(low=0.0, high=np.inf, shape=(dim,), dtype=np.float32)
+
+
+def to_features(obs: dict, encoder: ILFeatures) -> dict:
+    """One observation dict (batched or not) with its image replaced by the features."""
+    image = obs["image"]
+    single = image.ndim == 3
+    f = encoder(image[None] if single else image)
+    out = {k: v for k, v in obs.items() if k != "image"}
+    out[FEATURES] = f[0] if single else f
+    return out
+
+
+class FeatureObservation(VecEnvWrapper):
+    """A VecEnv of ``uarl/Town-v0`` seen through the frozen IL encoder.
+
+    Observations become ``{"features": (n, dim), "speed": (n, 1)}``; the image of every
+    state stays available as ``info["camera"]`` (the terminal image for a finished
+    episode), for recordings. A finished episode's ``terminal_observation`` is mapped too
+    (it is the next state of the last transition in the replay buffer).
+    """
+
+    def __init__(self, venv, encoder: ILFeatures) -> None:
+        spaces = dict(venv.observation_space.spaces)
+        del spaces["image"]
+        spaces[FEATURES] = feature_space(encoder.dim)
+        super().__init__(venv, observation_space=gym.spaces.Dict(spaces))
+        self.encoder = encoder
+
+    def reset(self):
+        return to_features(self.venv.reset(), self.encoder)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        images = obs["image"]
+        terminal = [i for i, (d, info) in enumerate(zip(dones, infos)) if d and "terminal_observation" in info]
+        stack = np.concatenate([images] + [infos[i]["terminal_observation"]["image"][None] for i in terminal])
+        feats = self.encoder(stack)  # every image of this step in one forward
+        out = {k: v for k, v in obs.items() if k != "image"}
+        out[FEATURES] = feats[: len(images)]
+        for j, i in enumerate(terminal):
+            term = infos[i]["terminal_observation"]
+            infos[i]["camera"] = term["image"]
+            infos[i]["terminal_observation"] = {**{k: v for k, v in term.items() if k != "image"},
+                                                FEATURES: feats[len(images) + j]}
+        for i, info in enumerate(infos):
+            info.setdefault("camera", images[i])
+        return out, rewards, dones, infos
