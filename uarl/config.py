@@ -274,7 +274,7 @@ class RunConfig(Section):
     """How the runs are fanned out: a local process pool, or one Ray task per run."""
     ray_address: str | None = None
     """Ray cluster to join (e.g. "10.0.0.1:6379" after ``ray start --head``); None: a local Ray instance."""
-    risk_every: PosInt = 1
+    risk_every: PosInt = 2
     """The risk estimator runs on an environment's state every k-th step of its episode (first
     and last step always) and holds its value in between (k times fewer risk forwards)."""
     diagnostics_every: PosInt = 500
