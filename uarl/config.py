@@ -236,9 +236,10 @@ class DDPGConfig(Section):
     gradient_steps: PosInt = 1
     """Gradient steps after each step of the parallel environments."""
     action_noise: NonNegReal = 0.15
-    actor_warmup: NonNegInt = 1000
-    """Gradient steps at the start that update only the critic (``uarl.ddpg``): the actor starts
-    from a critic that has seen the data instead of saturating on an untrained one."""
+    actor_warmup: NonNegInt = 0
+    """Gradient steps at the start that update only the critic (``uarl.ddpg``), so that the actor
+    does not start on an untrained critic. 0 by default: at 1000 it neither removed the dip
+    in distance after ``learning_starts`` nor learned as well (README, "Learning robustness")."""
     preact_l2: NonNegReal = 0.0
     """Weight of mean(pre-tanh actor output^2) in the actor loss (0: none)."""
     encoder: Literal["il_features", "cnn"] = "il_features"
