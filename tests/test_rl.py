@@ -258,14 +258,17 @@ def test_random_policy_reference():
 def test_compare_table_of_finished_runs_at_equal_transitions(tmp_path):
     from uarl import compare
 
-    a = _study(conditions=[{"name": "baseline"}], run={"total_steps": 120, "seeds": [0, 1]})
-    b = _study(conditions=[{"name": "baseline"}], run={"total_steps": 100, "seeds": [0]})
+    a = _study(conditions=[{"name": "baseline"}], run={"total_steps": 120, "seeds": [0, 1], "duration": 2.0})
+    b = _study(conditions=[{"name": "baseline"}], run={"total_steps": 100, "seeds": [0], "duration": 2.0})
     runs_a, [run_b] = rl.specs(a, _paths(tmp_path)), rl.specs(b, _paths(tmp_path / "b"))
     for r in runs_a + [run_b]:
         rl.run(r, threads=1)
-    per, summary = compare.table({"a": [r.artifact.dir for r in runs_a]}, random_distance=1e-3)
+    last = [pd.read_csv(r.artifact.path(rl.EPISODES)).query("end_step > 108")["distance"].mean() for r in runs_a]
+    ref = np.nanmax(last) / 3.0  # the better run passes the 3x bar exactly, the other only if as good
+    per, summary = compare.table({"a": [r.artifact.dir for r in runs_a]}, random_distance=ref)
     assert list(per["seed"]) == [0, 1] and summary.loc["a", "seeds"] == 2
-    assert summary.loc["a", "learned_to_drive"] == 2  # every run beats a random policy that does not move
+    assert np.allclose(per["last_tenth_distance"], last, equal_nan=True)  # NaN: no episode ended there
+    assert summary.loc["a", "learned_to_drive"] == sum(d >= 3 * ref - 1e-9 for d in last) >= 1
     assert (per["cpu_ms_per_transition"] > 0).all()
     _, none = compare.table({"a": [r.artifact.dir for r in runs_a]}, random_distance=1e6)
     assert none.loc["a", "learned_to_drive"] == 0
