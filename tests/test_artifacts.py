@@ -1,5 +1,6 @@
 import numpy as np
 import pandas as pd
+import pytest
 
 from uarl import artifacts
 
@@ -31,3 +32,14 @@ def test_tables_are_written_as_csv_and_markdown(tmp_path):
     assert md[0] == "| p | N | MSE |" and md[2] == "| 0.2 | 10 | 0.1235 |" and md[3] == "| 0.3 | 20 |  |"
     back = pd.read_csv(tmp_path / "t.csv")
     assert list(back.columns) == ["p", "N", "MSE"]
+
+
+def test_a_tree_edited_during_a_clean_build_leaves_no_manifest(tmp_path, monkeypatch):
+    from uarl import artifacts as A
+
+    states = iter([[], ["README.md"]])  # clean when the build starts, edited before its manifest
+    monkeypatch.setattr(A, "dirty_files", lambda: next(states))
+    art = A.Artifact(root=tmp_path, name="x", kind="test", params={}, profile="paper", require_clean=True)
+    with pytest.raises(A.ArtifactError, match="dirty work tree"):
+        art.ensure(lambda d: (d / "f.txt").write_text("1"))
+    assert not art.is_valid() and not art.dir.exists()

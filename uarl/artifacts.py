@@ -314,6 +314,8 @@ class Artifact:
             man = manifest(self.kind, canonical(self.params), self.seed, key=self.key, name=self.name, profile=self.profile,
                            inputs=self.inputs, code_version=code_version(self.code), code_modules=sorted(self.code),
                            files=files, content_hash=digest(files), **extra, **(facts or {}))
+            if self.require_clean:  # edited while building: the manifest would name no real commit
+                require_clean_tree(self.profile)
             write_json(staging / MANIFEST, man)
             if self.dir.exists():  # same identity, but invalid (we hold the lock): replaced
                 shutil.rmtree(self.dir)

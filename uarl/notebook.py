@@ -91,6 +91,8 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
     os.replace(running, output)
     failed.unlink(missing_ok=True)
     written = {f: artifacts.sha256_file(P.figures / f) for f, t in sorted(_snapshot(P.figures).items()) if before.get(f) != t}
+    if P.require_clean:  # the tree may have changed while the notebook ran: never record a -dirty commit
+        artifacts.require_clean_tree(profile)
     artifacts.write_json(P.figures / "manifests" / f"{name}.json", artifacts.manifest(
         "notebook_figures", study.model_dump(mode="json"), study.seed, notebook=name, profile=profile,
         overrides=overrides, figures=written))
