@@ -25,3 +25,4 @@ dependencies:
       - scikit-learn==1.9.1
       - scipy==1.17.1
       - ray==2.61.0
+      - pyarrow==26.0.1

@@ -55,6 +55,25 @@ def _check_logs(run_dir: Path, total: int):
     return ep, col
 
 
+def _check_steps(run_dir: Path, ep: pd.DataFrame) -> pd.DataFrame:
+    """steps.parquet holds exactly every step of every logged episode, consistent with episodes.csv."""
+    steps = pd.read_parquet(run_dir / rl.STEPS)
+    assert list(steps.columns) == list(rl.STEP_COLUMNS)
+    assert len(steps) == ep["length"].sum()
+    per = steps.groupby("episode")
+    assert list(per.size().index) == list(ep["episode"]) and (per.size().to_numpy() == ep["length"].to_numpy()).all()
+    assert all((g["t"].to_numpy() == np.arange(len(g))).all() for _, g in per)
+    last = steps.loc[per["t"].idxmax()].set_index("episode")
+    e = ep.set_index("episode")
+    assert (last["termination"] == e["termination"]).all() and (last["step"] == e["end_step"]).all()
+    assert (steps[steps["t"] < steps.groupby("episode")["t"].transform("max")]["termination"] == "").all()
+    np.testing.assert_allclose(per["speed"].mean().to_numpy(), e["mean_speed"].to_numpy(), rtol=1e-3, atol=1e-3)
+    np.testing.assert_allclose(per["reward"].sum().to_numpy(), e["return"].to_numpy(), rtol=1e-4, atol=1e-3)
+    crash = last[last["termination"] == "collision"]
+    assert crash["crashed"].all() and np.allclose(crash["c_coll"], e.loc[crash.index, "impact_speed"] ** 2, rtol=1e-3, atol=1e-2)
+    return steps
+
+
 def test_envs_drive_every_training_map_and_never_the_heldout_map(tmp_path):
     study = _study(run={"n_envs": 4}, conditions=[{"name": "baseline"}])
     spec = rl.specs(study, _paths(tmp_path))[0]
@@ -96,6 +115,8 @@ def test_killed_run_resumes_from_its_checkpoint_without_losing_or_duplicating_lo
     ep, _ = _check_logs(out, man["steps"])
     pd.testing.assert_frame_equal(ep.iloc[: len(before)].reset_index(drop=True), before, check_dtype=False)
     assert len(ep) > len(before)
+    steps = _check_steps(out, ep)  # the step log neither lost nor duplicated a step across the restart
+    assert steps["step"].is_monotonic_increasing or steps.groupby("env")["step"].apply(lambda s: s.is_monotonic_increasing).all()
 
 
 def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_path):
@@ -105,6 +126,9 @@ def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_
     rl.run(aware, threads=1)
     ep, _ = _check_logs(aware.artifact.dir, 160)
     assert ep["mean_g"].notna().all() and (ep["mean_g"] > 0).all() and (ep["c_risk"] > 0).any()
+    steps = _check_steps(aware.artifact.dir, ep)
+    assert steps["g"].notna().all() and (steps["signal"] > 0).all()
+    np.testing.assert_allclose(steps["c_risk"], steps["speed"] ** 2 * steps["g"], rtol=1e-3, atol=1e-4)
     assert aware.artifact.manifest()["inputs"] == {"imitation": il.content_hash}
     recs = rl.load_recordings(aware.artifact.dir)
     assert recs and all(len(r["signal"]) == len(r["images"]) and r["images"].shape[1:] == (3, 64, 64) for r in recs)
@@ -277,3 +301,55 @@ def test_compare_table_of_finished_runs_at_equal_transitions(tmp_path):
     (runs_a[0].artifact.dir / rl.EPISODES).write_text("corrupt\n")
     with pytest.raises(ArtifactError, match="does not match the manifest"):
         compare.table({"a": [runs_a[0].artifact.dir]}, random_distance=1.0)
+
+
+def test_seeds_are_paired_across_conditions_during_the_warm_up(tmp_path):
+    """Seed k gives every condition the same warm-up actions, traffic and starts: up to
+    learning_starts the trajectories of a baseline and a risk-penalised run are identical
+    (only their rewards differ), whatever the estimator consumes of torch's random stream."""
+    study = _study(run={"total_steps": 200}, ddpg={"learning_starts": 120},
+                   conditions=[{"name": "baseline"}, {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}},
+                               {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant"}}])
+    il, cal = _il_artifacts(tmp_path)
+    runs = rl.specs(study, _paths(tmp_path), il, cal)
+    for r in runs:
+        rl.run(r, threads=1)
+    steps = rl.load_steps(runs)
+    warm = steps[steps["step"] <= 120]
+    cols = ["step", "env", "t", "speed", "throttle", "steering", "distance", "gap", "lateral_offset"]
+    by = {c: warm[warm["condition"] == c][cols].reset_index(drop=True) for c in ("baseline", "aware", "constant")}
+    assert len(by["baseline"]) > 100
+    pd.testing.assert_frame_equal(by["baseline"], by["aware"])
+    pd.testing.assert_frame_equal(by["baseline"], by["constant"])
+    rewards = {c: warm[warm["condition"] == c]["reward"].to_numpy() for c in by}
+    assert not np.allclose(rewards["baseline"], rewards["aware"])  # the penalty is there, the driving is the same
+
+
+def test_a_committed_record_stands_in_for_its_run_and_only_for_it(tmp_path):
+    from uarl import records
+
+    P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
+    study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 100})
+    [spec] = rl.specs(study, P)
+    assert records.source(spec) is None and not records.is_recorded(spec)
+    with pytest.raises(ArtifactError, match="no ddpg_run artifact"):
+        records.export(spec)
+    rl.run(spec, threads=1)
+    ep_built, _ = rl.load_logs([spec])
+    d = records.export(spec)
+    assert sorted(f.name for f in d.iterdir()) == sorted(records.RECORD_FILES)  # no model, checkpoint or frames
+    import shutil
+
+    shutil.rmtree(spec.artifact.dir)  # a fresh machine: only the committed record is there
+    assert records.source(spec) == d
+    ep, _ = rl.load_logs([spec])
+    pd.testing.assert_frame_equal(ep, ep_built)
+    assert len(rl.load_steps([spec])) == ep["length"].sum()
+    # another identity (other parameters) does not take this record
+    [other] = rl.specs(_study(conditions=[{"name": "baseline"}], run={"total_steps": 120}), P)
+    assert other.artifact.dir.name != spec.artifact.dir.name and records.source(other) is None
+    # a changed log is not silently used
+    (d / rl.EPISODES).write_text((d / rl.EPISODES).read_text().replace(",collision,", ",time,", 1) + "\n")
+    assert records.source(spec) is None
+    with pytest.raises(ArtifactError, match=r"runs \['baseline_seed3'\] are missing.*no record under"):
+        rl.load_logs([spec])

@@ -54,6 +54,11 @@ class Paths:
         return self.root / "rl"
 
     @property
+    def records(self) -> Path:
+        """Committed run records (``uarl.records``): ``results/paper/runs`` for the paper profile."""
+        return ROOT / "results" / "paper" / "runs" if self.profile == "paper" else self.root / "results" / "runs"
+
+    @property
     def require_clean(self) -> bool:
         """The paper profile writes only from a committed work tree."""
         return self.profile == "paper"

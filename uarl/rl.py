@@ -17,6 +17,10 @@ Files of a run, in its artifact folder ``build/<profile>/rl/<condition>_seed<k>-
                      speed, mean g and mean raw risk signal, ...;
 * ``collisions.csv`` every collision during training: step, episode, speed at impact (m/s),
                      what was hit;
+* ``steps.parquet``  every step of every finished episode (zstd-compressed columns, ``STEP_COLUMNS``):
+                     speed, action, g and raw signal, reward terms, gap and time to collision,
+                     lateral offset, distance, termination (on the episode's last step), so that
+                     later questions need no re-training;
 * ``recorded/ep_XXXXX.npz`` per-step frames, g, signal, speed, action, gap and ttc of some episodes of
                      environment 0 (every ``record_every``-th, and those ending in a
                      collision with a parked car, up to ``max_recorded``);
@@ -52,7 +56,14 @@ from uarl.config import Condition, Study
 from uarl.reward import RewardCoefficients
 
 EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
-DIAGNOSTICS = "diagnostics.csv"
+DIAGNOSTICS, STEPS = "diagnostics.csv", "steps.parquet"
+STEP_COLUMNS = {  # column -> (dtype, decimals kept; None: all of float32)
+    "step": ("int32", None), "episode": ("int32", None), "env": ("int8", None), "t": ("int16", None),
+    "speed": ("float32", 3), "throttle": ("float32", 4), "steering": ("float32", 4), "g": ("float32", None),
+    "signal": ("float32", None), "r_task": ("float32", None), "c_coll": ("float32", 3), "c_risk": ("float32", None),
+    "reward": ("float32", None), "gap": ("float32", 2), "ttc": ("float32", 2), "lateral_offset": ("float32", 3),
+    "distance": ("float32", 2), "crashed": ("bool", None), "off_road": ("bool", None), "termination": ("str", None),
+}
 CHECKPOINT_DIR = "checkpoint"
 
 
@@ -66,6 +77,8 @@ class RunSpec:
     artifact: Artifact
     input_dirs: dict = field(default_factory=dict)
     """"imitation" / "calibration" -> folder of that (verified) artifact."""
+    record_root: Path | None = None
+    """Folder of committed run records (``uarl.records``), or None."""
 
     @property
     def name(self) -> str:
@@ -95,7 +108,7 @@ def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = 
             a.manifest()  # missing or corrupt: fail now, before any training
         for seed in study.run.seeds:
             out.append(RunSpec(study, c, int(seed), pipeline.rl_run(study, P, c, seed, inputs),
-                               {n: str(a.dir) for n, a in inputs.items()}))
+                               {n: str(a.dir) for n, a in inputs.items()}, getattr(P, "records", None)))
     return out
 
 
@@ -204,6 +217,9 @@ class RunLogger:
         self.acc = [self._blank() for _ in range(spec.study.run.n_envs)]
         self.frames: list[dict] = []
         self.diagnostics: list[dict] = []
+        self.steps: dict[str, list] = {c: [] for c in STEP_COLUMNS}
+        """Rows of finished episodes (an episode's rows join when it ends: none of one in flight at a checkpoint)."""
+        self._open: list[list[tuple]] = [[] for _ in range(spec.study.run.n_envs)]
         self._window = {"n": 0, "throttle": 0.0, "brake": 0, "steer_abs": 0.0, "saturated": 0}
 
     @staticmethod
@@ -229,6 +245,10 @@ class RunLogger:
             if np.isfinite(info["g"]):
                 a["g"].append(info["g"])
                 a["signal"].append(info["signal"])
+            self._open[i].append((step, i, a["length"] - 1, info["speed"], float(actions[i][0]), float(actions[i][1]), info["g"],
+                                  info["signal"], info["r_task"], info["c_coll"], info["c_risk"], info["reward"],
+                                  info.get("gap", np.nan), info.get("ttc", np.nan), info["lateral_offset"], info["distance"],
+                                  info["crashed"], info["off_road"], info["termination"] if done else ""))
             if i == 0:
                 if "camera" in info:  # encoder il_features: the observation holds features, the image is here
                     image = info["camera"]
@@ -240,6 +260,7 @@ class RunLogger:
                 continue
             ep = self.next_episode
             self.next_episode += 1
+            self._close_episode(i, ep)
             collided = info["termination"] == "collision"
             self.episodes.append({
                 "condition": self.condition, "seed": self.spec.seed, "episode": ep, "env": i, "map": info["map"], "end_step": step,
@@ -258,6 +279,32 @@ class RunLogger:
                     self._save_recording(ep, info)
                 self.frames = []
             self.acc[i] = self._blank()
+
+    _OPEN_ORDER = ("step", "env", "t", "speed", "throttle", "steering", "g", "signal", "r_task", "c_coll", "c_risk", "reward",
+                   "gap", "ttc", "lateral_offset", "distance", "crashed", "off_road", "termination")
+
+    def _close_episode(self, i: int, episode: int) -> None:
+        rows = self._open[i]
+        for name, col in zip(self._OPEN_ORDER, zip(*rows)):
+            self.steps[name].extend(col)
+        self.steps["episode"].extend([episode] * len(rows))
+        self._open[i] = []
+
+    def steps_table(self):
+        """The step log as a pyarrow table (typed, rounded columns)."""
+        import pyarrow as pa
+
+        arrays = {}
+        for name, (dtype, decimals) in STEP_COLUMNS.items():
+            values = self.steps[name]
+            if dtype == "str":
+                arrays[name] = pa.array(values, type=pa.string()).dictionary_encode()
+                continue
+            v = np.asarray(values, dtype=np.float64 if dtype == "float32" else dtype)
+            if decimals is not None:
+                v = np.round(v, decimals)
+            arrays[name] = pa.array(v.astype(dtype))
+        return pa.table(arrays)
 
     def _save_recording(self, episode: int, info: dict) -> None:
         f = self.frames
@@ -283,12 +330,31 @@ class RunLogger:
         self._window = {"n": 0, "throttle": 0.0, "brake": 0, "steer_abs": 0.0, "saturated": 0}
 
     def flush(self) -> None:
+        write_steps(self.steps_table(), self.dir / STEPS)
         _write_csv(pd.DataFrame(self.diagnostics), self.dir / DIAGNOSTICS)
         _write_csv(pd.DataFrame(self.episodes, columns=self.EPISODE_COLUMNS), self.dir / EPISODES)
         _write_csv(pd.DataFrame(self.collisions, columns=self.COLLISION_COLUMNS), self.dir / COLLISIONS)
 
     def progress(self, step: int, total: int) -> dict:
         return {"steps": step, "total": total, "episodes": len(self.episodes), "collisions": len(self.collisions), "pid": os.getpid()}
+
+
+def write_steps(table, path: Path) -> None:
+    """``steps.parquet``: zstd-compressed, no timestamps in the file (same rows, same bytes)."""
+    import pyarrow.parquet as pq
+
+    with artifacts.atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd", compression_level=9, use_dictionary=["termination"], write_statistics=False)
+
+
+def read_steps(path: str | os.PathLike, n_rows: int | None = None) -> dict[str, list]:
+    """A step log back as columns (the first ``n_rows`` only: a resumed run's checkpointed rows)."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    if n_rows is not None:
+        table = table.slice(0, n_rows)
+    return {c: table.column(c).to_pylist() if c == "termination" else table.column(c).to_numpy().tolist() for c in STEP_COLUMNS}
 
 
 DIAGNOSTIC_BATCH = 256
@@ -380,11 +446,14 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 diagnostics = pd.read_csv(staging / DIAGNOSTICS).to_dict("records")[: state.get("diagnostics", 0)] \
                     if state.get("diagnostics") else []
                 next_episode, recorded = state["next_episode"], state["recorded"]
+                steps_log = read_steps(staging / STEPS, state["steps"])
                 for f in (staging / "recorded").glob("ep_*.npz"):  # recorded after the checkpoint: will be re-recorded
                     if int(f.stem[3:]) >= next_episode:
                         f.unlink()
             logger = RunLogger(spec, staging, episodes, collisions, next_episode, recorded)
             logger.diagnostics = diagnostics
+            if state is not None:
+                logger.steps = steps_log
 
             def checkpoint(step: int) -> None:
                 logger.flush()
@@ -399,6 +468,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                     "key": art.key, "step": step, "model": model_name, "replay": replay_name,
                     "episodes": len(logger.episodes), "collisions": len(logger.collisions),
                     "diagnostics": len(logger.diagnostics), "next_episode": logger.next_episode, "recorded": logger.recorded,
+                    "steps": len(logger.steps["step"]),
                 })
                 for f in ckpt.iterdir():  # older checkpoints
                     if f.name not in (model_name, replay_name, STATE) and not f.name.startswith("."):
@@ -559,16 +629,46 @@ def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) 
 # Reading the logs
 # --------------------------------------------------------------------------------------
 def load_logs(runs: list[RunSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Episodes and collisions of exactly these runs (each verified; a missing one is an error)."""
+    """Episodes and collisions of exactly these runs (each verified; a missing one is an error).
+
+    A run's logs come from its artifact folder, or, where that is absent, from its committed
+    record of the same identity (``uarl.records``: logs and manifest, no model)."""
+    dirs = log_dirs(runs)
+    episodes = pd.concat([pd.read_csv(d / EPISODES) for d in dirs], ignore_index=True)
+    collisions = pd.concat([pd.read_csv(d / COLLISIONS) for d in dirs], ignore_index=True)
+    return episodes, collisions
+
+
+def load_steps(runs: list[RunSpec], columns: list[str] | None = None) -> pd.DataFrame:
+    """The per-step logs of exactly these runs, with ``condition`` and ``seed`` columns."""
+    import pyarrow.parquet as pq
+
+    frames = []
+    for r, d in zip(runs, log_dirs(runs)):
+        df = pq.read_table(d / STEPS, columns=columns).to_pandas()
+        df.insert(0, "seed", np.int32(r.seed))
+        df.insert(0, "condition", r.condition.name)
+        frames.append(df)
+    out = pd.concat(frames, ignore_index=True)
+    out["condition"] = pd.Categorical(out["condition"], categories=list(dict.fromkeys(r.condition.name for r in runs)))
+    return out
+
+
+def log_dirs(runs: list[RunSpec]) -> list[Path]:
+    """Where each run's verified logs are: its artifact folder, else its committed record."""
+    from uarl import records
+
     if not runs:
         raise ValueError("no runs named: give at least one condition and one seed")
-    missing = [r.name for r in runs if not r.artifact.is_valid()]
+    dirs, missing = [], []
+    for r in runs:
+        d = records.source(r)
+        (missing.append(r.name) if d is None else dirs.append(d))
     if missing:
-        raise artifacts.ArtifactError(f"runs {missing} are missing or incomplete under {runs[0].artifact.root}: "
-                                      "run notebooks/05_ddpg with the same parameters first")
-    episodes = pd.concat([pd.read_csv(r.artifact.path(EPISODES)) for r in runs], ignore_index=True)
-    collisions = pd.concat([pd.read_csv(r.artifact.path(COLLISIONS)) for r in runs], ignore_index=True)
-    return episodes, collisions
+        raise artifacts.ArtifactError(f"runs {missing} are missing or incomplete under {runs[0].artifact.root}"
+                                      + (f" (and have no record under {runs[0].record_root})" if runs[0].record_root else "")
+                                      + ": run notebooks/05_ddpg with the same parameters first")
+    return dirs
 
 
 def load_recordings(run_dir: str | os.PathLike) -> list[dict]:

@@ -1,0 +1,89 @@
+"""Committed records of finished DDPG runs: results are data.
+
+A run's artifact folder (``build/<profile>/rl/<name>-<key>/``) holds its model, recordings and
+logs. Its *record* (``results/<profile>/runs/<name>-<key>/`` for the paper profile) holds only
+what later analysis reads and git can carry: the manifest and the logs (``RECORD_FILES``),
+never checkpoints, models, replay buffers or camera frames. A record is valid for a run
+exactly when its manifest records the run's key and every recorded file has the hash the
+manifest lists for it, so a committed record stands in for a run of the same identity
+(same parameters, same inputs' content, same code) and for nothing else.
+
+``make paper`` trains only the runs without a valid record (and those whose model a later
+notebook needs); ``make figures`` reads only records.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from uarl import artifacts
+from uarl.artifacts import MANIFEST, ArtifactError
+
+RECORD_FILES = (MANIFEST, "episodes.csv", "collisions.csv", "diagnostics.csv", "steps.parquet", "progress.json")
+
+
+def record_dir(spec) -> Path | None:
+    return None if spec.record_root is None else Path(spec.record_root) / spec.artifact.dir.name
+
+
+def verify(directory: Path, key: str) -> dict:
+    """The record's manifest if it is the run ``key`` and every recorded file matches it."""
+    path = Path(directory) / MANIFEST
+    if not path.exists():
+        raise ArtifactError(f"no record at {directory} (no {MANIFEST})")
+    try:
+        man = artifacts.read_json(path)
+    except ValueError as e:
+        raise ArtifactError(f"{path}: corrupt manifest ({e})") from None
+    if man.get("key") != key:
+        raise ArtifactError(f"{path}: records key {man.get('key')!r}, expected {key!r}")
+    files = man.get("files", {})
+    for name in RECORD_FILES[1:]:
+        f = Path(directory) / name
+        if name not in files:
+            raise ArtifactError(f"{path}: lists no {name} (a run of another version of the code?)")
+        if not f.exists():
+            raise ArtifactError(f"{f}: missing (listed in {path})")
+        if artifacts.sha256_file(f) != files[name]:
+            raise ArtifactError(f"{f}: content differs from its manifest (corrupt or changed): delete {directory}")
+    return man
+
+
+def is_recorded(spec) -> bool:
+    d = record_dir(spec)
+    if d is None:
+        return False
+    try:
+        verify(d, spec.artifact.key)
+        return True
+    except ArtifactError:
+        return False
+
+
+def source(spec) -> Path | None:
+    """The run's artifact folder if valid, else its valid record, else None."""
+    if spec.artifact.is_valid():
+        return spec.artifact.dir
+    return record_dir(spec) if is_recorded(spec) else None
+
+
+def export(spec) -> Path:
+    """Copy a finished run's manifest and logs into its record folder (atomically: all or nothing)."""
+    d = record_dir(spec)
+    if d is None:
+        raise ValueError(f"{spec.name}: no record folder configured for profile {spec.artifact.profile!r}")
+    spec.artifact.manifest()  # complete and uncorrupted, or an error naming the folder
+    if is_recorded(spec):
+        return d
+    staging = d.parent / f".{d.name}.partial"
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir(parents=True)
+    for name in RECORD_FILES:
+        shutil.copyfile(spec.artifact.path(name), staging / name)
+    verify(staging, spec.artifact.key)
+    if d.exists():  # same name, not valid (checked above): replaced
+        shutil.rmtree(d)
+    staging.rename(d)
+    return d
