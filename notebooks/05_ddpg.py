@@ -21,6 +21,11 @@
 # Every (condition, seed) run is an artifact keyed by its parameters, the content of what
 # its estimator reads and the code; runs are independent processes with a progress bar
 # each, resume from their last checkpoint if interrupted, and die with this notebook.
+#
+# Results are data: every finished run's logs and manifest are copied to its *record*
+# (`results/paper/runs/<run>/` for the paper profile, committed; `uarl.records`). A run whose
+# record of the same identity is already there is not trained again, unless notebook 06
+# drives its final model (`risk_study.policy_conditions` x `policy_seeds`).
 
 # %% tags=["parameters"]
 profile = "smoke"
@@ -29,14 +34,15 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, pipeline, rl
+from uarl import artifacts, pipeline, records, rl
 
 S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 calib, runs = S.calib, S.runs  # fails now if an estimator's input artifact is missing or corrupt
+todo = records.plan(runs, S.policy_runs)  # what must be trained
 pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimator if r.condition.risk else "-",
                "l_risk": r.condition.l_risk, "env_maps": r.env_maps, "steps": study.run.total_steps,
-               "done": r.artifact.is_valid()} for r in runs])
+               "built": r.artifact.is_valid(), "recorded": records.is_recorded(r), "to_train": r in todo} for r in runs])
 
 # %% [markdown]
 # ## How big is the risk term?
@@ -68,7 +74,11 @@ print(f"random policy: {random_ref['distance'].mean():.1f} m per episode over {l
 # ## Train every run (parallel processes, one bar each)
 
 # %%
-rl.run_all(runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
+print(f"{len(todo)} of {len(runs)} runs to train")
+rl.run_all(todo, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
+for r in runs:  # every finished run's logs and manifest -> its record
+    if r.artifact.is_valid():
+        records.export(r)
 
 # %% [markdown]
 # ## Did every run learn to drive?

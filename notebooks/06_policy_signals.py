@@ -16,7 +16,8 @@
 # DDPG agent itself visits: here every trained run of 05 (final model, with its training
 # exploration noise) drives every map (`risk_study.policy_episodes_per_map` episodes each,
 # seeded), and the same signals are scored the same way (AUROC and AUPRC with
-# episode-cluster bootstrap 95% CIs), pooled over all runs and per condition.
+# episode-cluster bootstrap 95% CIs), pooled over all runs and per condition. Which runs:
+# `risk_study.policy_conditions` x `policy_seeds` (every run by default).
 
 # %% tags=["parameters"]
 profile = "smoke"
@@ -26,12 +27,12 @@ overrides = {}
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts, pipeline, risk, riskstudy, rl
+from uarl import artifacts, pipeline, records, risk, riskstudy, rl
 
 S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
-il, calib, runs = S.il, S.calib, S.runs
-rl.load_logs(runs)  # every named run must be complete (a clear error otherwise)
+il, calib, runs = S.il, S.calib, S.policy_runs
+records.require_built(runs)  # the final models must be here (a committed record has none): a clear error otherwise
 rs = study.risk_study
 art = pipeline.policy_signals(study, P, il, calib, runs)
 ctx = risk.RiskContext(il_dir=il.dir, calibration_dir=calib.dir, seed=study.seed, device=study.il.device)
@@ -50,7 +51,7 @@ def make(d):
     for name, v in signals.items():
         rows[f"signal_{name}"] = v
     score = riskstudy.scores(rows, signals)
-    subsets = {"all runs": np.ones(len(rows), bool), **{c.name: (rows["condition"] == c.name).to_numpy() for c in study.conditions}}
+    subsets = {"all runs": np.ones(len(rows), bool), **{c: (rows["condition"] == c).to_numpy() for c in dict.fromkeys(r.condition.name for r in runs)}}
     table = riskstudy.auroc_table(rows, score, rs.horizons, rs.n_boot, study.seed, {}, subsets).drop(columns="ms_per_state")
     with artifacts.atomic_path(d / "states.csv.gz") as tmp:
         rows.to_csv(tmp, index=False, float_format="%.6g", compression={"method": "gzip", "mtime": 0})

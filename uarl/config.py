@@ -297,7 +297,11 @@ class RiskStudyConfig(Section):
     episodes_per_map: PosInt = 10
     """Episodes of every policy on every map (training maps and the held-out map)."""
     policy_episodes_per_map: PosInt = 3
-    """Episodes of every trained DDPG run (with its training noise) on every map (07_policy_signals)."""
+    """Episodes of every trained DDPG run (with its training noise) on every map (06_policy_signals)."""
+    policy_conditions: tuple[Name, ...] | None = None
+    """Conditions whose runs 06_policy_signals drives (None: every condition)."""
+    policy_seeds: tuple[NonNegInt, ...] | None = None
+    """Seeds of those runs that 06_policy_signals drives (None: every seed)."""
     duration: PosReal = 40.0
     horizons: tuple[PosInt, ...] = (5, 10, 25)
     """k: 'collision (or leaving the road) within the next k steps'."""
@@ -317,6 +321,17 @@ class ResultsConfig(Section):
     compare_to: Name = "baseline"
     """The condition every other one is compared with."""
     n_boot: PosInt = 10_000
+    primary_treatment: Name | None = None
+    """The primary comparison, fixed before the runs: this condition's mean collision speed
+    (all of training) against each of ``primary_controls`` (None: no primary comparison)."""
+    primary_controls: tuple[Name, ...] = ()
+    speed_bins: tuple[NonNegReal, ...] = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 25.0)
+    """Edges (m/s) of the speed bins of the matched comparisons and of Fig. 4."""
+    flat_window: Annotated[Real, Field(gt=0, lt=1)] = 0.2
+    """The last fraction of training over which the baseline's distance per episode must be flat."""
+    flat_tolerance: Annotated[Real, Field(gt=0)] = 0.15
+    """'Flat': the fitted change of distance per episode across that window is within this
+    fraction of its mean (mean over the baseline's seeds)."""
 
 
 class Study(Section):
@@ -346,6 +361,20 @@ class Study(Section):
             raise ValueError(f"conditions: names must be unique, got {names}")
         if self.results.compare_to not in names:
             raise ValueError(f"results.compare_to={self.results.compare_to!r}: not a condition; allowed: {names}")
+        for field_name, value in (("results.primary_treatment", (self.results.primary_treatment,) if self.results.primary_treatment else ()),
+                                  ("results.primary_controls", self.results.primary_controls),
+                                  ("risk_study.policy_conditions", self.risk_study.policy_conditions or ())):
+            unknown = [v for v in value if v not in names]
+            if unknown:
+                raise ValueError(f"{field_name}={list(value)}: {unknown} not a condition; allowed: {names}")
+        if self.results.primary_controls and not self.results.primary_treatment:
+            raise ValueError("results.primary_controls needs results.primary_treatment")
+        extra_seeds = [s for s in (self.risk_study.policy_seeds or ()) if s not in self.run.seeds]
+        if extra_seeds:
+            raise ValueError(f"risk_study.policy_seeds={list(self.risk_study.policy_seeds)}: {extra_seeds} not in run.seeds={list(self.run.seeds)}")
+        edges = self.results.speed_bins
+        if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
+            raise ValueError(f"results.speed_bins={list(edges)}: give at least two increasing edges")
         if self.run.n_envs % len(self.env.train_maps):
             raise ValueError(f"run.n_envs={self.run.n_envs}: must be a multiple of the {len(self.env.train_maps)} "
                              f"training maps {list(self.env.train_maps)} so that every map is driven equally")

@@ -121,3 +121,10 @@ class Stages:
         from uarl import rl
 
         return rl.specs(self.study, self.P, self.il, self.calib)
+
+    @cached_property
+    def policy_runs(self) -> list:
+        """The runs 06_policy_signals drives (``risk_study.policy_conditions`` / ``policy_seeds``)."""
+        rs = self.study.risk_study
+        return [r for r in self.runs if (rs.policy_conditions is None or r.condition.name in rs.policy_conditions)
+                and (rs.policy_seeds is None or r.seed in rs.policy_seeds)]

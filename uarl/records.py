@@ -87,3 +87,18 @@ def export(spec) -> Path:
         shutil.rmtree(d)
     staging.rename(d)
     return d
+
+
+def require_built(runs) -> None:
+    """Every run's full artifact (with its final model) is here; a record alone is not enough."""
+    missing = [r.name for r in runs if not r.artifact.is_valid()]
+    if missing:
+        raise ArtifactError(f"runs {missing} have no complete artifact under {runs[0].artifact.root} (their final models are "
+                            "needed here; a committed record holds only logs): run notebooks/05_ddpg with the same parameters")
+
+
+def plan(runs, need_models=()) -> list:
+    """The runs to train: those with neither a complete artifact nor a valid record, and those
+    in ``need_models`` (a later notebook drives their final model) without a complete artifact."""
+    needed = {r.artifact.dir.name for r in need_models}
+    return [r for r in runs if not r.artifact.is_valid() and (r.artifact.dir.name in needed or not is_recorded(r))]
