@@ -7,11 +7,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.uarl-installed
 NOTEBOOKS := $(sort $(basename $(notdir $(wildcard notebooks/[0-9][0-9]_*.py))))
 
-.PHONY: env paper smoke test bench lab clean clean-smoke
+.PHONY: env paper figures smoke test bench lab clean clean-smoke
 .DEFAULT_GOAL := help
 
 help:
 	@echo "make paper   - every notebook at paper scale (figures/ and build/paper/)"
+	@echo "make figures - the study's figures and tables from the committed run records (results/paper/), no training"
 	@echo "make smoke   - every notebook at tiny scale (build/smoke/)"
 	@echo "make test    - pytest, including a smoke run of every notebook"
 	@echo "make bench   - speed benchmarks (printed)"
@@ -37,6 +38,10 @@ $(foreach i,$(shell seq 1 $(words $(NOTEBOOKS))),$(eval $(call NOTEBOOK_RULE,$(w
 
 paper: $(foreach n,$(NOTEBOOKS),build/paper/notebooks/$(n).ipynb)
 smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
+
+# The study's results (07) from results/paper/runs alone: minutes, no data, networks or training.
+figures: | $(STAMP)
+	$(BIN)/python -m uarl.notebook 07_results --profile paper
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests

@@ -75,10 +75,9 @@ print(f"random policy: {random_ref['distance'].mean():.1f} m per episode over {l
 
 # %%
 print(f"{len(todo)} of {len(runs)} runs to train")
-rl.run_all(todo, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
-for r in runs:  # every finished run's logs and manifest -> its record
-    if r.artifact.is_valid():
-        records.export(r)
+# every finished run's logs and manifest -> its record, after each chunk of runs
+records.train_and_record(todo, runs, chunk=len(study.conditions) * 2, workers=study.run.workers,
+                         backend=study.run.backend, address=study.run.ray_address)
 
 # %% [markdown]
 # ## Did every run learn to drive?

@@ -9,13 +9,24 @@
 # ---
 
 # %% [markdown]
-# # 07 · Results: collision speed, headline table, risk figures
+# # 07 · Results: the controlled study
 #
-# Paper §IV-B. Reads the logs of exactly the runs the parameters name (no training, no
-# leftovers of other settings): Fig. 4 (collision speed per condition), the headline
-# table (the paper: 2.092 -> 1.932 m/s, -7.64%) with bootstrap 95% intervals that resample
-# whole seeds, every condition against `results.compare_to`, Figs. 5 and 6 (the risk
-# signal along an episode and in single states), and learning curves.
+# Paper §IV-B, with the controls the paper did not run. Does penalising speed where the IL
+# network is uncertain make training collisions slower than **a speed penalty that carries
+# no information** (`constant`: the same `l_risk`, g fixed at the calibrated mean of the
+# uncertainty-aware g)? The pure speed penalty's dose-response (`constant` at several
+# `l_risk`, the baseline at 0) maps what slowing down alone buys; `untrained` (the variance
+# of a random network, rescaled) is an architecture-only control; `oracle` (privileged time to
+# collision) a positive control.
+#
+# Reads only the runs' logs (from `build/` or from their committed records under
+# `results/paper/runs/`): `make figures` rebuilds every number here without training.
+# Statistics on per-seed values (seed k of every condition shares its warm-up actions,
+# traffic and starts): IQM with bootstrap 95% CIs over seeds, paired differences with
+# bootstrap CIs, exact paired permutation tests, probability of improvement (`uarl.study`).
+# The primary comparison was fixed in the parameters before the runs
+# (`results.primary_treatment` vs `results.primary_controls`, mean collision speed, all of
+# training).
 
 # %% tags=["parameters"]
 profile = "smoke"
@@ -23,102 +34,191 @@ overrides = {}
 
 # %%
 import numpy as np
+import pandas as pd
 
-from uarl import artifacts, pipeline, plots, rl, stats
-from uarl.sim import pixels_of_others
+from uarl import artifacts, claims, pipeline, plots, records, rl
+from uarl import study as st
 
-S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+S = pipeline.Stages(profile, overrides)  # the validated study
 study, P = S.study, S.P
-dataset, il, calib, runs = S.dataset, S.il, S.calib, S.runs
-episodes, collisions = rl.load_logs(runs)  # exactly these runs, each verified
+R = study.results
+runs = S.analysis_runs  # each run from its build folder or its committed record: verified
+episodes, collisions = rl.load_logs(runs)
+steps = rl.load_steps(runs)
 conditions = [c.name for c in study.conditions]
-ref = study.results.compare_to
-print(f"{len(episodes):,} episodes and {len(collisions):,} collisions from {len(runs)} runs: "
-      + ", ".join(f"{c} x {len(study.run.seeds)} seeds" for c in conditions))
+ref = R.compare_to
+built = all(r.artifact.is_valid() for r in runs)
+print(f"{len(runs)} runs ({len(conditions)} conditions x {len(study.run.seeds)} seeds, {study.run.total_steps:,} steps each), "
+      f"{len(episodes):,} episodes, {len(collisions):,} collisions, {len(steps):,} steps; "
+      + ("every run built here" if built else "read from the committed records"))
 
 # %% [markdown]
-# ## Fig. 4: collision speed
+# ## Is training long enough?
+# Criterion (fixed in the parameters): over the last `results.flat_window` of training the
+# baseline's distance per episode changes, by a least-squares line through its episodes, by
+# at most `results.flat_tolerance` of its mean there (mean over the baseline's seeds).
+
+# %%
+flat = st.flatness(episodes[episodes["condition"] == ref], study.run.total_steps, R.flat_window)
+artifacts.write_table(flat.set_index(["condition", "seed"]), P.figures, "study_flatness")
+change = flat["relative_change"].mean()
+print(f"{ref}: fitted change over the last {R.flat_window:.0%} of training {change:+.1%} of its mean "
+      f"(seeds: {', '.join(f'{v:+.0%}' for v in flat['relative_change'])}) -> "
+      + ("flat" if abs(change) <= R.flat_tolerance else f"NOT flat (tolerance {R.flat_tolerance:.0%})"))
+flat
+
+# %% [markdown]
+# ## Per-seed metrics
+# Windows: `all` (all of training, the primary window), `after_warmup` (after
+# `learning_starts`), `common_distance` (every run cut at the same driven distance).
+
+# %%
+per_seed = st.per_seed_metrics(steps, study.ddpg.learning_starts)
+artifacts.write_table(per_seed.set_index(["condition", "seed", "window"]), P.figures, "study_per_seed")
+print(f"common driven distance: {per_seed.attrs['common_distance_km']:.2f} km per run")
+summary = st.summary(per_seed, "all", R.n_boot, study.seed)
+
+# %% [markdown]
+# ## Comparisons: every condition against the baseline and against its information-free control
+
+# %%
+pairs = []
+for c in study.conditions:
+    if c.name != ref:
+        pairs.append((c.name, ref))
+    matched = st.matched_constant(study.conditions, c.name)
+    if matched and c.risk is not None and c.risk.estimator != "constant":
+        pairs.append((c.name, matched))
+comp = pd.concat([st.comparisons(per_seed, pairs, w, R.n_boot, study.seed) for w in st.WINDOWS], ignore_index=True)
+artifacts.write_table(comp.set_index(["treatment", "control", "window", "metric"]), P.figures, "study_comparisons")
+key_metrics = ["mean_collision_speed", "damage_per_km", "collisions_per_km", "distance_per_episode", "mean_speed"]
+comp[(comp["window"] == "all") & comp["metric"].isin(key_metrics)][
+    ["treatment", "control", "metric", "pairs", "mean_control", "mean_treatment", "relative_change", "relative_ci_low",
+     "relative_ci_high", "p_permutation", "prob_improvement"]].round(4)
+
+# %% [markdown]
+# ## Headline table: one row per condition
+# Every metric (mean over seeds; 95% bootstrap CI of the IQM), and mean collision speed and
+# damage per km against `baseline` and against the `constant` of the same `l_risk`.
+
+# %%
+headline = st.headline(summary, comp, study.conditions, ref)
+artifacts.write_table(headline, P.figures, "headline")
+headline.T
+
+# %% [markdown]
+# ## The primary comparison (fixed before the runs)
+
+# %%
+primary = st.primary_lines(comp, R.primary_treatment, R.primary_controls)
+print("\n".join(primary) if primary else "no primary comparison declared (results.primary_treatment)")
+
+# %% [markdown]
+# ## The trade-off figure
+# Collision damage per km against distance per episode and mean speed: one dot per seed,
+# markers at the condition's IQM with 95% CIs, the dashed line the pure speed penalty's
+# dose-response. A risk signal helps only where its condition sits below that line.
+
+# %%
+dose = st.dose_response(study.conditions)
+fig = plots.tradeoff(per_seed[per_seed["window"] == "all"], summary, dose, conditions)
+plots.save(fig, P.figures, "fig_tradeoff", close=False)
+
+# %% [markdown]
+# ## Fig. 4: collision speed per condition (same bins and axes)
 
 # %%
 fig = plots.collision_speed_histograms(collisions, conditions)
 plots.save(fig, P.figures, "fig4_collision_speed", close=False)
 
 # %% [markdown]
-# ## Headline table
+# ## Collision rate at matched speed
 
 # %%
-table = stats.headline_table(episodes, collisions, conditions)
-for c in conditions:
-    ci = stats.seed_bootstrap_relative_change(collisions, c, ref, n_boot=study.results.n_boot, seed=study.seed)
-    table.loc[c, [f"change_vs_{ref}", "ci95_low", "ci95_high"]] = [ci["relative_change"], ci["ci_low"], ci["ci_high"]]
-table.loc[ref, [f"change_vs_{ref}", "ci95_low", "ci95_high"]] = np.nan
-table.index.name = "condition"
-artifacts.write_table(table, P.figures, "headline")
-table
-
-# %%
-for c in conditions:
-    if c == ref:
-        continue
-    r = table.loc[c]
-    excludes = np.isfinite(r.ci95_low) and (r.ci95_low > 0 or r.ci95_high < 0)
-    print(f"mean collision speed, {c} vs {ref}: {r[f'change_vs_{ref}']:+.2%}, 95% seed-bootstrap CI [{r.ci95_low:+.2%}, {r.ci95_high:+.2%}] -> "
-          + ("the interval EXCLUDES zero." if excludes else "the interval does NOT exclude zero.")
-          + " (paper: -7.64%; no placebo control in this table: see the controlled study)")
+rates = st.speed_bin_rates(steps, R.speed_bins)
+artifacts.write_table(rates.set_index(["condition", "seed", "bin"]), P.figures, "study_speed_bins")
+fig = plots.speed_bin_rates(rates, conditions)
+plots.save(fig, P.figures, "fig_speed_bins", close=False)
 
 # %% [markdown]
-# ## Learning curves
+# ## Learning curves (task reward and distance: comparable across conditions)
 
 # %%
-fig = plots.learning_curves(episodes, conditions)
+fig = plots.learning_curves(episodes, conditions, study.run.total_steps)
 plots.save(fig, P.figures, "learning_curves", close=False)
 
 # %% [markdown]
-# ## Fig. 5 and Fig. 6: the risk signal in the runs of the first condition with an image-based estimator
-# Rules: Fig. 5 shows the longest recorded episode that ends at a parked car (else at any
-# collision, else any); its marked frames are evenly spaced over the last 40 frames.
-# Fig. 6 shows the lowest-signal state with no other car in view near the lane centre,
-# and the final states of the three recorded collisions with the highest signal.
+# ## Figs. 5 and 6 and one training episode per condition, chosen by stated rules
+# The examples are selected from the runs' recordings when the runs are built here and
+# committed under `results/<profile>/examples/`; `make figures` reads them back (each
+# checked to come from a run of this study).
 
 # %%
-risky = [c for c in study.conditions if c.risk is not None and c.risk.estimator not in ("constant", "shuffled", "oracle")]
-recs = []
-if risky:
-    for r in runs:
-        if r.condition.name == risky[0].name:
-            recs += rl.load_recordings(r.artifact.dir)
-if recs:
-    obstacle = [r for r in recs if r["termination"] == "collision" and r["hit"] == "obstacle"]
-    crashes = [r for r in recs if r["termination"] == "collision"]
-    rec = max(obstacle or crashes or recs, key=lambda r: len(r["signal"]))
+examples_dir = P.records.parent / "examples"
+treatment = R.primary_treatment or next((c.name for c in study.conditions if c.risk is not None and c.risk.estimator == "mc_dropout"), None)
+if built:
+    st.save_examples(st.select_examples(runs, treatment, study.seed), examples_dir)
+examples = st.load_examples(examples_dir, runs)
+for rule, text in st.RULES.items():
+    print(f"{rule}: {text}")
+
+# %%
+if "fig5" in examples:
+    rec = examples["fig5"]
     n = len(rec["signal"])
     marks = sorted(set(np.linspace(max(0, n - 40), n - 1, 4).astype(int).tolist()))
-    fig = plots.variance_episode(rec, marks, risky[0].risk.estimator)
+    fig = plots.variance_episode(rec, marks, "mc_dropout")
+    fig.text(0.01, 0.005, "Rule: " + rec["rule"], fontsize=6, wrap=True)
     plots.save(fig, P.figures, "fig5_variance_episode", close=False)
-    frames = [(r, i) for r in recs for i in range(len(r["signal"]))]
-    calm = [(r, i) for r, i in frames if pixels_of_others(r["images"][i]) == 0 and abs(r["lateral_offset"][i]) < 1.0]
-    low_r, low_i = min(calm or frames, key=lambda x: x[0]["signal"][x[1]])
-    states = [{"image": low_r["images"][low_i], "variance": float(low_r["signal"][low_i]), "label": "normal driving (low risk)"}]
-    for r in sorted(crashes or recs, key=lambda r: -r["signal"][-1])[:3]:
-        states.append({"image": r["images"][-1], "variance": float(r["signal"][-1]),
-                       "label": f"at {r['termination']}" + (f" ({r['hit']})" if r["hit"] else "")})
-    fig = plots.variance_states(states)
+if "fig6" in examples:
+    ex = examples["fig6"]
+    fig = plots.variance_states([{"image": im, "variance": float(v), "label": lab}
+                                 for im, v, lab in zip(ex["images"], ex["signal"], ex["labels"])])
+    fig.text(0.01, 0.005, "Rule: " + ex["rule"], fontsize=6, wrap=True)
     plots.save(fig, P.figures, "fig6_variance_states", close=False)
-else:
-    print("no condition with an image-based risk estimator: Figs. 5 and 6 need one")
+animations = []
+for c in conditions:
+    ex = examples.get(f"animation_{c}")
+    if ex is None:
+        print(f"{c}: no recorded collision episode")
+        continue
+    path = plots.episode_animation(ex, P.figures / "animations" / f"{c}.gif",
+                                   f"{c}, seed {ex['seed']}, episode {ex['episode']} ({ex['map']}): impact at "
+                                   f"{float(ex['speed'][-1]):.1f} m/s")
+    animations.append(path)
+print(f"{len(animations)} animations under {P.figures / 'animations'}")
+
+# %% [markdown]
+# ## The claims ledger
+
+# %%
+F = P.figures
+ledger = []
+for name, fn in (("table1_mc_dropout.csv", lambda t, s: claims.table1_claims(t, s)),
+                 ("il_metrics.csv", lambda t, s: claims.il_claims(t, s)),
+                 ("data_counts.csv", lambda t, s: [claims.imbalance_claim(t, s)])):
+    if (F / name).exists():
+        ledger += fn(pd.read_csv(F / name), f"figures/{name}")
+    else:
+        print(f"{F / name} missing: run notebooks 01-03 first")
+constant = st.matched_constant(study.conditions, treatment) if treatment else None
+if treatment:
+    ledger += claims.headline_claims(comp, treatment, constant, "figures/study_comparisons.csv")
+    ledger.append(claims.speed_share_claim(collisions, treatment, ref, "collisions.csv of the runs", R.n_boot, study.seed))
+    ledger.append(claims.variance_rise_claim(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
+    pol = pd.read_csv(F / "risk_signal_policies.csv") if (F / "risk_signal_policies.csv").exists() else None
+    ledger.append(claims.low_variance_claim(steps, treatment, pol, "steps.parquet; figures/risk_signal_policies.csv"))
+claims.write(ledger, F)
+pd.DataFrame(ledger)[["claim", "ours", "verdict"]]
 
 # %% [markdown]
 # ## Manifest of the figures
-# What produced this folder: the whole validated study, the identity of every artifact
-# read, and the code version.
+# The whole validated study, the identity of every run read (its key and content hash) and
+# whether it was read from the build or from its record.
 
 # %%
-inputs = {"dataset": dataset.content_hash, "imitation": il.content_hash, **{r.artifact.dir.name: r.artifact.content_hash for r in runs}}
-for a in (pipeline.mc_evaluation(study, P, dataset, il), calib, pipeline.risk_study(study, P, dataset, il, calib),
-          pipeline.policy_signals(study, P, il, calib, runs)):
-    if a.is_valid():
-        inputs[a.dir.name] = a.content_hash
+inputs = {r.artifact.dir.name: records.verify(records.source(r), r.artifact.key)["content_hash"] for r in runs}
 artifacts.write_json(P.figures / "manifest.json", artifacts.manifest(
-    "figures", study.model_dump(mode="json"), study.seed, profile=profile, inputs=inputs,
+    "figures", study.model_dump(mode="json"), study.seed, profile=profile, inputs=inputs, read_from="build" if built else "records",
     scale=(f"paper profile: {len(study.run.seeds)} seeds x {study.run.total_steps:,} DDPG steps per condition"
            if profile == "paper" else f"{profile} profile (tiny scale, not for conclusions)")))

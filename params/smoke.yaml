@@ -27,16 +27,26 @@ risk_study:
     - {estimator: mc_dropout_last}
     - {estimator: ensemble, params: {K: 2}}
     - {estimator: untrained}
+  policy_conditions: [baseline, uncertainty_aware]
+  policy_seeds: [0]
 ddpg:
   buffer_size: 2000
   learning_starts: 100
 run:
   total_steps: 300
-  seeds: [0]
+  seeds: [0, 1]
   checkpoint_every: 1000
   random_episodes_per_map: 3
+  max_recorded: 4
+# every kind of condition of the paper profile's study, once
 conditions:
   - {name: baseline}
   - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}}
+  - {name: constant, l_risk: 0.02, risk: {estimator: constant}}
+  - {name: constant_high, l_risk: 0.04, risk: {estimator: constant}}
+  - {name: untrained, l_risk: 0.02, risk: {estimator: untrained}}
+  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {ttc_scale: 1.0}}}
 results:
-  n_boot: 2000
+  n_boot: 500
+  primary_treatment: uncertainty_aware
+  primary_controls: [constant, baseline]

@@ -89,3 +89,19 @@ def test_paper_profile_refuses_a_dirty_work_tree(monkeypatch):
         with art.build():
             pass
     assert not art.dir.exists()
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"results.primary_treatment": "uncertainty_awre"}, r"results.primary_treatment=\['uncertainty_awre'\].*allowed: \['baseline', 'uncertainty_aware'\]"),
+    ({"results.primary_treatment": "uncertainty_aware", "results.primary_controls": ["constant"]}, r"results.primary_controls=\['constant'\]"),
+    ({"results.primary_controls": ["baseline"]}, "primary_controls needs results.primary_treatment"),
+    ({"risk_study.policy_conditions": ["nope"]}, r"risk_study.policy_conditions=\['nope'\]"),
+    ({"risk_study.policy_seeds": [7]}, r"risk_study.policy_seeds=\[7\]: \[7\] not in run.seeds"),
+    ({"results.speed_bins": [0, 5, 5]}, r"results.speed_bins=\[0.0, 5.0, 5.0\]: give at least two increasing edges"),
+])
+def test_study_cross_references_are_checked_before_any_work(override, message):
+    with pytest.raises(config.ConfigError, match=message):
+        config.load("smoke", {"conditions": [{"name": "baseline"}, {"name": "uncertainty_aware", "l_risk": 0.02,
+                                                                   "risk": {"estimator": "mc_dropout"}}],
+                              "risk_study.policy_conditions": None, "results.primary_treatment": None,
+                              "results.primary_controls": [], **override})

@@ -11,8 +11,9 @@ EXPECTED = {
     "03_mc_dropout": ["table1_mc_dropout.csv", "table1_mc_dropout.md", "fig3_uncertainty_demo.png", "fig3_uncertainty_demo.pdf"],
     "04_risk_signals": ["risk_signal.csv", "risk_signal.md", "risk_signal_gain.md", "fig_risk_signal_roc.png"],
     "05_ddpg": ["learned_check.md"],
-    "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md",
-                   "fig5_variance_episode.png", "fig6_variance_states.png", "learning_curves.png", "manifest.json"],
+    "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md", "fig_tradeoff.png",
+                   "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
+                   "fig6_variance_states.png", "learning_curves.png", "manifest.json"],
     "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],
 }
 
@@ -72,11 +73,43 @@ def test_table1_has_the_three_paper_configs():
     assert t["mean_variance"].is_monotonic_increasing  # more dropout, more variance
 
 
-def test_headline_has_both_conditions():
+def test_headline_has_every_condition_with_its_comparisons():
     import pandas as pd
 
     from uarl.config import load
 
+    study = load("smoke")
     h = pd.read_csv(paths("smoke").figures / "headline.csv", index_col=0)
-    assert list(h.index) == [c.name for c in load("smoke").conditions]
-    assert {"collisions", "mean_collision_speed", "collisions_per_km", "ci95_low", "ci95_high", "change_vs_baseline"} <= set(h.columns)
+    assert list(h.index) == [c.name for c in study.conditions]
+    assert (h["seeds"] == len(study.run.seeds)).all()
+    assert {"mean_collision_speed", "collisions_per_km", "damage_per_km", "distance_per_episode", "off_road_rate", "mean_speed",
+            "mean_collision_speed_iqm_ci_low", "mean_collision_speed_vs_baseline", "mean_collision_speed_vs_constant"} <= set(h.columns)
+    ledger = pd.read_csv(paths("smoke").figures / "claims.csv")
+    assert len(ledger) >= 9 and ledger["verdict"].notna().all()
+
+
+def test_results_rebuild_from_the_committed_records_alone(tmp_path):
+    """`make figures` on a fresh clone: no data, no networks, no runs; only the records."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    import pandas as pd
+
+    built = paths("smoke")
+    shutil.copytree(built.root / "results", tmp_path / "smoke" / "results")
+    env = {**os.environ, "UARL_BUILD": str(tmp_path)}
+    subprocess.run([sys.executable, "-m", "uarl.notebook", "07_results", "--profile", "smoke"], check=True, env=env,
+                   capture_output=True)
+    figures = tmp_path / "smoke" / "figures"
+    assert json.loads((figures / "manifest.json").read_text())["read_from"] == "records"
+    for table in ("headline.csv", "study_comparisons.csv", "study_per_seed.csv"):
+        pd.testing.assert_frame_equal(pd.read_csv(figures / table), pd.read_csv(built.figures / table))
+    # a record that does not match (corrupted) is refused, naming the run
+    victim = next((tmp_path / "smoke" / "results" / "runs").glob("constant_seed1-*"))
+    (victim / "episodes.csv").write_text("corrupt")
+    r = subprocess.run([sys.executable, "-m", "uarl.notebook", "07_results", "--profile", "smoke"], env=env,
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "constant_seed1" in (r.stdout + r.stderr)

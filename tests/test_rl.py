@@ -353,3 +353,30 @@ def test_a_committed_record_stands_in_for_its_run_and_only_for_it(tmp_path):
     assert records.source(spec) is None
     with pytest.raises(ArtifactError, match=r"runs \['baseline_seed3'\] are missing.*no record under"):
         rl.load_logs([spec])
+
+
+def test_runs_are_found_from_their_records_alone_by_their_identity(tmp_path):
+    """A fresh clone has no IL artifact to hash: a record is taken when the key computed from this
+    study's parameters and code and the inputs the record names equals the record's key."""
+    import shutil
+
+    from uarl import records
+
+    P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
+    study = _study(run={"total_steps": 100, "seeds": [3, 4]},
+                   conditions=[{"name": "baseline"}, {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant"}}])
+    il, cal = _il_artifacts(tmp_path)
+    runs = rl.specs(study, P, il, cal)
+    for r in runs:
+        rl.run(r, threads=1)
+        records.export(r)
+    for r in runs:
+        shutil.rmtree(r.artifact.dir)
+    found = records.recorded_specs(study, P)
+    assert [f.artifact.key for f in found] == [r.artifact.key for r in runs]
+    assert [(f.condition.name, f.seed) for f in found] == [(r.condition.name, r.seed) for r in runs]
+    pd.testing.assert_frame_equal(rl.load_logs(found)[0], rl.load_logs(runs)[0])
+    # other parameters (a longer run) match no record: a clear error naming the runs
+    longer = _study(run={"total_steps": 120, "seeds": [3, 4]}, conditions=[{"name": "baseline"}])
+    with pytest.raises(ArtifactError, match=r"no committed record .* \['baseline_seed3', 'baseline_seed4'\]"):
+        records.recorded_specs(longer, P)

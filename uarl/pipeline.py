@@ -123,6 +123,20 @@ class Stages:
         return rl.specs(self.study, self.P, self.il, self.calib)
 
     @cached_property
+    def analysis_runs(self) -> list:
+        """The runs whose logs the results read: the build's, where the IL artifact is here
+        (each run from its folder or its record); else every run from its committed record
+        (``make figures`` on a fresh clone: no build folder needed)."""
+        from uarl import records
+        from uarl.artifacts import ArtifactError
+
+        try:
+            built = self.il.is_valid() and self.calib.is_valid()
+        except ArtifactError:  # not even the dataset is here
+            built = False
+        return self.runs if built else records.recorded_specs(self.study, self.P)
+
+    @cached_property
     def policy_runs(self) -> list:
         """The runs 06_policy_signals drives (``risk_study.policy_conditions`` / ``policy_seeds``)."""
         rs = self.study.risk_study

@@ -156,49 +156,169 @@ def _colors(conditions) -> dict:
     return {c: cycle[i % len(cycle)] for i, c in enumerate(conditions)}
 
 
-def collision_speed_histograms(collisions, conditions, bins=None) -> plt.Figure:
-    """Fig. 4: collision-speed distribution per condition, same bins and axes, mean marked."""
+def collision_speed_histograms(collisions, conditions, bins=None, cols: int = 4) -> plt.Figure:
+    """Fig. 4: collision-speed distribution per condition (all seeds pooled), same bins and axes, mean marked."""
     conditions = list(conditions)
     speeds = [collisions.loc[collisions["condition"] == c, "speed"].to_numpy() for c in conditions]
     top = max([s.max() for s in speeds if len(s)] + [1.0])
     bins = np.arange(0, np.ceil(top) + 0.5, 0.5) if bins is None else bins
     colors = _colors(conditions)
-    fig, axes = plt.subplots(1, len(conditions), figsize=(4.5 * len(conditions), 3.6), sharex=True, sharey=True, squeeze=False)
-    for i, (ax, c, s) in enumerate(zip(axes[0], conditions, speeds)):
+    cols = min(cols, len(conditions))
+    rows = int(np.ceil(len(conditions) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), sharex=True, sharey=True, squeeze=False)
+    for i, ax in enumerate(axes.flat):
+        if i >= len(conditions):
+            ax.axis("off")
+            continue
+        c, s = conditions[i], speeds[i]
         ax.hist(s, bins=bins, color=colors[c], edgecolor="white")
         if len(s):
-            ax.axvline(s.mean(), color="k", ls="--", label=f"mean {s.mean():.3f} m/s")
-            ax.legend()
-        ax.set_title(f"({chr(97 + i)}) {c}: {len(s)} collisions", fontsize=10)
-        ax.set_xlabel("speed at impact (m/s)")
-    axes[0][0].set_ylabel("collisions")
-    fig.suptitle("Collision speed during training (paper Fig. 4)")
+            ax.axvline(s.mean(), color="k", ls="--", label=f"mean {s.mean():.2f} m/s")
+            ax.legend(fontsize=8)
+        ax.set_title(f"({chr(97 + i)}) {c}: {len(s)} collisions", fontsize=9)
+        if i // cols == rows - 1:
+            ax.set_xlabel("speed at impact (m/s)")
+    for r in range(rows):
+        axes[r][0].set_ylabel("collisions")
+    fig.suptitle("Collision speed during training, every seed pooled (paper Fig. 4)")
     fig.tight_layout()
     return fig
 
 
-def learning_curves(episodes, conditions, window: int = 50) -> plt.Figure:
-    """Task reward and distance per episode against training steps (rolling, one line per seed).
+def _binned_mean(ep, metric: str, edges: np.ndarray) -> np.ndarray:
+    """Per seed: mean of ``metric`` over the episodes ending in each step bin (rows: seeds)."""
+    out = []
+    for _, run in ep.groupby("seed"):
+        idx = np.digitize(run["end_step"].to_numpy(), edges[1:-1])
+        v = run[metric].to_numpy(float)
+        out.append([v[idx == b].mean() if (idx == b).any() else np.nan for b in range(len(edges) - 1)])
+    return np.array(out)
+
+
+def learning_curves(episodes, conditions, total_steps: int | None = None, n_bins: int = 20) -> plt.Figure:
+    """Task reward and distance per episode against training steps: mean over seeds per step bin,
+    with the band of the seeds' standard error.
 
     The task reward is comparable across conditions; the total return is not (the
     conditions' reward functions differ), so it is not plotted.
     """
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    total = total_steps or int(episodes["end_step"].max())
+    edges = np.linspace(0, total, n_bins + 1)
+    mid = (edges[:-1] + edges[1:]) / 2
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.8))
     colors = _colors(conditions)
     for cond in conditions:
         ep = episodes[episodes["condition"] == cond]
+        if not len(ep):
+            continue
         for metric, ax in zip(("r_task", "distance"), axes):
-            for i, (_, run) in enumerate(ep.groupby("seed")):
-                run = run.sort_values("end_step")
-                smooth = run[metric].rolling(window, min_periods=1).mean()
-                ax.plot(run["end_step"], smooth, color=colors[cond], alpha=0.8, lw=1, label=cond if i == 0 else None)
+            m = _binned_mean(ep, metric, edges)
+            mean = np.nanmean(m, 0)
+            se = np.nanstd(m, 0) / np.sqrt(np.maximum(np.isfinite(m).sum(0), 1))
+            ax.plot(mid, mean, color=colors[cond], lw=1.5, label=f"{cond} ({len(m)} seeds)")
+            ax.fill_between(mid, mean - se, mean + se, color=colors[cond], alpha=0.15)
     for ax, metric in zip(axes, ("task reward per episode", "distance per episode (m)")):
         ax.set_xlabel("training step")
-        ax.set_ylabel(f"{metric} (rolling mean of {window})")
-        ax.legend()
-    fig.suptitle("Learning curves (one line per seed)")
+        ax.set_ylabel(f"{metric}")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"Learning curves: mean over seeds in {n_bins} step bins (band: standard error)")
     fig.tight_layout()
     return fig
+
+
+def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_per_episode", y: str = "damage_per_km") -> plt.Figure:
+    """The study's main figure: collision damage per km against driving (distance per episode,
+    mean speed), one dot per seed, condition IQMs with 95% bootstrap CIs, and the pure speed
+    penalty's dose-response as a line (a risk signal helps only where its condition sits below it)."""
+    xs = [x, "mean_speed"] if x != "mean_speed" else [x]
+    labels = {"distance_per_episode": "distance per episode (m)", "mean_speed": "mean speed (m/s)",
+              "damage_per_km": "collision damage: sum v_impact^2 per km ((m/s)^2/km)"}
+    colors = _colors(conditions)
+    fig, axes = plt.subplots(1, len(xs), figsize=(6.5 * len(xs), 4.8), squeeze=False)
+    for ax, xm in zip(axes[0], xs):
+        for c in conditions:
+            d = per_seed[per_seed["condition"] == c]
+            ax.scatter(d[xm], d[y], s=14, alpha=0.35, color=colors[c])
+            if c in summary.index:
+                r = summary.loc[c]
+                ax.errorbar(r[f"{xm}_iqm"], r[f"{y}_iqm"],
+                            xerr=[[r[f"{xm}_iqm"] - r[f"{xm}_ci_low"]], [r[f"{xm}_ci_high"] - r[f"{xm}_iqm"]]],
+                            yerr=[[r[f"{y}_iqm"] - r[f"{y}_ci_low"]], [r[f"{y}_ci_high"] - r[f"{y}_iqm"]]],
+                            fmt="o", ms=7, color=colors[c], mec="k", capsize=3, label=c)
+        pts = [(summary.loc[c, f"{xm}_iqm"], summary.loc[c, f"{y}_iqm"]) for c in dose if c in summary.index]
+        if len(pts) >= 2:
+            pts = sorted(pts)
+            ax.plot(*zip(*pts), color="k", lw=1.2, ls="--", label="speed penalty, no information (dose-response)")
+        ax.set_xlabel(labels.get(xm, xm))
+        ax.set_ylabel(labels.get(y, y))
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.suptitle("Trade-off: collision damage against driving (dots: seeds; markers: IQM with 95% CI)")
+    fig.tight_layout()
+    return fig
+
+
+def speed_bin_rates(rates, conditions) -> plt.Figure:
+    """Collisions per km driven at each ego speed (pooled over seeds): the comparison at matched speed."""
+    colors = _colors(conditions)
+    pooled = rates.groupby(["condition", "bin"], observed=True, sort=False)[["km", "collisions"]].sum().reset_index()
+    bins = list(dict.fromkeys(rates["bin"]))
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    w = 0.8 / max(len(conditions), 1)
+    for i, c in enumerate(conditions):
+        d = pooled[pooled["condition"] == c].set_index("bin").reindex(bins)
+        rate = d["collisions"] / d["km"].where(d["km"] > 0.05)
+        ax.bar(np.arange(len(bins)) + i * w, rate, width=w, color=colors[c], label=c)
+    ax.set_xticks(np.arange(len(bins)) + 0.4 - w / 2, [b.replace(", ", "-") for b in bins], fontsize=8)
+    ax.set_xlabel("ego speed bin (m/s); a collision counts in the bin of its impact speed")
+    ax.set_ylabel("collisions per km in the bin")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("Collision rate at matched speed (bins with < 50 m driven left out)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def episode_animation(rec: dict, path, title: str, fps: int = 8) -> Path:
+    """A recorded training episode as a GIF: camera view, and speed and g over time with the
+    current frame and the collision marked. Written atomically."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    n = len(rec["speed"])
+    t = np.arange(n)
+    fig = plt.figure(figsize=(7.5, 3.2))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1, 1.6])
+    ax_img = fig.add_subplot(gs[:, 0])
+    ax_v, ax_g = fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 1])
+    img = ax_img.imshow(np.transpose(rec["images"][0], (1, 2, 0)), interpolation="nearest")
+    ax_img.axis("off")
+    ax_v.plot(t, rec["speed"], color="tab:blue")
+    ax_v.set_ylabel("speed (m/s)", fontsize=8)
+    g = np.asarray(rec["g"], dtype=float)
+    ax_g.plot(t, g, color="tab:purple")
+    ax_g.set_ylabel("g", fontsize=8)
+    ax_g.set_xlabel("step", fontsize=8)
+    if rec.get("termination") == "collision":
+        for ax in (ax_v, ax_g):
+            ax.axvline(n - 1, color="red", lw=1.5, label="collision")
+        ax_v.legend(fontsize=7, loc="upper left")
+    cursors = [ax.axvline(0, color="k", alpha=0.5) for ax in (ax_v, ax_g)]
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+
+    def update(i):
+        img.set_data(np.transpose(rec["images"][i], (1, 2, 0)))
+        for c in cursors:
+            c.set_xdata([i, i])
+        return [img, *cursors]
+
+    anim = FuncAnimation(fig, update, frames=n, blit=False)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        gif = tmp.with_suffix(".gif")
+        anim.save(gif, writer=PillowWriter(fps=fps))
+        os.replace(gif, tmp)
+    plt.close(fig)
+    return path
 
 
 def risk_signal_roc(curves: dict, table, k: int) -> plt.Figure:

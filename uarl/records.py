@@ -101,4 +101,73 @@ def plan(runs, need_models=()) -> list:
     """The runs to train: those with neither a complete artifact nor a valid record, and those
     in ``need_models`` (a later notebook drives their final model) without a complete artifact."""
     needed = {r.artifact.dir.name for r in need_models}
-    return [r for r in runs if not r.artifact.is_valid() and (r.artifact.dir.name in needed or not is_recorded(r))]
+    todo = [r for r in runs if not r.artifact.is_valid() and (r.artifact.dir.name in needed or not is_recorded(r))]
+    return sorted(todo, key=lambda r: r.seed)  # seed-major: a part of the study that finishes is paired across conditions
+
+
+def train_and_record(todo, runs, *, chunk: int = 0, **run_all_kwargs) -> None:
+    """Train ``todo`` (``rl.run_all``) in chunks of ``chunk`` runs (0: all at once), exporting every
+    finished run of ``runs`` to its record after each chunk, so that a study cut short (a session
+    that ends, a machine that is taken back) keeps every run that finished."""
+    from uarl import rl
+
+    chunks = [todo] if not chunk else [todo[i:i + chunk] for i in range(0, len(todo), chunk)]
+    for part in chunks:
+        if part:
+            rl.run_all(part, **run_all_kwargs)
+        for r in runs:
+            if r.artifact.is_valid() and r.record_root is not None:
+                export(r)
+
+
+class _Recorded:
+    """An input artifact known only by the content hash a record's manifest names."""
+
+    def __init__(self, content_hash: str) -> None:
+        self.content_hash = content_hash
+
+
+def recorded_specs(study, P) -> list:
+    """Every (condition, seed) run of ``study`` from its committed record alone (no build folder).
+
+    A record is taken for a run when the key computed from *this* study's parameters, *this*
+    code and the input hashes the record names equals the record's key: the record was made
+    by these parameters and this code. All runs must name the same inputs (one IL network)."""
+    from uarl import pipeline, rl
+
+    root = Path(P.records)
+    out, missing, seen = [], [], {}
+    for c in study.conditions:
+        for seed in study.run.seeds:
+            match = None
+            for m in sorted(root.glob(f"{c.name}_seed{seed}-*/{MANIFEST}")):
+                try:
+                    man = artifacts.read_json(m)
+                except ValueError:
+                    continue
+                inputs = {k: _Recorded(v) for k, v in man.get("inputs", {}).items()}
+                art = pipeline.rl_run(study, P, c, seed, inputs)
+                if art.key == man.get("key") and is_valid_record(m.parent, art.key):
+                    match = (art, man.get("inputs", {}))
+                    break
+            if match is None:
+                missing.append(f"{c.name}_seed{seed}")
+                continue
+            for k, v in match[1].items():
+                if seen.setdefault(k, v) != v:
+                    raise ArtifactError(f"records under {root} name two different {k} inputs ({seen[k][:12]}, {v[:12]}): "
+                                        "they are not one study")
+            out.append(rl.RunSpec(study, c, int(seed), match[0], {}, root))
+    if missing:
+        raise ArtifactError(f"no committed record under {root} for runs {missing[:6]}{' ...' if len(missing) > 6 else ''} "
+                            f"({len(missing)} of {len(study.conditions) * len(study.run.seeds)}) with this study's parameters and "
+                            "code: train them (make paper) or name fewer seeds/conditions")
+    return out
+
+
+def is_valid_record(directory: Path, key: str) -> bool:
+    try:
+        verify(directory, key)
+        return True
+    except ArtifactError:
+        return False

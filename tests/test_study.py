@@ -1,0 +1,173 @@
+"""The controlled study's analysis (uarl.study, uarl.claims) on logs whose answers are known."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uarl import claims, config
+from uarl import study as st
+
+
+def _episode(cond, seed, episode, start_step, speeds, end, env=0):
+    """Steps of one episode: constant 0.2 s steps, distance the integral of speed."""
+    speeds = np.asarray(speeds, float)
+    n = len(speeds)
+    dist = np.cumsum(speeds * 0.2)
+    term = [""] * (n - 1) + [end]
+    c_coll = np.zeros(n)
+    if end == "collision":
+        c_coll[-1] = speeds[-1] ** 2
+    return pd.DataFrame({"condition": cond, "seed": seed, "step": start_step + np.arange(n), "episode": episode, "env": env,
+                         "t": np.arange(n), "speed": speeds, "throttle": 0.0, "steering": 0.0, "g": 0.1, "signal": 0.01,
+                         "r_task": 0.0, "c_coll": c_coll, "c_risk": 0.0, "reward": 0.0, "gap": np.inf, "ttc": np.inf,
+                         "lateral_offset": 0.0, "distance": dist, "crashed": [False] * (n - 1) + [end == "collision"],
+                         "off_road": [False] * (n - 1) + [end == "off_road"], "termination": term})
+
+
+def _steps():
+    parts = []
+    for seed in (0, 1):
+        # fast: 2 collisions at 10 m/s (+ seed), one off-road; slow: 1 collision at 4 m/s, one time-out
+        parts += [_episode("fast", seed, 0, 1, [10] * 50, "collision"), _episode("fast", seed, 1, 51, [10] * 50, "off_road"),
+                  _episode("fast", seed, 2, 101, [10] * 49 + [10 + seed], "collision")]
+        parts += [_episode("slow", seed, 0, 1, [4] * 100, "collision"), _episode("slow", seed, 1, 101, [4] * 50, "time")]
+    return pd.concat(parts, ignore_index=True)
+
+
+def test_per_seed_metrics_are_the_logged_quantities():
+    steps = _steps()
+    m = st.per_seed_metrics(steps, learning_starts=100).set_index(["condition", "seed", "window"])
+    fast0 = m.loc[("fast", 0, "all")]
+    assert fast0["collisions"] == 2 and fast0["mean_collision_speed"] == pytest.approx(10)
+    assert fast0["km"] == pytest.approx(150 * 10 * 0.2 / 1000)
+    assert fast0["collisions_per_km"] == pytest.approx(2 / 0.3)
+    assert fast0["damage_per_km"] == pytest.approx(200 / 0.3)
+    assert fast0["off_road_rate"] == pytest.approx(1 / 3) and fast0["distance_per_episode"] == pytest.approx(100)
+    assert m.loc[("fast", 1, "all")]["mean_collision_speed"] == pytest.approx(10.5)
+    slow = m.loc[("slow", 0, "all")]
+    assert slow["mean_collision_speed"] == pytest.approx(4) and slow["mean_speed"] == pytest.approx(4)
+    # after the warm-up (steps > 100): fast keeps only its third episode, slow only its time-out
+    assert m.loc[("fast", 0, "after_warmup")]["collisions"] == 1 and m.loc[("slow", 0, "after_warmup")]["collisions"] == 0
+    # common distance: slow drives 0.12 km in all; fast is cut there (its first 60 steps: one collision)
+    cd = m.xs("common_distance", level="window")
+    assert cd["km"].max() == pytest.approx(0.12, abs=1e-6)
+    assert cd.loc[("fast", 0), "collisions"] == 1
+
+
+def test_paired_comparison_is_exact_and_paired():
+    rng = np.random.default_rng(0)
+    control = pd.Series(rng.normal(5, 1, 10))
+    treat = control - 0.5 - rng.uniform(0, 0.1, 10)  # every seed lower: the smallest two-sided p of 10 pairs
+    r = st.paired_comparison(treat, control, lower_is_better=True, n_boot=2000)
+    assert r["pairs"] == 10 and r["p_permutation"] == pytest.approx(2 / 2**10)
+    assert r["difference_ci_high"] < 0 and r["relative_ci_high"] < 0
+    assert r["prob_improvement"] > 0.5
+    # unpaired noise much larger than the paired effect: the paired interval still excludes 0
+    base = pd.Series(rng.normal(0, 10, 10))
+    r2 = st.paired_comparison(base - 1, base, True, n_boot=2000)
+    assert r2["difference"] == pytest.approx(-1) and r2["difference_ci_high"] < 0
+    # no effect: p = 1, interval around 0
+    r3 = st.paired_comparison(base, base, True, n_boot=500)
+    assert r3["p_permutation"] == 1.0 and r3["difference"] == 0
+    # seeds missing in one condition are dropped from the pairs
+    r4 = st.paired_comparison(pd.Series([1.0, np.nan, 3.0]), pd.Series([2.0, 2.0, np.nan]), True, n_boot=100)
+    assert r4["pairs"] == 1 and np.isnan(r4["p_permutation"])
+
+
+def test_iqm_and_probability_of_improvement():
+    assert st.iqm([1, 2, 3, 4, 100, 200, 5, 6]) == pytest.approx(np.mean([3, 4, 5, 6]))
+    assert st.probability_of_improvement([1, 2], [3, 4]) == 1.0
+    assert st.probability_of_improvement([3, 4], [1, 2]) == 0.0
+    assert st.probability_of_improvement([1, 2], [1, 2]) == 0.5
+    lo, hi = st.bootstrap_ci(np.arange(20.0), np.mean, n_boot=2000)
+    assert lo < 9.5 < hi
+
+
+def test_flatness_measures_the_fitted_change_over_the_last_window():
+    flat = pd.DataFrame({"condition": "b", "seed": 0, "end_step": np.arange(100, 1001, 10), "distance": 50.0})
+    rising = flat.assign(seed=1, distance=flat["end_step"] / 10.0)
+    f = st.flatness(pd.concat([flat, rising]), 1000, 0.2).set_index("seed")
+    assert f.loc[0, "relative_change"] == pytest.approx(0)
+    # distance = step/10: over the last 200 steps (episodes ending at 810..1000) it rises by 20 around a mean of 90.5
+    assert f.loc[1, "relative_change"] == pytest.approx(20 / 90.5, rel=1e-6)
+
+
+def test_speed_bins_count_distance_and_collisions_where_they_happen():
+    steps = _steps()
+    r = st.speed_bin_rates(steps, [0, 5, 12]).set_index(["condition", "seed", "bin"])
+    assert r.loc[("fast", 0, "[5.0, 12.0)"), "collisions"] == 2 and r.loc[("fast", 0, "[0.0, 5.0)"), "km"] == 0
+    assert r.loc[("slow", 0, "[0.0, 5.0)"), "collisions_per_km"] == pytest.approx(1 / 0.12)
+
+
+def _conditions():
+    s = config.validate({"conditions": [
+        {"name": "baseline"}, {"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout"}},
+        {"name": "constant", "l_risk": 0.02, "risk": {"estimator": "constant"}},
+        {"name": "constant_high", "l_risk": 0.04, "risk": {"estimator": "constant"}},
+        {"name": "aware_high", "l_risk": 0.04, "risk": {"estimator": "mc_dropout"}}]})
+    return s.conditions
+
+
+def test_controls_are_matched_by_l_risk_and_the_dose_response_is_ordered():
+    cs = _conditions()
+    assert st.matched_constant(cs, "aware") == "constant" and st.matched_constant(cs, "aware_high") == "constant_high"
+    assert st.matched_constant(cs, "baseline") is None
+    assert st.dose_response(cs) == ["baseline", "constant", "constant_high"]
+
+
+def test_headline_has_a_row_per_condition_with_comparisons_to_baseline_and_constant():
+    rng = np.random.default_rng(1)
+    rows = []
+    for c, mu in (("baseline", 10), ("aware", 7), ("constant", 8), ("constant_high", 6), ("aware_high", 5)):
+        for seed in range(10):
+            rows.append({"condition": c, "seed": seed, "window": "all", **{m: mu + rng.normal(0, 0.2) for m in st.METRICS}})
+    per_seed = pd.DataFrame(rows)
+    summary = st.summary(per_seed, "all", n_boot=500)
+    pairs = [("aware", "baseline"), ("aware", "constant"), ("constant", "baseline"), ("constant_high", "baseline"),
+             ("aware_high", "baseline"), ("aware_high", "constant_high")]
+    comp = st.comparisons(per_seed, pairs, "all", n_boot=500)
+    h = st.headline(summary, comp, _conditions(), "baseline")
+    assert list(h.index) == ["baseline", "aware", "constant", "constant_high", "aware_high"]
+    assert (h["seeds"] == 10).all()
+    assert h.loc["aware", "mean_collision_speed_vs_baseline"] == pytest.approx(7 / 10 - 1, abs=0.03)
+    assert h.loc["aware", "mean_collision_speed_vs_constant"] == pytest.approx(7 / 8 - 1, abs=0.03)
+    assert h.loc["aware_high", "mean_collision_speed_vs_constant"] == pytest.approx(5 / 6 - 1, abs=0.03)
+    assert np.isnan(h.loc["baseline"].get("mean_collision_speed_vs_baseline", np.nan))
+    lines = st.primary_lines(comp, "aware", ["constant", "baseline"])
+    assert len(lines) == 2 and all("EXCLUDES" in line for line in lines)
+    rows = claims.headline_claims(comp, "aware", "constant", "x")
+    assert [r["verdict"] for r in rows] == ["reproduced", "reproduced"]
+
+
+def test_claim_verdicts_follow_the_interval():
+    assert claims._direction_verdict(-0.1, -0.2, -0.05) == "reproduced"
+    assert claims._direction_verdict(0.1, 0.05, 0.2) == "contradicted"
+    assert claims._direction_verdict(0.0, -0.1, 0.1).startswith("not reproduced")
+    assert claims._direction_verdict(0.0, np.nan, np.nan).startswith("not reproduced")
+
+
+def test_the_variance_rise_claim_reads_the_step_logs():
+    parts = []
+    for seed in range(4):
+        e = _episode("aware", seed, 0, 1, [5] * 40, "collision")
+        e["signal"] = np.linspace(0.001, 0.01 + 0.001 * seed, 40)  # rises towards the collision
+        parts.append(e)
+    row = claims.variance_rise_claim(pd.concat(parts, ignore_index=True), "aware", "x", n_boot=500)
+    assert row["verdict"] == "reproduced" and "4 collision episodes" in row["ours"]
+    falling = pd.concat([p.assign(signal=p["signal"].to_numpy()[::-1]) for p in parts], ignore_index=True)
+    assert claims.variance_rise_claim(falling, "aware", "x", n_boot=500)["verdict"] == "contradicted"
+
+
+def test_episode_animation_writes_a_gif_with_every_frame(tmp_path):
+    from PIL import Image
+
+    from uarl import plots
+
+    n = 6
+    rng = np.random.default_rng(0)
+    rec = {"images": (rng.random((n, 3, 16, 16)) * 255).astype(np.uint8), "speed": np.linspace(0, 5, n),
+           "g": np.linspace(0, 0.2, n), "termination": "collision"}
+    path = plots.episode_animation(rec, tmp_path / "a" / "ep.gif", "test", fps=4)
+    with Image.open(path) as im:
+        assert im.format == "GIF" and im.n_frames == n
+    assert not list((tmp_path / "a").glob(".*"))  # no temporary file left behind

@@ -1,0 +1,423 @@
+"""The controlled study's analysis: per-seed metrics, interval estimates, paired tests.
+
+Everything here reads the runs' logs (``episodes.csv``, ``collisions.csv``, ``steps.parquet``;
+from a run's artifact folder or its committed record) and nothing else, so ``make figures``
+rebuilds every number from ``results/``.
+
+Unit of analysis: one run (condition, seed). Every metric is computed per run, then
+summarised over seeds: the mean, the IQM (interquartile mean) with a percentile bootstrap 95%
+CI over seeds (one condition is one stratum: the stratified bootstrap of rliable, whose
+``arch`` dependency does not import beside the pinned pandas 3), and for comparisons the
+*paired* difference (seed k of every condition shares warm-up actions, traffic and starts),
+its bootstrap CI over seeds, an exact paired permutation test (all 2^n sign flips;
+``scipy.stats.permutation_test``) and the probability of improvement
+P(X_treatment < X_control) (Mann-Whitney, ties 1/2) with its bootstrap CI.
+
+Windows: ``all`` (every step of training), ``after_warmup`` (steps after ``learning_starts``:
+the actor's own driving) and ``common_distance`` (each run up to the same driven distance,
+the smallest total over the runs compared, so that no condition is credited with driving
+less).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+METRICS = {
+    # name: (lower is better?, description)
+    "mean_collision_speed": (True, "mean speed at impact over the run's collisions (m/s; the paper's metric)"),
+    "collisions_per_km": (True, "collisions per km driven"),
+    "damage_per_km": (True, "sum of v_impact^2 per km driven ((m/s)^2 / km)"),
+    "distance_per_episode": (False, "mean distance per finished episode (m)"),
+    "off_road_rate": (True, "fraction of episodes that end off the road"),
+    "mean_speed": (None, "mean ego speed over all steps (m/s)"),
+    "collisions": (True, "number of collisions"),
+    "km": (None, "km driven"),
+}
+WINDOWS = ("all", "after_warmup", "common_distance")
+
+
+# --------------------------------------------------------------------------------------
+# Per-run metrics
+# --------------------------------------------------------------------------------------
+def step_distance(steps: pd.DataFrame) -> np.ndarray:
+    """Metres driven in each step (the increase of the episode's distance along the road)."""
+    d = steps["distance"].to_numpy(np.float64)
+    prev = np.concatenate([[0.0], d[:-1]])
+    first = np.concatenate([[True], (steps["episode"].to_numpy()[1:] != steps["episode"].to_numpy()[:-1])
+                            | (steps["condition"].to_numpy()[1:] != steps["condition"].to_numpy()[:-1])
+                            | (steps["seed"].to_numpy()[1:] != steps["seed"].to_numpy()[:-1])])
+    prev[first] = 0.0
+    return np.clip(d - prev, 0.0, None)
+
+
+def _run_metrics(s: pd.DataFrame) -> dict:
+    """Metrics of one run's steps (sorted by episode then t, as logged per episode)."""
+    km = s["dist_step"].sum() / 1000.0
+    last = s["termination"] != ""
+    ends = s[last]
+    crash = ends[ends["termination"] == "collision"]
+    v_impact = np.sqrt(crash["c_coll"].to_numpy(np.float64))
+    return {
+        "mean_collision_speed": float(v_impact.mean()) if len(v_impact) else np.nan,
+        "collisions_per_km": len(crash) / km if km > 0 else np.nan,
+        "damage_per_km": float((v_impact ** 2).sum()) / km if km > 0 else np.nan,
+        "distance_per_episode": float(ends["distance"].mean()) if len(ends) else np.nan,
+        "off_road_rate": float((ends["termination"] == "off_road").mean()) if len(ends) else np.nan,
+        "mean_speed": float(s["speed"].mean()) if len(s) else np.nan,
+        "collisions": int(len(crash)),
+        "km": float(km),
+        "episodes": int(len(ends)),
+    }
+
+
+def per_seed_metrics(steps: pd.DataFrame, learning_starts: int) -> pd.DataFrame:
+    """One row per (condition, seed, window) with every metric of ``METRICS``.
+
+    ``steps`` is ``rl.load_steps(runs)``. ``common_distance`` cuts every run at the smallest
+    total distance driven by any run in ``steps`` (whole steps, in the order they were driven).
+    """
+    s = steps.copy()
+    s["dist_step"] = step_distance(s)
+    order = s.sort_values(["condition", "seed", "step", "env"], kind="stable")
+    totals = order.groupby(["condition", "seed"], observed=True)["dist_step"].sum()
+    common_m = float(totals.min())
+    rows = []
+    for (cond, seed), g in order.groupby(["condition", "seed"], observed=True, sort=False):
+        # an episode counts in a window when its last step does; steps count where they are
+        windows = {"all": g, "after_warmup": g[g["step"] > learning_starts],
+                   "common_distance": g[g["dist_step"].cumsum() <= common_m + 1e-9]}
+        for w, part in windows.items():
+            rows.append({"condition": cond, "seed": int(seed), "window": w, **_run_metrics(part)})
+    out = pd.DataFrame(rows)
+    out.attrs["common_distance_km"] = common_m / 1000.0
+    return out
+
+
+def speed_bin_rates(steps: pd.DataFrame, edges) -> pd.DataFrame:
+    """Per (condition, seed, ego-speed bin): km driven in the bin, collisions at an impact speed
+    in the bin, and their ratio (collisions per km at that speed): the comparison at matched speed."""
+    s = steps.copy()
+    s["dist_step"] = step_distance(s)
+    edges = np.asarray(edges, dtype=np.float64)
+    s["bin"] = pd.cut(s["speed"].clip(upper=edges[-1] - 1e-9), edges, right=False)
+    crash = s[s["termination"] == "collision"].copy()
+    crash["bin"] = pd.cut(np.sqrt(crash["c_coll"]).clip(upper=edges[-1] - 1e-9), edges, right=False)
+    km = s.groupby(["condition", "seed", "bin"], observed=False)["dist_step"].sum() / 1000.0
+    n = crash.groupby(["condition", "seed", "bin"], observed=False).size()
+    out = pd.DataFrame({"km": km, "collisions": n.reindex(km.index, fill_value=0)}).reset_index()
+    out["collisions_per_km"] = out["collisions"] / out["km"].where(out["km"] > 0)
+    out["bin"] = out["bin"].astype(str)
+    return out
+
+
+def flatness(episodes: pd.DataFrame, total_steps: int, window: float = 0.2) -> pd.DataFrame:
+    """Per run: the fitted change of distance per episode across the last ``window`` of training,
+    as a fraction of its mean there (least squares of distance on the episode's end step)."""
+    rows = []
+    lo = (1 - window) * total_steps
+    for (cond, seed), ep in episodes.groupby(["condition", "seed"], sort=False):
+        last = ep[ep["end_step"] > lo]
+        if len(last) < 3:
+            rows.append({"condition": cond, "seed": seed, "episodes": len(last), "mean_distance": np.nan, "relative_change": np.nan})
+            continue
+        slope = np.polyfit(last["end_step"].to_numpy(float), last["distance"].to_numpy(float), 1)[0]
+        mean = float(last["distance"].mean())
+        rows.append({"condition": cond, "seed": seed, "episodes": len(last), "mean_distance": mean,
+                     "relative_change": slope * window * total_steps / mean if mean > 0 else np.nan})
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------------------
+# Interval estimates and tests over seeds
+# --------------------------------------------------------------------------------------
+def iqm(x) -> float:
+    """Interquartile mean: the mean of the middle 50% (scipy's trim_mean at 25%)."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(sps.trim_mean(x, 0.25)) if len(x) else np.nan
+
+
+def bootstrap_ci(x, statistic=iqm, n_boot: int = 10_000, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap CI of ``statistic`` over the values (seeds) of one condition."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return (np.nan, np.nan)
+    rng = np.random.default_rng(seed)
+    reps = np.array([statistic(x[rng.integers(len(x), size=len(x))]) for _ in range(n_boot)])
+    a = (1 - level) / 2
+    lo, hi = np.quantile(reps[np.isfinite(reps)], [a, 1 - a])
+    return float(lo), float(hi)
+
+
+def probability_of_improvement(treat, control, lower_is_better: bool = True) -> float:
+    """P(treatment better than control) for a random pair of seeds (Mann-Whitney; ties count 1/2)."""
+    t, c = np.asarray(treat, float), np.asarray(control, float)
+    t, c = t[np.isfinite(t)], c[np.isfinite(c)]
+    if not len(t) or not len(c):
+        return np.nan
+    diff = t[:, None] - c[None, :]
+    better = (diff < 0) if lower_is_better else (diff > 0)
+    return float(better.mean() + 0.5 * (diff == 0).mean())
+
+
+def paired_comparison(treat: pd.Series, control: pd.Series, lower_is_better: bool | None, n_boot: int = 10_000,
+                      seed: int = 0, level: float = 0.95) -> dict:
+    """Treatment vs control on the seeds both have a finite value for (paired by seed).
+
+    Returns n pairs, the mean difference and the relative change of the means with paired
+    bootstrap CIs, the exact two-sided paired permutation p-value of the mean difference,
+    and the probability of improvement with a bootstrap CI (NaN where undefined)."""
+    both = pd.concat({"t": treat, "c": control}, axis=1).dropna()
+    n = len(both)
+    out = {"pairs": n, "mean_treatment": both["t"].mean() if n else np.nan, "mean_control": both["c"].mean() if n else np.nan}
+    if n < 2:
+        return {**out, "difference": np.nan, "difference_ci_low": np.nan, "difference_ci_high": np.nan,
+                "relative_change": np.nan, "relative_ci_low": np.nan, "relative_ci_high": np.nan,
+                "p_permutation": np.nan, "prob_improvement": np.nan, "poi_ci_low": np.nan, "poi_ci_high": np.nan}
+    t, c = both["t"].to_numpy(float), both["c"].to_numpy(float)
+    d = t - c
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(n, size=(n_boot, n))
+    diff_reps = d[idx].mean(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel_reps = t[idx].mean(1) / c[idx].mean(1) - 1
+    lib = lower_is_better if lower_is_better is not None else True
+    poi_reps = np.array([probability_of_improvement(t[i], c[i], lib) for i in idx[: min(n_boot, 2000)]])
+    a = (1 - level) / 2
+
+    def q(r):
+        r = r[np.isfinite(r)]
+        return tuple(float(v) for v in np.quantile(r, [a, 1 - a])) if len(r) else (np.nan, np.nan)
+
+    if np.allclose(d, 0):
+        p = 1.0
+    else:
+        res = sps.permutation_test((d,), np.mean, permutation_type="samples", n_resamples=np.inf if n <= 16 else 20_000,
+                                   alternative="two-sided", random_state=seed)
+        p = float(res.pvalue)
+    rel = t.mean() / c.mean() - 1 if c.mean() != 0 else np.nan
+    (dl, dh), (rl_, rh), (pl, ph) = q(diff_reps), q(rel_reps), q(poi_reps)
+    return {**out, "difference": float(d.mean()), "difference_ci_low": dl, "difference_ci_high": dh,
+            "relative_change": float(rel), "relative_ci_low": rl_, "relative_ci_high": rh, "p_permutation": p,
+            "prob_improvement": probability_of_improvement(t, c, lib) if lower_is_better is not None else np.nan,
+            "poi_ci_low": pl if lower_is_better is not None else np.nan, "poi_ci_high": ph if lower_is_better is not None else np.nan}
+
+
+def summary(metrics: pd.DataFrame, window: str = "all", n_boot: int = 10_000, seed: int = 0) -> pd.DataFrame:
+    """Per condition (in order of appearance): seeds, and for every metric its mean, IQM and the IQM's 95% CI."""
+    m = metrics[metrics["window"] == window]
+    rows = {}
+    for cond, g in m.groupby("condition", sort=False):
+        row = {"seeds": int(g["seed"].nunique())}
+        for name in METRICS:
+            v = g[name].to_numpy(float)
+            lo, hi = bootstrap_ci(v, iqm, n_boot, seed)
+            row.update({name: float(np.nanmean(v)) if np.isfinite(v).any() else np.nan, f"{name}_iqm": iqm(v),
+                        f"{name}_ci_low": lo, f"{name}_ci_high": hi})
+        rows[cond] = row
+    out = pd.DataFrame(rows).T
+    out.index.name = "condition"
+    return out
+
+
+def comparisons(metrics: pd.DataFrame, pairs: list[tuple[str, str]], window: str = "all", n_boot: int = 10_000,
+                seed: int = 0) -> pd.DataFrame:
+    """Every metric of every (treatment, control) pair, paired by seed: one row each."""
+    m = metrics[metrics["window"] == window]
+    rows = []
+    for treat, control in pairs:
+        t = m[m["condition"] == treat].set_index("seed")
+        c = m[m["condition"] == control].set_index("seed")
+        for name, (lower, _) in METRICS.items():
+            rows.append({"treatment": treat, "control": control, "window": window, "metric": name,
+                         **paired_comparison(t[name], c[name], lower, n_boot, seed)})
+    return pd.DataFrame(rows)
+
+
+def matched_constant(conditions, name: str) -> str | None:
+    """The ``constant`` condition with the same ``l_risk`` as ``name`` (its information-free control)."""
+    by = {c.name: c for c in conditions}
+    me = by[name]
+    for c in conditions:
+        if c.risk is not None and c.risk.estimator == "constant" and c.l_risk == me.l_risk and c.name != name:
+            return c.name
+    return None
+
+
+def dose_response(conditions) -> list[str]:
+    """The pure speed-penalty conditions in order of dose: ``l_risk = 0`` runs, then ``constant`` by ``l_risk``."""
+    zero = [c for c in conditions if c.risk is None]
+    const = sorted((c for c in conditions if c.risk is not None and c.risk.estimator == "constant"), key=lambda c: c.l_risk)
+    return [c.name for c in zero[:1] + const]
+
+
+# --------------------------------------------------------------------------------------
+# Examples for Figs. 5 and 6 and the animations, chosen by stated rules
+# --------------------------------------------------------------------------------------
+ANIMATION_FRAMES = 80
+RULES = {
+    "animation": ("per condition: among its recorded training episodes (environment 0, every seed) that end in a "
+                  "collision, the one with the median impact speed (the lower median; order: speed, seed, episode); "
+                  f"its last {ANIMATION_FRAMES} frames"),
+    "fig5": ("among the uncertainty-aware condition's recorded collision episodes, the one whose Var at the collision "
+             "frame is the median (the lower median); thumbnails at 4 frames evenly spaced over its last 40"),
+    "fig6": ("one state drawn at random (the study seed) from the condition's recorded frames with no other car in view "
+             "and |lateral offset| < 1 m, and three drawn at random from its recorded collision frames"),
+}
+
+
+def _lower_median(items: list, key) -> object:
+    items = sorted(items, key=key)
+    return items[(len(items) - 1) // 2] if items else None
+
+
+def select_examples(runs, treatment: str | None, seed: int) -> dict[str, dict]:
+    """The recorded episodes and states the figures show, by ``RULES`` (reads the runs' recordings)."""
+    from uarl import rl
+    from uarl.sim import pixels_of_others
+
+    recs: dict[str, list] = {}
+    for r in runs:
+        for rec in rl.load_recordings(r.artifact.dir):
+            rec.update(run=r.artifact.dir.name, key=r.artifact.key)
+            recs.setdefault(r.condition.name, []).append(rec)
+    out = {}
+    for cond, rs in recs.items():
+        crashes = [x for x in rs if x["termination"] == "collision"]
+        pick = _lower_median(crashes, key=lambda x: (float(x["speed"][-1]), x["seed"], x["episode"]))
+        if pick is not None:
+            n = len(pick["speed"])
+            cut = slice(max(0, n - ANIMATION_FRAMES), n)
+            out[f"animation_{cond}"] = {**{k: (v[cut] if isinstance(v, np.ndarray) else v) for k, v in pick.items()},
+                                        "rule": RULES["animation"], "first_frame": cut.start}
+    if treatment in recs:
+        rs = recs[treatment]
+        crashes = [x for x in rs if x["termination"] == "collision" and np.isfinite(x["signal"][-1])]
+        pick = _lower_median(crashes, key=lambda x: (float(x["signal"][-1]), x["seed"], x["episode"]))
+        if pick is not None:
+            out["fig5"] = {**pick, "rule": RULES["fig5"]}
+        rng = np.random.default_rng([seed, 0xF16])
+        frames = [(x, i) for x in rs for i in range(len(x["signal"])) if np.isfinite(x["signal"][i])]
+        calm = [(x, i) for x, i in frames if pixels_of_others(x["images"][i]) == 0 and abs(x["lateral_offset"][i]) < 1.0]
+        ends = [(x, len(x["signal"]) - 1) for x in crashes]
+        chosen = []
+        if calm:
+            chosen.append(("normal driving (low risk)", calm[rng.integers(len(calm))]))
+        for j in rng.permutation(len(ends))[:3]:
+            x, i = ends[j]
+            chosen.append((f"at collision ({x['hit']})" if x["hit"] else "at collision", (x, i)))
+        if chosen:
+            out["fig6"] = {"images": np.stack([x["images"][i] for _, (x, i) in chosen]),
+                           "signal": np.array([x["signal"][i] for _, (x, i) in chosen], dtype=np.float32),
+                           "labels": [lab for lab, _ in chosen], "runs": [x["run"] for _, (x, _i) in chosen],
+                           "episodes": [int(x["episode"]) for _, (x, _i) in chosen], "rule": RULES["fig6"],
+                           "key": ",".join(sorted({x["key"] for _, (x, _i) in chosen}))}
+    return out
+
+
+def save_examples(examples: dict[str, dict], directory) -> None:
+    """One reproducible ``.npz`` per example (arrays + a JSON ``meta``), written atomically."""
+    import json
+    from pathlib import Path
+
+    from uarl import artifacts
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    for old in d.glob("*.npz"):
+        if old.stem not in examples:
+            old.unlink()
+    for name, ex in examples.items():
+        arrays = {k: v for k, v in ex.items() if isinstance(v, np.ndarray)}
+        meta = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in ex.items() if not isinstance(v, np.ndarray)}
+        artifacts.save_npz(d / f"{name}.npz", **arrays, meta=np.array(json.dumps(meta, sort_keys=True)))
+
+
+def load_examples(directory, runs) -> dict[str, dict]:
+    """The committed examples, each checked to come from one of ``runs`` (same run identity)."""
+    import json
+    from pathlib import Path
+
+    from uarl.artifacts import ArtifactError
+
+    keys = {r.artifact.key for r in runs}
+    out = {}
+    for f in sorted(Path(directory).glob("*.npz")):
+        with np.load(f) as z:
+            ex = {k: z[k] for k in z.files if k != "meta"}
+            ex.update(json.loads(str(z["meta"])))
+        stale = [k for k in str(ex.get("key", "")).split(",") if k not in keys]
+        if stale:
+            raise ArtifactError(f"{f}: comes from run(s) {stale} that are not runs of this study: re-select with the runs built")
+        out[f.stem] = ex
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# The headline table
+# --------------------------------------------------------------------------------------
+HEADLINE_METRICS = ("mean_collision_speed", "collisions_per_km", "damage_per_km", "distance_per_episode", "off_road_rate",
+                    "mean_speed", "collisions", "km")
+COMPARED = ("mean_collision_speed", "damage_per_km")
+
+
+def headline(summary: pd.DataFrame, comp: pd.DataFrame, conditions, ref: str) -> pd.DataFrame:
+    """One row per condition: seeds, every metric (mean over seeds, IQM 95% CI) and, for
+    ``COMPARED``, the paired relative change against ``ref`` and against the matched constant."""
+    cols = ["seeds", "estimator", "l_risk"]
+    out = pd.DataFrame(index=summary.index)
+    by = {c.name: c for c in conditions}
+    out["seeds"] = summary["seeds"].astype(int)
+    out["estimator"] = [by[c].risk.estimator if by[c].risk else "-" for c in summary.index]
+    out["l_risk"] = [by[c].l_risk for c in summary.index]
+    for m in HEADLINE_METRICS:
+        out[m] = summary[m]
+        out[f"{m}_iqm_ci_low"] = summary[f"{m}_ci_low"]
+        out[f"{m}_iqm_ci_high"] = summary[f"{m}_ci_high"]
+        cols += [m, f"{m}_iqm_ci_low", f"{m}_iqm_ci_high"]
+    c_all = comp[comp["window"] == "all"]
+    for cond in summary.index:
+        controls = {"baseline": ref, "constant": matched_constant(conditions, cond)}
+        for label, control in controls.items():
+            if control is None or control == cond:
+                continue
+            for m in COMPARED:
+                r = c_all[(c_all["treatment"] == cond) & (c_all["control"] == control) & (c_all["metric"] == m)]
+                if not len(r):
+                    continue
+                r = r.iloc[0]
+                out.loc[cond, f"{m}_vs_{label}"] = r["relative_change"]
+                out.loc[cond, f"{m}_vs_{label}_ci_low"] = r["relative_ci_low"]
+                out.loc[cond, f"{m}_vs_{label}_ci_high"] = r["relative_ci_high"]
+                out.loc[cond, f"{m}_vs_{label}_p"] = r["p_permutation"]
+                out.loc[cond, f"{m}_vs_{label}_poi"] = r["prob_improvement"]
+    rest = [c for c in out.columns if c not in cols]
+    return out[cols + rest]
+
+
+def primary_lines(comp: pd.DataFrame, treatment: str | None, controls) -> list[str]:
+    """The primary comparison in words: mean collision speed, all of training."""
+    if not treatment:
+        return []
+    lines = []
+    c = comp[(comp["window"] == "all") & (comp["metric"] == "mean_collision_speed") & (comp["treatment"] == treatment)]
+    for control in controls:
+        r = c[c["control"] == control]
+        if not len(r):
+            lines.append(f"{treatment} vs {control}: not compared (no such pair)")
+            continue
+        r = r.iloc[0]
+        if not np.isfinite(r["relative_ci_low"]):
+            lines.append(f"{treatment} vs {control}: {int(r['pairs'])} paired seeds, too few for an interval")
+            continue
+        excludes = r["relative_ci_low"] > 0 or r["relative_ci_high"] < 0
+        lines.append(
+            f"mean collision speed, {treatment} vs {control}: {r['mean_control']:.3f} -> {r['mean_treatment']:.3f} m/s, "
+            f"{r['relative_change']:+.1%} [95% CI {r['relative_ci_low']:+.1%}, {r['relative_ci_high']:+.1%}], "
+            f"paired permutation p = {r['p_permutation']:.3g}, P(improvement) = {r['prob_improvement']:.2f}, "
+            f"{int(r['pairs'])} paired seeds: the interval {'EXCLUDES' if excludes else 'does NOT exclude'} no change")
+    return lines
