@@ -75,9 +75,8 @@ print(f"random policy: {random_ref['distance'].mean():.1f} m per episode over {l
 
 # %%
 print(f"{len(todo)} of {len(runs)} runs to train")
-# every finished run's logs and manifest -> its record, after each chunk of runs
-records.train_and_record(todo, runs, chunk=len(study.conditions) * 2, workers=study.run.workers,
-                         backend=study.run.backend, address=study.run.ray_address)
+# every finished run's logs and manifest -> its record, as soon as the run is complete
+records.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 
 # %% [markdown]
 # ## Did every run learn to drive?

@@ -380,3 +380,17 @@ def test_runs_are_found_from_their_records_alone_by_their_identity(tmp_path):
     longer = _study(run={"total_steps": 120, "seeds": [3, 4]}, conditions=[{"name": "baseline"}])
     with pytest.raises(ArtifactError, match=r"no committed record .* \['baseline_seed3', 'baseline_seed4'\]"):
         records.recorded_specs(longer, P)
+
+
+def test_train_and_record_records_every_finished_run_and_skips_recorded_ones(tmp_path):
+    from uarl import records
+
+    P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
+    runs = rl.specs(_study(conditions=[{"name": "baseline"}], run={"total_steps": 80, "seeds": [3, 4]}), P)
+    records.train_and_record(runs, runs, poll_s=0.2, workers=2, progress=False)
+    assert all(records.is_recorded(r) for r in runs)
+    import shutil
+
+    shutil.rmtree(runs[0].artifact.dir)
+    assert records.plan(runs) == []  # recorded: nothing to train
+    assert records.plan(runs, need_models=runs[:1]) == runs[:1]  # unless a later notebook drives its model

@@ -105,19 +105,37 @@ def plan(runs, need_models=()) -> list:
     return sorted(todo, key=lambda r: r.seed)  # seed-major: a part of the study that finishes is paired across conditions
 
 
-def train_and_record(todo, runs, *, chunk: int = 0, **run_all_kwargs) -> None:
-    """Train ``todo`` (``rl.run_all``) in chunks of ``chunk`` runs (0: all at once), exporting every
-    finished run of ``runs`` to its record after each chunk, so that a study cut short (a session
-    that ends, a machine that is taken back) keeps every run that finished."""
+def train_and_record(todo, runs, *, poll_s: float = 20.0, **run_all_kwargs) -> None:
+    """Train ``todo`` (``rl.run_all``) and export every run of ``runs`` to its record as soon as
+    it is complete (a watcher thread, every ``poll_s`` seconds, and once at the end), so that a
+    study cut short (a session that ends, a machine taken back) keeps every run that finished."""
+    import threading
+
     from uarl import rl
 
-    chunks = [todo] if not chunk else [todo[i:i + chunk] for i in range(0, len(todo), chunk)]
-    for part in chunks:
-        if part:
-            rl.run_all(part, **run_all_kwargs)
+    def export_finished() -> None:
         for r in runs:
-            if r.artifact.is_valid() and r.record_root is not None:
+            if r.record_root is not None and r.artifact.is_valid() and not is_recorded(r):
                 export(r)
+
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.wait(poll_s):
+            try:
+                export_finished()
+            except Exception:  # noqa: BLE001 - a failed copy is retried at the next poll and at the end
+                pass
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        if todo:
+            rl.run_all(todo, **run_all_kwargs)
+    finally:
+        stop.set()
+        watcher.join()
+        export_finished()
 
 
 class _Recorded:
