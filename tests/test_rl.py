@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from helpers import tiny_il
 
-from uarl import config, rl
+from uarl import config, pipeline, rl
 from uarl.artifacts import Artifact, ArtifactError
 
 TINY = {"run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 100, "record_every": 3,
@@ -38,7 +38,7 @@ def _paths(tmp_path):
 def _il_artifacts(tmp_path, seed=0):
     """A real IL artifact (tiny members) and a calibration artifact, built like the notebooks do."""
     il = Artifact(root=tmp_path / "il", name="il", kind="imitation", params={"seed": seed}, code=("model",))
-    il.ensure(lambda d: tiny_il(d, members=1) and None)
+    il.ensure(lambda d: tiny_il(d, members=1, seed=seed) and None)
     cal = Artifact(root=tmp_path / "cal", name="calibration", kind="risk_calibration", params={"seed": seed})
     import shutil
 
@@ -129,7 +129,7 @@ def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_
     steps = _check_steps(aware.artifact.dir, ep)
     assert steps["g"].notna().all() and (steps["signal"] > 0).all()
     np.testing.assert_allclose(steps["c_risk"], steps["speed"] ** 2 * steps["g"], rtol=1e-3, atol=1e-4)
-    assert aware.artifact.manifest()["inputs"] == {"imitation": il.content_hash}
+    assert aware.artifact.manifest()["inputs"] == {"imitation": pipeline.input_identity(il)}
     recs = rl.load_recordings(aware.artifact.dir)
     assert recs and all(len(r["signal"]) == len(r["images"]) and r["images"].shape[1:] == (3, 64, 64) for r in recs)
     # another IL network (retrained): the aware run is another identity; the baseline is not
@@ -203,7 +203,7 @@ def test_il_features_runs_see_the_frozen_il_features_and_still_record_camera_fra
     base, aware = rl.specs(study, _paths(tmp_path), il, cal)
     rl.run(base, threads=1)
     man = base.artifact.manifest()
-    assert man["inputs"] == {"imitation": il.content_hash}  # the baseline reads the IL network too
+    assert man["inputs"] == {"imitation": pipeline.input_identity(il)}  # the baseline reads the IL network too
     assert man["cpu_ms_per_transition"] > 0
     from stable_baselines3 import DDPG
 
@@ -394,3 +394,29 @@ def test_train_and_record_records_every_finished_run_and_skips_recorded_ones(tmp
     shutil.rmtree(runs[0].artifact.dir)
     assert records.plan(runs) == []  # recorded: nothing to train
     assert records.plan(runs, need_models=runs[:1]) == runs[:1]  # unless a later notebook drives its model
+
+
+def test_a_run_identifies_the_il_networks_by_their_weights_not_their_file_bytes(tmp_path):
+    """Retraining the IL networks on another machine gives bit-identical weights in files with other
+    bytes (torch.save archives carry the temporary file's name; histories hold wall times): the runs
+    keep their identity, so committed records stay valid. Other weights: another identity."""
+    def il_artifact(root, seed=0, seconds=1.0):
+        a = Artifact(root=root, name="il", kind="imitation", params={"seed": 0}, code=("model",))
+
+        def make(d):
+            tiny_il(d, members=1, seed=seed)
+            (d / "history_0.csv").write_text(f"epoch,seconds\n1,{seconds}\n")
+
+        a.ensure(make)
+        return a
+
+    a, b = il_artifact(tmp_path / "a"), il_artifact(tmp_path / "b", seconds=2.5)
+    c = il_artifact(tmp_path / "c", seed=1)
+    assert a.content_hash != b.content_hash  # other bytes ...
+    assert pipeline.input_identity(a) == pipeline.input_identity(b)  # ... the same networks
+    assert pipeline.input_identity(c) != pipeline.input_identity(a)  # other weights
+    study = _study(conditions=[{"name": "baseline"}], ddpg={"encoder": "il_features"})
+    [ra] = rl.specs(study, _paths(tmp_path / "ra"), a, None)
+    [rb] = rl.specs(study, _paths(tmp_path / "rb"), b, None)
+    [rc] = rl.specs(study, _paths(tmp_path / "rc"), c, None)
+    assert ra.artifact.key == rb.artifact.key != rc.artifact.key

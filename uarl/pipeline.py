@@ -10,6 +10,7 @@ reads exactly what the parameters name, never a leftover of other parameters.
 from __future__ import annotations
 
 from functools import cached_property
+from pathlib import Path
 
 from uarl.artifacts import Artifact
 from uarl.config import Condition, Study
@@ -79,6 +80,52 @@ def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None
     return {n: named[n] for n in sorted(needs)}
 
 
+def input_identity(a) -> str:
+    """What a DDPG run records of an input artifact: a hash of its meaning, the same on every machine.
+
+    For the IL networks that is the members' weights (every tensor's name, dtype, shape and
+    bytes, in ``state_dict`` order) with the split and the metrics, not the files' bytes: a
+    ``torch.save`` archive carries the name of the temporary file it was written to and the
+    training histories hold wall times, so two trainings with bit-identical weights have different
+    content hashes (measured: a fresh-clone smoke build against this machine's). Every other
+    input (the risk calibration: plain arrays and numbers) records its content hash. A committed
+    run record (``uarl.records``) thus matches a rebuilt IL artifact exactly when its weights do.
+    Cached next to the artifact, keyed by its content hash."""
+    from uarl import artifacts
+
+    if not isinstance(a, Artifact):  # a record's input, known only by the identity it names
+        return a.content_hash
+    if a.kind != "imitation":
+        return a.content_hash
+    content = a.content_hash  # verifies the artifact
+    cache = Path(a.root) / f".{a.dir.name}.identity.json"
+    try:
+        cached = artifacts.read_json(cache)
+        if cached.get("content_hash") == content:
+            return cached["identity"]
+    except (FileNotFoundError, ValueError):
+        pass
+    import hashlib
+
+    import torch
+
+    h = hashlib.sha256()
+    files = a.manifest()["files"]
+    for name in sorted(files):
+        if name.startswith("member_") and name.endswith(".pt"):
+            state = torch.load(a.path(name), map_location="cpu", weights_only=False)["state_dict"]
+            h.update(name.encode())
+            for k, v in state.items():
+                t = v.detach().cpu().contiguous()
+                h.update(f"{k}|{t.dtype}|{tuple(t.shape)}".encode())
+                h.update(t.numpy().tobytes() if t.dtype != torch.bfloat16 else t.view(torch.int16).numpy().tobytes())
+        elif not name.startswith("history_"):
+            h.update(f"{name}|{files[name]}".encode())
+    identity = "weights:" + h.hexdigest()
+    artifacts.write_json(cache, {"content_hash": content, "identity": identity})
+    return identity
+
+
 def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict[str, Artifact]) -> Artifact:
     """One DDPG run: (condition, seed) and every parameter that changes what it logs."""
     params = {
@@ -87,7 +134,7 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
         "run": study.run.model_dump(mode="json", exclude={"seeds", "workers", "device", "backend", "ray_address",
                                                           "random_episodes_per_map"}),
     }
-    hashes = {k: a.content_hash for k, a in sorted(inputs.items())}
+    hashes = {k: input_identity(a) for k, a in sorted(inputs.items())}
     return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, RL_CODE, int(seed))
 
 
