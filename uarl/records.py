@@ -149,38 +149,54 @@ def recorded_specs(study, P) -> list:
     """Every (condition, seed) run of ``study`` from its committed record alone (no build folder).
 
     A record is taken for a run when the key computed from *this* study's parameters, *this*
-    code and the input hashes the record names equals the record's key: the record was made
-    by these parameters and this code. All runs must name the same inputs (one IL network)."""
+    code and the inputs the record names equals the record's key: the record was made by these
+    parameters and this code. All runs must share one set of inputs (one IL network, one
+    calibration); where records of several input sets are there, the set every run has is used
+    (the most recently made one if several are complete)."""
     from uarl import pipeline, rl
 
+    import itertools
+
     root = Path(P.records)
-    out, missing, seen = [], [], {}
-    for c in study.conditions:
-        for seed in study.run.seeds:
-            match = None
-            for m in sorted(root.glob(f"{c.name}_seed{seed}-*/{MANIFEST}")):
-                try:
-                    man = artifacts.read_json(m)
-                except ValueError:
-                    continue
-                inputs = {k: _Recorded(v) for k, v in man.get("inputs", {}).items()}
-                art = pipeline.rl_run(study, P, c, seed, inputs)
-                if art.key == man.get("key") and is_valid_record(m.parent, art.key):
-                    match = (art, man.get("inputs", {}))
-                    break
-            if match is None:
-                missing.append(f"{c.name}_seed{seed}")
+    cells = [(c, int(seed)) for c in study.conditions for seed in study.run.seeds]
+    candidates: dict = {}  # (condition name, seed) -> [(artifact, named inputs, created)]
+    for c, seed in cells:
+        for m in sorted(root.glob(f"{c.name}_seed{seed}-*/{MANIFEST}")):
+            try:
+                man = artifacts.read_json(m)
+            except ValueError:
                 continue
-            for k, v in match[1].items():
-                if seen.setdefault(k, v) != v:
-                    raise ArtifactError(f"records under {root} name two different {k} inputs ({seen[k][:12]}, {v[:12]}): "
-                                        "they are not one study")
-            out.append(rl.RunSpec(study, c, int(seed), match[0], {}, root))
-    if missing:
+            named = man.get("inputs", {})
+            art = pipeline.rl_run(study, P, c, seed, {k: _Recorded(v) for k, v in named.items()})
+            if art.key == man.get("key") and is_valid_record(m.parent, art.key):
+                candidates.setdefault((c.name, seed), []).append((art, named, man.get("created", "")))
+    values: dict = {}
+    for cands in candidates.values():
+        for _, named, _ in cands:
+            for k, v in named.items():
+                values.setdefault(k, set()).add(v)
+    best, best_missing = None, None
+    for combo in itertools.product(*[sorted(v) for v in values.values()]):
+        assignment = dict(zip(values, combo))
+        pick, missing = {}, []
+        for c, seed in cells:
+            ok = [x for x in candidates.get((c.name, seed), []) if all(assignment[k] == v for k, v in x[1].items())]
+            if ok:
+                pick[(c.name, seed)] = max(ok, key=lambda x: x[2])
+            else:
+                missing.append(f"{c.name}_seed{seed}")
+        if not missing:
+            newest = max(x[2] for x in pick.values())
+            if best is None or newest > best[0]:
+                best = (newest, pick)
+        elif best_missing is None or len(missing) < len(best_missing):
+            best_missing = missing
+    if best is None:
+        missing = best_missing if best_missing is not None else [f"{c.name}_seed{s}" for c, s in cells]
         raise ArtifactError(f"no committed record under {root} for runs {missing[:6]}{' ...' if len(missing) > 6 else ''} "
-                            f"({len(missing)} of {len(study.conditions) * len(study.run.seeds)}) with this study's parameters and "
-                            "code: train them (make paper) or name fewer seeds/conditions")
-    return out
+                            f"({len(missing)} of {len(cells)}) with this study's parameters, code and one set of inputs: "
+                            "train them (make paper) or name fewer seeds/conditions")
+    return [rl.RunSpec(study, c, seed, best[1][(c.name, seed)][0], {}, root) for c, seed in cells]
 
 
 def is_valid_record(directory: Path, key: str) -> bool:
