@@ -151,11 +151,9 @@ def recorded_specs(study, P) -> list:
     A record is taken for a run when the key computed from *this* study's parameters, *this*
     code and the inputs the record names equals the record's key: the record was made by these
     parameters and this code. All runs must share one set of inputs (one IL network, one
-    calibration); where records of several input sets are there, the set every run has is used
-    (the most recently made one if several are complete)."""
+    calibration): the inputs the newest records name. A run without a valid record of those
+    inputs is an error that names it (never a silent fall back to records of other inputs)."""
     from uarl import pipeline, rl
-
-    import itertools
 
     root = Path(P.records)
     cells = [(c, int(seed)) for c in study.conditions for seed in study.run.seeds]
@@ -170,32 +168,25 @@ def recorded_specs(study, P) -> list:
             art = pipeline.rl_run(study, P, c, seed, {k: _Recorded(v) for k, v in named.items()})
             if art.key == man.get("key") and is_valid_record(m.parent, art.key):
                 candidates.setdefault((c.name, seed), []).append((art, named, man.get("created", "")))
-    values: dict = {}
+    newest: dict = {}  # input name -> (created, identity) of the newest record naming it
     for cands in candidates.values():
-        for _, named, _ in cands:
+        for _, named, created in cands:
             for k, v in named.items():
-                values.setdefault(k, set()).add(v)
-    best, best_missing = None, None
-    for combo in itertools.product(*[sorted(v) for v in values.values()]):
-        assignment = dict(zip(values, combo))
-        pick, missing = {}, []
-        for c, seed in cells:
-            ok = [x for x in candidates.get((c.name, seed), []) if all(assignment[k] == v for k, v in x[1].items())]
-            if ok:
-                pick[(c.name, seed)] = max(ok, key=lambda x: x[2])
-            else:
-                missing.append(f"{c.name}_seed{seed}")
-        if not missing:
-            newest = max(x[2] for x in pick.values())
-            if best is None or newest > best[0]:
-                best = (newest, pick)
-        elif best_missing is None or len(missing) < len(best_missing):
-            best_missing = missing
-    if best is None:
-        missing = best_missing if best_missing is not None else [f"{c.name}_seed{s}" for c, s in cells]
+                if k not in newest or created > newest[k][0]:
+                    newest[k] = (created, v)
+    assignment = {k: v for k, (_, v) in newest.items()}
+    pick, missing = {}, []
+    for c, seed in cells:
+        ok = [x for x in candidates.get((c.name, seed), []) if all(assignment[k] == v for k, v in x[1].items())]
+        if ok:
+            pick[(c.name, seed)] = max(ok, key=lambda x: x[2])
+        else:
+            missing.append(f"{c.name}_seed{seed}")
+    if missing:
         raise ArtifactError(f"no committed record under {root} for runs {missing[:6]}{' ...' if len(missing) > 6 else ''} "
-                            f"({len(missing)} of {len(cells)}) with this study's parameters, code and one set of inputs: "
-                            "train them (make paper) or name fewer seeds/conditions")
+                            f"({len(missing)} of {len(cells)}) with this study's parameters and code and the inputs of the "
+                            "newest records: train them (make paper) or name fewer seeds/conditions")
+    best = (None, pick)
     return [rl.RunSpec(study, c, seed, best[1][(c.name, seed)][0], {}, root) for c, seed in cells]
 
 
