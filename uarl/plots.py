@@ -246,9 +246,8 @@ def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_
                             yerr=[[r[f"{y}_iqm"] - r[f"{y}_ci_low"]], [r[f"{y}_ci_high"] - r[f"{y}_iqm"]]],
                             fmt="o", ms=7, color=colors[c], mec="k", capsize=3, label=c)
         pts = [(summary.loc[c, f"{xm}_iqm"], summary.loc[c, f"{y}_iqm"]) for c in dose if c in summary.index]
-        if len(pts) >= 2:
-            pts = sorted(pts)
-            ax.plot(*zip(*pts), color="k", lw=1.2, ls="--", label="speed penalty, no information (dose-response)")
+        if len(pts) >= 2:  # in order of dose (l_risk 0, then the constants by l_risk), not of x
+            ax.plot(*zip(*pts), color="k", lw=1.2, ls="--", label="speed penalty, no information (dose-response, by l_risk)")
         ax.set_xlabel(labels.get(xm, xm))
         ax.set_ylabel(labels.get(y, y))
         ax.grid(alpha=0.3)
