@@ -113,10 +113,14 @@ def train_and_record(todo, runs, *, poll_s: float = 20.0, **run_all_kwargs) -> N
 
     from uarl import rl
 
+    done: set[str] = set()  # exported in this call: not hashed again at every poll
+
     def export_finished() -> None:
         for r in runs:
-            if r.record_root is not None and r.artifact.is_valid() and not is_recorded(r):
+            name = r.artifact.dir.name
+            if name not in done and r.record_root is not None and r.artifact.is_valid():
                 export(r)
+                done.add(name)
 
     stop = threading.Event()
 
