@@ -41,7 +41,6 @@ def table1_claims(table1: pd.DataFrame, source: str) -> list[dict]:
     t = table1.sort_values("p_dropout")
     nll = t["NLL_paper_formula"].to_numpy(float)
     mse = t["MSE"].to_numpy(float)
-    paper = PAPER["table1"]
     rows = [{
         "claim": "Table I: NLL falls as the dropout rate rises (7085 -> 516.8 -> 190.6 at p = 0.2 / 0.3 / 0.4)",
         "ours": " -> ".join(f"{v:.3g}" for v in nll) + " (the paper's NLL formula; one network, no CI)",
@@ -56,7 +55,6 @@ def table1_claims(table1: pd.DataFrame, source: str) -> list[dict]:
                                                                              ": not monotone in p here"),
         "source": source,
     }]
-    _ = paper
     return rows
 
 

@@ -190,8 +190,7 @@ def recorded_specs(study, P) -> list:
         raise ArtifactError(f"no committed record under {root} for runs {missing[:6]}{' ...' if len(missing) > 6 else ''} "
                             f"({len(missing)} of {len(cells)}) with this study's parameters and code and the inputs of the "
                             "newest records: train them (make paper) or name fewer seeds/conditions")
-    best = (None, pick)
-    return [rl.RunSpec(study, c, seed, best[1][(c.name, seed)][0], {}, root) for c, seed in cells]
+    return [rl.RunSpec(study, c, seed, pick[(c.name, seed)][0], {}, root) for c, seed in cells]
 
 
 def is_valid_record(directory: Path, key: str) -> bool:
