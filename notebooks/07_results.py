@@ -125,6 +125,28 @@ fig = plots.tradeoff(per_seed[per_seed["window"] == "all"], summary, dose, condi
 plots.save(fig, P.figures, "fig_tradeoff", close=False)
 
 # %% [markdown]
+# ## Below the speed penalty's curve?
+# The figure's question as numbers: for every risk signal, its mean point against the
+# piecewise-linear curve through the pure speed penalty's mean points (baseline and the
+# `constant` doses). The residual is the signal condition's damage per km (or mean collision
+# speed) minus the curve's at the same mean speed (or distance per episode): negative means
+# below the curve, i.e. less damage than slowing down alone buys at that speed. Paired
+# bootstrap over seeds (every condition resampled with the same seeds); no extrapolation.
+
+# %%
+signals = [c.name for c in study.conditions if c.risk is not None and c.risk.estimator != "constant"]
+front = pd.concat([st.frontier(per_seed, signals, dose, w, n_boot=R.n_boot, seed=study.seed) for w in st.WINDOWS],
+                  ignore_index=True)
+artifacts.write_table(front.set_index(["treatment", "x", "y", "window"]), P.figures, "study_frontier")
+answer = st.answer(comp, front, R.primary_treatment, R.primary_controls)
+with artifacts.atomic_path(P.figures / "answer.md") as tmp:
+    tmp.write_text("# The study's answer (written by notebooks/07_results.py)\n\n"
+                   + "\n".join(f"- {line}" for line in answer.splitlines()) + "\n")
+print(answer)
+front[front["window"] == "all"][["treatment", "x", "y", "seeds", "x_treatment", "y_treatment", "y_curve",
+                                 "relative_residual", "relative_ci_low", "relative_ci_high", "p_below"]].round(3)
+
+# %% [markdown]
 # ## Fig. 4: collision speed per condition (same bins and axes)
 
 # %%

@@ -13,7 +13,7 @@ EXPECTED = {
     "05_ddpg": ["learned_check.md"],
     "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md", "fig_tradeoff.png",
                    "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
-                   "fig6_variance_states.png", "learning_curves.png", "manifest.json"],
+                   "fig6_variance_states.png", "learning_curves.png", "study_frontier.csv", "answer.md", "manifest.json"],
     "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],
 }
 
@@ -105,7 +105,7 @@ def test_results_rebuild_from_the_committed_records_alone(tmp_path):
                    capture_output=True)
     figures = tmp_path / "smoke" / "figures"
     assert json.loads((figures / "manifest.json").read_text())["read_from"] == "records"
-    for table in ("headline.csv", "study_comparisons.csv", "study_per_seed.csv"):
+    for table in ("headline.csv", "study_comparisons.csv", "study_per_seed.csv", "study_frontier.csv"):
         pd.testing.assert_frame_equal(pd.read_csv(figures / table), pd.read_csv(built.figures / table))
     # a record that does not match (corrupted) is refused, naming the run
     victim = next((tmp_path / "smoke" / "results" / "runs").glob("constant_seed1-*"))

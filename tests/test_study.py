@@ -171,3 +171,44 @@ def test_episode_animation_writes_a_gif_with_every_frame(tmp_path):
     with Image.open(path) as im:
         assert im.format == "GIF" and im.n_frames == n
     assert not list((tmp_path / "a").glob(".*"))  # no temporary file left behind
+
+
+def _tradeoff_metrics(points, seeds=8, noise=0.5, seed=3):
+    """Per-seed rows: each condition at its (mean_speed, damage_per_km) plus noise."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for c, (x, y) in points.items():
+        for s in range(seeds):
+            rows.append({"condition": c, "seed": s, "window": "all", **{m: 1.0 + rng.normal(0, 0.01) for m in st.METRICS},
+                         "mean_speed": x + rng.normal(0, 0.05),
+                         "damage_per_km": y + rng.normal(0, noise), "distance_per_episode": 50 + x,
+                         "mean_collision_speed": x})
+    return pd.DataFrame(rows)
+
+
+def test_frontier_residual_is_the_distance_below_the_speed_penalty_curve():
+    dose = {"baseline": (6, 100), "constant_low": (5, 60), "constant": (4, 40), "constant_high": (3, 30)}
+    per_seed = _tradeoff_metrics({**dose, "below": (4.5, 30), "on": (3.5, 35), "fast": (7, 10)})
+    f = st.frontier(per_seed, ["below", "on", "fast"], list(dose), axes=[("mean_speed", "damage_per_km")], n_boot=500)
+    f = f.set_index("treatment")
+    # the curve at 4.5 m/s is halfway between 40 and 60: 50, so the residual is 30 - 50
+    assert f.loc["below", "y_curve"] == pytest.approx(50, abs=1.5)
+    assert f.loc["below", "residual"] == pytest.approx(-20, abs=1.5)
+    assert f.loc["below", "relative_residual"] == pytest.approx(-0.4, abs=0.03)
+    assert f.loc["below", "residual_ci_high"] < 0 and f.loc["below", "p_below"] == 1.0
+    assert abs(f.loc["on", "residual"]) < 1.5 and f.loc["on", "residual_ci_high"] - f.loc["on", "residual_ci_low"] < 3
+    assert np.isnan(f.loc["fast", "residual"]) and f.loc["fast", "inside"] == 0.0   # faster than the baseline: no extrapolation
+    assert (f["seeds"] == 8).all()
+    comp = st.comparisons(per_seed, [("below", "constant"), ("below", "baseline")], "all", n_boot=200)
+    text = st.answer(comp, st.frontier(per_seed, ["below"], list(dose), n_boot=200), "below", ["constant", "baseline"])
+    assert "BELOW the speed penalty's curve" in text and "vs constant" in text
+
+
+def test_frontier_uses_only_seeds_every_condition_has():
+    dose = {"baseline": (6, 100), "constant": (4, 40)}
+    per_seed = _tradeoff_metrics({**dose, "t": (5, 70)}, seeds=5)
+    per_seed = per_seed[~((per_seed["condition"] == "constant") & (per_seed["seed"] == 4))]
+    f = st.frontier(per_seed, ["t"], list(dose), axes=[("mean_speed", "damage_per_km")], n_boot=200)
+    assert f.loc[0, "seeds"] == 4
+    one = per_seed[per_seed["seed"] == 0]
+    assert np.isnan(st.frontier(one, ["t"], list(dose), n_boot=50)["residual"]).all()

@@ -421,3 +421,99 @@ def primary_lines(comp: pd.DataFrame, treatment: str | None, controls) -> list[s
             f"paired permutation p = {r['p_permutation']:.3g}, P(improvement) = {r['prob_improvement']:.2f}, "
             f"{int(r['pairs'])} paired seeds: the interval {'EXCLUDES' if excludes else 'does NOT exclude'} no change")
     return lines
+
+
+# --------------------------------------------------------------------------------------
+# Below the speed penalty's curve? (the study's question, as one number per treatment)
+# --------------------------------------------------------------------------------------
+FRONTIER_AXES = (("mean_speed", "damage_per_km"), ("distance_per_episode", "damage_per_km"),
+                 ("mean_speed", "mean_collision_speed"))
+
+
+def _curve_residual(x: np.ndarray, y: np.ndarray, dose_x: np.ndarray, dose_y: np.ndarray) -> tuple[float, float]:
+    """(y - curve(x), curve(x)) for the treatment's mean point against the piecewise-linear
+    curve through the dose-response's mean points (sorted by x); NaN outside the curve's x range."""
+    xt, yt = float(np.mean(x)), float(np.mean(y))
+    dx, dy = dose_x.mean(1), dose_y.mean(1)
+    order = np.argsort(dx)
+    dx, dy = dx[order], dy[order]
+    if not (np.isfinite(xt) and np.isfinite(yt)) or not np.isfinite(dx).all() or not dx[0] <= xt <= dx[-1]:
+        return np.nan, np.nan
+    at = float(np.interp(xt, dx, dy))
+    return yt - at, at
+
+
+def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], window: str = "all",
+             axes=FRONTIER_AXES, n_boot: int = 10_000, seed: int = 0, level: float = 0.95) -> pd.DataFrame:
+    """Does a treatment sit below the pure speed penalty's trade-off curve?
+
+    For every treatment and every (x, y) of ``axes``: the curve is the piecewise-linear line
+    through the dose-response conditions' mean (x, y) over seeds (``dose``: baseline and the
+    constant penalties), the treatment's point its mean (x, y); the *residual* is the treatment's
+    y minus the curve's y at the treatment's x (negative: below the curve, i.e. less y than a
+    speed penalty that drives the same x). Seeds are resampled jointly for every condition
+    (the paired bootstrap: seed k of every condition shares its warm-up, traffic and starts) for
+    a percentile CI of the residual and of the relative residual, and P(below) = the share of
+    bootstrap replicates with a negative residual. Only seeds that every condition involved has
+    are used. A treatment whose mean x lies outside the curve's range gets NaN (no extrapolation);
+    ``inside`` is the share of replicates where it lies inside.
+    """
+    m = metrics[metrics["window"] == window]
+    rows = []
+    rng = np.random.default_rng(seed)
+    a = (1 - level) / 2
+    for treat in treatments:
+        conds = [treat] + list(dose)
+        present = [set(m.loc[m["condition"] == c, "seed"]) for c in conds]
+        seeds = sorted(set.intersection(*present)) if all(present) else []
+        idx = rng.integers(len(seeds), size=(n_boot, len(seeds))) if len(seeds) >= 2 else None
+        for xname, yname in axes:
+            row = {"treatment": treat, "x": xname, "y": yname, "window": window, "seeds": len(seeds),
+                   "dose_response": ",".join(dose)}
+            if len(seeds) < 2 or len(dose) < 2:
+                rows.append({**row, "x_treatment": np.nan, "y_treatment": np.nan, "y_curve": np.nan, "residual": np.nan,
+                             "residual_ci_low": np.nan, "residual_ci_high": np.nan, "relative_residual": np.nan,
+                             "relative_ci_low": np.nan, "relative_ci_high": np.nan, "p_below": np.nan, "inside": np.nan})
+                continue
+
+            def table(name):
+                return np.array([m[m["condition"] == c].set_index("seed").loc[seeds, name].to_numpy(float) for c in conds])
+
+            X, Y = table(xname), table(yname)
+            res, at = _curve_residual(X[0], Y[0], X[1:], Y[1:])
+            reps = np.array([_curve_residual(X[0, i], Y[0, i], X[1:, i], Y[1:, i]) for i in idx])
+            ok = np.isfinite(reps[:, 0])
+            r, rel = reps[ok, 0], reps[ok, 0] / reps[ok, 1]
+            q = (lambda v: tuple(float(t) for t in np.quantile(v, [a, 1 - a])) if len(v) else (np.nan, np.nan))
+            (lo, hi), (rlo, rhi) = q(r), q(rel[np.isfinite(rel)])
+            rows.append({**row, "x_treatment": float(X[0].mean()), "y_treatment": float(Y[0].mean()), "y_curve": at,
+                         "residual": res, "residual_ci_low": lo, "residual_ci_high": hi,
+                         "relative_residual": res / at if np.isfinite(res) and at != 0 else np.nan,
+                         "relative_ci_low": rlo, "relative_ci_high": rhi,
+                         "p_below": float((r < 0).mean()) if len(r) else np.nan, "inside": float(ok.mean())})
+    return pd.DataFrame(rows)
+
+
+def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, controls) -> str:
+    """The study's answer in words: the primary comparison, then the position against the speed
+    penalty's curve (damage per km at the treatment's mean speed)."""
+    if not treatment:
+        return "no treatment declared (results.primary_treatment)"
+    parts = primary_lines(comp, treatment, controls)
+    f = front[(front["treatment"] == treatment) & (front["x"] == "mean_speed") & (front["y"] == "damage_per_km")]
+    if len(f):
+        f = f.iloc[0]
+        if np.isfinite(f["residual"]):
+            below = f["residual_ci_high"] < 0
+            above = f["residual_ci_low"] > 0
+            verdict = ("BELOW the speed penalty's curve (the interval excludes 0)" if below else
+                       "ABOVE the speed penalty's curve (the interval excludes 0)" if above else
+                       "not distinguishable from the speed penalty's curve (the interval includes 0)")
+            parts.append(
+                f"collision damage per km at {treatment}'s mean speed ({f['x_treatment']:.2f} m/s): "
+                f"{f['y_treatment']:.1f} vs {f['y_curve']:.1f} on the pure speed penalty's curve, "
+                f"{f['relative_residual']:+.1%} [95% CI {f['relative_ci_low']:+.1%}, {f['relative_ci_high']:+.1%}], "
+                f"P(below) = {f['p_below']:.2f}, {int(f['seeds'])} paired seeds: {verdict}")
+        else:
+            parts.append(f"{treatment}'s mean speed lies outside the speed penalty's curve: no matched comparison")
+    return "\n".join(parts)
