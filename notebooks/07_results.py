@@ -98,7 +98,7 @@ comp[(comp["window"] == "all") & comp["metric"].isin(key_metrics)][
 
 # %% [markdown]
 # ## Headline table: one row per condition
-# Every metric (mean over seeds; 95% bootstrap CI of the IQM), and mean collision speed and
+# Every metric (mean over seeds with its 95% bootstrap CI; IQM with its CI), and mean collision speed and
 # damage per km against `baseline` and against the `constant` of the same `l_risk`.
 
 # %%
@@ -116,8 +116,9 @@ print("\n".join(primary) if primary else "no primary comparison declared (result
 # %% [markdown]
 # ## The trade-off figure
 # Collision damage per km against distance per episode and mean speed: one dot per seed,
-# markers at the condition's IQM with 95% CIs, the dashed line the pure speed penalty's
-# dose-response. A risk signal helps only where its condition sits below that line.
+# markers at the condition's mean over seeds with 95% bootstrap CIs, the dashed line the pure
+# speed penalty's dose-response (through its conditions' means, in order of x). A risk
+# signal helps only where its condition sits below that line.
 
 # %%
 dose = st.dose_response(study.conditions)

@@ -228,8 +228,9 @@ def learning_curves(episodes, conditions, total_steps: int | None = None, n_bins
 
 def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_per_episode", y: str = "damage_per_km") -> plt.Figure:
     """The study's main figure: collision damage per km against driving (distance per episode,
-    mean speed), one dot per seed, condition IQMs with 95% bootstrap CIs, and the pure speed
-    penalty's dose-response as a line (a risk signal helps only where its condition sits below it)."""
+    mean speed), one dot per seed, condition means with 95% bootstrap CIs, and the pure speed
+    penalty's dose-response as a line through its conditions' means, in order of x (the curve
+    ``study.frontier`` measures against: a risk signal helps only where its condition sits below it)."""
     xs = [x, "mean_speed"] if x != "mean_speed" else [x]
     labels = {"distance_per_episode": "distance per episode (m)", "mean_speed": "mean speed (m/s)",
               "damage_per_km": "collision damage: sum v_impact^2 per km ((m/s)^2/km)"}
@@ -241,18 +242,18 @@ def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_
             ax.scatter(d[xm], d[y], s=14, alpha=0.35, color=colors[c])
             if c in summary.index:
                 r = summary.loc[c]
-                ax.errorbar(r[f"{xm}_iqm"], r[f"{y}_iqm"],
-                            xerr=[[r[f"{xm}_iqm"] - r[f"{xm}_ci_low"]], [r[f"{xm}_ci_high"] - r[f"{xm}_iqm"]]],
-                            yerr=[[r[f"{y}_iqm"] - r[f"{y}_ci_low"]], [r[f"{y}_ci_high"] - r[f"{y}_iqm"]]],
+                ax.errorbar(r[xm], r[y],
+                            xerr=[[r[xm] - r[f"{xm}_mean_ci_low"]], [r[f"{xm}_mean_ci_high"] - r[xm]]],
+                            yerr=[[r[y] - r[f"{y}_mean_ci_low"]], [r[f"{y}_mean_ci_high"] - r[y]]],
                             fmt="o", ms=7, color=colors[c], mec="k", capsize=3, label=c)
-        pts = [(summary.loc[c, f"{xm}_iqm"], summary.loc[c, f"{y}_iqm"]) for c in dose if c in summary.index]
-        if len(pts) >= 2:  # in order of dose (l_risk 0, then the constants by l_risk), not of x
-            ax.plot(*zip(*pts), color="k", lw=1.2, ls="--", label="speed penalty, no information (dose-response, by l_risk)")
+        pts = sorted((summary.loc[c, xm], summary.loc[c, y]) for c in dose if c in summary.index)
+        if len(pts) >= 2:
+            ax.plot(*zip(*pts), color="k", lw=1.2, ls="--", label="speed penalty, no information (baseline + constants)")
         ax.set_xlabel(labels.get(xm, xm))
         ax.set_ylabel(labels.get(y, y))
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="best")
-    fig.suptitle("Trade-off: collision damage against driving (dots: seeds; markers: IQM with 95% CI)")
+    fig.suptitle("Trade-off: collision damage against driving (dots: seeds; markers: mean over seeds, 95% bootstrap CI)")
     fig.tight_layout()
     return fig
 

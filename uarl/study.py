@@ -208,7 +208,8 @@ def paired_comparison(treat: pd.Series, control: pd.Series, lower_is_better: boo
 
 
 def summary(metrics: pd.DataFrame, window: str = "all", n_boot: int = 10_000, seed: int = 0) -> pd.DataFrame:
-    """Per condition (in order of appearance): seeds, and for every metric its mean, IQM and the IQM's 95% CI."""
+    """Per condition (in order of appearance): seeds, and for every metric its mean, IQM, the IQM's
+    95% CI (``<metric>_ci_low/high``) and the mean's (``<metric>_mean_ci_low/high``)."""
     m = metrics[metrics["window"] == window]
     rows = {}
     for cond, g in m.groupby("condition", sort=False):
@@ -216,8 +217,9 @@ def summary(metrics: pd.DataFrame, window: str = "all", n_boot: int = 10_000, se
         for name in METRICS:
             v = g[name].to_numpy(float)
             lo, hi = bootstrap_ci(v, iqm, n_boot, seed)
+            mlo, mhi = bootstrap_ci(v, np.mean, n_boot, seed)
             row.update({name: float(np.nanmean(v)) if np.isfinite(v).any() else np.nan, f"{name}_iqm": iqm(v),
-                        f"{name}_ci_low": lo, f"{name}_ci_high": hi})
+                        f"{name}_ci_low": lo, f"{name}_ci_high": hi, f"{name}_mean_ci_low": mlo, f"{name}_mean_ci_high": mhi})
         rows[cond] = row
     out = pd.DataFrame(rows).T
     out.index.name = "condition"
@@ -366,7 +368,8 @@ COMPARED = ("mean_collision_speed", "damage_per_km")
 
 
 def headline(summary: pd.DataFrame, comp: pd.DataFrame, conditions, ref: str) -> pd.DataFrame:
-    """One row per condition: seeds, every metric (mean over seeds, IQM 95% CI) and, for
+    """One row per condition: seeds, every metric (mean over seeds with its bootstrap 95% CI; IQM
+    with its 95% CI) and, for
     ``COMPARED``, the paired relative change against ``ref`` and against the matched constant."""
     cols = ["seeds", "estimator", "l_risk"]
     out = pd.DataFrame(index=summary.index)
@@ -376,9 +379,12 @@ def headline(summary: pd.DataFrame, comp: pd.DataFrame, conditions, ref: str) ->
     out["l_risk"] = [by[c].l_risk for c in summary.index]
     for m in HEADLINE_METRICS:
         out[m] = summary[m]
+        out[f"{m}_ci_low"] = summary[f"{m}_mean_ci_low"]
+        out[f"{m}_ci_high"] = summary[f"{m}_mean_ci_high"]
+        out[f"{m}_iqm"] = summary[f"{m}_iqm"]
         out[f"{m}_iqm_ci_low"] = summary[f"{m}_ci_low"]
         out[f"{m}_iqm_ci_high"] = summary[f"{m}_ci_high"]
-        cols += [m, f"{m}_iqm_ci_low", f"{m}_iqm_ci_high"]
+        cols += [m, f"{m}_ci_low", f"{m}_ci_high", f"{m}_iqm", f"{m}_iqm_ci_low", f"{m}_iqm_ci_high"]
     c_all = comp[comp["window"] == "all"]
     for cond in summary.index:
         controls = {"baseline": ref, "constant": matched_constant(conditions, cond)}
