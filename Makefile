@@ -40,8 +40,10 @@ paper: $(foreach n,$(NOTEBOOKS),build/paper/notebooks/$(n).ipynb)
 smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
 
 # The study's results (07) from results/paper/runs alone: minutes, no data, networks or training.
+# While the study is incomplete, SEEDS restricts it to the seeds recorded so far (an interim
+# view, recorded in figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
 figures: | $(STAMP)
-	$(BIN)/python -m uarl.notebook 07_results --profile paper
+	$(BIN)/python -m uarl.notebook 07_results --profile paper $(if $(SEEDS),-p run.seeds "$(SEEDS)")
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests
