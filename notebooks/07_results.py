@@ -227,6 +227,7 @@ for name, fn in (("table1_mc_dropout.csv", lambda t, s: claims.table1_claims(t, 
 constant = st.matched_constant(study.conditions, treatment) if treatment else None
 if treatment:
     ledger += claims.headline_claims(comp, treatment, constant, "figures/study_comparisons.csv")
+    ledger.append(claims.frontier_claim(front, treatment, "figures/study_frontier.csv"))
     ledger.append(claims.speed_share_claim(collisions, treatment, ref, "collisions.csv of the runs", R.n_boot, study.seed))
     ledger.append(claims.variance_rise_claim(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
     pol = pd.read_csv(F / "risk_signal_policies.csv") if (F / "risk_signal_policies.csv").exists() else None

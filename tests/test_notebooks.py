@@ -85,7 +85,7 @@ def test_headline_has_every_condition_with_its_comparisons():
     assert {"mean_collision_speed", "collisions_per_km", "damage_per_km", "distance_per_episode", "off_road_rate", "mean_speed",
             "mean_collision_speed_iqm_ci_low", "mean_collision_speed_vs_baseline", "mean_collision_speed_vs_constant"} <= set(h.columns)
     ledger = pd.read_csv(paths("smoke").figures / "claims.csv")
-    assert len(ledger) >= 9 and ledger["verdict"].notna().all()
+    assert len(ledger) >= 10 and ledger["verdict"].notna().all()
 
 
 def test_results_rebuild_from_the_committed_records_alone(tmp_path):

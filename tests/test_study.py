@@ -202,6 +202,9 @@ def test_frontier_residual_is_the_distance_below_the_speed_penalty_curve():
     comp = st.comparisons(per_seed, [("below", "constant"), ("below", "baseline")], "all", n_boot=200)
     text = st.answer(comp, st.frontier(per_seed, ["below"], list(dose), n_boot=200), "below", ["constant", "baseline"])
     assert "BELOW the speed penalty's curve" in text and "vs constant" in text
+    front = st.frontier(per_seed, ["below", "on", "fast"], list(dose), n_boot=200)
+    assert claims.frontier_claim(front, "below", "x")["verdict"] == "reproduced"
+    assert claims.frontier_claim(front, "fast", "x")["verdict"].startswith("not reproduced")
 
 
 def test_frontier_uses_only_seeds_every_condition_has():

@@ -106,6 +106,26 @@ def headline_claims(comparisons: pd.DataFrame, treatment: str, constant: str | N
     return rows
 
 
+def frontier_claim(front: pd.DataFrame, treatment: str, source: str) -> dict:
+    """The paper's implied claim that the effect is the uncertainty information's: the
+    treatment's collision damage per km below the pure speed penalty's curve at its mean speed."""
+    f = front[(front["treatment"] == treatment) & (front["x"] == "mean_speed") & (front["y"] == "damage_per_km")
+              & (front["window"] == "all")]
+    row = {"claim": "Implied: the risk term works through the uncertainty information, not by slowing down "
+                    "(less collision damage than a speed penalty driving as fast; the paper ran no such control)",
+           "why": "damage per km minus the pure speed penalty's curve (baseline + constant doses, piecewise linear "
+                  "through their means) at the treatment's mean speed; paired bootstrap over seeds",
+           "source": source}
+    if not len(f) or not np.isfinite(f.iloc[0]["residual"]):
+        return {**row, "ours": f"{treatment}'s mean speed outside the speed penalty's range, or too few seeds",
+                "verdict": "not reproduced (no matched comparison)"}
+    f = f.iloc[0]
+    return {**row, "ours": f"{f['y_treatment']:.3g} vs {f['y_curve']:.3g} (sum v^2 per km) at {f['x_treatment']:.2f} m/s: "
+                           + _fmt_ci(f["relative_residual"], f["relative_ci_low"], f["relative_ci_high"], pct=True)
+                           + f", P(below) = {f['p_below']:.2f}, {int(f['seeds'])} paired seeds",
+            "verdict": _direction_verdict(f["relative_residual"], f["relative_ci_low"], f["relative_ci_high"])}
+
+
 def speed_share_claim(collisions: pd.DataFrame, treatment: str, control: str, source: str, n_boot: int = 10_000,
                       seed: int = 0) -> dict:
     """"Fewer 3-5 m/s and more 0-2 m/s collisions": per-seed shares, paired differences."""
