@@ -236,6 +236,15 @@ claims.write(ledger, F)
 pd.DataFrame(ledger)[["claim", "ours", "verdict"]]
 
 # %% [markdown]
+# ## What the runs cost, and where they ran (from their manifests)
+
+# %%
+run_manifests = [artifacts.read_json(records.source(r) / "manifest.json") for r in runs]
+cost = st.cost(run_manifests)
+artifacts.write_table(cost, P.figures, "study_cost")
+cost
+
+# %% [markdown]
 # ## Manifest of the figures
 # The whole validated study, the identity of every run read (its key and content hash) and
 # whether it was read from the build or from its record.

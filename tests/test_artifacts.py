@@ -23,6 +23,17 @@ def test_manifest_records_what_made_it(tmp_path):
     assert man["params"] == {"a": 1} and man["key"] == a.key and man["files"] == {"x.txt": artifacts.sha256_file(a.path("x.txt"))}
     assert a.dir.name == f"thing-{a.key}" and not a.staging.exists()
     assert artifacts.Artifact(root=tmp_path, name="thing", kind="thing", params={"a": 2}).key != a.key
+    import os
+    assert man["machine"]["cores"] == os.cpu_count() and man["machine"]["arch"]
+
+
+def test_the_machine_is_recorded_but_not_part_of_the_identity(tmp_path, monkeypatch):
+    a = artifacts.Artifact(root=tmp_path / "a", name="thing", kind="thing", params={"a": 1}, seed=7)
+    a.ensure(lambda d: (d / "x.txt").write_text("hello"))
+    monkeypatch.setattr(artifacts, "machine", lambda: {"cpu": "elsewhere", "cores": 64, "arch": "x86_64"})
+    b = artifacts.Artifact(root=tmp_path / "b", name="thing", kind="thing", params={"a": 1}, seed=7)
+    man = b.ensure(lambda d: (d / "x.txt").write_text("hello"))
+    assert man["machine"]["cpu"] == "elsewhere" and b.key == a.key and a.is_valid()
 
 
 def test_tables_are_written_as_csv_and_markdown(tmp_path):

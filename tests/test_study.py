@@ -215,3 +215,14 @@ def test_frontier_uses_only_seeds_every_condition_has():
     assert f.loc[0, "seeds"] == 4
     one = per_seed[per_seed["seed"] == 0]
     assert np.isnan(st.frontier(one, ["t"], list(dose), n_boot=50)["residual"]).all()
+
+
+def test_cost_sums_the_runs_manifests_per_condition():
+    def man(cond, seconds, ms, resumed=None, machine=True):
+        m = {"name": f"{cond}_seed0", "params": {"condition": {"name": cond}}, "seconds": seconds, "steps": 100,
+             "cpu_ms_per_transition": ms, "resumed_from": resumed, "git_commit": "abcdef123"}
+        return {**m, "machine": {"cpu": "CPU", "cores": 2, "arch": "x86_64"}} if machine else m
+    c = st.cost([man("a", 3600, 10), man("a", 1800, 20, resumed=50), man("b", 360, 30, machine=False)])
+    assert c.loc["a", "runs"] == 2 and c.loc["a", "wall_hours"] == pytest.approx(1.5) and c.loc["a", "resumed"] == 1
+    assert c.loc["a", "cpu_ms_per_transition"] == pytest.approx(15) and c.loc["b", "machines"] == "not recorded"
+    assert c.loc["all", "runs"] == 3 and c.loc["all", "transitions"] == 300 and c.loc["all", "wall_hours"] == pytest.approx(1.6)

@@ -23,6 +23,7 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -152,13 +153,30 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def machine() -> dict[str, Any]:
+    """Where an artifact was made: CPU model, cores, architecture, and the GPU if torch sees one
+    (informational: never part of an identity)."""
+    cpu = platform.processor() or ""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    out: dict[str, Any] = {"cpu": cpu, "cores": os.cpu_count(), "arch": platform.machine()}
+    torch = sys.modules.get("torch")  # only if already imported: a manifest never pulls torch in
+    if torch is not None and torch.cuda.is_available():
+        out["gpu"] = torch.cuda.get_device_name(0)
+    return out
+
+
 def manifest(kind: str, params: dict, seed: int | None, **extra: Any) -> dict:
-    """The manifest of one artifact: what made it, from what, with which code."""
+    """The manifest of one artifact: what made it, from what, with which code, on which machine."""
     return {
         "kind": kind,
         "params": params,
         "seed": seed,
         "packages": package_versions(),
+        "machine": machine(),
         "git_commit": git_commit(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         **extra,

@@ -523,3 +523,33 @@ def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, contr
         else:
             parts.append(f"{treatment}'s mean speed lies outside the speed penalty's curve: no matched comparison")
     return "\n".join(parts)
+
+
+def cost(manifests: list[dict]) -> pd.DataFrame:
+    """What the runs cost, from their manifests: per condition the runs, the wall hours of their
+    (last) training segment, the CPU ms per transition once updates run (median, range), how
+    many were resumed from a checkpoint (their wall time is only the segment after it), and the
+    commits and machines that made them."""
+    rows = []
+    for m in manifests:
+        mach = m.get("machine") or {}
+        rows.append({"condition": m["params"]["condition"]["name"] if "condition" in m["params"] else m["name"],
+                     "seconds": float(m.get("seconds") or np.nan), "steps": int(m.get("steps") or 0),
+                     "cpu_ms": float(m.get("cpu_ms_per_transition") or np.nan), "resumed": m.get("resumed_from") is not None,
+                     "commit": str(m.get("git_commit", ""))[:7],
+                     "machine": f"{mach['cpu']} x{mach['cores']}" if mach else "not recorded"})
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return pd.DataFrame(columns=["runs", "transitions", "wall_hours", "cpu_ms_per_transition", "cpu_ms_min", "cpu_ms_max",
+                                     "resumed", "commits", "machines"])
+    g = df.groupby("condition", sort=False)
+    out = pd.DataFrame({"runs": g.size(), "transitions": g["steps"].sum(), "wall_hours": g["seconds"].sum() / 3600,
+                        "cpu_ms_per_transition": g["cpu_ms"].median(), "cpu_ms_min": g["cpu_ms"].min(),
+                        "cpu_ms_max": g["cpu_ms"].max(), "resumed": g["resumed"].sum(),
+                        "commits": g["commit"].agg(lambda v: ",".join(sorted(set(v)))),
+                        "machines": g["machine"].agg(lambda v: ",".join(sorted(set(v))))})
+    out.loc["all"] = [int(out["runs"].sum()), int(out["transitions"].sum()), out["wall_hours"].sum(), df["cpu_ms"].median(),
+                      df["cpu_ms"].min(), df["cpu_ms"].max(), int(out["resumed"].sum()),
+                      ",".join(sorted(set(df["commit"]))), ",".join(sorted(set(df["machine"])))]
+    out.index.name = "condition"
+    return out
