@@ -1,0 +1,66 @@
+"""The README's result blocks are generated from figures/ and checked against them."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uarl import artifacts, claims, readme
+from uarl import study as st
+from test_study import _conditions
+
+
+def _figures(tmp_path, aware=7.0):
+    rng = np.random.default_rng(0)
+    rows = []
+    for c, mu in (("baseline", 10), ("aware", aware), ("constant", 8), ("constant_high", 6), ("aware_high", 5)):
+        for seed in range(10):
+            rows.append({"condition": c, "seed": seed, "window": "all", **{m: mu + rng.normal(0, 0.2) for m in st.METRICS}})
+    per_seed = pd.DataFrame(rows)
+    summary = st.summary(per_seed, "all", n_boot=200)
+    comp = st.comparisons(per_seed, [("aware", "baseline"), ("aware", "constant")], "all", n_boot=200)
+    artifacts.write_table(st.headline(summary, comp, _conditions(), "baseline"), tmp_path, "headline")
+    claims.write(claims.headline_claims(comp, "aware", "constant", "figures/study_comparisons.csv"), tmp_path)
+    front = st.frontier(per_seed, ["aware"], ["baseline", "constant", "constant_high"], n_boot=200)
+    (tmp_path / "answer.md").write_text("# answer\n\n" + "\n".join(f"- {x}" for x in st.answer(
+        comp, front, "aware", ["constant", "baseline"]).splitlines()) + "\n")
+    artifacts.write_table(st.cost([{"name": "a", "params": {"condition": {"name": "aware"}}, "seconds": 7200, "steps": 10,
+                                    "cpu_ms_per_transition": 40.0, "git_commit": "abc1234",
+                                    "machine": {"cpu": "CPU", "cores": 2}}]), tmp_path, "study_cost")
+    artifacts.write_json(tmp_path / "manifest.json", {"scale": "paper profile: 10 seeds x 20,000 DDPG steps per condition",
+                                                      "params": {"run": {"seeds": list(range(10))}},
+                                                      "git_commit": "def5678" + "0" * 33, "read_from": "records"})
+    return tmp_path
+
+
+README = "# x\n\n<!-- uarl:answer -->\nold\n<!-- /uarl:answer -->\n\ntext\n\n<!-- uarl:headline -->\n<!-- /uarl:headline -->\n" \
+         "<!-- uarl:claims -->\n<!-- /uarl:claims -->\n<!-- uarl:scale -->\n<!-- /uarl:scale -->\n"
+
+
+def test_blocks_are_rendered_from_the_figures_and_staleness_is_caught(tmp_path):
+    figs = _figures(tmp_path / "figures")
+    path = tmp_path / "README.md"
+    path.write_text(README)
+    assert sorted(readme.stale_blocks(path, figs)) == ["answer", "claims", "headline", "scale"]
+    assert readme.main(["--readme", str(path), "--figures", str(figs)]) == 0
+    text = path.read_text()
+    assert readme.stale_blocks(path, figs) == [] and readme.main(["--check", "--readme", str(path), "--figures", str(figs)]) == 0
+    assert "text" in text and "old" not in text  # only the blocks change
+    h = pd.read_csv(figs / "headline.csv").set_index("condition")
+    assert f"| `aware` | 0.02 | 10 | {h.loc['aware', 'mean_collision_speed']:.2f} [" in text
+    assert "vs constant" in text and "EXCLUDES" in text and "2.0 h of wall time" in text and "**reproduced**" in text
+    _figures(figs, aware=9.0)  # new results: the README is now out of date
+    assert "headline" in readme.stale_blocks(path, figs)
+    assert readme.main(["--check", "--readme", str(path), "--figures", str(figs)]) == 1
+
+
+def test_an_unknown_block_is_an_error(tmp_path):
+    path = tmp_path / "README.md"
+    path.write_text("<!-- uarl:headlines -->\n<!-- /uarl:headlines -->\n")
+    with pytest.raises(ValueError, match="headlines"):
+        readme.stale_blocks(path, tmp_path)
+
+
+def test_the_committed_readme_agrees_with_the_committed_figures():
+    assert readme.stale_blocks(readme.ROOT / "README.md", readme.ROOT / "figures") == []

@@ -1,0 +1,120 @@
+"""Keep the README's result blocks in step with the committed figures and tables.
+
+The README leads with the study's answer, the headline table, the claims ledger and the
+scale of the committed results. Those numbers are not typed by hand: each lives between
+``<!-- uarl:NAME -->`` and ``<!-- /uarl:NAME -->`` and is generated from ``figures/``
+(written by ``07_results``)::
+
+    python -m uarl.readme           # rewrite the blocks from figures/
+    python -m uarl.readme --check   # exit 1 (naming the blocks) if the README is out of date
+
+A test runs the check, so a commit whose README disagrees with its figures fails CI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+BLOCK = re.compile(r"(<!-- uarl:(?P<name>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /uarl:(?P=name) -->)", re.S)
+
+
+def _ci(v, lo, hi, fmt="{:.2f}", pct=False) -> str:
+    f = (lambda x: f"{x:+.1%}") if pct else fmt.format
+    if not np.isfinite(v):
+        return "-"
+    return f"{f(v)} [{f(lo)}, {f(hi)}]" if np.isfinite(lo) and np.isfinite(hi) else f"{f(v)}"
+
+
+def headline_block(figures: Path) -> str:
+    h = pd.read_csv(figures / "headline.csv").set_index("condition")
+    g = lambda r, c: r[c] if c in r.index else np.nan  # noqa: E731
+    lines = ["| condition | l_risk | seeds | mean collision speed (m/s) | vs baseline | vs constant (same l_risk) "
+             "| damage per km | mean speed (m/s) | distance per episode (m) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for cond, r in h.iterrows():
+        lines.append(
+            f"| `{cond}` | {r['l_risk']:g} | {int(r['seeds'])} "
+            f"| {_ci(r['mean_collision_speed'], r['mean_collision_speed_ci_low'], r['mean_collision_speed_ci_high'])} "
+            f"| {_ci(g(r, 'mean_collision_speed_vs_baseline'), g(r, 'mean_collision_speed_vs_baseline_ci_low'), g(r, 'mean_collision_speed_vs_baseline_ci_high'), pct=True)} "
+            f"| {_ci(g(r, 'mean_collision_speed_vs_constant'), g(r, 'mean_collision_speed_vs_constant_ci_low'), g(r, 'mean_collision_speed_vs_constant_ci_high'), pct=True)} "
+            f"| {_ci(r['damage_per_km'], r['damage_per_km_ci_low'], r['damage_per_km_ci_high'], '{:.1f}')} "
+            f"| {_ci(r['mean_speed'], r['mean_speed_ci_low'], r['mean_speed_ci_high'])} "
+            f"| {_ci(r['distance_per_episode'], r['distance_per_episode_ci_low'], r['distance_per_episode_ci_high'], '{:.1f}')} |")
+    return "\n".join(lines) + "\n"
+
+
+def claims_block(figures: Path) -> str:
+    c = pd.read_csv(figures / "claims.csv")
+    lines = ["| # | the paper's claim | this study | verdict |", "|---|---|---|---|"]
+    for _, r in c.iterrows():
+        lines.append(f"| {r['#']} | {r['claim']} | {r['ours']} | **{r['verdict']}** |")
+    return "\n".join(lines) + "\n"
+
+
+def answer_block(figures: Path) -> str:
+    text = (figures / "answer.md").read_text().splitlines()
+    return "\n".join(line for line in text if line.startswith("- ")) + "\n"
+
+
+def scale_block(figures: Path) -> str:
+    man = json.loads((figures / "manifest.json").read_text())
+    cost = pd.read_csv(figures / "study_cost.csv").set_index("condition")
+    a = cost.loc["all"]
+    seeds = man["params"]["run"]["seeds"]
+    return (f"{man['scale']} (seeds {seeds[0]}-{seeds[-1]}); {int(a['runs'])} runs, {int(a['transitions']):,} transitions, "
+            f"{a['wall_hours']:.1f} h of wall time (two runs at a time), CPU {a['cpu_ms_min']:.0f}-{a['cpu_ms_max']:.0f} ms "
+            f"per transition (median {a['cpu_ms_per_transition']:.0f}); machine: {a['machines']}; runs from commit(s) "
+            f"{a['commits']}; figures from commit {man['git_commit'][:7]}, read from the {man['read_from']}.\n")
+
+
+BLOCKS = {"answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block}
+
+
+def render(text: str, figures: Path) -> str:
+    def sub(m):
+        name = m.group("name")
+        if name not in BLOCKS:
+            raise ValueError(f"README block <!-- uarl:{name} --> is unknown; known: {sorted(BLOCKS)}")
+        return m.group(1) + BLOCKS[name](figures) + m.group(4)
+    return BLOCK.sub(sub, text)
+
+
+def stale_blocks(readme: Path, figures: Path) -> list[str]:
+    text = readme.read_text()
+    new = render(text, figures)
+    old_blocks = {m.group("name"): m.group("body") for m in BLOCK.finditer(text)}
+    new_blocks = {m.group("name"): m.group("body") for m in BLOCK.finditer(new)}
+    return [n for n in old_blocks if old_blocks[n] != new_blocks[n]]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--check", action="store_true", help="only report blocks that differ from figures/")
+    ap.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    ap.add_argument("--figures", type=Path, default=ROOT / "figures")
+    args = ap.parse_args(argv)
+    if args.check:
+        stale = stale_blocks(args.readme, args.figures)
+        if stale:
+            print(f"{args.readme}: blocks {stale} differ from {args.figures}; run python -m uarl.readme", file=sys.stderr)
+            return 1
+        return 0
+    from uarl.artifacts import atomic_path
+
+    new = render(args.readme.read_text(), args.figures)
+    with atomic_path(args.readme) as tmp:
+        tmp.write_text(new)
+    print(f"updated {args.readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
