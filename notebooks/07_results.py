@@ -68,6 +68,23 @@ print(f"{ref}: fitted change over the last {R.flat_window:.0%} of training {chan
 flat
 
 # %% [markdown]
+# ## Did every run learn to drive?
+# The project's bar (as in 05): mean distance per episode in the last tenth of training at
+# least 3x a uniformly random policy's on the same maps. Every run is listed; none is dropped.
+
+# %%
+random_ref = rl.random_policy_distance(list(study.env.train_maps), study.run.random_episodes_per_map, study.seed,
+                                       study.env.image_size, **study.env.env_kwargs(study.run.duration))
+learned = rl.learned_check(episodes, random_ref, study.run.total_steps)
+artifacts.write_table(learned.set_index(["condition", "seed"]), P.figures, "study_learned")
+failed = learned[~learned["learned_to_drive"]]
+print(f"random policy: {random_ref['distance'].mean():.1f} m per episode; {int(learned['learned_to_drive'].sum())} of "
+      f"{len(learned)} runs learned to drive (ratio {learned['ratio_to_random'].min():.2f}-{learned['ratio_to_random'].max():.2f})"
+      + ("" if failed.empty else "; FAILED: " + ", ".join(f"{r.condition} seed {r.seed} ({r.ratio_to_random:.2f})"
+                                                         for r in failed.itertuples())))
+learned.pivot(index="seed", columns="condition", values="ratio_to_random").round(2)
+
+# %% [markdown]
 # ## Per-seed metrics
 # Windows: `all` (all of training, the primary window), `after_warmup` (after
 # `learning_starts`), `common_distance` (every run cut at the same driven distance).

@@ -13,7 +13,7 @@ EXPECTED = {
     "05_ddpg": ["learned_check.md"],
     "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md", "fig_tradeoff.png",
                    "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
-                   "fig6_variance_states.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "manifest.json"],
+                   "fig6_variance_states.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "study_learned.csv", "manifest.json"],
     "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],
 }
 

@@ -28,6 +28,8 @@ def _figures(tmp_path, aware=7.0):
     artifacts.write_table(st.cost([{"name": "a", "params": {"condition": {"name": "aware"}}, "seconds": 7200, "steps": 10,
                                     "cpu_ms_per_transition": 40.0, "git_commit": "abc1234",
                                     "machine": {"cpu": "CPU", "cores": 2}}]), tmp_path, "study_cost")
+    pd.DataFrame({"condition": ["aware", "baseline"], "seed": [0, 0], "ratio_to_random": [5.0, 2.5],
+                  "random_mean_distance": [20.0, 20.0], "learned_to_drive": [True, False]}).to_csv(tmp_path / "study_learned.csv")
     artifacts.write_json(tmp_path / "manifest.json", {"scale": "paper profile: 10 seeds x 20,000 DDPG steps per condition",
                                                       "params": {"run": {"seeds": list(range(10))}},
                                                       "git_commit": "def5678" + "0" * 33, "read_from": "records"})
@@ -50,6 +52,7 @@ def test_blocks_are_rendered_from_the_figures_and_staleness_is_caught(tmp_path):
     h = pd.read_csv(figs / "headline.csv").set_index("condition")
     assert f"| `aware` | 0.02 | 10 | {h.loc['aware', 'mean_collision_speed']:.2f} [" in text
     assert "vs constant" in text and "EXCLUDES" in text and "2.0 h of wall time" in text and "**reproduced**" in text
+    assert "1 of 2 runs learned to drive" in text and "failed: baseline seed 0" in text
     _figures(figs, aware=9.0)  # new results: the README is now out of date
     assert "headline" in readme.stale_blocks(path, figs)
     assert readme.main(["--check", "--readme", str(path), "--figures", str(figs)]) == 1

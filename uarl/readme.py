@@ -72,7 +72,20 @@ def scale_block(figures: Path) -> str:
     return (f"{man['scale']} (seeds {seeds[0]}-{seeds[-1]}); {int(a['runs'])} runs, {int(a['transitions']):,} transitions, "
             f"{a['wall_hours']:.1f} h of wall time (two runs at a time), CPU {a['cpu_ms_min']:.0f}-{a['cpu_ms_max']:.0f} ms "
             f"per transition (median {a['cpu_ms_per_transition']:.0f}); machine: {a['machines']}; runs from commit(s) "
-            f"{a['commits']}; figures from commit {man['git_commit'][:7]}, read from the {man['read_from']}.\n")
+            f"{a['commits']}; figures from commit {man['git_commit'][:7]}, read from the {man['read_from']}."
+            + learned_sentence(figures) + "\n")
+
+
+def learned_sentence(figures: Path) -> str:
+    path = figures / "study_learned.csv"
+    if not path.exists():
+        return ""
+    d = pd.read_csv(path)
+    bad = d[~d["learned_to_drive"].astype(bool)]
+    return (f" {int(d['learned_to_drive'].sum())} of {len(d)} runs learned to drive (last-tenth distance per episode "
+            f"{d['ratio_to_random'].min():.1f}-{d['ratio_to_random'].max():.1f}x the random policy's "
+            f"{d['random_mean_distance'].iloc[0]:.1f} m; bar 3x)"
+            + ("" if bad.empty else "; failed: " + ", ".join(f"{r.condition} seed {r.seed}" for r in bad.itertuples())) + ".")
 
 
 BLOCKS = {"answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block}
