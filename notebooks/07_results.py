@@ -156,12 +156,15 @@ signals = [c.name for c in study.conditions if c.risk is not None and c.risk.est
 front = pd.concat([st.frontier(per_seed, signals, dose, w, n_boot=R.n_boot, seed=study.seed) for w in st.WINDOWS],
                   ignore_index=True)
 artifacts.write_table(front.set_index(["treatment", "x", "y", "window"]), P.figures, "study_frontier")
-answer = st.answer(comp, front, R.primary_treatment, R.primary_controls)
+others = [c for c in signals if c != R.primary_treatment and R.primary_treatment
+          and next(x for x in study.conditions if x.name == c).l_risk
+          == next(x for x in study.conditions if x.name == R.primary_treatment).l_risk]
+answer = st.answer(comp, front, R.primary_treatment, R.primary_controls, others)
 with artifacts.atomic_path(P.figures / "answer.md") as tmp:
     tmp.write_text("# The study's answer (written by notebooks/07_results.py)\n\n"
                    + "\n".join(f"- {line}" for line in answer.splitlines()) + "\n")
 print(answer)
-front[front["window"] == "all"][["treatment", "x", "y", "seeds", "x_treatment", "y_treatment", "y_curve",
+front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_treatment", "y_treatment", "y_curve",
                                  "relative_residual", "relative_ci_low", "relative_ci_high", "p_below"]].round(3)
 
 # %% [markdown]
@@ -244,7 +247,8 @@ for name, fn in (("table1_mc_dropout.csv", lambda t, s: claims.table1_claims(t, 
 constant = st.matched_constant(study.conditions, treatment) if treatment else None
 if treatment:
     ledger += claims.headline_claims(comp, treatment, constant, "figures/study_comparisons.csv")
-    ledger.append(claims.frontier_claim(front, treatment, "figures/study_frontier.csv"))
+    ledger.append(claims.frontier_claim(front, treatment, "figures/study_frontier.csv",
+                                        "untrained" if "untrained" in conditions else None))
     ledger.append(claims.speed_share_claim(collisions, treatment, ref, "collisions.csv of the runs", R.n_boot, study.seed))
     ledger.append(claims.variance_rise_claim(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
     pol = pd.read_csv(F / "risk_signal_policies.csv") if (F / "risk_signal_policies.csv").exists() else None

@@ -189,8 +189,11 @@ def _tradeoff_metrics(points, seeds=8, noise=0.5, seed=3):
 def test_frontier_residual_is_the_distance_below_the_speed_penalty_curve():
     dose = {"baseline": (6, 100), "constant_low": (5, 60), "constant": (4, 40), "constant_high": (3, 30)}
     per_seed = _tradeoff_metrics({**dose, "below": (4.5, 30), "on": (3.5, 35), "fast": (7, 10)})
-    f = st.frontier(per_seed, ["below", "on", "fast"], list(dose), axes=[("mean_speed", "damage_per_km")], n_boot=500)
-    f = f.set_index("treatment")
+    both = st.frontier(per_seed, ["below", "on", "fast"], list(dose), axes=[("mean_speed", "damage_per_km")], n_boot=500)
+    assert sorted(set(both["curve"])) == ["linear", "log"] and len(both) == 6
+    # the log curve at 4.5 m/s is the geometric mean of 40 and 60
+    assert both[(both["treatment"] == "below") & (both["curve"] == "log")]["y_curve"].iloc[0] == pytest.approx(49.0, abs=1.5)
+    f = both[both["curve"] == "linear"].set_index("treatment")
     # the curve at 4.5 m/s is halfway between 40 and 60: 50, so the residual is 30 - 50
     assert f.loc["below", "y_curve"] == pytest.approx(50, abs=1.5)
     assert f.loc["below", "residual"] == pytest.approx(-20, abs=1.5)
@@ -201,7 +204,10 @@ def test_frontier_residual_is_the_distance_below_the_speed_penalty_curve():
     assert (f["seeds"] == 8).all()
     comp = st.comparisons(per_seed, [("below", "constant"), ("below", "baseline")], "all", n_boot=200)
     text = st.answer(comp, st.frontier(per_seed, ["below"], list(dose), n_boot=200), "below", ["constant", "baseline"])
-    assert "BELOW the speed penalty's curve" in text and "vs constant" in text
+    assert "BELOW the speed penalty's curve" in text and "vs constant" in text and "log interpolation" in text
+    assert text.startswith("INTERIM, 8 paired seeds")
+    assert not st.answer(comp, st.frontier(per_seed, ["below"], list(dose), n_boot=50), "below", ["constant"],
+                         required_seeds=8).startswith("INTERIM")
     front = st.frontier(per_seed, ["below", "on", "fast"], list(dose), n_boot=200)
     assert claims.frontier_claim(front, "below", "x")["verdict"] == "reproduced"
     assert claims.frontier_claim(front, "fast", "x")["verdict"].startswith("not reproduced")
@@ -211,8 +217,8 @@ def test_frontier_uses_only_seeds_every_condition_has():
     dose = {"baseline": (6, 100), "constant": (4, 40)}
     per_seed = _tradeoff_metrics({**dose, "t": (5, 70)}, seeds=5)
     per_seed = per_seed[~((per_seed["condition"] == "constant") & (per_seed["seed"] == 4))]
-    f = st.frontier(per_seed, ["t"], list(dose), axes=[("mean_speed", "damage_per_km")], n_boot=200)
-    assert f.loc[0, "seeds"] == 4
+    f = st.frontier(per_seed, ["t"], list(dose), axes=[("mean_speed", "damage_per_km")], n_boot=200, curves=("linear",))
+    assert len(f) == 1 and f.loc[0, "seeds"] == 4
     one = per_seed[per_seed["seed"] == 0]
     assert np.isnan(st.frontier(one, ["t"], list(dose), n_boot=50)["residual"]).all()
 

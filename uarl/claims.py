@@ -106,24 +106,37 @@ def headline_claims(comparisons: pd.DataFrame, treatment: str, constant: str | N
     return rows
 
 
-def frontier_claim(front: pd.DataFrame, treatment: str, source: str) -> dict:
+def frontier_claim(front: pd.DataFrame, treatment: str, source: str, placebo: str | None = None) -> dict:
     """The paper's implied claim that the effect is the uncertainty information's: the
-    treatment's collision damage per km below the pure speed penalty's curve at its mean speed."""
-    f = front[(front["treatment"] == treatment) & (front["x"] == "mean_speed") & (front["y"] == "damage_per_km")
-              & (front["window"] == "all")]
+    treatment's collision damage per km below the pure speed penalty's curve at its mean speed,
+    under both interpolations (the verdict follows the less favourable), set beside a placebo's
+    (e.g. ``untrained``) residual, which should be ~0 if the curve is right."""
+    f = front[(front["x"] == "mean_speed") & (front["y"] == "damage_per_km") & (front["window"] == "all")]
     row = {"claim": "Implied: the risk term works through the uncertainty information, not by slowing down "
                     "(less collision damage than a speed penalty driving as fast; the paper ran no such control)",
-           "why": "damage per km minus the pure speed penalty's curve (baseline + constant doses, piecewise linear "
-                  "through their means) at the treatment's mean speed; paired bootstrap over seeds",
+           "why": "damage per km minus the pure speed penalty's curve (baseline + constant doses, through their means, "
+                  "linear and log interpolation) at the treatment's mean speed; paired bootstrap over seeds; the verdict "
+                  "takes the less favourable curve",
            "source": source}
-    if not len(f) or not np.isfinite(f.iloc[0]["residual"]):
+    t = f[f["treatment"] == treatment]
+    t = t[np.isfinite(t["residual"])]
+    if not len(t):
         return {**row, "ours": f"{treatment}'s mean speed outside the speed penalty's range, or too few seeds",
                 "verdict": "not reproduced (no matched comparison)"}
-    f = f.iloc[0]
-    return {**row, "ours": f"{f['y_treatment']:.3g} vs {f['y_curve']:.3g} (sum v^2 per km) at {f['x_treatment']:.2f} m/s: "
-                           + _fmt_ci(f["relative_residual"], f["relative_ci_low"], f["relative_ci_high"], pct=True)
-                           + f", P(below) = {f['p_below']:.2f}, {int(f['seeds'])} paired seeds",
-            "verdict": _direction_verdict(f["relative_residual"], f["relative_ci_low"], f["relative_ci_high"])}
+
+    def fmt(r):
+        return (f"{r.get('curve', 'linear')}: {r['y_treatment']:.3g} vs {r['y_curve']:.3g} "
+                + _fmt_ci(r["relative_residual"], r["relative_ci_low"], r["relative_ci_high"], pct=True))
+
+    worst = t.loc[t["relative_ci_high"].idxmax()] if t["relative_ci_high"].notna().any() else t.iloc[0]
+    ours = (f"sum v^2 per km at {worst['x_treatment']:.2f} m/s, {int(worst['seeds'])} paired seeds; "
+            + "; ".join(fmt(r) for _, r in t.iterrows()))
+    if placebo:
+        p = f[(f["treatment"] == placebo) & np.isfinite(f["residual"])]
+        if len(p):
+            ours += f"; placebo {placebo}: " + "; ".join(fmt(r) for _, r in p.iterrows())
+    return {**row, "ours": ours,
+            "verdict": _direction_verdict(worst["relative_residual"], worst["relative_ci_low"], worst["relative_ci_high"])}
 
 
 def speed_share_claim(collisions: pd.DataFrame, treatment: str, control: str, source: str, n_boot: int = 10_000,

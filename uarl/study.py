@@ -436,21 +436,33 @@ FRONTIER_AXES = (("mean_speed", "damage_per_km"), ("distance_per_episode", "dama
                  ("mean_speed", "mean_collision_speed"))
 
 
-def _curve_residual(x: np.ndarray, y: np.ndarray, dose_x: np.ndarray, dose_y: np.ndarray) -> tuple[float, float]:
-    """(y - curve(x), curve(x)) for the treatment's mean point against the piecewise-linear
-    curve through the dose-response's mean points (sorted by x); NaN outside the curve's x range."""
+CURVES = ("linear", "log")
+
+
+def _curve_residual(x: np.ndarray, y: np.ndarray, dose_x: np.ndarray, dose_y: np.ndarray,
+                    curve: str = "linear") -> tuple[float, float]:
+    """(y - curve(x), curve(x)) for the treatment's mean point against the curve through the
+    dose-response's mean points (sorted by x): piecewise linear in y (``linear``) or in log y
+    (``log``: a chord of exp-shaped curve; less biased where the trade-off is convex, as
+    damage ~ v^2 makes it); NaN outside the curve's x range."""
     xt, yt = float(np.mean(x)), float(np.mean(y))
     dx, dy = dose_x.mean(1), dose_y.mean(1)
     order = np.argsort(dx)
     dx, dy = dx[order], dy[order]
     if not (np.isfinite(xt) and np.isfinite(yt)) or not np.isfinite(dx).all() or not dx[0] <= xt <= dx[-1]:
         return np.nan, np.nan
-    at = float(np.interp(xt, dx, dy))
+    if curve == "log":
+        if not (dy > 0).all():
+            return np.nan, np.nan
+        at = float(np.exp(np.interp(xt, dx, np.log(dy))))
+    else:
+        at = float(np.interp(xt, dx, dy))
     return yt - at, at
 
 
 def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], window: str = "all",
-             axes=FRONTIER_AXES, n_boot: int = 10_000, seed: int = 0, level: float = 0.95) -> pd.DataFrame:
+             axes=FRONTIER_AXES, n_boot: int = 10_000, seed: int = 0, level: float = 0.95,
+             curves=CURVES) -> pd.DataFrame:
     """Does a treatment sit below the pure speed penalty's trade-off curve?
 
     For every treatment and every (x, y) of ``axes``: the curve is the piecewise-linear line
@@ -462,7 +474,10 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
     a percentile CI of the residual and of the relative residual, and P(below) = the share of
     bootstrap replicates with a negative residual. Only seeds that every condition involved has
     are used. A treatment whose mean x lies outside the curve's range gets NaN (no extrapolation);
-    ``inside`` is the share of replicates where it lies inside.
+    ``inside`` is the share of replicates where it lies inside. Each ``curves`` entry is one
+    interpolation (``_curve_residual``); a chord through a convex trade-off lies above it, so the
+    linear curve flatters every treatment between two doses: read it beside ``log`` and beside
+    the ``untrained`` control, which carries no information about collisions.
     """
     m = metrics[metrics["window"] == window]
     rows = []
@@ -473,8 +488,8 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
         present = [set(m.loc[m["condition"] == c, "seed"]) for c in conds]
         seeds = sorted(set.intersection(*present)) if all(present) else []
         idx = rng.integers(len(seeds), size=(n_boot, len(seeds))) if len(seeds) >= 2 else None
-        for xname, yname in axes:
-            row = {"treatment": treat, "x": xname, "y": yname, "window": window, "seeds": len(seeds),
+        for (xname, yname), curve in ((a_, c_) for a_ in axes for c_ in curves):
+            row = {"treatment": treat, "x": xname, "y": yname, "curve": curve, "window": window, "seeds": len(seeds),
                    "dose_response": ",".join(dose)}
             if len(seeds) < 2 or len(dose) < 2:
                 rows.append({**row, "x_treatment": np.nan, "y_treatment": np.nan, "y_curve": np.nan, "residual": np.nan,
@@ -486,8 +501,8 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
                 return np.array([m[m["condition"] == c].set_index("seed").loc[seeds, name].to_numpy(float) for c in conds])
 
             X, Y = table(xname), table(yname)
-            res, at = _curve_residual(X[0], Y[0], X[1:], Y[1:])
-            reps = np.array([_curve_residual(X[0, i], Y[0, i], X[1:, i], Y[1:, i]) for i in idx])
+            res, at = _curve_residual(X[0], Y[0], X[1:], Y[1:], curve)
+            reps = np.array([_curve_residual(X[0, i], Y[0, i], X[1:, i], Y[1:, i], curve) for i in idx])
             ok = np.isfinite(reps[:, 0])
             r, rel = reps[ok, 0], reps[ok, 0] / reps[ok, 1]
             q = (lambda v: tuple(float(t) for t in np.quantile(v, [a, 1 - a])) if len(v) else (np.nan, np.nan))
@@ -500,28 +515,35 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
     return pd.DataFrame(rows)
 
 
-def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, controls) -> str:
+def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, controls, others=(), required_seeds: int = 10) -> str:
     """The study's answer in words: the primary comparison, then the position against the speed
-    penalty's curve (damage per km at the treatment's mean speed)."""
+    penalty's curve (damage per km at the same mean speed, both interpolations) of the treatment
+    and of ``others`` (e.g. ``untrained``, ``oracle``), with a warning while seeds are too few."""
     if not treatment:
         return "no treatment declared (results.primary_treatment)"
     parts = primary_lines(comp, treatment, controls)
-    f = front[(front["treatment"] == treatment) & (front["x"] == "mean_speed") & (front["y"] == "damage_per_km")]
-    if len(f):
-        f = f.iloc[0]
-        if np.isfinite(f["residual"]):
-            below = f["residual_ci_high"] < 0
-            above = f["residual_ci_low"] > 0
-            verdict = ("BELOW the speed penalty's curve (the interval excludes 0)" if below else
-                       "ABOVE the speed penalty's curve (the interval excludes 0)" if above else
+    f_all = front[(front["x"] == "mean_speed") & (front["y"] == "damage_per_km")]
+    if "window" in f_all:
+        f_all = f_all[f_all["window"] == "all"]
+    n = int(f_all["seeds"].max()) if len(f_all) else 0
+    for cond in [treatment, *others]:
+        for _, f in f_all[f_all["treatment"] == cond].iterrows():
+            curve = f.get("curve", "linear")
+            if not np.isfinite(f["residual"]):
+                parts.append(f"{cond}: mean speed outside the speed penalty's curve ({curve}): no matched comparison")
+                continue
+            verdict = ("BELOW the speed penalty's curve (the interval excludes 0)" if f["residual_ci_high"] < 0 else
+                       "ABOVE the speed penalty's curve (the interval excludes 0)" if f["residual_ci_low"] > 0 else
                        "not distinguishable from the speed penalty's curve (the interval includes 0)")
             parts.append(
-                f"collision damage per km at {treatment}'s mean speed ({f['x_treatment']:.2f} m/s): "
-                f"{f['y_treatment']:.1f} vs {f['y_curve']:.1f} on the pure speed penalty's curve, "
+                f"collision damage per km of {cond} at its mean speed ({f['x_treatment']:.2f} m/s) against the pure speed "
+                f"penalty's curve ({curve} interpolation): {f['y_treatment']:.1f} vs {f['y_curve']:.1f}, "
                 f"{f['relative_residual']:+.1%} [95% CI {f['relative_ci_low']:+.1%}, {f['relative_ci_high']:+.1%}], "
                 f"P(below) = {f['p_below']:.2f}, {int(f['seeds'])} paired seeds: {verdict}")
-        else:
-            parts.append(f"{treatment}'s mean speed lies outside the speed penalty's curve: no matched comparison")
+    if 0 < n < required_seeds:
+        parts.insert(0, f"INTERIM, {n} paired seeds of the {required_seeds} the protocol asks for: with so few seeds the "
+                        f"percentile bootstrap intervals are too narrow and the exact paired permutation test cannot go "
+                        f"below p = {2 / 2 ** n:.2g}; no conclusion yet")
     return "\n".join(parts)
 
 
