@@ -253,6 +253,7 @@ if treatment:
     ledger.append(claims.variance_rise_claim(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
     pol = pd.read_csv(F / "risk_signal_policies.csv") if (F / "risk_signal_policies.csv").exists() else None
     ledger.append(claims.low_variance_claim(steps, treatment, pol, "steps.parquet; figures/risk_signal_policies.csv"))
+ledger = claims.mark_interim(ledger, len(study.run.seeds), 10)  # the protocol's >= 10 paired seeds
 claims.write(ledger, F)
 pd.DataFrame(ledger)[["claim", "ours", "verdict"]]
 

@@ -232,3 +232,13 @@ def test_cost_sums_the_runs_manifests_per_condition():
     assert c.loc["a", "runs"] == 2 and c.loc["a", "wall_hours"] == pytest.approx(1.5) and c.loc["a", "resumed"] == 1
     assert c.loc["a", "cpu_ms_per_transition"] == pytest.approx(15) and c.loc["b", "machines"] == "not recorded"
     assert c.loc["all", "runs"] == 3 and c.loc["all", "transitions"] == 300 and c.loc["all", "wall_hours"] == pytest.approx(1.6)
+
+
+def test_interim_verdicts_say_so_until_the_seeds_are_in():
+    rows = [{"claim": "a", "verdict": "reproduced", "source": "figures/table1_mc_dropout.csv"},
+            {"claim": "b", "verdict": "reproduced", "source": "figures/study_comparisons.csv"},
+            {"claim": "c", "verdict": "contradicted", "source": "collisions.csv of the runs"}]
+    marked = claims.mark_interim(rows, 3, 10)
+    assert [r["verdict"] for r in marked] == ["reproduced", "interim (3 of 10 seeds): reproduced",
+                                              "interim (3 of 10 seeds): contradicted"]
+    assert claims.mark_interim(rows, 10, 10) == rows

@@ -225,6 +225,20 @@ def low_variance_claim(steps: pd.DataFrame, condition: str, policy_signals: pd.D
     }
 
 
+def mark_interim(rows: list[dict], seeds: int, required: int, study_sources=("steps.parquet", "collisions.csv",
+                 "figures/study_", "figures/risk_signal_policies")) -> list[dict]:
+    """While the study has fewer seeds than the protocol asks for, every verdict that rests on
+    its runs says so (the tables of 01-03 are complete and keep theirs)."""
+    if seeds >= required:
+        return rows
+    out = []
+    for r in rows:
+        if any(s in str(r.get("source", "")) for s in study_sources):
+            r = {**r, "verdict": f"interim ({seeds} of {required} seeds): {r['verdict']}"}
+        out.append(r)
+    return out
+
+
 def write(rows: list[dict], directory: str | Path, name: str = "claims") -> list[Path]:
     from uarl import artifacts
 
