@@ -211,6 +211,12 @@ def test_frontier_residual_is_the_distance_below_the_speed_penalty_curve():
     front = st.frontier(per_seed, ["below", "on", "fast"], list(dose), n_boot=200)
     assert claims.frontier_claim(front, "below", "x")["verdict"] == "reproduced"
     assert claims.frontier_claim(front, "fast", "x")["verdict"].startswith("not reproduced")
+    placebo = st.frontier(_tradeoff_metrics({**dose, "below": (4.5, 30), "placebo": (4.5, 31)}), ["below", "placebo"],
+                          list(dose), n_boot=200)
+    assert claims.frontier_claim(placebo, "below", "x", "placebo")["verdict"] == "not reproduced (the placebo placebo sits below the curve too)"
+    above = st.frontier(_tradeoff_metrics({**dose, "below": (4.5, 30), "placebo": (4.5, 70)}), ["below", "placebo"],
+                        list(dose), n_boot=200)
+    assert claims.frontier_claim(above, "below", "x", "placebo")["verdict"] == "reproduced"   # a placebo not below
 
 
 def test_frontier_uses_only_seeds_every_condition_has():

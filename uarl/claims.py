@@ -131,12 +131,15 @@ def frontier_claim(front: pd.DataFrame, treatment: str, source: str, placebo: st
     worst = t.loc[t["relative_ci_high"].idxmax()] if t["relative_ci_high"].notna().any() else t.iloc[0]
     ours = (f"sum v^2 per km at {worst['x_treatment']:.2f} m/s, {int(worst['seeds'])} paired seeds; "
             + "; ".join(fmt(r) for _, r in t.iterrows()))
+    verdict = _direction_verdict(worst["relative_residual"], worst["relative_ci_low"], worst["relative_ci_high"])
     if placebo:
         p = f[(f["treatment"] == placebo) & np.isfinite(f["residual"])]
         if len(p):
             ours += f"; placebo {placebo}: " + "; ".join(fmt(r) for _, r in p.iterrows())
-    return {**row, "ours": ours,
-            "verdict": _direction_verdict(worst["relative_residual"], worst["relative_ci_low"], worst["relative_ci_high"])}
+            # a placebo below the curve as well: the curve (or any state-dependent penalty), not the information
+            if verdict == "reproduced" and (p["relative_ci_high"] < 0).any():
+                verdict = f"not reproduced (the {placebo} placebo sits below the curve too)"
+    return {**row, "ours": ours, "verdict": verdict}
 
 
 def speed_share_claim(collisions: pd.DataFrame, treatment: str, control: str, source: str, n_boot: int = 10_000,
