@@ -156,9 +156,9 @@ signals = [c.name for c in study.conditions if c.risk is not None and c.risk.est
 front = pd.concat([st.frontier(per_seed, signals, dose, w, n_boot=R.n_boot, seed=study.seed) for w in st.WINDOWS],
                   ignore_index=True)
 artifacts.write_table(front.set_index(["treatment", "x", "y", "window"]), P.figures, "study_frontier")
-others = [c for c in signals if c != R.primary_treatment and R.primary_treatment
-          and next(x for x in study.conditions if x.name == c).l_risk
-          == next(x for x in study.conditions if x.name == R.primary_treatment).l_risk]
+by_name = {c.name: c for c in study.conditions}
+others = ([c for c in signals if c != R.primary_treatment and by_name[c].l_risk == by_name[R.primary_treatment].l_risk]
+          if R.primary_treatment else [])
 answer = st.answer(comp, front, R.primary_treatment, R.primary_controls, others)
 with artifacts.atomic_path(P.figures / "answer.md") as tmp:
     tmp.write_text("# The study's answer (written by notebooks/07_results.py)\n\n"

@@ -125,7 +125,7 @@ def frontier_claim(front: pd.DataFrame, treatment: str, source: str, placebo: st
                 "verdict": "not reproduced (no matched comparison)"}
 
     def fmt(r):
-        return (f"{r.get('curve', 'linear')}: {r['y_treatment']:.3g} vs {r['y_curve']:.3g} "
+        return (f"{r['curve']}: {r['y_treatment']:.3g} vs {r['y_curve']:.3g} "
                 + _fmt_ci(r["relative_residual"], r["relative_ci_low"], r["relative_ci_high"], pct=True))
 
     worst = t.loc[t["relative_ci_high"].idxmax()] if t["relative_ci_high"].notna().any() else t.iloc[0]

@@ -483,35 +483,39 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
     rows = []
     rng = np.random.default_rng(seed)
     a = (1 - level) / 2
+    nan_fields = dict.fromkeys(["x_treatment", "y_treatment", "y_curve", "residual", "residual_ci_low",
+                                "residual_ci_high", "relative_residual", "relative_ci_low", "relative_ci_high",
+                                "p_below", "inside"], np.nan)
+
+    def quantiles(v):
+        return tuple(float(t) for t in np.quantile(v, [a, 1 - a])) if len(v) else (np.nan, np.nan)
+
     for treat in treatments:
         conds = [treat] + list(dose)
         present = [set(m.loc[m["condition"] == c, "seed"]) for c in conds]
         seeds = sorted(set.intersection(*present)) if all(present) else []
-        idx = rng.integers(len(seeds), size=(n_boot, len(seeds))) if len(seeds) >= 2 else None
-        for (xname, yname), curve in ((a_, c_) for a_ in axes for c_ in curves):
-            row = {"treatment": treat, "x": xname, "y": yname, "curve": curve, "window": window, "seeds": len(seeds),
-                   "dose_response": ",".join(dose)}
-            if len(seeds) < 2 or len(dose) < 2:
-                rows.append({**row, "x_treatment": np.nan, "y_treatment": np.nan, "y_curve": np.nan, "residual": np.nan,
-                             "residual_ci_low": np.nan, "residual_ci_high": np.nan, "relative_residual": np.nan,
-                             "relative_ci_low": np.nan, "relative_ci_high": np.nan, "p_below": np.nan, "inside": np.nan})
-                continue
-
-            def table(name):
-                return np.array([m[m["condition"] == c].set_index("seed").loc[seeds, name].to_numpy(float) for c in conds])
-
-            X, Y = table(xname), table(yname)
-            res, at = _curve_residual(X[0], Y[0], X[1:], Y[1:], curve)
-            reps = np.array([_curve_residual(X[0, i], Y[0, i], X[1:, i], Y[1:, i], curve) for i in idx])
-            ok = np.isfinite(reps[:, 0])
-            r, rel = reps[ok, 0], reps[ok, 0] / reps[ok, 1]
-            q = (lambda v: tuple(float(t) for t in np.quantile(v, [a, 1 - a])) if len(v) else (np.nan, np.nan))
-            (lo, hi), (rlo, rhi) = q(r), q(rel[np.isfinite(rel)])
-            rows.append({**row, "x_treatment": float(X[0].mean()), "y_treatment": float(Y[0].mean()), "y_curve": at,
-                         "residual": res, "residual_ci_low": lo, "residual_ci_high": hi,
-                         "relative_residual": res / at if np.isfinite(res) and at != 0 else np.nan,
-                         "relative_ci_low": rlo, "relative_ci_high": rhi,
-                         "p_below": float((r < 0).mean()) if len(r) else np.nan, "inside": float(ok.mean())})
+        usable = len(seeds) >= 2 and len(dose) >= 2
+        idx = rng.integers(len(seeds), size=(n_boot, len(seeds))) if usable else None
+        by_cond = {c: m[m["condition"] == c].set_index("seed").loc[seeds] for c in conds} if usable else {}
+        for xname, yname in axes:
+            if usable:
+                X, Y = (np.array([by_cond[c][name].to_numpy(float) for c in conds]) for name in (xname, yname))
+            for curve in curves:
+                row = {"treatment": treat, "x": xname, "y": yname, "curve": curve, "window": window,
+                       "seeds": len(seeds), "dose_response": ",".join(dose)}
+                if not usable:
+                    rows.append({**row, **nan_fields})
+                    continue
+                res, at = _curve_residual(X[0], Y[0], X[1:], Y[1:], curve)
+                reps = np.array([_curve_residual(X[0, i], Y[0, i], X[1:, i], Y[1:, i], curve) for i in idx])
+                ok = np.isfinite(reps[:, 0])
+                r, rel = reps[ok, 0], reps[ok, 0] / reps[ok, 1]
+                (lo, hi), (rlo, rhi) = quantiles(r), quantiles(rel[np.isfinite(rel)])
+                rows.append({**row, "x_treatment": float(X[0].mean()), "y_treatment": float(Y[0].mean()),
+                             "y_curve": at, "residual": res, "residual_ci_low": lo, "residual_ci_high": hi,
+                             "relative_residual": res / at if np.isfinite(res) and at != 0 else np.nan,
+                             "relative_ci_low": rlo, "relative_ci_high": rhi,
+                             "p_below": float((r < 0).mean()) if len(r) else np.nan, "inside": float(ok.mean())})
     return pd.DataFrame(rows)
 
 
@@ -522,13 +526,11 @@ def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, contr
     if not treatment:
         return "no treatment declared (results.primary_treatment)"
     parts = primary_lines(comp, treatment, controls)
-    f_all = front[(front["x"] == "mean_speed") & (front["y"] == "damage_per_km")]
-    if "window" in f_all:
-        f_all = f_all[f_all["window"] == "all"]
+    f_all = front[(front["x"] == "mean_speed") & (front["y"] == "damage_per_km") & (front["window"] == "all")]
     n = int(f_all["seeds"].max()) if len(f_all) else 0
     for cond in [treatment, *others]:
         for _, f in f_all[f_all["treatment"] == cond].iterrows():
-            curve = f.get("curve", "linear")
+            curve = f["curve"]
             if not np.isfinite(f["residual"]):
                 parts.append(f"{cond}: mean speed outside the speed penalty's curve ({curve}): no matched comparison")
                 continue
