@@ -34,7 +34,7 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, pipeline, records, rl
+from uarl import artifacts, pipeline, records
 
 S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
@@ -63,14 +63,6 @@ if calib.is_valid():
                   f"({risk_per_step / task_per_step:.0%}) at the calibrated mean g {mean_g:.4g}")
 
 # %% [markdown]
-# ## A random policy on the training maps (the yardstick for "learned to drive")
-
-# %%
-random_ref = rl.random_policy_distance(list(study.env.train_maps), study.run.random_episodes_per_map, study.seed,
-                                       study.env.image_size, **study.env.env_kwargs(study.run.duration))
-print(f"random policy: {random_ref['distance'].mean():.1f} m per episode over {len(random_ref)} episodes")
-
-# %% [markdown]
 # ## Train every run (parallel processes, one bar each)
 
 # %%
@@ -79,11 +71,16 @@ print(f"{len(todo)} of {len(runs)} runs to train")
 records.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 
 # %% [markdown]
-# ## Did every run learn to drive?
-# In the last tenth of training, mean distance per episode against 3x the random policy's.
+# ## What this call trained and what it reused
+# One row per run of the study: its record (the committed logs and manifest) and whether this
+# call trained it. Whether each run learned to drive, and everything else, is 07's.
 
 # %%
-episodes, collisions = rl.load_logs(runs)
-learned = rl.learned_check(episodes, random_ref, study.run.total_steps)
-artifacts.write_table(learned.set_index(["condition", "seed"]), P.figures, "learned_check")
-learned
+inventory = pd.DataFrame([{"condition": r.condition.name, "seed": r.seed, "run": r.artifact.dir.name,
+                           "recorded": records.is_recorded(r), "trained_now": r in todo} for r in runs])
+missing = inventory[~inventory["recorded"]]
+if not missing.empty:
+    raise RuntimeError(f"{len(missing)} runs have no valid record after training: {', '.join(missing['run'])}")
+artifacts.write_table(inventory.set_index(["condition", "seed"]), P.figures, "study_runs")
+print(f"{int(inventory['trained_now'].sum())} of {len(inventory)} runs trained by this call, the rest reused from their records")
+inventory.pivot(index="seed", columns="condition", values="trained_now")

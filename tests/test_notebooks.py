@@ -10,7 +10,7 @@ EXPECTED = {
     "02_imitation": ["il_training_curves.png", "il_predicted_vs_true.png", "il_metrics.md"],
     "03_mc_dropout": ["table1_mc_dropout.csv", "table1_mc_dropout.md", "fig3_uncertainty_demo.png", "fig3_uncertainty_demo.pdf"],
     "04_risk_signals": ["risk_signal.csv", "risk_signal.md", "risk_signal_gain.md", "fig_risk_signal_roc.png"],
-    "05_ddpg": ["learned_check.md"],
+    "05_ddpg": ["study_runs.md", "study_runs.csv"],
     "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md", "fig_tradeoff.png",
                    "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
                    "fig6_variance_states.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "study_learned.csv", "manifest.json"],
