@@ -3,6 +3,7 @@
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats as sps
 
 from uarl import claims, config
 from uarl import study as st
@@ -248,3 +249,37 @@ def test_interim_verdicts_say_so_until_the_seeds_are_in():
     assert [r["verdict"] for r in marked] == ["reproduced", "interim (3 of 10 seeds): reproduced",
                                               "interim (3 of 10 seeds): contradicted"]
     assert claims.mark_interim(rows, 10, 10) == rows
+
+
+def test_detectable_change_is_the_paired_t_tests_80_percent_power_effect():
+    # simulate paired seeds whose true relative change equals the predicted minimum detectable
+    # effect: a paired t-test at 5% should reject in about 80% of the studies
+    sd, mu, n = 0.5, 5.0, 10
+    mde = st.detectable_change(sd, mu, n)
+    assert 0.05 < mde < 0.2 and st.detectable_change(sd, mu, 40) < mde / 1.9  # ~1/sqrt(n)
+    rng = np.random.default_rng(0)
+    d = rng.normal(-mde * mu, sd, size=(4000, n))
+    p = sps.ttest_1samp(d, 0.0, axis=1).pvalue
+    assert (p < 0.05).mean() == pytest.approx(0.8, abs=0.03)
+    assert np.isnan(st.detectable_change(sd, mu, 1)) and np.isnan(st.detectable_change(np.nan, mu, 5))
+
+
+def test_interim_answer_states_what_ten_seeds_could_resolve():
+    rng = np.random.default_rng(1)
+    rows = [{"condition": c, "seed": s, "window": "all", **{m: mu + rng.normal(0, 0.3) for m in st.METRICS}}
+            for c, mu in (("aware", 4.8), ("constant", 5.0)) for s in range(4)]
+    comp = st.comparisons(pd.DataFrame(rows), [("aware", "constant")], "all", n_boot=200)
+    r = comp[comp["metric"] == "mean_collision_speed"].iloc[0]
+    lines = st.primary_lines(comp, "aware", ["constant"], required_seeds=10)
+    assert len(lines) == 2 and f"±{st.detectable_change(r['sd_difference'], r['mean_control'], 10):.1%}" in lines[1]
+    assert "-7.64%" in lines[1]
+    assert len(st.primary_lines(comp, "aware", ["constant"], required_seeds=4)) == 1  # all seeds in: no projection
+
+
+def test_answer_says_so_when_there_is_no_collision_damage_to_compare():
+    rows = [{"condition": c, "seed": s, "window": "all", **{m: 1.0 for m in st.METRICS}, "mean_speed": x,
+             "damage_per_km": 0.0} for c, x in (("baseline", 6), ("constant", 4), ("aware", 5)) for s in range(3)]
+    df = pd.DataFrame(rows)
+    text = st.answer(st.comparisons(df, [("aware", "constant")], "all", n_boot=50),
+                     st.frontier(df, ["aware"], ["baseline", "constant"], n_boot=50), "aware", ["constant"])
+    assert "no collision damage to compare" in text and "nan" not in text.lower()

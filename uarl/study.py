@@ -25,6 +25,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
+from uarl.claims import PAPER
+
 METRICS = {
     # name: (lower is better?, description)
     "mean_collision_speed": (True, "mean speed at impact over the run's collisions (m/s; the paper's metric)"),
@@ -164,6 +166,19 @@ def probability_of_improvement(treat, control, lower_is_better: bool = True) -> 
     return float(better.mean() + 0.5 * (diff == 0).mean())
 
 
+def detectable_change(sd_difference: float, mean_control: float, n: int, level: float = 0.95,
+                      power: float = 0.8) -> float:
+    """The smallest relative change of the mean that a paired comparison on ``n`` seeds detects
+    with probability ``power`` at two-sided ``level`` (the paired t-test's minimum detectable
+    effect, ``(t_{1-a/2} + t_power) sd(d) / sqrt(n)`` on ``n - 1`` degrees of freedom, divided by
+    the control's mean): what the protocol can resolve if the per-seed spread stays as measured.
+    NaN for n < 2 or an undefined spread."""
+    if n < 2 or not np.isfinite(sd_difference) or not np.isfinite(mean_control) or mean_control == 0:
+        return np.nan
+    t = sps.t.ppf(1 - (1 - level) / 2, n - 1) + sps.t.ppf(power, n - 1)
+    return float(t * sd_difference / np.sqrt(n) / abs(mean_control))
+
+
 def paired_comparison(treat: pd.Series, control: pd.Series, lower_is_better: bool | None, n_boot: int = 10_000,
                       seed: int = 0, level: float = 0.95) -> dict:
     """Treatment vs control on the seeds both have a finite value for (paired by seed).
@@ -174,6 +189,7 @@ def paired_comparison(treat: pd.Series, control: pd.Series, lower_is_better: boo
     both = pd.concat({"t": treat, "c": control}, axis=1).dropna()
     n = len(both)
     out = {"pairs": n, "mean_treatment": both["t"].mean() if n else np.nan, "mean_control": both["c"].mean() if n else np.nan}
+    out["sd_difference"] = float(np.std(both["t"] - both["c"], ddof=1)) if n >= 2 else np.nan
     if n < 2:
         return {**out, "difference": np.nan, "difference_ci_low": np.nan, "difference_ci_high": np.nan,
                 "relative_change": np.nan, "relative_ci_low": np.nan, "relative_ci_high": np.nan,
@@ -405,8 +421,12 @@ def headline(summary: pd.DataFrame, comp: pd.DataFrame, conditions, ref: str) ->
     return out[cols + rest]
 
 
-def primary_lines(comp: pd.DataFrame, treatment: str | None, controls) -> list[str]:
-    """The primary comparison in words: mean collision speed, all of training."""
+PAPER_EFFECT = PAPER["headline"]["change"]  # the paper's headline: mean collision speed 2.092 -> 1.932 m/s
+
+
+def primary_lines(comp: pd.DataFrame, treatment: str | None, controls, required_seeds: int = 0) -> list[str]:
+    """The primary comparison in words: mean collision speed, all of training; while fewer than
+    ``required_seeds`` pairs are in, also the change the full protocol could resolve."""
     if not treatment:
         return []
     lines = []
@@ -426,6 +446,11 @@ def primary_lines(comp: pd.DataFrame, treatment: str | None, controls) -> list[s
             f"{r['relative_change']:+.1%} [95% CI {r['relative_ci_low']:+.1%}, {r['relative_ci_high']:+.1%}], "
             f"paired permutation p = {r['p_permutation']:.3g}, P(improvement) = {r['prob_improvement']:.2f}, "
             f"{int(r['pairs'])} paired seeds: the interval {'EXCLUDES' if excludes else 'does NOT exclude'} no change")
+        if required_seeds and r["pairs"] < required_seeds:
+            mde = detectable_change(r["sd_difference"], r["mean_control"], required_seeds)
+            lines.append(f"  resolution at {required_seeds} seeds, if the per-seed spread of {treatment} - {control} stays "
+                         f"as measured on {int(r['pairs'])}: changes beyond about ±{mde:.1%} detected with 80% power "
+                         f"(paired t-test); the paper's effect is {PAPER_EFFECT:+.2%}")
     return lines
 
 
@@ -509,7 +534,8 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
                 res, at = _curve_residual(X[0], Y[0], X[1:], Y[1:], curve)
                 reps = np.array([_curve_residual(X[0, i], Y[0, i], X[1:, i], Y[1:, i], curve) for i in idx])
                 ok = np.isfinite(reps[:, 0])
-                r, rel = reps[ok, 0], reps[ok, 0] / reps[ok, 1]
+                with np.errstate(divide="ignore", invalid="ignore"):  # a curve with no damage: no relative residual
+                    r, rel = reps[ok, 0], reps[ok, 0] / reps[ok, 1]
                 (lo, hi), (rlo, rhi) = quantiles(r), quantiles(rel[np.isfinite(rel)])
                 rows.append({**row, "x_treatment": float(X[0].mean()), "y_treatment": float(Y[0].mean()),
                              "y_curve": at, "residual": res, "residual_ci_low": lo, "residual_ci_high": hi,
@@ -525,7 +551,7 @@ def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, contr
     and of ``others`` (e.g. ``untrained``, ``oracle``), with a warning while seeds are too few."""
     if not treatment:
         return "no treatment declared (results.primary_treatment)"
-    parts = primary_lines(comp, treatment, controls)
+    parts = primary_lines(comp, treatment, controls, required_seeds)
     f_all = front[(front["x"] == "mean_speed") & (front["y"] == "damage_per_km") & (front["window"] == "all")]
     n = int(f_all["seeds"].max()) if len(f_all) else 0
     for cond in [treatment, *others]:
@@ -533,6 +559,10 @@ def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, contr
             curve = f["curve"]
             if not np.isfinite(f["residual"]):
                 parts.append(f"{cond}: mean speed outside the speed penalty's curve ({curve}): no matched comparison")
+                continue
+            if not np.isfinite(f["relative_residual"]):
+                parts.append(f"{cond}: damage per km {f['y_treatment']:.1f} against the curve's {f['y_curve']:.1f} at "
+                             f"{f['x_treatment']:.2f} m/s ({curve}): no collision damage to compare, no relative change")
                 continue
             verdict = ("BELOW the speed penalty's curve (the interval excludes 0)" if f["residual_ci_high"] < 0 else
                        "ABOVE the speed penalty's curve (the interval excludes 0)" if f["residual_ci_low"] > 0 else
