@@ -262,6 +262,10 @@ def test_detectable_change_is_the_paired_t_tests_80_percent_power_effect():
     p = sps.ttest_1samp(d, 0.0, axis=1).pvalue
     assert (p < 0.05).mean() == pytest.approx(0.8, abs=0.03)
     assert np.isnan(st.detectable_change(sd, mu, 1)) and np.isnan(st.detectable_change(np.nan, mu, 5))
+    assert st.seeds_needed(sd, mu, mde) == n  # the inverse
+    assert st.detectable_change(sd, mu, st.seeds_needed(sd, mu, 0.03)) <= 0.03 < st.detectable_change(
+        sd, mu, st.seeds_needed(sd, mu, 0.03) - 1)
+    assert st.seeds_needed(np.nan, mu, 0.1) is None
 
 
 def test_interim_answer_states_what_ten_seeds_could_resolve():
@@ -272,8 +276,10 @@ def test_interim_answer_states_what_ten_seeds_could_resolve():
     r = comp[comp["metric"] == "mean_collision_speed"].iloc[0]
     lines = st.primary_lines(comp, "aware", ["constant"], required_seeds=10)
     assert len(lines) == 2 and f"±{st.detectable_change(r['sd_difference'], r['mean_control'], 10):.1%}" in lines[1]
-    assert "-7.64%" in lines[1]
-    assert len(st.primary_lines(comp, "aware", ["constant"], required_seeds=4)) == 1  # all seeds in: no projection
+    assert "-7.64%" in lines[1] and f"about {st.seeds_needed(r['sd_difference'], r['mean_control'], -0.0764)} seeds" in lines[1]
+    done = st.primary_lines(comp, "aware", ["constant"], required_seeds=4)  # all seeds in: the resolution at these seeds
+    assert "at these 4 paired seeds" in done[1] and f"±{st.detectable_change(r['sd_difference'], r['mean_control'], 4):.1%}" in done[1]
+    assert len(st.primary_lines(comp, "aware", ["constant"])) == 1
 
 
 def test_answer_says_so_when_there_is_no_collision_damage_to_compare():

@@ -179,6 +179,19 @@ def detectable_change(sd_difference: float, mean_control: float, n: int, level: 
     return float(t * sd_difference / np.sqrt(n) / abs(mean_control))
 
 
+def seeds_needed(sd_difference: float, mean_control: float, effect: float, level: float = 0.95, power: float = 0.8,
+                 max_seeds: int = 10_000) -> int | None:
+    """The fewest paired seeds whose ``detectable_change`` is at most ``|effect|``; None if the
+    spread is undefined or more than ``max_seeds`` would be needed."""
+    for n in range(2, max_seeds + 1):
+        mde = detectable_change(sd_difference, mean_control, n, level, power)
+        if not np.isfinite(mde):
+            return None
+        if mde <= abs(effect):
+            return n
+    return None
+
+
 def paired_comparison(treat: pd.Series, control: pd.Series, lower_is_better: bool | None, n_boot: int = 10_000,
                       seed: int = 0, level: float = 0.95) -> dict:
     """Treatment vs control on the seeds both have a finite value for (paired by seed).
@@ -426,7 +439,8 @@ PAPER_EFFECT = PAPER["headline"]["change"]  # the paper's headline: mean collisi
 
 def primary_lines(comp: pd.DataFrame, treatment: str | None, controls, required_seeds: int = 0) -> list[str]:
     """The primary comparison in words: mean collision speed, all of training; while fewer than
-    ``required_seeds`` pairs are in, also the change the full protocol could resolve."""
+    ``required_seeds`` (if given): the change the protocol resolves at that many seeds (projected from
+    the measured spread while fewer are in), and the seeds the paper's effect would need."""
     if not treatment:
         return []
     lines = []
@@ -446,11 +460,16 @@ def primary_lines(comp: pd.DataFrame, treatment: str | None, controls, required_
             f"{r['relative_change']:+.1%} [95% CI {r['relative_ci_low']:+.1%}, {r['relative_ci_high']:+.1%}], "
             f"paired permutation p = {r['p_permutation']:.3g}, P(improvement) = {r['prob_improvement']:.2f}, "
             f"{int(r['pairs'])} paired seeds: the interval {'EXCLUDES' if excludes else 'does NOT exclude'} no change")
-        if required_seeds and r["pairs"] < required_seeds:
-            mde = detectable_change(r["sd_difference"], r["mean_control"], required_seeds)
-            lines.append(f"  resolution at {required_seeds} seeds, if the per-seed spread of {treatment} - {control} stays "
-                         f"as measured on {int(r['pairs'])}: changes beyond about ±{mde:.1%} detected with 80% power "
-                         f"(paired t-test); the paper's effect is {PAPER_EFFECT:+.2%}")
+        if required_seeds:
+            k = int(r["pairs"])
+            n = max(k, required_seeds)
+            mde = detectable_change(r["sd_difference"], r["mean_control"], n)
+            n_paper = seeds_needed(r["sd_difference"], r["mean_control"], PAPER_EFFECT)
+            where = (f"at these {n} paired seeds" if k >= required_seeds else
+                     f"at {n} seeds, if the per-seed spread of {treatment} - {control} stays as measured on {k}")
+            lines.append(f"resolution of {treatment} vs {control} {where}: changes beyond about ±{mde:.1%} detected with 80% power (paired t-test); "
+                         f"the paper's effect, {PAPER_EFFECT:+.2%}, would need "
+                         + (f"about {n_paper} seeds" if n_paper else "more than 10,000 seeds"))
     return lines
 
 
