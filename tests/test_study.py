@@ -289,3 +289,16 @@ def test_answer_says_so_when_there_is_no_collision_damage_to_compare():
     text = st.answer(st.comparisons(df, [("aware", "constant")], "all", n_boot=50),
                      st.frontier(df, ["aware"], ["baseline", "constant"], n_boot=50), "aware", ["constant"])
     assert "no collision damage to compare" in text and "nan" not in text.lower()
+
+
+def test_a_null_headline_says_whether_it_excludes_the_papers_effect():
+    def verdict(lo, hi):
+        comp = pd.DataFrame([{"treatment": "aware", "control": "constant", "window": "all", "metric": "mean_collision_speed",
+                              "pairs": 10, "mean_control": 5.0, "mean_treatment": 5.0 * (1 + (lo + hi) / 2),
+                              "relative_change": (lo + hi) / 2, "relative_ci_low": lo, "relative_ci_high": hi,
+                              "p_permutation": 0.5}])
+        return claims.headline_claims(comp, "aware", "constant", "x")[0]["verdict"]
+
+    assert verdict(-0.15, 0.08).startswith("not reproduced (inconclusive")
+    assert verdict(-0.05, 0.03) == "not reproduced (the interval includes no change and excludes the paper's -7.64%)"
+    assert verdict(-0.15, -0.02) == "reproduced" and verdict(0.02, 0.1) == "contradicted"

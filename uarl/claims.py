@@ -93,6 +93,11 @@ def headline_claims(comparisons: pd.DataFrame, treatment: str, constant: str | N
             continue
         r = r.iloc[0]
         v = _direction_verdict(r["relative_change"], r["relative_ci_low"], r["relative_ci_high"])
+        if v.endswith("(the interval includes no change)"):  # say whether the paper's own effect is excluded too
+            effect = PAPER["headline"]["change"]
+            v = ("not reproduced (inconclusive: the interval includes both no change and the paper's "
+                 f"{effect:+.2%})" if r["relative_ci_low"] <= effect else
+                 f"not reproduced (the interval includes no change and excludes the paper's {effect:+.2%})")
         rows.append({
             "claim": f"Headline: mean collision speed falls by 7.64% (2.092 -> 1.932 m/s) against {label}"
                      + (" (the paper ran no such control)" if control == constant else ""),
