@@ -27,14 +27,20 @@ def _fmt_ci(v, lo, hi, pct: bool = False) -> str:
     return f"{v:.3g} [{lo:.3g}, {hi:.3g}]" if np.isfinite(lo) else f"{v:.3g} (no CI)"
 
 
-def _direction_verdict(change, lo, hi, want_negative: bool = True) -> str:
+def _direction_verdict(change, lo, hi, want_negative: bool = True, effect: float | None = None) -> str:
+    """Reproduced / contradicted / not reproduced by the interval's side of 0; with the paper's
+    ``effect`` given, a null also says whether the interval excludes that effect."""
     if not np.isfinite(lo):
         return "not reproduced (too few seeds for an interval)"
     if (hi < 0) if want_negative else (lo > 0):
         return "reproduced"
     if (lo > 0) if want_negative else (hi < 0):
         return "contradicted"
-    return "not reproduced (the interval includes no change)"
+    if effect is None:
+        return "not reproduced (the interval includes no change)"
+    if lo <= effect <= hi:
+        return f"not reproduced (inconclusive: the interval includes both no change and the paper's {effect:+.2%})"
+    return f"not reproduced (the interval includes no change and excludes the paper's {effect:+.2%})"
 
 
 def table1_claims(table1: pd.DataFrame, source: str) -> list[dict]:
@@ -92,12 +98,8 @@ def headline_claims(comparisons: pd.DataFrame, treatment: str, constant: str | N
         if not len(r):
             continue
         r = r.iloc[0]
-        v = _direction_verdict(r["relative_change"], r["relative_ci_low"], r["relative_ci_high"])
-        if v.endswith("(the interval includes no change)"):  # say whether the paper's own effect is excluded too
-            effect = PAPER["headline"]["change"]
-            v = ("not reproduced (inconclusive: the interval includes both no change and the paper's "
-                 f"{effect:+.2%})" if r["relative_ci_low"] <= effect else
-                 f"not reproduced (the interval includes no change and excludes the paper's {effect:+.2%})")
+        v = _direction_verdict(r["relative_change"], r["relative_ci_low"], r["relative_ci_high"],
+                               effect=PAPER["headline"]["change"])
         rows.append({
             "claim": f"Headline: mean collision speed falls by 7.64% (2.092 -> 1.932 m/s) against {label}"
                      + (" (the paper ran no such control)" if control == constant else ""),

@@ -438,9 +438,9 @@ PAPER_EFFECT = PAPER["headline"]["change"]  # the paper's headline: mean collisi
 
 
 def primary_lines(comp: pd.DataFrame, treatment: str | None, controls, required_seeds: int = 0) -> list[str]:
-    """The primary comparison in words: mean collision speed, all of training; while fewer than
-    ``required_seeds`` (if given): the change the protocol resolves at that many seeds (projected from
-    the measured spread while fewer are in), and the seeds the paper's effect would need."""
+    """The primary comparison in words: mean collision speed, all of training; with
+    ``required_seeds``, also the change the protocol resolves at that many seeds (projected from the
+    measured spread while fewer are in) and the seeds the paper's effect would need."""
     if not treatment:
         return []
     lines = []
