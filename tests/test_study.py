@@ -239,6 +239,7 @@ def test_cost_sums_the_runs_manifests_per_condition():
     assert c.loc["a", "runs"] == 2 and c.loc["a", "wall_hours"] == pytest.approx(1.5) and c.loc["a", "resumed"] == 1
     assert c.loc["a", "cpu_ms_per_transition"] == pytest.approx(15) and c.loc["b", "machines"] == "not recorded"
     assert c.loc["all", "runs"] == 3 and c.loc["all", "transitions"] == 300 and c.loc["all", "wall_hours"] == pytest.approx(1.6)
+    assert c.loc["a", "machines"] == "CPU x2" and c.loc["all", "machines"] == "CPU x2 (2 runs); not recorded (1 run)"
 
 
 def test_interim_verdicts_say_so_until_the_seeds_are_in():

@@ -598,6 +598,14 @@ def answer(comp: pd.DataFrame, front: pd.DataFrame, treatment: str | None, contr
     return "\n".join(parts)
 
 
+def _counted(values: pd.Series) -> str:
+    """Distinct values with how many runs each: 'AMD EPYC x2 (40 runs); not recorded (24 runs)'."""
+    counts = values.value_counts()
+    if len(counts) == 1:
+        return str(counts.index[0])
+    return "; ".join(f"{k} ({n} run{'' if n == 1 else 's'})" for k, n in sorted(counts.items()))
+
+
 def cost(manifests: list[dict]) -> pd.DataFrame:
     """What the runs cost, from their manifests: per condition the runs, the wall hours of their
     (last) training segment, the CPU ms per transition once updates run (median, range), how
@@ -620,9 +628,9 @@ def cost(manifests: list[dict]) -> pd.DataFrame:
                         "cpu_ms_per_transition": g["cpu_ms"].median(), "cpu_ms_min": g["cpu_ms"].min(),
                         "cpu_ms_max": g["cpu_ms"].max(), "resumed": g["resumed"].sum(),
                         "commits": g["commit"].agg(lambda v: ",".join(sorted(set(v)))),
-                        "machines": g["machine"].agg(lambda v: ",".join(sorted(set(v))))})
+                        "machines": g["machine"].agg(_counted)})
     out.loc["all"] = [int(out["runs"].sum()), int(out["transitions"].sum()), out["wall_hours"].sum(), df["cpu_ms"].median(),
                       df["cpu_ms"].min(), df["cpu_ms"].max(), int(out["resumed"].sum()),
-                      ",".join(sorted(set(df["commit"]))), ",".join(sorted(set(df["machine"])))]
+                      ",".join(sorted(set(df["commit"]))), _counted(df["machine"])]
     out.index.name = "condition"
     return out
