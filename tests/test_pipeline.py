@@ -38,14 +38,18 @@ def test_identity_follows_input_content_not_paths(tmp_path):
     assert pipeline.dataset(study, P).key != pipeline.dataset(config.load("smoke", {"data.p_straight": 0.5}), P).key
 
 
-def test_identity_follows_the_code(tmp_path, monkeypatch):
-    (tmp_path / "uarl").mkdir()
-    (tmp_path / "uarl" / "m.py").write_text("x = 1\n")
-    monkeypatch.setattr(artifacts, "ROOT", tmp_path)
-    a = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, code=("m",)).key
-    (tmp_path / "uarl" / "m.py").write_text("x = 2\n")
-    b = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, code=("m",))
-    assert a != b.key
+def test_identity_follows_declared_behaviour_versions_not_source(tmp_path, monkeypatch):
+    from uarl import behaviour
+
+    a = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("reward",)).key
+    c = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("scenario",)).key
+    monkeypatch.setitem(behaviour.COMPONENTS, "reward", (behaviour.COMPONENTS["reward"][0] + 1, "bumped"))
+    b = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("reward",))
+    assert a != b.key and b.behaviour == {"reward": behaviour.COMPONENTS["reward"][0]}
+    monkeypatch.setitem(behaviour.COMPONENTS, "reward", (99, "a component c does not use"))
+    assert Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("scenario",)).key == c
+    with pytest.raises(KeyError, match="not a declared behaviour component"):
+        Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("rewrd",)).key
 
 
 def test_a_corrupt_manifest_or_changed_file_is_never_reused(tmp_path):

@@ -37,7 +37,7 @@ def _paths(tmp_path):
 
 def _il_artifacts(tmp_path, seed=0):
     """A real IL artifact (tiny members) and a calibration artifact, built like the notebooks do."""
-    il = Artifact(root=tmp_path / "il", name="il", kind="imitation", params={"seed": seed}, code=("model",))
+    il = Artifact(root=tmp_path / "il", name="il", kind="imitation", params={"seed": seed}, components=("il_network",))
     il.ensure(lambda d: tiny_il(d, members=1, seed=seed) and None)
     cal = Artifact(root=tmp_path / "cal", name="calibration", kind="risk_calibration", params={"seed": seed})
     import shutil
@@ -401,7 +401,7 @@ def test_a_run_identifies_the_il_networks_by_their_weights_not_their_file_bytes(
     bytes (torch.save archives carry the temporary file's name; histories hold wall times): the runs
     keep their identity, so committed records stay valid. Other weights: another identity."""
     def il_artifact(root, seed=0, seconds=1.0):
-        a = Artifact(root=root, name="il", kind="imitation", params={"seed": 0}, code=("model",))
+        a = Artifact(root=root, name="il", kind="imitation", params={"seed": 0}, components=("il_network",))
 
         def make(d):
             tiny_il(d, members=1, seed=seed)

@@ -3,8 +3,9 @@
 Every file is written to a temporary name in its destination folder and renamed into
 place. An *artifact* (a dataset, the IL networks, a table, one RL run) is a folder
 ``<root>/<name>-<key>/`` whose ``key`` hashes everything that determines its content:
-its kind, its effective parameters, the content hashes of the artifacts it reads and
-the source of the modules that make it (``code_version``). It is built in a staging
+its kind, its effective parameters, the identities of the artifacts it reads and the
+declared behaviour version of every component that makes it (``uarl.behaviour``; never
+the bytes of source files, so docstrings, comments and refactors keep every key). It is built in a staging
 folder under an exclusive lock; its ``manifest.json`` (parameters, inputs, seed, package
 versions, git commit, and the SHA-256 of every file) is written last, and only then is
 the folder renamed to its final name. So an artifact that exists under its final name is
@@ -200,12 +201,9 @@ def sha256_file(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def code_version(modules: tuple[str, ...]) -> str:
-    """SHA-256 of the source of the named ``uarl`` modules: a change there is a new identity."""
-    h = hashlib.sha256()
-    for m in sorted(modules):
-        h.update(m.encode() + b"\0" + (ROOT / "uarl" / f"{m}.py").read_bytes())
-    return h.hexdigest()
+def identity_key(kind: str, params: dict, inputs: dict, behaviour: dict[str, int]) -> str:
+    """An artifact's key: its kind, effective parameters, inputs' identities and components' versions."""
+    return digest({"kind": kind, "params": params, "inputs": inputs, "behaviour": behaviour})[:12]
 
 
 _VERIFIED: dict[str, tuple] = {}
@@ -223,18 +221,23 @@ class Artifact:
     params: dict
     """The effective parameters that determine the content."""
     inputs: dict = field(default_factory=dict)
-    """Name -> content hash of every artifact read."""
-    code: tuple[str, ...] = ()
-    """``uarl`` modules whose source determines the content."""
+    """Name -> identity (content hash) of every artifact read."""
+    components: tuple[str, ...] = ()
+    """Behaviour components (``uarl.behaviour.COMPONENTS``) whose declared versions determine the content."""
     seed: int | None = None
     profile: str = ""
     require_clean: bool = False
     """Refuse to build from a dirty work tree (the paper profile)."""
 
     @cached_property
+    def behaviour(self) -> dict[str, int]:
+        from uarl.behaviour import versions
+
+        return versions(self.components)
+
+    @cached_property
     def key(self) -> str:
-        return digest({"kind": self.kind, "params": self.params, "inputs": self.inputs,
-                       "code": code_version(self.code)})[:12]
+        return identity_key(self.kind, self.params, self.inputs, self.behaviour)
 
     @property
     def dir(self) -> Path:
@@ -330,7 +333,7 @@ class Artifact:
             files = {str(p.relative_to(staging)): sha256_file(p) for p in sorted(staging.rglob("*"))
                      if p.is_file() and p.name != MANIFEST and not p.name.startswith(".")}
             man = manifest(self.kind, canonical(self.params), self.seed, key=self.key, name=self.name, profile=self.profile,
-                           inputs=self.inputs, code_version=code_version(self.code), code_modules=sorted(self.code),
+                           inputs=self.inputs, behaviour=self.behaviour,
                            files=files, content_hash=digest(files), **extra, **(facts or {}))
             if self.require_clean:  # edited while building: the manifest would name no real commit
                 require_clean_tree(self.profile)

@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
+from uarl.behaviour import neutral  # noqa: F401 - options added after records exist (see uarl.behaviour)
 from uarl.paths import ROOT
 from uarl.sim import MAPS, MIN_IMAGE_SIZE
 
@@ -202,6 +203,13 @@ class RiskSpec(Section):
             raise ValueError(f"estimator {self.estimator!r}: " + "; ".join(_describe(err) for err in e.errors())) from None
         object.__setattr__(self, "params", checked.model_dump())
         return self
+
+    def __identity__(self) -> dict:
+        """In an identity: the estimator and its parameters without options at their neutral value."""
+        from uarl.behaviour import identity
+        from uarl.risk import REGISTRY
+
+        return {"estimator": self.estimator, "params": identity(REGISTRY[self.estimator].Params(**self.params))}
 
 
 class Condition(Section):

@@ -1,8 +1,9 @@
 """The artifacts of the study and their identities, in data-flow order.
 
 Each function returns the ``Artifact`` of one stage for a validated ``Study``: its
-effective parameters, the content hashes of the artifacts it reads and the modules whose
-source makes it. A notebook asks for the artifact, reuses it if it is valid and builds it
+effective parameters (``uarl.behaviour.identity``: options added later enter only where they
+change behaviour), the identities of the artifacts it reads and the behaviour components whose
+declared versions make it (``uarl.behaviour``). A notebook asks for the artifact, reuses it if it is valid and builds it
 otherwise; a later notebook asks for the same artifact (same function, same study) and so
 reads exactly what the parameters name, never a leftover of other parameters.
 """
@@ -12,20 +13,23 @@ from __future__ import annotations
 from functools import cached_property
 from pathlib import Path
 
+from uarl import behaviour as B
 from uarl.artifacts import Artifact
+from uarl.behaviour import identity
 from uarl.config import Condition, Study
 from uarl.paths import Paths
 
-DATA_CODE = ("sim", "expert", "data")
-IL_CODE = DATA_CODE + ("model", "imitation")
-MC_CODE = IL_CODE + ("uncertainty",)
-RISK_CODE = MC_CODE + ("risk",)
-RL_CODE = RISK_CODE + ("reward", "encoder", "ddpg", "rl")
 
-
-def _artifact(P: Paths, root, name: str, kind: str, params: dict, inputs: dict, code, seed: int) -> Artifact:
-    return Artifact(root=root, name=name, kind=kind, params=params, inputs=inputs, code=code, seed=seed,
+def _artifact(P: Paths, root, name: str, kind: str, params: dict, inputs: dict, components, seed: int) -> Artifact:
+    return Artifact(root=root, name=name, kind=kind, params=params, inputs=inputs, components=tuple(components), seed=seed,
                     profile=P.profile, require_clean=P.require_clean)
+
+
+def _signal_components(signals) -> list[str]:
+    out = ["il_network", "mc_dropout"]
+    for s in signals:
+        out.append(B.estimator(s.estimator))
+    return out
 
 
 def dataset(study: Study, P: Paths) -> Artifact:
@@ -33,40 +37,42 @@ def dataset(study: Study, P: Paths) -> Artifact:
     params = {"seed": study.seed, "maps": list(study.env.all_maps), "image_size": study.env.image_size,
               "env": study.env.env_kwargs(d.duration), "episodes_per_map": d.episodes_per_map,
               "T_straight": d.T_straight, "p_straight": d.p_straight}
-    return _artifact(P, P.data, "demos", "dataset", params, {}, DATA_CODE, study.seed)
+    return _artifact(P, P.data, "demos", "dataset", params, {}, B.DATASET, study.seed)
 
 
 def imitation(study: Study, P: Paths, data: Artifact) -> Artifact:
-    params = {"seed": study.seed, "heldout_map": study.env.heldout_map, **study.il.model_dump(mode="json", exclude={"device", "workers"})}
-    return _artifact(P, P.imitation, "il", "imitation", params, {"dataset": data.content_hash}, IL_CODE, study.seed)
+    params = {"seed": study.seed, "heldout_map": study.env.heldout_map, **identity(study.il, exclude={"device", "workers"})}
+    return _artifact(P, P.imitation, "il", "imitation", params, {"dataset": data.content_hash}, B.IMITATION, study.seed)
 
 
 def mc_evaluation(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifact:
-    params = {"seed": study.seed, **study.table1.model_dump(mode="json")}
+    params = {"seed": study.seed, **identity(study.table1)}
     return _artifact(P, P.mc, "table1", "mc_evaluation", params,
-                     {"dataset": data.content_hash, "imitation": il.content_hash}, MC_CODE, study.seed)
+                     {"dataset": data.content_hash, "imitation": il.content_hash}, B.MC_EVALUATION, study.seed)
 
 
 def calibration(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifact:
-    params = {"seed": study.seed, **study.calibration.model_dump(mode="json")}
+    params = {"seed": study.seed, **identity(study.calibration)}
     return _artifact(P, P.calibration, "calibration", "risk_calibration", params,
-                     {"dataset": data.content_hash, "imitation": il.content_hash}, RISK_CODE, study.seed)
+                     {"dataset": data.content_hash, "imitation": il.content_hash}, B.CALIBRATION, study.seed)
 
 
 def risk_study(study: Study, P: Paths, data: Artifact, il: Artifact, calib: Artifact) -> Artifact:
-    params = {"seed": study.seed, "env": study.env.model_dump(mode="json"), **study.risk_study.model_dump(mode="json")}
+    params = {"seed": study.seed, "env": identity(study.env), **identity(study.risk_study)}
+    components = ["scenario", "expert", "risk_study", *_signal_components(study.risk_study.signals)]
     return _artifact(P, P.risk_study, "signals", "risk_signal_study", params,
-                     {"imitation": il.content_hash, "calibration": calib.content_hash}, RISK_CODE + ("riskstudy",), study.seed)
+                     {"imitation": il.content_hash, "calibration": calib.content_hash}, components, study.seed)
 
 
 def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: list) -> Artifact:
     """The risk-signal study on the trained DDPG policies' own trajectories (after 05_ddpg)."""
-    params = {"seed": study.seed, "env": study.env.model_dump(mode="json"), "noise": study.ddpg.action_noise,
-              **study.risk_study.model_dump(mode="json", exclude={"policies", "episodes_per_map", "cost_calls"})}
+    params = {"seed": study.seed, "env": identity(study.env), "noise": study.ddpg.action_noise,
+              **identity(study.risk_study, exclude={"policies", "episodes_per_map", "cost_calls"})}
     inputs = {"imitation": il.content_hash, "calibration": calib.content_hash,
               **{r.artifact.dir.name: r.artifact.content_hash for r in runs}}
-    return _artifact(P, P.risk_study, "policy_signals", "policy_signal_study", params, inputs,
-                     RISK_CODE + ("riskstudy",), study.seed)
+    components = ["scenario", "risk_study", f"encoder.{study.ddpg.encoder}", "algo.ddpg",
+                  *_signal_components(study.risk_study.signals)]
+    return _artifact(P, P.risk_study, "policy_signals", "policy_signal_study", params, inputs, components, study.seed)
 
 
 def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None, encoder: str = "cnn") -> dict[str, Artifact]:
@@ -128,14 +134,21 @@ def input_identity(a) -> str:
 
 def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict[str, Artifact]) -> Artifact:
     """One DDPG run: (condition, seed) and every parameter that changes what it logs."""
-    params = {
-        "seed": int(seed), "condition": condition.model_dump(mode="json"), "env": study.env.model_dump(mode="json"),
-        "reward": study.reward.model_dump(mode="json"), "ddpg": study.ddpg.model_dump(mode="json"),
-        "run": study.run.model_dump(mode="json", exclude={"seeds", "workers", "device", "backend", "ray_address",
-                                                          "random_episodes_per_map"}),
-    }
+    params = rl_run_params(study, condition, seed)
     hashes = {k: input_identity(a) for k, a in sorted(inputs.items())}
-    return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, RL_CODE, int(seed))
+    components = B.rl_run(condition.risk.estimator if condition.risk is not None else None, study.ddpg.encoder)
+    return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, components, int(seed))
+
+
+RUN_NOT_IN_IDENTITY = frozenset({"seeds", "workers", "device", "backend", "ray_address", "random_episodes_per_map"})
+"""``run`` options that change where or how fast a run goes, or which runs there are, never what one run does."""
+
+
+def rl_run_params(study: Study, condition: Condition, seed: int) -> dict:
+    """The effective parameters of one run, as its identity sees them."""
+    return {"seed": int(seed), "condition": identity(condition), "env": identity(study.env),
+            "reward": identity(study.reward), "ddpg": identity(study.ddpg),
+            "run": identity(study.run, exclude=RUN_NOT_IN_IDENTITY)}
 
 
 class Stages:

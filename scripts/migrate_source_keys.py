@@ -1,0 +1,56 @@
+"""One-time migration (issue 17) of committed run records from source-hash keys to behaviour keys.
+
+Before, a run's key hashed ``{"kind", "params", "inputs", "code": code_version}`` with
+``code_version`` the SHA-256 of 11 whole modules' source; now it hashes the declared behaviour
+versions of the components the run uses (``uarl.behaviour``). For every record under
+``results/<profile>/runs/`` this script
+
+1. verifies the old key from the manifest's own fields (so the record is what it says it is),
+2. checks that the study's parameters give exactly the recorded parameters,
+3. verifies every recorded file's hash (``uarl.records.verify``),
+4. writes the new key into the manifest (the old one kept under ``key_history``) and renames
+   the folder ``<name>-<old key>`` -> ``<name>-<new key>``; the logs are not touched.
+
+    python scripts/migrate_source_keys.py paper     # idempotent: migrated records are skipped
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from uarl import artifacts, config, pipeline, records
+from uarl.paths import paths
+
+
+def migrate(profile: str) -> int:
+    study, P = config.load(profile), paths(profile)
+    moved = 0
+    for m in sorted(Path(P.records).glob(f"*/{artifacts.MANIFEST}")):
+        man = artifacts.read_json(m)
+        if "code_version" not in man:
+            continue  # already keyed by behaviour
+        old = artifacts.digest({"kind": man["kind"], "params": man["params"], "inputs": man["inputs"],
+                                "code": man["code_version"]})[:12]
+        if old != man["key"]:
+            raise SystemExit(f"{m}: its fields do not give its key {man['key']!r} (got {old!r}): not migrated")
+        cond, seed = man["name"].rsplit("_seed", 1)
+        c = study.condition(cond)
+        art = pipeline.rl_run(study, P, c, int(seed), {k: records._Recorded(v) for k, v in man["inputs"].items()})
+        if artifacts.canonical(art.params) != man["params"]:
+            raise SystemExit(f"{m}: the parameters of profile {profile!r} differ from the recorded ones: not migrated")
+        records.verify(m.parent, man["key"])  # every file as recorded
+        history = man.pop("key_history", [])
+        history.append({"key": man["key"], "scheme": "source: SHA-256 of code_modules' files (code_version)",
+                        "code_version": man.pop("code_version"), "code_modules": man.pop("code_modules")})
+        man.update(key=art.key, behaviour=art.behaviour, key_history=history)
+        artifacts.write_json(m, man)
+        target = m.parent.parent / art.dir.name
+        m.parent.rename(target)
+        records.verify(target, art.key)
+        moved += 1
+    return moved
+
+
+if __name__ == "__main__":
+    print(f"{migrate(sys.argv[1] if len(sys.argv) > 1 else 'paper')} records migrated")

@@ -1,0 +1,122 @@
+"""Declared behaviour versions: what an artifact's identity knows of the code that made it.
+
+An artifact's key (``uarl.artifacts.Artifact.key``) hashes its effective parameters, the
+identities of the artifacts it reads and, for each *component* that can change what it
+contains, the version declared here. It does not hash source files: a docstring, a
+comment, a refactor, a log reader, analysis code or a code path the artifact does not
+take never changes a key, so committed run records outlive every such change.
+
+**Bump a component's version (by one) whenever you change what it computes** -- a
+formula, a default inside the code, an RNG draw, the order of floating-point operations,
+a column it logs. The replay test (``tests/test_replay.py``: golden runs under
+``tests/golden/`` re-trained and compared column by column, exactly) catches a behaviour
+change that was not declared and names the components to look at; after a bump, refresh
+the golden runs (``python -m uarl.golden write``). A bump without a behaviour change only
+costs a re-run of what depends on it.
+
+What each component covers:
+"""
+
+from __future__ import annotations
+
+COMPONENTS: dict[str, tuple[int, str]] = {
+    # component: (version, what it covers)
+    "scenario": (1, "uarl/sim.py: maps, traffic, parked cars, vehicle physics, camera, waypoints, termination, info"),
+    "expert": (1, "uarl/expert.py: the IDM/MOBIL expert's steering and speed"),
+    "demonstrations": (1, "uarl/data.py: collection schedule, balancing, dataset files"),
+    "il_network": (1, "uarl/model.py: the ResNet18-with-dropout architecture and its initialisation"),
+    "il_training": (1, "uarl/imitation.py: split, augmentation, Huber loss, optimiser, early stopping, member files"),
+    "mc_dropout": (1, "uarl/uncertainty.py: MC-dropout passes, mean and unbiased variance, NLL/MSE/L1"),
+    "calibration": (1, "uarl/risk.py calibrate(): the placebos' reference g and bank"),
+    "reward": (1, "uarl/reward.py: R = l_task R_task - l_coll v^2 1[coll] - l_risk v^2 g, the risk schedule (risk_every)"),
+    "estimator.mc_dropout": (1, "uarl/risk.py MCDropout"),
+    "estimator.mc_dropout_last": (1, "uarl/risk.py MCDropoutLast"),
+    "estimator.ensemble": (1, "uarl/risk.py Ensemble"),
+    "estimator.constant": (1, "uarl/risk.py Constant"),
+    "estimator.shuffled": (1, "uarl/risk.py Shuffled"),
+    "estimator.untrained": (1, "uarl/risk.py Untrained (and untrained_network)"),
+    "estimator.oracle": (1, "uarl/risk.py Oracle"),
+    "encoder.il_features": (1, "uarl/encoder.py: frozen IL features and the MLP policy on them"),
+    "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl.py"),
+    "algo.ddpg": (1, "uarl/ddpg.py and its construction in uarl/rl.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
+    "training_loop": (1, "uarl/rl.py run() and RunLogger: seeding, env construction, callbacks, what a run logs"),
+    "risk_study": (1, "uarl/riskstudy.py: rollout policies, scoring, AUROC, gain, cost"),
+}
+"""Component -> (declared behaviour version, what it covers)."""
+
+
+def versions(components) -> dict[str, int]:
+    """The declared version of each named component (an unknown name is an error)."""
+    unknown = sorted(set(components) - set(COMPONENTS))
+    if unknown:
+        raise KeyError(f"{unknown}: not a declared behaviour component; declared: {sorted(COMPONENTS)} (uarl/behaviour.py)")
+    return {c: COMPONENTS[c][0] for c in sorted(set(components))}
+
+
+def estimator(name: str) -> str:
+    return f"estimator.{name}"
+
+
+# The components each artifact kind depends on (besides the identities of what it reads).
+DATASET = ("scenario", "expert", "demonstrations")
+IMITATION = ("il_network", "il_training")
+MC_EVALUATION = ("il_network", "mc_dropout")
+CALIBRATION = ("il_network", "mc_dropout", "calibration", "estimator.mc_dropout", "estimator.untrained")
+
+
+def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg") -> tuple[str, ...]:
+    """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
+    encoder, the algorithm and the training loop (which also fixes what it logs)."""
+    out = ["scenario", "reward", f"encoder.{encoder}", f"algo.{algo}", "training_loop"]
+    if estimator_name is not None:
+        out.append(estimator(estimator_name))
+        if estimator_name.startswith("mc_dropout") or estimator_name in ("ensemble", "untrained"):
+            out += ["il_network", "mc_dropout"]
+    if encoder == "il_features":
+        out.append("il_network")
+    return tuple(sorted(set(out)))
+
+
+# --------------------------------------------------------------------------------------
+# Parameters in an identity: options added later enter only where they change behaviour
+# --------------------------------------------------------------------------------------
+NEUTRAL = "identity_neutral"
+
+
+def neutral(default, *, old=None, **field_kwargs):
+    """A pydantic ``Field`` for an option added after records exist: while it holds ``old``
+    (the value that reproduces the behaviour from before the option existed; its default if
+    not given) it is left out of every identity, so adding it keeps every key."""
+    from pydantic import Field
+
+    from uarl.artifacts import canonical
+
+    return Field(default, json_schema_extra={NEUTRAL: canonical(default if old is None else old)}, **field_kwargs)
+
+
+def identity(obj, exclude: frozenset | set = frozenset()):
+    """``obj`` (a pydantic model, or a structure of them) as its identity sees it: its JSON
+    dump without the fields that hold their neutral value (``neutral``). A model may define
+    ``__identity__()`` to say how its parts enter (e.g. an estimator's validated parameters)."""
+    from pydantic import BaseModel
+
+    from uarl.artifacts import canonical
+
+    if isinstance(obj, BaseModel):
+        if hasattr(obj, "__identity__"):
+            return obj.__identity__()
+        out = {}
+        for name, f in type(obj).model_fields.items():
+            if name in exclude:
+                continue
+            value = getattr(obj, name)
+            extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
+            if NEUTRAL in extra and canonical(obj.model_dump(mode="json", include={name})[name]) == extra[NEUTRAL]:
+                continue
+            out[name] = identity(value)
+        return out
+    if isinstance(obj, (list, tuple)):
+        return [identity(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: identity(v) for k, v in obj.items()}
+    return canonical(obj)
