@@ -9,7 +9,9 @@ versions of the components the run uses (``uarl.behaviour``). For every record u
 2. checks that the study's parameters give exactly the recorded parameters,
 3. verifies every recorded file's hash (``uarl.records.verify``),
 4. writes the new key into the manifest (the old one kept under ``key_history``) and renames
-   the folder ``<name>-<old key>`` -> ``<name>-<new key>``; the logs are not touched.
+   the folder ``<name>-<old key>`` -> ``<name>-<new key>``; the logs are not touched;
+5. writes ``inputs.json`` beside the records: the input identities the study's runs read (all
+   records must name the same ones), so that records-only readers take exactly those.
 
     python scripts/migrate_source_keys.py paper     # idempotent: migrated records are skipped
 """
@@ -49,6 +51,12 @@ def migrate(profile: str) -> int:
         m.parent.rename(target)
         records.verify(target, art.key)
         moved += 1
+    named: dict = {}
+    for m in sorted(Path(P.records).glob(f"*/{artifacts.MANIFEST}")):
+        for k, v in artifacts.read_json(m)["inputs"].items():
+            if named.setdefault(k, v) != v:
+                raise SystemExit(f"{m}: names {k}={v!r}, other records {named[k]!r}: no single set of inputs to lock")
+    records.lock_inputs(study, P.records, named)
     return moved
 
 

@@ -31,6 +31,7 @@ def _copy(tmp_path: Path) -> Path:
     shutil.copytree(ROOT / "params", root / "params")
     (root / "results" / "paper").mkdir(parents=True)
     os.symlink(ROOT / "results" / "paper" / "runs", root / "results" / "paper" / "runs")
+    shutil.copy(ROOT / "results" / "paper" / "inputs.json", root / "results" / "paper" / "inputs.json")
     return root
 
 

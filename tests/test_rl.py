@@ -420,3 +420,36 @@ def test_a_run_identifies_the_il_networks_by_their_weights_not_their_file_bytes(
     [rb] = rl.specs(study, _paths(tmp_path / "rb"), b, None)
     [rc] = rl.specs(study, _paths(tmp_path / "rc"), c, None)
     assert ra.artifact.key == rb.artifact.key != rc.artifact.key
+
+
+def test_records_only_readers_take_the_inputs_the_study_names_never_the_newest(tmp_path):
+    """An experiment with another IL network (-p il.dropout 0.25) records its runs beside the study's:
+    the unchanged study still reads exactly its own records (the experiment's are ignored and
+    counted), and the experiment reads its own."""
+    import shutil
+
+    from uarl import records
+
+    P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
+    conditions = [{"name": "baseline"}, {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}}]
+    study = _study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"}, conditions=conditions)
+    experiment = _study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"}, conditions=conditions,
+                        il={"dropout": 0.25})
+    made = {}
+    for name, s, seed in (("study", study, 0), ("experiment", experiment, 1)):  # the experiment's records are newer
+        il, cal = _il_artifacts(tmp_path / name, seed=seed)
+        made[name] = rl.specs(s, P, il, cal)
+        for r in made[name]:
+            rl.run(r, threads=1)
+            records.export(r)
+            shutil.rmtree(r.artifact.dir)
+    said = []
+    found = records.recorded_specs(study, P, say=said.append)
+    assert [f.artifact.key for f in found] == [r.artifact.key for r in made["study"]]
+    assert said and "ignored 2 record(s)" in said[0]
+    assert [f.artifact.key for f in records.recorded_specs(experiment, P, say=said.append)] == \
+        [r.artifact.key for r in made["experiment"]]
+    # a study whose upstream parameters never recorded a run: refused by name, nothing guessed
+    with pytest.raises(ArtifactError, match=r"inputs\.json names no inputs for this study's data, IL and calibration"):
+        records.recorded_specs(_study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"},
+                                      conditions=conditions, il={"dropout": 0.2}), P)

@@ -18,7 +18,7 @@ import os
 import sys
 from pathlib import Path
 
-from uarl.paths import ROOT, paths
+from uarl.paths import BUILD, ROOT, paths
 
 NOTEBOOKS = ROOT / "notebooks"
 KERNEL = "uarl"
@@ -64,12 +64,17 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
     nb = jupytext.read(source)
     nb.metadata["kernelspec"] = {"name": KERNEL, "display_name": "Python (uarl)", "language": "python"}
     nb.metadata.setdefault("language_info", {"name": "python"})
-    source_ipynb = out_dir / f"{name}.source.ipynb"
+    tag = f".{os.getpid()}"  # every runner its own working files: two runners never share one
+    source_ipynb = out_dir / f".{name}{tag}.source.ipynb"
     jupytext.write(nb, source_ipynb)
-    output = out_dir / f"{name}.ipynb"
-    failed = out_dir / f"{name}.failed.ipynb"
-    running = out_dir / f".{name}.running.ipynb"
+    # The plain output is make's stamp of a run with the profile's own parameters; a run with
+    # overrides writes its own and withdraws that stamp (the figures now come from the
+    # override), so that make runs the notebook again.
+    output = out_dir / (f"{name}.ipynb" if not overrides else f"{name}.p-{artifacts.digest(overrides)[:8]}.ipynb")
+    failed = out_dir / f"{name}.failed{tag}.ipynb"
+    running = out_dir / f".{name}{tag}.running.ipynb"
     before = _snapshot(P.figures)
+    os.environ["UARL_BUILD"] = str(BUILD)  # the kernel runs in notebooks/: a relative build path would move
     try:
         pm.execute_notebook(
             str(source_ipynb),
@@ -82,14 +87,17 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
             progress_bar=False,
             request_save_on_cell_execute=False,
         )
-    except BaseException:
+    except BaseException as e:
         # nothing half-done under the final name; the partial notebook is kept for debugging
         if running.exists():
             os.replace(running, failed)
-            print(f"{name} failed under profile {profile!r}: see {failed}", file=sys.stderr)
+            e.failed_notebook = failed
         raise
+    finally:
+        source_ipynb.unlink(missing_ok=True)
+    if overrides:
+        (out_dir / f"{name}.ipynb").unlink(missing_ok=True)
     os.replace(running, output)
-    failed.unlink(missing_ok=True)
     written = {f: artifacts.sha256_file(P.figures / f) for f, t in sorted(_snapshot(P.figures).items()) if before.get(f) != t}
     if P.require_clean:  # the tree may have changed while the notebook ran: never record a -dirty commit
         artifacts.require_clean_tree(profile)
@@ -111,14 +119,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-p", "--param", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
                     help="override a parameter by its dotted name, e.g. -p ddpg.buffer_size 5000 (VALUE: YAML, then typed)")
     args = ap.parse_args(argv)
+    from papermill.exceptions import PapermillExecutionError
+
+    from uarl.artifacts import ArtifactError
     from uarl.config import ConfigError, parse_override
 
     overrides = {k: parse_override(v) for k, v in args.param}
     try:
         out = run(args.notebook, args.profile, overrides)
-    except ConfigError as e:
+    except (ConfigError, ArtifactError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except PapermillExecutionError as e:  # raised in the kernel: one line, the traceback is in the notebook
+        where = getattr(e, "failed_notebook", None)
+        print(f"error: {args.notebook} (profile {args.profile!r}): {e.ename}: {e.evalue}"
+              + (f" [traceback: {where}]" if where else ""), file=sys.stderr)
+        return 2 if e.ename in ("ConfigError", "ArtifactError", "FileNotFoundError", "ValueError") else 1
     print(f"wrote {out.relative_to(ROOT) if out.is_relative_to(ROOT) else out}")
     return 0
 

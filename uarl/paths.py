@@ -13,7 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILD = Path(os.environ.get("UARL_BUILD", ROOT / "build"))
+BUILD = Path(os.environ.get("UARL_BUILD", ROOT / "build")).absolute()
+"""Where builds go (``UARL_BUILD``, relative to the caller's directory, or ``build/``): one absolute
+path, which ``uarl.notebook`` hands to the kernel (that runs in ``notebooks/``)."""
 PROFILES = ("smoke", "paper")
 
 

@@ -32,17 +32,39 @@ def _signal_components(signals) -> list[str]:
     return out
 
 
-def dataset(study: Study, P: Paths) -> Artifact:
+def dataset_params(study: Study) -> dict:
     d = study.data
-    params = {"seed": study.seed, "maps": list(study.env.all_maps), "image_size": study.env.image_size,
-              "env": study.env.env_kwargs(d.duration), "episodes_per_map": d.episodes_per_map,
-              "T_straight": d.T_straight, "p_straight": d.p_straight}
-    return _artifact(P, P.data, "demos", "dataset", params, {}, B.DATASET, study.seed)
+    return {"seed": study.seed, "maps": list(study.env.all_maps), "image_size": study.env.image_size,
+            "env": study.env.env_kwargs(d.duration), "episodes_per_map": d.episodes_per_map,
+            "T_straight": d.T_straight, "p_straight": d.p_straight}
+
+
+def imitation_params(study: Study) -> dict:
+    return {"seed": study.seed, "heldout_map": study.env.heldout_map, **identity(study.il, exclude={"device", "workers"})}
+
+
+def calibration_params(study: Study) -> dict:
+    return {"seed": study.seed, **identity(study.calibration)}
+
+
+def upstream_key(study: Study) -> str:
+    """What the study's parameters say of the artifacts its runs read (data, IL networks,
+    calibration): their parameters and behaviour versions, not their content, so the same on
+    every machine. ``uarl.records`` maps it to the inputs' identities the committed runs used."""
+    from uarl.artifacts import digest
+
+    return digest({"dataset": [dataset_params(study), B.versions(B.DATASET)],
+                   "imitation": [imitation_params(study), B.versions(B.IMITATION)],
+                   "calibration": [calibration_params(study), B.versions(B.CALIBRATION)]})[:12]
+
+
+def dataset(study: Study, P: Paths) -> Artifact:
+    return _artifact(P, P.data, "demos", "dataset", dataset_params(study), {}, B.DATASET, study.seed)
 
 
 def imitation(study: Study, P: Paths, data: Artifact) -> Artifact:
-    params = {"seed": study.seed, "heldout_map": study.env.heldout_map, **identity(study.il, exclude={"device", "workers"})}
-    return _artifact(P, P.imitation, "il", "imitation", params, {"dataset": data.content_hash}, B.IMITATION, study.seed)
+    return _artifact(P, P.imitation, "il", "imitation", imitation_params(study), {"dataset": data.content_hash},
+                     B.IMITATION, study.seed)
 
 
 def mc_evaluation(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifact:
@@ -52,8 +74,7 @@ def mc_evaluation(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artif
 
 
 def calibration(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifact:
-    params = {"seed": study.seed, **identity(study.calibration)}
-    return _artifact(P, P.calibration, "calibration", "risk_calibration", params,
+    return _artifact(P, P.calibration, "calibration", "risk_calibration", calibration_params(study),
                      {"dataset": data.content_hash, "imitation": il.content_hash}, B.CALIBRATION, study.seed)
 
 
@@ -75,15 +96,19 @@ def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: 
     return _artifact(P, P.risk_study, "policy_signals", "policy_signal_study", params, inputs, components, study.seed)
 
 
-def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None, encoder: str = "cnn") -> dict[str, Artifact]:
+def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:
     """The artifacts a run reads: its risk estimator's, and the IL networks for ``encoder: il_features``."""
     from uarl.risk import REGISTRY
 
-    named = {"imitation": il, "calibration": calib}
     needs = set(REGISTRY[condition.risk.estimator].needs) if condition.risk is not None else set()
     if encoder == "il_features":
         needs.add("imitation")
-    return {n: named[n] for n in sorted(needs)}
+    return tuple(sorted(needs))
+
+
+def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None, encoder: str) -> dict[str, Artifact]:
+    named = {"imitation": il, "calibration": calib}
+    return {n: named[n] for n in input_names(condition, encoder)}
 
 
 def input_identity(a) -> str:

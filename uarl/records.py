@@ -10,6 +10,13 @@ manifest lists for it, so a committed record stands in for a run of the same ide
 
 ``make paper`` trains only the runs without a valid record (and those whose model a later
 notebook needs); ``make figures`` reads only records.
+
+Which records a study reads without a build is fixed by ``inputs.json`` beside the records: for
+the study's *upstream key* (``pipeline.upstream_key``: the parameters and behaviour versions of
+data, IL networks and calibration, the same on every machine) the identities of the inputs its
+runs read. It is written when a run is exported; a records-only reader takes exactly the records
+of those identities (records of other inputs, e.g. an experiment with another IL network, are
+ignored and counted), never "the newest".
 """
 
 from __future__ import annotations
@@ -21,6 +28,49 @@ from uarl import artifacts
 from uarl.artifacts import MANIFEST, ArtifactError
 
 RECORD_FILES = (MANIFEST, "episodes.csv", "collisions.csv", "diagnostics.csv", "steps.parquet", "progress.json")
+INPUTS = "inputs.json"
+
+
+def inputs_path(root) -> Path:
+    return Path(root).parent / INPUTS
+
+
+def locked_inputs(study, root) -> dict | None:
+    """The input identities the committed runs of ``study``'s upstream parameters read (None: none recorded)."""
+    from uarl import pipeline
+
+    path = inputs_path(root)
+    try:
+        lock = artifacts.read_json(path)
+    except FileNotFoundError:
+        return None
+    except ValueError as e:
+        raise ArtifactError(f"{path}: corrupt ({e}): restore it from git") from None
+    entry = lock.get(pipeline.upstream_key(study))
+    return None if entry is None else dict(entry["inputs"])
+
+
+def lock_inputs(study, root, inputs: dict) -> None:
+    """Record (once) which input identities the runs of ``study``'s upstream parameters read. The
+    first recorded identity of an input stays (another machine kind may rebuild other weights
+    from the same parameters: its runs are other records, not this study's)."""
+    from uarl import pipeline
+
+    if not inputs:
+        return
+    path = inputs_path(root)
+    try:
+        lock = artifacts.read_json(path)
+    except FileNotFoundError:
+        lock = {}
+    key = pipeline.upstream_key(study)
+    entry = lock.setdefault(key, {"inputs": {}, "upstream": {"seed": study.seed, "data": study.data.model_dump(mode="json"),
+                                                             "il": pipeline.imitation_params(study),
+                                                             "calibration": pipeline.calibration_params(study)}})
+    new = {k: v for k, v in inputs.items() if k not in entry["inputs"]}
+    if new:
+        entry["inputs"].update(new)
+        artifacts.write_json(path, lock)
 
 
 def record_dir(spec) -> Path | None:
@@ -86,6 +136,7 @@ def export(spec) -> Path:
     if d.exists():  # same name, not valid (checked above): replaced
         shutil.rmtree(d)
     staging.rename(d)
+    lock_inputs(spec.study, d.parent, spec.artifact.inputs)
     return d
 
 
@@ -149,48 +200,45 @@ class _Recorded:
         self.content_hash = content_hash
 
 
-def recorded_specs(study, P) -> list:
+def recorded_specs(study, P, say=print) -> list:
     """Every (condition, seed) run of ``study`` from its committed record alone (no build folder).
 
-    A record is taken for a run when the key computed from *this* study's parameters, *this*
-    code and the inputs the record names equals the record's key: the record was made by these
-    parameters and this code. All runs must share one set of inputs (one IL network, one
-    calibration): the inputs the newest records name. A run without a valid record of those
-    inputs is an error that names it (never a silent fall back to records of other inputs)."""
+    The inputs are those ``inputs.json`` names for the study's upstream key; each run's key is
+    computed from *this* study's parameters, the declared behaviour versions and those inputs,
+    and its record must be there under that key with every file as its manifest lists it.
+    Records of the same runs with other inputs are ignored (``say`` reports how many). A run
+    without a valid record is an error that names it."""
     from uarl import pipeline, rl
 
     root = Path(P.records)
-    cells = [(c, int(seed)) for c in study.conditions for seed in study.run.seeds]
-    candidates: dict = {}  # (condition name, seed) -> [(artifact, named inputs, created)]
-    for c, seed in cells:
-        for m in sorted(root.glob(f"{c.name}_seed{seed}-*/{MANIFEST}")):
+    named = locked_inputs(study, root)
+    if named is None and any(pipeline.input_names(c, study.ddpg.encoder) for c in study.conditions):
+        raise ArtifactError(f"{inputs_path(root)} names no inputs for this study's data, IL and calibration parameters "
+                            f"(upstream key {pipeline.upstream_key(study)}): its runs were never recorded; build them "
+                            "(make paper), or use the parameters the records were made with")
+    out, missing, ignored = [], [], 0
+    for c in study.conditions:
+        needs = pipeline.input_names(c, study.ddpg.encoder)
+        for seed in study.run.seeds:
             try:
-                man = artifacts.read_json(m)
-            except ValueError:
+                inputs = {k: _Recorded(named[k]) for k in needs}
+            except (KeyError, TypeError):
+                missing.append(f"{c.name}_seed{seed}")
                 continue
-            named = man.get("inputs", {})
-            art = pipeline.rl_run(study, P, c, seed, {k: _Recorded(v) for k, v in named.items()})
-            if art.key == man.get("key") and is_valid_record(m.parent, art.key):
-                candidates.setdefault((c.name, seed), []).append((art, named, man.get("created", "")))
-    newest: dict = {}  # input name -> (created, identity) of the newest record naming it
-    for cands in candidates.values():
-        for _, named, created in cands:
-            for k, v in named.items():
-                if k not in newest or created > newest[k][0]:
-                    newest[k] = (created, v)
-    assignment = {k: v for k, (_, v) in newest.items()}
-    pick, missing = {}, []
-    for c, seed in cells:
-        ok = [x for x in candidates.get((c.name, seed), []) if all(assignment[k] == v for k, v in x[1].items())]
-        if ok:
-            pick[(c.name, seed)] = max(ok, key=lambda x: x[2])
-        else:
-            missing.append(f"{c.name}_seed{seed}")
+            art = pipeline.rl_run(study, P, c, seed, inputs)
+            if is_valid_record(root / art.dir.name, art.key):
+                out.append(rl.RunSpec(study, c, int(seed), art, {}, root))
+            else:
+                missing.append(f"{c.name}_seed{seed}")
+            ignored += sum(1 for m in root.glob(f"{c.name}_seed{seed}-*") if m.name != art.dir.name)
     if missing:
         raise ArtifactError(f"no committed record under {root} for runs {missing[:6]}{' ...' if len(missing) > 6 else ''} "
-                            f"({len(missing)} of {len(cells)}) with this study's parameters and code and the inputs of the "
-                            "newest records: train them (make paper) or name fewer seeds/conditions")
-    return [rl.RunSpec(study, c, seed, pick[(c.name, seed)][0], {}, root) for c, seed in cells]
+                            f"({len(missing)} of {len(study.conditions) * len(study.run.seeds)}) with this study's parameters, "
+                            f"behaviour versions and the inputs {inputs_path(root).name} names: train them (make paper) or "
+                            "name fewer seeds/conditions")
+    if ignored:
+        say(f"records: ignored {ignored} record(s) of the same runs with other parameters or inputs under {root}")
+    return out
 
 
 def is_valid_record(directory: Path, key: str) -> bool:
