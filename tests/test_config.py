@@ -105,3 +105,35 @@ def test_study_cross_references_are_checked_before_any_work(override, message):
                                                                    "risk": {"estimator": "mc_dropout"}}],
                               "risk_study.policy_conditions": None, "results.primary_treatment": None,
                               "results.primary_controls": [], **override})
+
+
+def test_a_key_given_twice_in_a_params_file_is_an_error(tmp_path, monkeypatch):
+    from uarl import config
+
+    (tmp_path / "twice.yaml").write_text("ddpg:\n  gamma: 0.9\n  tau: 0.01\n  gamma: 0.95\n")
+    monkeypatch.setattr(config, "PARAMS", tmp_path)
+    with pytest.raises(config.ConfigError, match=r"twice\.yaml: not valid YAML .*duplicate key 'gamma'"):
+        config.load("twice")
+
+
+@pytest.mark.parametrize("spec", [
+    {"reward": {"l_task": "0.1"}},
+    {"conditions": [{"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"N": "20"}}}]},
+    {"conditions": [{"name": "o", "l_risk": 0.02, "risk": {"estimator": "oracle", "params": {"ttc_scale": True}}}]},
+    {"conditions": [{"name": "o", "l_risk": 0.02, "risk": {"estimator": "oracle", "params": {"ttc_scale": float("inf")}}}]},
+])
+def test_numbers_are_strict_everywhere(spec):
+    from uarl import config
+
+    with pytest.raises(config.ConfigError, match="not a string|not a boolean|finite"):
+        config.validate({"results": {"compare_to": (spec.get("conditions") or [{"name": "baseline"}])[0]["name"]}, **spec})
+
+
+def test_reward_coefficients_refuse_numeric_strings():
+    from pydantic import ValidationError
+
+    from uarl.reward import RewardCoefficients
+
+    with pytest.raises(ValidationError, match="not a string"):
+        RewardCoefficients(l_task="0.1")
+    assert RewardCoefficients(l_task=0.1).l_task == 0.1

@@ -165,3 +165,26 @@ def test_surroundings_report_the_gap_and_time_to_collision_ahead():
     s = town.surroundings()
     assert s["gap"] == pytest.approx(15.0 - (ego.LENGTH + ParkedCar.LENGTH) / 2, abs=0.01)
     assert s["ttc"] == pytest.approx(s["gap"] / ego.speed, rel=1e-6) and s["others_in_view"] == 1
+
+
+@pytest.mark.parametrize("config, match", [
+    ({"dration": 10.0}, r"unknown key\(s\) \['dration'\]"),
+    ({"duration": float("nan")}, "duration=nan: must be a finite number > 0"),
+    ({"other_vehicles": -1}, "other_vehicles=-1: must be an integer >= 0"),
+    ({"obstacles": True}, "obstacles=True: must be an integer"),
+    ({"initial_speed": [6.0, 3.0]}, "initial_speed"),
+])
+def test_the_registered_env_refuses_bad_configs(config, match):
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match=match):
+        gym.make("uarl/Town-v0", config=config, disable_env_checker=True)
+
+
+def test_the_scenario_has_one_source_of_defaults():
+    from uarl.config import EnvConfig
+    from uarl.sim import SCENARIO, TownEnv
+
+    env, cfg = EnvConfig(), TownEnv.default_config()
+    for k in ("max_distance", "other_vehicles", "obstacles", "waypoint_tolerance"):
+        assert getattr(env, k) == cfg[k] == SCENARIO[k]

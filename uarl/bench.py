@@ -17,11 +17,12 @@ def _rate(n: int, seconds: float) -> float:
     return n / seconds if seconds > 0 else float("nan")
 
 
-def bench_sim(steps: int = 1500) -> None:
+def bench_sim(steps: int = 1500) -> dict:
     from uarl.expert import IDMExpert
     from uarl.sim import make_env
 
     print("== scenario (uarl/Town-v0, 64x64 camera, one process) ==")
+    res = {}
     for map_name in ("track", "large", "oval"):
         env = make_env(map_name)
         expert = IDMExpert()
@@ -33,23 +34,34 @@ def bench_sim(steps: int = 1500) -> None:
                 _, _, term, trunc, _ = env.step(policy(env))
                 if term or trunc:
                     env.reset()
-            print(f"  {map_name:6s} {label:12s} {_rate(steps, time.perf_counter() - t):7.1f} steps/s (goal >= 200)")
+            rate = _rate(steps, time.perf_counter() - t)
+            res[f"sim_{map_name}_{'expert' if label == 'IDM expert' else 'fixed'}_steps_per_s"] = rate
+            print(f"  {map_name:6s} {label:12s} {rate:7.1f} steps/s (goal >= 200)")
+    return res
 
 
-def bench_data(episodes_per_map: int = 12) -> None:
+def bench_data(episodes_per_map: int = 4, profile: str = "paper") -> dict:
+    """Expert samples per second, one process against one per core (the profile's scenario)."""
+    from dataclasses import replace
+
+    from uarl import config
     from uarl.data import CollectConfig, collect
 
     cores = os.cpu_count() or 1
-    print(f"== expert collection ({episodes_per_map} episodes per map, 3 maps) ==")
+    base = CollectConfig.of(config.load(profile))
+    print(f"== expert collection ({episodes_per_map} episodes per map, {len(base.maps)} maps, profile {profile}) ==")
     rates = {}
     for workers in sorted({1, cores}):
-        cfg = CollectConfig(episodes_per_map=episodes_per_map, workers=workers)
+        cfg = replace(base, episodes_per_map=episodes_per_map, workers=workers)
         t = time.perf_counter()
         n = len(collect(cfg, progress=False))
         rates[workers] = _rate(n, time.perf_counter() - t)
         print(f"  workers={workers}: {rates[workers]:7.1f} samples/s ({n} samples)")
+    res = {"data_samples_per_s": rates[1]}
     if cores > 1:
         print(f"  parallel / single = {rates[cores] / rates[1]:.2f}x on {cores} cores (goal >= 1.7x on 2)")
+        res["data_parallel_over_single"] = rates[cores] / rates[1]
+    return res
 
 
 def bench_mc(states: int = 64, width: int = 32) -> None:
@@ -185,7 +197,8 @@ def main(argv: list[str]) -> int:
         return 2
     torch.set_num_threads(1)  # one thread per process: 2 threads per run were 5-20x slower here
     dev = device("auto")
-    out: dict = {"sections": names, "device": str(dev), "device_name": torch.cuda.get_device_name(0) if dev.type == "cuda" else platform.processor() or platform.machine(),
+    out: dict = {"sections": names, "device": str(dev), "device_name": torch.cuda.get_device_name(0) if dev.type == "cuda" else artifacts.machine()["cpu"] or platform.machine(),
+                 "machine": artifacts.machine(),
                  "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(), "git_commit": artifacts.git_commit(),
                  "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     for n in names:

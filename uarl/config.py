@@ -28,16 +28,16 @@ before any work starts.
 
 from __future__ import annotations
 
-import math
+import re
 from typing import Annotated, Any, Literal
 
-import numpy as np
 import yaml
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from uarl.behaviour import neutral  # noqa: F401 - options added after records exist (see uarl.behaviour)
+from uarl.numbers import DropoutP, Int, NonNegInt, NonNegReal, PosInt, PosReal, Prob, Real
 from uarl.paths import ROOT
-from uarl.sim import MAPS, MIN_IMAGE_SIZE
+from uarl.sim import MAPS, MIN_IMAGE_SIZE, SCENARIO
 
 PARAMS = ROOT / "params"
 
@@ -46,31 +46,6 @@ class ConfigError(ValueError):
     """A bad parameter: the message names the file, the parameter and the allowed values."""
 
 
-# --------------------------------------------------------------------------------------
-# Number types: no booleans, numpy scalars welcome, finite
-# --------------------------------------------------------------------------------------
-def _number(v: Any) -> Any:
-    if isinstance(v, (bool, np.bool_)):
-        raise ValueError("a number is needed, not a boolean")
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def _finite(v: float) -> float:
-    if not math.isfinite(v):
-        raise ValueError("must be finite")
-    return v
-
-
-Real = Annotated[float, BeforeValidator(_number), AfterValidator(_finite)]
-Int = Annotated[int, BeforeValidator(_number)]
-PosReal = Annotated[Real, Field(gt=0)]
-NonNegReal = Annotated[Real, Field(ge=0)]
-Prob = Annotated[Real, Field(ge=0, le=1)]
-DropoutP = Annotated[Real, Field(ge=0, lt=1)]
-PosInt = Annotated[Int, Field(ge=1)]
-NonNegInt = Annotated[Int, Field(ge=0)]
 MapName = Literal[tuple(MAPS)]  # type: ignore[valid-type]
 Device = Literal["auto", "cpu", "cuda"]
 Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
@@ -92,13 +67,13 @@ class EnvConfig(Section):
     """Map for evaluation only (IL evaluation set, risk-signal study); never trained on."""
     image_size: Annotated[Int, Field(ge=MIN_IMAGE_SIZE)] = 64
     """Camera side in pixels."""
-    max_distance: PosReal = 300.0
+    max_distance: PosReal = SCENARIO["max_distance"]
     """Episode distance limit in metres along the road."""
-    other_vehicles: NonNegInt = 4
+    other_vehicles: NonNegInt = SCENARIO["other_vehicles"]
     """IDM/MOBIL vehicles besides the ego."""
-    obstacles: NonNegInt = 3
+    obstacles: NonNegInt = SCENARIO["obstacles"]
     """Parked cars standing in a lane."""
-    waypoint_tolerance: PosReal = 2.5
+    waypoint_tolerance: PosReal = SCENARIO["waypoint_tolerance"]
     """A waypoint counts when passed within this distance of the lane centre (m)."""
 
     @model_validator(mode="after")
@@ -125,7 +100,7 @@ class DataConfig(Section):
 
     episodes_per_map: PosInt = 40
     """Expert episodes on every map (training maps and the held-out map)."""
-    duration: PosReal = 40.0
+    duration: PosReal = SCENARIO["duration"]
     """Episode time limit in seconds."""
     T_straight: Annotated[Real, Field(ge=0, lt=1)] = 0.05
     """|steering| <= T_straight is 'straight'."""
@@ -268,7 +243,7 @@ class RunConfig(Section):
     """Environment transitions, all parallel environments together."""
     n_envs: PosInt = 2
     """Parallel environments; a multiple of the number of training maps (every map driven)."""
-    duration: PosReal = 40.0
+    duration: PosReal = SCENARIO["duration"]
     seeds: tuple[NonNegInt, ...] = (0,)
     checkpoint_every: PosInt = 2_000
     record_every: PosInt = 25
@@ -310,7 +285,7 @@ class RiskStudyConfig(Section):
     """Conditions whose runs 06_policy_signals drives (None: every condition)."""
     policy_seeds: tuple[NonNegInt, ...] | None = None
     """Seeds of those runs that 06_policy_signals drives (None: every seed)."""
-    duration: PosReal = 40.0
+    duration: PosReal = SCENARIO["duration"]
     horizons: tuple[PosInt, ...] = (5, 10, 25)
     """k: 'collision (or leaving the road) within the next k steps'."""
     signals: tuple[RiskSpec, ...] = (
@@ -441,6 +416,28 @@ def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
     node[parts[-1]] = value
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML that refuses a key given twice in one mapping (PyYAML would keep the last silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+# YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e-4 as the string "1e-4"
+_UniqueKeyLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"""^(?:
+    [-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X), list("-+0123456789."))
+
+
 def load(profile: str, overrides: dict[str, Any] | None = None) -> Study:
     """The study of ``params/<profile>.yaml`` with dotted-name overrides, validated."""
     path = PARAMS / f"{profile}.yaml"
@@ -448,7 +445,7 @@ def load(profile: str, overrides: dict[str, Any] | None = None) -> Study:
         known = sorted(p.stem for p in PARAMS.glob("*.yaml"))
         raise ConfigError(f"profile={profile!r}: no {path}; known profiles: {known}")
     try:
-        spec = yaml.safe_load(path.read_text())
+        spec = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML ({e})") from None
     spec = {} if spec is None else spec
@@ -479,7 +476,7 @@ def validate(spec: dict, source: str = "<parameters>") -> Study:
 def parse_override(value: str) -> Any:
     """A ``-p`` value: YAML (lists, numbers, booleans), then typed by its declared field."""
     try:
-        return yaml.safe_load(value)
+        return yaml.load(value, Loader=_UniqueKeyLoader)
     except yaml.YAMLError:
         return value
 

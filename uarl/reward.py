@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from uarl.config import NonNegReal
+from uarl.numbers import NonNegReal
 
 
 class RewardCoefficients(BaseModel):

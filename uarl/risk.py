@@ -30,10 +30,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, NamedTuple
+from typing import Annotated, ClassVar, NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+
+from uarl.numbers import DropoutP, Int, PosReal
 
 CALIBRATION, BANK = "calibration.json", "bank.npz"
 
@@ -120,8 +122,8 @@ def _load_il(ctx: RiskContext, member: int = 0):
 
 
 class _MC(_Params):
-    p: float = Field(0.3, ge=0, lt=1)
-    N: int = Field(20, ge=2)
+    p: DropoutP = 0.3
+    N: Annotated[Int, Field(ge=2)] = 20
 
 
 @register
@@ -153,7 +155,7 @@ class MCDropoutLast(MCDropout):
 
 
 class _Ensemble(_Params):
-    K: int = Field(5, ge=2)
+    K: Annotated[Int, Field(ge=2)] = 5
 
 
 @register
@@ -233,7 +235,7 @@ def untrained_network(architecture: dict, seed: int, device: str = "auto"):
 
 
 class _Oracle(_Params):
-    ttc_scale: float = Field(1.0, gt=0)
+    ttc_scale: PosReal = 1.0
     """Seconds: g = tanh(ttc_scale / ttc), 0.76 at ttc = ttc_scale, 0 with nothing closing in."""
 
 

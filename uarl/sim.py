@@ -53,6 +53,38 @@ DEFAULT_MAPS = ("track", "large", "oval")
 DEFAULT_HELDOUT_MAP = "large"
 MIN_IMAGE_SIZE = 32
 
+SCENARIO = {"duration": 40.0, "max_distance": 300.0, "other_vehicles": 4, "obstacles": 3, "waypoint_tolerance": 2.5}
+"""The scenario's defaults, the one source for ``TownEnv.default_config`` and ``uarl.config.EnvConfig``."""
+
+_POSITIVE = ("duration", "max_distance", "speed_limit", "obstacle_min_gap", "waypoint_spacing", "waypoint_tolerance",
+             "camera_view_m")
+_COUNTS = ("other_vehicles", "obstacles")
+_FREQUENCIES = ("simulation_frequency", "policy_frequency")
+
+
+def check_config(config: dict, defaults: dict) -> None:
+    """The environment's configuration: known keys only, finite positive lengths and times, counts >= 0."""
+    unknown = sorted(set(config) - set(defaults))
+    if unknown:
+        raise ValueError(f"{ENV_ID} config: unknown key(s) {unknown}; scenario keys: {sorted(SCENARIO)} "
+                         f"(all: {sorted(defaults)})")
+
+    def number(k, v):
+        return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
+
+    for k in _POSITIVE:
+        if not (number(k, config[k]) and config[k] > 0):
+            raise ValueError(f"{ENV_ID} config: {k}={config[k]!r}: must be a finite number > 0")
+    for k in _COUNTS + _FREQUENCIES:
+        v = config[k]
+        if not (isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and v >= (1 if k in _FREQUENCIES else 0)):
+            raise ValueError(f"{ENV_ID} config: {k}={v!r}: must be an integer >= {1 if k in _FREQUENCIES else 0}")
+    lo_hi = config["initial_speed"]
+    if not (len(lo_hi) == 2 and all(number("initial_speed", x) and x >= 0 for x in lo_hi) and lo_hi[0] <= lo_hi[1]):
+        raise ValueError(f"{ENV_ID} config: initial_speed={lo_hi!r}: must be [low, high], finite, 0 <= low <= high")
+    if not (number("off_road_margin", config["off_road_margin"]) and config["off_road_margin"] >= 0):
+        raise ValueError(f"{ENV_ID} config: off_road_margin={config['off_road_margin']!r}: must be a finite number >= 0")
+
 STEERING_RANGE = ContinuousAction.STEERING_RANGE  # rad, mapped from action[1] in [-1, 1]
 ACCELERATION_RANGE = ContinuousAction.ACCELERATION_RANGE  # m/s^2, from action[0]
 
@@ -316,15 +348,11 @@ class TownEnv(AbstractEnv):
                 "action": {"type": "ContinuousAction", "longitudinal": True, "lateral": True},
                 "simulation_frequency": 10,  # [Hz] 2 substeps per action: enough at town speeds
                 "policy_frequency": 5,
-                "duration": 40.0,  # [s]
-                "max_distance": 300.0,  # [m]
+                **SCENARIO,  # duration [s], max_distance [m], other_vehicles, obstacles, waypoint_tolerance [m]
                 "speed_limit": 10.0,  # [m/s]
-                "other_vehicles": 4,
-                "obstacles": 3,
                 "obstacle_min_gap": 35.0,  # [m] between obstacles and from the ego's start
                 "initial_speed": [3.0, 6.0],
                 "waypoint_spacing": 5.0,
-                "waypoint_tolerance": 1.5,
                 # highway-env's hand-written slanted segments leave ~0.1 m gaps between
                 # adjacent lanes; a centre within this margin of a lane still counts as on-road
                 "off_road_margin": 0.25,
@@ -342,6 +370,7 @@ class TownEnv(AbstractEnv):
 
     # -- spaces -----------------------------------------------------------------------
     def define_spaces(self) -> None:
+        check_config(self.config, self.default_config())
         check_map(self.config["map"])
         check_image_size(self.config["image_size"])
         from highway_env.envs.common.action import action_factory
