@@ -54,3 +54,25 @@ def test_perturbed_expert_rollout_logs_every_acting_state():
     for _, ep in rows.groupby("episode_id"):
         assert ep["t"].tolist() == list(range(len(ep))) and ep["steps_to_end"].iloc[-1] == 1
     assert {"gap", "ttc", "lateral_offset", "others_in_view", "speed", "throttle", "steering"} <= set(rows.columns)
+
+
+def test_cost_is_cpu_time_with_one_thread_not_wall_time():
+    """A call that sleeps costs wall time but no CPU; a call that computes costs CPU."""
+    import time
+
+    import torch
+
+    def sleeper(images, infos):
+        time.sleep(0.01)
+
+    def worker(images, infos):
+        x = 0.0
+        for i in range(20000):
+            x += i * 0.5
+        return x
+
+    threads = torch.get_num_threads()
+    cost = riskstudy.cost_ms_per_state({"sleeper": sleeper, "worker": worker}, np.zeros((4, 3, 8, 8)), [{}] * 4, calls=5)
+    assert cost["sleeper"] < 1.0  # 5 ms of sleep per state (wall time) are not counted
+    assert cost["worker"] > cost["sleeper"]
+    assert torch.get_num_threads() == threads  # restored

@@ -111,6 +111,8 @@ def test_killed_run_resumes_from_its_checkpoint_without_losing_or_duplicating_lo
     assert out == spec.artifact.dir and not staging.exists()
     man = spec.artifact.manifest()
     assert man["resumed_from"] == state["step"] and man["steps"] >= study.run.total_steps
+    # the manifest's wall time covers every segment: the one killed (up to its checkpoint) and this one
+    assert man["seconds"] == pytest.approx(state["seconds"] + man["segment_seconds"]) and state["seconds"] > 0
     assert man["env_maps"] == ["track", "oval"] and not (out / rl.CHECKPOINT_DIR).exists()
     ep, _ = _check_logs(out, man["steps"])
     pd.testing.assert_frame_equal(ep.iloc[: len(before)].reset_index(drop=True), before, check_dtype=False)

@@ -168,17 +168,26 @@ def compute_signals(estimators: dict, images: np.ndarray, infos: list[dict], see
 
 
 def cost_ms_per_state(estimators: dict, images: np.ndarray, infos: list[dict], calls: int, batch: int = 2) -> dict[str, float]:
-    """Wall ms per state of each estimator on batches of ``batch`` states, interleaved in one loop."""
-    rng = np.random.default_rng(0)
-    times = {n: 0.0 for n in estimators}
-    for n, est in estimators.items():  # warm-up
-        est(images[:batch], infos[:batch])
-    for _ in range(calls):
-        idx = rng.integers(len(images), size=batch)
-        for n, est in estimators.items():
-            t = time.perf_counter()
-            est(images[idx], [infos[i] for i in idx])
-            times[n] += time.perf_counter() - t
+    """CPU ms per state of each estimator on batches of ``batch`` states, interleaved in one loop,
+    with one torch thread (process CPU time: what a one-thread RL worker pays, not wall time,
+    which the notebook's other threads and other processes inflate)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        rng = np.random.default_rng(0)
+        times = {n: 0.0 for n in estimators}
+        for n, est in estimators.items():  # warm-up
+            est(images[:batch], infos[:batch])
+        for _ in range(calls):
+            idx = rng.integers(len(images), size=batch)
+            for n, est in estimators.items():
+                t = time.process_time()
+                est(images[idx], [infos[i] for i in idx])
+                times[n] += time.process_time() - t
+    finally:
+        torch.set_num_threads(threads)
     return {n: 1000 * t / (calls * batch) for n, t in times.items()}
 
 

@@ -450,6 +450,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 for f in (staging / "recorded").glob("ep_*.npz"):  # recorded after the checkpoint: will be re-recorded
                     if int(f.stem[3:]) >= next_episode:
                         f.unlink()
+            before = float((state or {}).get("seconds", 0.0))  # earlier segments' wall time, up to their checkpoint
             logger = RunLogger(spec, staging, episodes, collisions, next_episode, recorded)
             logger.diagnostics = diagnostics
             if state is not None:
@@ -469,6 +470,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                     "episodes": len(logger.episodes), "collisions": len(logger.collisions),
                     "diagnostics": len(logger.diagnostics), "next_episode": logger.next_episode, "recorded": logger.recorded,
                     "steps": len(logger.steps["step"]),
+                    "seconds": before + time.perf_counter() - t0,  # wall time of every segment up to here
                 })
                 for f in ckpt.iterdir():  # older checkpoints
                     if f.name not in (model_name, replay_name, STATE) and not f.name.startswith("."):
@@ -509,7 +511,8 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 os.replace(tmp.with_suffix(".zip"), tmp)
             artifacts.write_json(staging / PROGRESS, {k: v for k, v in logger.progress(step, total).items() if k != "pid"})
             facts.update(steps=step, resumed_from=(state or {}).get("step"), episodes=len(logger.episodes),
-                         collisions=len(logger.collisions), seconds=time.perf_counter() - t0)
+                         collisions=len(logger.collisions), seconds=before + time.perf_counter() - t0,
+                         segment_seconds=time.perf_counter() - t0)
             if "cpu0" in clock and step > clock["step0"]:  # this sitting's steady state (after learning_starts)
                 facts["cpu_ms_per_transition"] = 1000 * (time.process_time() - clock["cpu0"]) / (step - clock["step0"])
     except _Stopped:
