@@ -209,7 +209,9 @@ for rule, text in st.RULES.items():
 if "fig5" in examples:
     rec = examples["fig5"]
     n = len(rec["signal"])
-    marks = sorted(set(np.linspace(max(0, n - 40), n - 1, 4).astype(int).tolist()))
+    rec["scored"] = rl.scored(np.arange(n), np.arange(n) == n - 1, study.run.risk_every)  # held values carry no mark
+    frames = np.flatnonzero(rec["scored"])
+    marks = sorted({int(frames[np.abs(frames - m).argmin()]) for m in np.linspace(max(0, n - 40), n - 1, 4)})
     fig = plots.variance_episode(rec, marks, "mc_dropout")
     fig.text(0.01, 0.005, "Rule: " + rec["rule"], fontsize=6, wrap=True)
     plots.save(fig, P.figures, "fig5_variance_episode", close=False)

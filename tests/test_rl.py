@@ -131,6 +131,13 @@ def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_
     steps = _check_steps(aware.artifact.dir, ep)
     assert steps["g"].notna().all() and (steps["signal"] > 0).all()
     np.testing.assert_allclose(steps["c_risk"], steps["speed"] ** 2 * steps["g"], rtol=1e-3, atol=1e-4)
+    # risk_every = 2: the reader marks the scored steps; the others hold the value of the step before
+    marked = rl.load_steps([aware])
+    assert aware.study.run.risk_every == 2 and marked["scored"].any() and not marked["scored"].all()
+    prev = marked.groupby("episode")["g"].shift()
+    held = ~marked["scored"]
+    assert (marked.loc[held, "g"] == prev[held]).all() and (marked.loc[marked["t"] == 0, "scored"]).all()
+    assert all(r["scored"][-1] and r["scored"][0] for r in rl.load_recordings(aware.artifact.dir, 2))
     assert aware.artifact.manifest()["inputs"] == {"imitation": pipeline.input_identity(il)}
     recs = rl.load_recordings(aware.artifact.dir)
     assert recs and all(len(r["signal"]) == len(r["images"]) and r["images"].shape[1:] == (3, 64, 64) for r in recs)

@@ -343,12 +343,16 @@ def risk_signal_roc(curves: dict, table, k: int) -> plt.Figure:
 
 
 def variance_episode(rec: dict, marks: list[int], estimator: str = "mc_dropout") -> plt.Figure:
-    """Fig. 5: the risk signal over the frames of one episode, with camera thumbnails at marked frames."""
+    """Fig. 5: the risk signal over the frames of one episode, with camera thumbnails at marked frames.
+    Only the frames the estimator scored (``rec["scored"]``; with ``run.risk_every`` > 1 the others
+    hold the last value) carry a value on the curve."""
     fig = plt.figure(figsize=(11, 5))
     gs = fig.add_gridspec(2, len(marks), height_ratios=[1.2, 1])
     ax = fig.add_subplot(gs[0, :])
     t = np.arange(len(rec["signal"]))
-    ax.plot(t, rec["signal"], color="tab:purple", lw=1.5, label=f"{estimator} signal (Var)")
+    scored = np.asarray(rec.get("scored", np.ones(len(t), bool)), dtype=bool)
+    ax.plot(t[scored], np.asarray(rec["signal"])[scored], color="tab:purple", lw=1.5, marker=".", ms=3,
+            label=f"{estimator} signal (Var), scored frames")
     ax2 = ax.twinx()
     ax2.plot(t, rec["speed"], color="grey", lw=1, ls=":", label="speed (m/s)")
     ax2.set_ylabel("speed (m/s)")

@@ -642,13 +642,24 @@ def load_logs(runs: list[RunSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
     return episodes, collisions
 
 
+def scored(t: np.ndarray, last: np.ndarray, every: int) -> np.ndarray:
+    """Which steps the risk estimator scored: every ``every``-th step of an episode (``t`` from 0)
+    and its last one (``uarl.reward.RiskAwareVecReward``); the others hold the last value."""
+    t = np.asarray(t)
+    return (t % int(every) == 0) | np.asarray(last, dtype=bool)
+
+
 def load_steps(runs: list[RunSpec], columns: list[str] | None = None) -> pd.DataFrame:
-    """The per-step logs of exactly these runs, with ``condition`` and ``seed`` columns."""
+    """The per-step logs of exactly these runs, with ``condition`` and ``seed`` columns, and
+    ``scored`` (derived: did the estimator score this step, ``scored``) where ``t`` is read."""
     import pyarrow.parquet as pq
 
     frames = []
     for r, d in zip(runs, log_dirs(runs)):
         df = pq.read_table(d / STEPS, columns=columns).to_pandas()
+        if {"t", "episode"} <= set(df.columns):
+            df["scored"] = scored(df["t"].to_numpy(), df["t"].to_numpy() == df.groupby("episode")["t"].transform("max").to_numpy(),
+                                  r.study.run.risk_every)
         df.insert(0, "seed", np.int32(r.seed))
         df.insert(0, "condition", r.condition.name)
         frames.append(df)
@@ -674,12 +685,16 @@ def log_dirs(runs: list[RunSpec]) -> list[Path]:
     return dirs
 
 
-def load_recordings(run_dir: str | os.PathLike) -> list[dict]:
+def load_recordings(run_dir: str | os.PathLike, risk_every: int | None = None) -> list[dict]:
+    """The recorded episodes of a run; with ``risk_every``, each with ``scored`` (bool per frame)."""
     out = []
     for f in sorted((Path(run_dir) / "recorded").glob("ep_*.npz")):
         with np.load(f) as z:
             rec = {k: z[k] for k in z.files if k != "meta"}
             rec.update(json.loads(str(z["meta"])))
+        if risk_every is not None:
+            n = len(rec["signal"])
+            rec["scored"] = scored(np.arange(n), np.arange(n) == n - 1, risk_every)
         out.append(rec)
     return out
 

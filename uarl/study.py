@@ -296,8 +296,9 @@ RULES = {
                   f"its last {ANIMATION_FRAMES} frames"),
     "fig5": ("among the uncertainty-aware condition's recorded collision episodes, the one whose Var at the collision "
              "frame is the median (the lower median); thumbnails at 4 frames evenly spaced over its last 40"),
-    "fig6": ("one state drawn at random (the study seed) from the condition's recorded frames with no other car in view "
-             "and |lateral offset| < 1 m, and three drawn at random from its recorded collision frames"),
+    "fig6": ("one state drawn at random (the study seed) from the condition's recorded frames that the estimator scored, "
+             "with no other car in view and |lateral offset| < 1 m, and three drawn at random from its recorded collision "
+             "frames (always scored)"),
 }
 
 
@@ -313,7 +314,7 @@ def select_examples(runs, treatment: str | None, seed: int) -> dict[str, dict]:
 
     recs: dict[str, list] = {}
     for r in runs:
-        for rec in rl.load_recordings(r.artifact.dir):
+        for rec in rl.load_recordings(r.artifact.dir, r.study.run.risk_every):
             rec.update(run=r.artifact.dir.name, key=r.artifact.key)
             recs.setdefault(r.condition.name, []).append(rec)
     out = {}
@@ -332,7 +333,7 @@ def select_examples(runs, treatment: str | None, seed: int) -> dict[str, dict]:
         if pick is not None:
             out["fig5"] = {**pick, "rule": RULES["fig5"]}
         rng = np.random.default_rng([seed, 0xF16])
-        frames = [(x, i) for x in rs for i in range(len(x["signal"])) if np.isfinite(x["signal"][i])]
+        frames = [(x, i) for x in rs for i in range(len(x["signal"])) if x["scored"][i] and np.isfinite(x["signal"][i])]
         calm = [(x, i) for x, i in frames if pixels_of_others(x["images"][i]) == 0 and abs(x["lateral_offset"][i]) < 1.0]
         ends = [(x, len(x["signal"]) - 1) for x in crashes]
         chosen = []
