@@ -26,3 +26,4 @@ dependencies:
       - scipy==1.17.1
       - ray==2.61.0
       - pyarrow==26.0.1
+      - psutil==7.2.2

@@ -462,3 +462,47 @@ def test_records_only_readers_take_the_inputs_the_study_names_never_the_newest(t
     with pytest.raises(ArtifactError, match=r"inputs\.json names no inputs for this study's data, IL and calibration"):
         records.recorded_specs(_study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"},
                                       conditions=conditions, il={"dropout": 0.2}), P)
+
+
+def _ray_processes(session: str | None = None) -> list:
+    import psutil
+
+    out = []
+    for p in psutil.process_iter(["cmdline", "name"]):
+        cmd = " ".join(p.info["cmdline"] or [])
+        if ("ray::" in cmd or "raylet" in cmd or "gcs_server" in cmd or "dashboard/agent" in cmd
+                or "runtime_env/agent" in cmd) and (session is None or session in cmd or "ray::" in cmd):
+            out.append(p)
+    return out
+
+
+def test_a_kill_9_of_the_driver_leaves_no_ray_process_behind(tmp_path):
+    import psutil
+
+    before = {p.pid for p in _ray_processes()}
+    study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 20_000})
+    [spec] = rl.specs(study, _paths(tmp_path))
+    (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
+    code = (f"import pickle; from uarl.rl import run_all; "
+            f"run_all([pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb'))], progress=False, backend='ray')")
+    driver = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    progress = spec.artifact.staging / rl.PROGRESS
+    deadline = time.time() + 240
+    while not progress.exists():  # the Ray task is training
+        assert time.time() < deadline and driver.poll() is None
+        time.sleep(0.5)
+    started = [p for p in _ray_processes() if p.pid not in before]
+    assert any("raylet" in " ".join(p.cmdline()) for p in started), "no Ray daemon to check"
+    driver.kill()
+    driver.wait()
+    deadline = time.time() + 30
+    while time.time() < deadline:
+        alive = [p for p in started if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+        if not alive:
+            break
+        time.sleep(0.5)
+    else:
+        names = [" ".join(p.cmdline())[:60] for p in alive]
+        for p in alive:
+            p.kill()
+        pytest.fail(f"{len(alive)} Ray processes outlived the driver: {names}")

@@ -598,16 +598,28 @@ def _ray_job(spec: RunSpec) -> str:
 
 
 def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) -> list[Path]:
+    import contextlib
+
     import ray
 
-    from uarl.model import device
+    from uarl.reaper import Reaper
 
     started = not ray.is_initialized()
-    if started:
-        # the package travels to the workers through the working directory only on a cluster;
-        # locally the workers import it from this environment like the notebook does
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False,
-                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}})
+    # a local Ray instance's daemons would outlive a kill -9 of this process: a watchdog reaps them
+    with (Reaper() if started and address is None else contextlib.nullcontext()) as reaper:
+        if started:
+            # the package travels to the workers through the working directory only on a cluster;
+            # locally the workers import it from this environment like the notebook does
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False,
+                     runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}})
+            if reaper is not None:
+                reaper.mark(ray._private.worker._global_node.get_session_dir_path())
+        return _ray_tasks(ray, runs, bars, total, max_retries, started)
+
+
+def _ray_tasks(ray, runs, bars, total: int, max_retries: int, started: bool) -> list[Path]:
+    from uarl.model import device
+
     try:
         gpus = 1 if device(runs[0].study.run.device).type == "cuda" else 0
         task = ray.remote(num_cpus=1, num_gpus=gpus, max_retries=max_retries)(_ray_job)
