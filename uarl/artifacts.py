@@ -228,6 +228,8 @@ class Artifact:
     profile: str = ""
     require_clean: bool = False
     """Refuse to build from a dirty work tree (the paper profile)."""
+    made_by: str = ""
+    """The notebook that makes it (named in the error when it is missing)."""
 
     @cached_property
     def behaviour(self) -> dict[str, int]:
@@ -255,7 +257,7 @@ class Artifact:
         path = self.dir / MANIFEST
         if not path.exists():
             raise ArtifactError(f"no {self.kind} artifact at {self.dir} (no {MANIFEST}): it has not been made with these "
-                                f"parameters and inputs yet; run the notebook that makes it")
+                                f"parameters and inputs yet; run {self.made_by or 'the notebook that makes it'} first")
         try:
             man = read_json(path)
         except (json.JSONDecodeError, UnicodeDecodeError) as e:

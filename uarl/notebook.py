@@ -18,7 +18,8 @@ import os
 import sys
 from pathlib import Path
 
-from uarl.paths import BUILD, ROOT, paths
+from uarl import paths as paths_module
+from uarl.paths import ROOT, paths
 
 NOTEBOOKS = ROOT / "notebooks"
 KERNEL = "uarl"
@@ -74,7 +75,7 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
     failed = out_dir / f"{name}.failed{tag}.ipynb"
     running = out_dir / f".{name}{tag}.running.ipynb"
     before = _snapshot(P.figures)
-    os.environ["UARL_BUILD"] = str(BUILD)  # the kernel runs in notebooks/: a relative build path would move
+    os.environ["UARL_BUILD"] = str(paths_module.BUILD)  # the kernel runs in notebooks/: a relative path would move
     try:
         pm.execute_notebook(
             str(source_ipynb),

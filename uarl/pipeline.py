@@ -20,9 +20,16 @@ from uarl.config import Condition, Study
 from uarl.paths import Paths
 
 
+MADE_BY = {"dataset": "01_data", "imitation": "02_imitation", "mc_evaluation": "03_mc_dropout",
+           "risk_calibration": "03_mc_dropout", "risk_signal_study": "04_risk_signals", "ddpg_run": "05_ddpg",
+           "policy_signal_study": "06_policy_signals"}
+"""The notebook that makes each kind of artifact."""
+
+
 def _artifact(P: Paths, root, name: str, kind: str, params: dict, inputs: dict, components, seed: int) -> Artifact:
     return Artifact(root=root, name=name, kind=kind, params=params, inputs=inputs, components=tuple(components), seed=seed,
-                    profile=P.profile, require_clean=P.require_clean)
+                    profile=P.profile, require_clean=P.require_clean,
+                    made_by=f"notebooks/{MADE_BY[kind]} (python -m uarl.notebook {MADE_BY[kind]} --profile {P.profile})")
 
 
 def _signal_components(signals) -> list[str]:
