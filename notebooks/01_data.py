@@ -27,11 +27,11 @@ profile = "smoke"
 overrides = {}
 
 # %%
-from uarl import config, data, pipeline, plots
+from uarl import config, data, plots, stages
 from uarl.expert import expert_statistics
 from uarl.sim import TownEnv
 
-S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 dataset = S.dataset
 speed_limit = TownEnv.default_config()["speed_limit"]

@@ -27,9 +27,9 @@ overrides = {}
 import pandas as pd
 import torch
 
-from uarl import artifacts, config, data, imitation, pipeline, plots
+from uarl import artifacts, config, data, imitation, plots, stages
 
-S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 dataset = S.dataset
 demos, kept = data.load(dataset), data.load_balanced(dataset)  # clear errors if 01_data has not run
@@ -64,7 +64,7 @@ plots.save(fig, P.figures, "il_training_curves", close=False)
 
 # %%
 m0 = metrics["member_0"]
-paper = {"val": {"MSE": 0.06, "RMSE": 0.245}, "eval": {"MSE": 0.1596, "RMSE": 0.399}}
+from uarl.paper import IL as paper  # validation MSE ~0.06, evaluation 0.1596
 table = pd.DataFrame({f"{k} ({s})": {"ours": m0[s][k], "paper": paper[s][k]} for s in ("val", "eval") for k in ("MSE", "RMSE")}).T
 table.index.name = "metric"
 artifacts.write_table(table, P.figures, "il_metrics")

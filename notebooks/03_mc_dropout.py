@@ -29,11 +29,11 @@ import numpy as np
 import pandas as pd
 import torch
 
-from uarl import artifacts, data, imitation, pipeline, plots, risk, uncertainty
+from uarl import artifacts, data, imitation, pipeline, plots, risk, stages, uncertainty
 from uarl.sim import TownEnv
 from uarl.sim import pixels_of_others as others_in_view
 
-S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 dataset, il = S.dataset, S.il
 demos = data.load(dataset)
@@ -52,7 +52,7 @@ print(f"evaluation: {len(eval_idx)} samples of {study.env.heldout_map!r} (held o
 # ## Table I (and the variance findings), as an artifact
 
 # %%
-PAPER = {(0.2, 10): (7085.3, 0.160, 0.307), (0.3, 20): (516.83, 0.235, 0.373), (0.4, 20): (190.6, 0.327, 0.440)}
+from uarl.paper import TABLE1 as PAPER  # the paper's Table I: (p, N) -> NLL, MSE, L1
 mc = pipeline.mc_evaluation(study, P, dataset, il)
 
 
@@ -62,7 +62,7 @@ def make(d):
         torch.manual_seed(study.seed)
         mean, var = uncertainty.mc_predict(model, demos.images[eval_idx], uncertainty.MCConfig(c.p, c.N))
         m = uncertainty.metrics(demos.steering[eval_idx], mean, var)
-        paper = PAPER.get((c.p, c.N), (np.nan,) * 3)
+        paper = tuple(PAPER.get((c.p, c.N), {}).get(k, np.nan) for k in ("NLL", "MSE", "L1"))
         rows.append({"p_dropout": c.p, "N": c.N, "NLL_paper_formula": m["NLL_paper"], "NLL_gaussian": m["NLL_gaussian"],
                      "MSE": m["MSE"], "L1": m["L1"], "mean_variance": m["mean_variance"],
                      "paper_NLL": paper[0], "paper_MSE": paper[1], "paper_L1": paper[2]})

@@ -32,9 +32,9 @@ import numpy as np
 import pandas as pd
 import torch
 
-from uarl import artifacts, config, pipeline, plots, risk, riskstudy
+from uarl import artifacts, config, pipeline, plots, risk, riskstudy, stages
 
-S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 dataset, il, calib = S.dataset, S.il, S.calib
 rs = study.risk_study

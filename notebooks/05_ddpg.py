@@ -35,9 +35,9 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, pipeline, records
+from uarl import artifacts, records, rl, stages
 
-S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 calib, runs = S.calib, S.runs  # fails now if an estimator's input artifact is missing or corrupt
 todo = records.plan(runs, S.policy_runs)  # what must be trained
@@ -69,7 +69,7 @@ if calib.is_valid():
 # %%
 print(f"{len(todo)} of {len(runs)} runs to train")
 # every finished run's logs and manifest -> its record, as soon as the run is complete
-records.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
+rl.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 
 # %% [markdown]
 # ## What this call trained and what it reused

@@ -28,9 +28,9 @@ overrides = {}
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts, pipeline, records, risk, riskstudy, rl
+from uarl import artifacts, pipeline, records, risk, riskstudy, rl, stages
 
-S = pipeline.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 il, calib, runs = S.il, S.calib, S.policy_runs
 records.require_built(runs)  # the final models must be here (a committed record has none): a clear error otherwise

@@ -37,15 +37,15 @@ overrides = {}
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts, claims, pipeline, plots, records, rl
+from uarl import artifacts, claims, logs, plots, records, rl, stages
 from uarl import study as st
 
-S = pipeline.Stages(profile, overrides)  # the validated study
+S = stages.Stages(profile, overrides)  # the validated study
 study, P = S.study, S.P
 R = study.results
 runs = S.analysis_runs  # each run from its build folder or its committed record: verified
-episodes, collisions = rl.load_logs(runs)
-steps = rl.load_steps(runs)
+episodes, collisions = logs.load_logs(runs)
+steps = logs.load_steps(runs)
 conditions = [c.name for c in study.conditions]
 ref = R.compare_to
 built = all(r.artifact.is_valid() for r in runs)
@@ -210,7 +210,7 @@ for rule, text in st.RULES.items():
 if "fig5" in examples:
     rec = examples["fig5"]
     n = len(rec["signal"])
-    rec["scored"] = rl.scored(np.arange(n), np.arange(n) == n - 1, study.run.risk_every)  # held values carry no mark
+    rec["scored"] = logs.scored(np.arange(n), np.arange(n) == n - 1, study.run.risk_every)  # held values carry no mark
     frames = np.flatnonzero(rec["scored"])
     marks = sorted({int(frames[np.abs(frames - m).argmin()]) for m in np.linspace(max(0, n - 40), n - 1, 4)})
     fig = plots.variance_episode(rec, marks, "mc_dropout")

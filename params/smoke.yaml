@@ -4,6 +4,10 @@ seed: 0
 env:
   train_maps: [track, oval]
   heldout_map: large
+  # parked cars close together and close to the start: tiny runs collide, so that every figure
+  # path (Fig. 5, the animations) runs at smoke scale
+  obstacles: 12
+  obstacle_min_gap: 8.0
 data:
   episodes_per_map: 2
   duration: 20.0
@@ -37,7 +41,7 @@ run:
   seeds: [0, 1]
   checkpoint_every: 1000
   random_episodes_per_map: 3
-  max_recorded: 4
+  max_recorded: 6
 # every kind of condition of the paper profile's study, once
 conditions:
   - {name: baseline}

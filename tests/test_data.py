@@ -69,7 +69,7 @@ def test_workers_do_not_change_the_data(tiny_collect):
 
 
 def _dataset(tmp_path, **params) -> Artifact:
-    return Artifact(root=tmp_path, name="demos", kind="dataset", params={"episodes": 1, **params}, components=("scenario", "expert", "demonstrations"))
+    return Artifact(root=tmp_path, name="demos", kind="dataset", params={"episodes": 1, **params}, behaviour={"scenario": 1, "expert": 1, "demonstrations": 1})
 
 
 def test_dataset_artifact_round_trips_and_verifies(tmp_path, tiny_collect):

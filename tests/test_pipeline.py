@@ -41,15 +41,17 @@ def test_identity_follows_input_content_not_paths(tmp_path):
 def test_identity_follows_declared_behaviour_versions_not_source(tmp_path, monkeypatch):
     from uarl import behaviour
 
-    a = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("reward",)).key
-    c = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("scenario",)).key
-    monkeypatch.setitem(behaviour.COMPONENTS, "reward", (behaviour.COMPONENTS["reward"][0] + 1, "bumped"))
-    b = Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("reward",))
-    assert a != b.key and b.behaviour == {"reward": behaviour.COMPONENTS["reward"][0]}
-    monkeypatch.setitem(behaviour.COMPONENTS, "reward", (99, "a component c does not use"))
-    assert Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("scenario",)).key == c
+    P = _P(tmp_path)
+    study = config.load("smoke")
+    a = pipeline.dataset(study, P).key
+    c = pipeline.imitation(study, P, _fake(tmp_path, "d1", b"one")).key
+    v, what = behaviour.COMPONENTS["expert"]
+    monkeypatch.setitem(behaviour.COMPONENTS, "expert", (v + 1, what))
+    b = pipeline.dataset(study, P)
+    assert b.key != a and b.behaviour["expert"] == v + 1
+    assert pipeline.imitation(study, P, _fake(tmp_path, "d1", b"one")).key == c  # the IL training does not use the expert
     with pytest.raises(KeyError, match="not a declared behaviour component"):
-        Artifact(root=tmp_path / "out", name="a", kind="k", params={}, components=("rewrd",)).key
+        behaviour.versions(["rewrd"])
 
 
 def test_a_corrupt_manifest_or_changed_file_is_never_reused(tmp_path):

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from helpers import tiny_il
 
-from uarl import config, pipeline, rl
+from uarl import config, logs, pipeline, rl
 from uarl.artifacts import Artifact, ArtifactError
 
 TINY = {"run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 100, "record_every": 3,
@@ -37,7 +37,7 @@ def _paths(tmp_path):
 
 def _il_artifacts(tmp_path, seed=0):
     """A real IL artifact (tiny members) and a calibration artifact, built like the notebooks do."""
-    il = Artifact(root=tmp_path / "il", name="il", kind="imitation", params={"seed": seed}, components=("il_network",))
+    il = Artifact(root=tmp_path / "il", name="il", kind="imitation", params={"seed": seed}, behaviour={"il_network": 1})
     il.ensure(lambda d: tiny_il(d, members=1, seed=seed) and None)
     cal = Artifact(root=tmp_path / "cal", name="calibration", kind="risk_calibration", params={"seed": seed})
     import shutil
@@ -132,14 +132,14 @@ def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_
     assert steps["g"].notna().all() and (steps["signal"] > 0).all()
     np.testing.assert_allclose(steps["c_risk"], steps["speed"] ** 2 * steps["g"], rtol=1e-3, atol=1e-4)
     # risk_every = 2: the reader marks the scored steps; the others hold the value of the step before
-    marked = rl.load_steps([aware])
+    marked = logs.load_steps([aware])
     assert aware.study.run.risk_every == 2 and marked["scored"].any() and not marked["scored"].all()
     prev = marked.groupby("episode")["g"].shift()
     held = ~marked["scored"]
     assert (marked.loc[held, "g"] == prev[held]).all() and (marked.loc[marked["t"] == 0, "scored"]).all()
-    assert all(r["scored"][-1] and r["scored"][0] for r in rl.load_recordings(aware.artifact.dir, 2))
+    assert all(r["scored"][-1] and r["scored"][0] for r in logs.load_recordings(aware.artifact.dir, 2))
     assert aware.artifact.manifest()["inputs"] == {"imitation": pipeline.input_identity(il)}
-    recs = rl.load_recordings(aware.artifact.dir)
+    recs = logs.load_recordings(aware.artifact.dir)
     assert recs and all(len(r["signal"]) == len(r["images"]) and r["images"].shape[1:] == (3, 64, 64) for r in recs)
     # another IL network (retrained): the aware run is another identity; the baseline is not
     il2, cal2 = _il_artifacts(tmp_path / "other", seed=1)
@@ -156,10 +156,10 @@ def test_logs_are_read_for_exactly_the_named_runs(tmp_path):
     [s_left] = rl.specs(leftover, P)
     rl.run(s_left, threads=1)  # a leftover of other parameters
     with pytest.raises(ArtifactError, match=r"runs \['baseline_seed3'\] are missing"):
-        rl.load_logs([s_short])
+        logs.load_logs([s_short])
     rl.run(s_short, threads=1)
     assert s_left.artifact.is_valid() and s_short.artifact.is_valid()  # nothing of another identity deleted
-    ep, _ = rl.load_logs([s_short])
+    ep, _ = logs.load_logs([s_short])
     assert ep["end_step"].max() <= 100
 
 
@@ -219,7 +219,7 @@ def test_il_features_runs_see_the_frozen_il_features_and_still_record_camera_fra
     model = DDPG.load(base.artifact.path("final_model.zip"), device="cpu")
     assert set(model.observation_space.spaces) == {"features", "speed"}
     assert model.observation_space["features"].shape == (64,)  # 8 x width 8 of the tiny IL network
-    recs = rl.load_recordings(base.artifact.dir)
+    recs = logs.load_recordings(base.artifact.dir)
     assert recs and all(r["images"].shape[1:] == (3, 64, 64) and r["images"].std() > 0 for r in recs)
     diag = pd.read_csv(base.artifact.path(rl.DIAGNOSTICS))
     assert list(diag["step"]) == [40, 80, 120, 160, 200]
@@ -323,7 +323,7 @@ def test_seeds_are_paired_across_conditions_during_the_warm_up(tmp_path):
     runs = rl.specs(study, _paths(tmp_path), il, cal)
     for r in runs:
         rl.run(r, threads=1)
-    steps = rl.load_steps(runs)
+    steps = logs.load_steps(runs)
     warm = steps[steps["step"] <= 120]
     cols = ["step", "env", "t", "speed", "throttle", "steering", "distance", "gap", "lateral_offset"]
     by = {c: warm[warm["condition"] == c][cols].reset_index(drop=True) for c in ("baseline", "aware", "constant")}
@@ -344,16 +344,16 @@ def test_a_committed_record_stands_in_for_its_run_and_only_for_it(tmp_path):
     with pytest.raises(ArtifactError, match="no ddpg_run artifact"):
         records.export(spec)
     rl.run(spec, threads=1)
-    ep_built, _ = rl.load_logs([spec])
+    ep_built, _ = logs.load_logs([spec])
     d = records.export(spec)
     assert sorted(f.name for f in d.iterdir()) == sorted(records.RECORD_FILES)  # no model, checkpoint or frames
     import shutil
 
     shutil.rmtree(spec.artifact.dir)  # a fresh machine: only the committed record is there
     assert records.source(spec) == d
-    ep, _ = rl.load_logs([spec])
+    ep, _ = logs.load_logs([spec])
     pd.testing.assert_frame_equal(ep, ep_built)
-    assert len(rl.load_steps([spec])) == ep["length"].sum()
+    assert len(logs.load_steps([spec])) == ep["length"].sum()
     # another identity (other parameters) does not take this record
     [other] = rl.specs(_study(conditions=[{"name": "baseline"}], run={"total_steps": 120}), P)
     assert other.artifact.dir.name != spec.artifact.dir.name and records.source(other) is None
@@ -361,7 +361,7 @@ def test_a_committed_record_stands_in_for_its_run_and_only_for_it(tmp_path):
     (d / rl.EPISODES).write_text((d / rl.EPISODES).read_text().replace(",collision,", ",time,", 1) + "\n")
     assert records.source(spec) is None
     with pytest.raises(ArtifactError, match=r"runs \['baseline_seed3'\] are missing.*no record under"):
-        rl.load_logs([spec])
+        logs.load_logs([spec])
 
 
 def test_runs_are_found_from_their_records_alone_by_their_identity(tmp_path):
@@ -384,7 +384,7 @@ def test_runs_are_found_from_their_records_alone_by_their_identity(tmp_path):
     found = records.recorded_specs(study, P)
     assert [f.artifact.key for f in found] == [r.artifact.key for r in runs]
     assert [(f.condition.name, f.seed) for f in found] == [(r.condition.name, r.seed) for r in runs]
-    pd.testing.assert_frame_equal(rl.load_logs(found)[0], rl.load_logs(runs)[0])
+    pd.testing.assert_frame_equal(logs.load_logs(found)[0], logs.load_logs(runs)[0])
     # other parameters (a longer run) match no record: a clear error naming the runs
     longer = _study(run={"total_steps": 120, "seeds": [3, 4]}, conditions=[{"name": "baseline"}])
     with pytest.raises(ArtifactError, match=r"no committed record .* \['baseline_seed3', 'baseline_seed4'\]"):
@@ -396,7 +396,7 @@ def test_train_and_record_records_every_finished_run_and_skips_recorded_ones(tmp
 
     P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
     runs = rl.specs(_study(conditions=[{"name": "baseline"}], run={"total_steps": 80, "seeds": [3, 4]}), P)
-    records.train_and_record(runs, runs, poll_s=0.2, workers=2, progress=False)
+    rl.train_and_record(runs, runs, poll_s=0.2, workers=2, progress=False)
     assert all(records.is_recorded(r) for r in runs)
     import shutil
 
@@ -410,7 +410,7 @@ def test_a_run_identifies_the_il_networks_by_their_weights_not_their_file_bytes(
     bytes (torch.save archives carry the temporary file's name; histories hold wall times): the runs
     keep their identity, so committed records stay valid. Other weights: another identity."""
     def il_artifact(root, seed=0, seconds=1.0):
-        a = Artifact(root=root, name="il", kind="imitation", params={"seed": 0}, components=("il_network",))
+        a = Artifact(root=root, name="il", kind="imitation", params={"seed": 0}, behaviour={"il_network": 1})
 
         def make(d):
             tiny_il(d, members=1, seed=seed)

@@ -1,5 +1,7 @@
 """uarl: uncertainty-aware reinforcement learning for vehicle navigation (a study)."""
 
-from uarl import sim  # noqa: F401  (registers uarl/Town-v0 with gymnasium)
+from uarl.scenario import register
+
+register()  # uarl/Town-v0 with gymnasium; the simulator (highway-env, pygame) loads at the first gym.make
 
 __version__ = "0.1.0"

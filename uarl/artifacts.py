@@ -222,20 +222,14 @@ class Artifact:
     """The effective parameters that determine the content."""
     inputs: dict = field(default_factory=dict)
     """Name -> identity (content hash) of every artifact read."""
-    components: tuple[str, ...] = ()
-    """Behaviour components (``uarl.behaviour.COMPONENTS``) whose declared versions determine the content."""
+    behaviour: dict = field(default_factory=dict)
+    """Declared version of every behaviour component that determines the content (``uarl.behaviour.versions``)."""
     seed: int | None = None
     profile: str = ""
     require_clean: bool = False
     """Refuse to build from a dirty work tree (the paper profile)."""
     made_by: str = ""
     """The notebook that makes it (named in the error when it is missing)."""
-
-    @cached_property
-    def behaviour(self) -> dict[str, int]:
-        from uarl.behaviour import versions
-
-        return versions(self.components)
 
     @cached_property
     def key(self) -> str:

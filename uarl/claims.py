@@ -14,11 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-PAPER = {
-    "table1": {"p": [0.2, 0.3, 0.4], "NLL": [7085, 516.8, 190.6], "MSE": [0.16, 0.235, 0.327], "L1": [0.307, 0.373, 0.44]},
-    "il_mse_val": 0.06, "il_mse_eval": 0.1596,
-    "headline": {"baseline": 2.092, "aware": 1.932, "change": -0.0764},
-}
+from uarl import paper
+
 
 
 def _fmt_ci(v, lo, hi, pct: bool = False) -> str:
@@ -67,7 +64,7 @@ def table1_claims(table1: pd.DataFrame, source: str) -> list[dict]:
 def il_claims(il_metrics: pd.DataFrame, source: str) -> list[dict]:
     m = il_metrics.set_index("metric")["ours"]
     return [{
-        "claim": f"IL: MSE ~ {PAPER['il_mse_val']} on validation (RMSE 0.245), {PAPER['il_mse_eval']} on evaluation (RMSE 0.399)",
+        "claim": f"IL: MSE ~ {paper.IL['val']['MSE']} on validation (RMSE 0.245), {paper.IL['eval']['MSE']} on evaluation (RMSE 0.399)",
         "ours": f"validation {m['MSE (val)']:.4f} (RMSE {m['RMSE (val)']:.3f}), held-out map {m['MSE (eval)']:.4f} (RMSE {m['RMSE (eval)']:.3f})",
         "verdict": "not comparable",
         "why": "other simulator, steering range and held-out map; the validation error is of the same order",
@@ -99,7 +96,7 @@ def headline_claims(comparisons: pd.DataFrame, treatment: str, constant: str | N
             continue
         r = r.iloc[0]
         v = _direction_verdict(r["relative_change"], r["relative_ci_low"], r["relative_ci_high"],
-                               effect=PAPER["headline"]["change"])
+                               effect=paper.HEADLINE["change"])
         rows.append({
             "claim": f"Headline: mean collision speed falls by 7.64% (2.092 -> 1.932 m/s) against {label}"
                      + (" (the paper ran no such control)" if control == constant else ""),

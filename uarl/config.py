@@ -37,7 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from uarl.behaviour import neutral  # noqa: F401 - options added after records exist (see uarl.behaviour)
 from uarl.numbers import DropoutP, Int, NonNegInt, NonNegReal, PosInt, PosReal, Prob, Real
 from uarl.paths import ROOT
-from uarl.sim import MAPS, MIN_IMAGE_SIZE, SCENARIO
+from uarl.scenario import MAP_NAMES, MIN_IMAGE_SIZE, SCENARIO
 
 PARAMS = ROOT / "params"
 
@@ -46,7 +46,7 @@ class ConfigError(ValueError):
     """A bad parameter: the message names the file, the parameter and the allowed values."""
 
 
-MapName = Literal[tuple(MAPS)]  # type: ignore[valid-type]
+MapName = Literal[MAP_NAMES]  # type: ignore[valid-type]
 Device = Literal["auto", "cpu", "cuda"]
 Name = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
 
@@ -75,6 +75,9 @@ class EnvConfig(Section):
     """Parked cars standing in a lane."""
     waypoint_tolerance: PosReal = SCENARIO["waypoint_tolerance"]
     """A waypoint counts when passed within this distance of the lane centre (m)."""
+    obstacle_min_gap: PosReal = neutral(SCENARIO["obstacle_min_gap"])
+    """Parked cars stand at least this far (m) from each other and from the ego's start (the
+    smoke profile puts them close, so that tiny runs collide and every figure path runs)."""
 
     @model_validator(mode="after")
     def _maps(self) -> "EnvConfig":
@@ -91,8 +94,11 @@ class EnvConfig(Section):
         return tuple(self.train_maps) + (self.heldout_map,)
 
     def env_kwargs(self, duration: float) -> dict:
-        return {"duration": float(duration), "max_distance": self.max_distance, "other_vehicles": self.other_vehicles,
-                "obstacles": self.obstacles, "waypoint_tolerance": self.waypoint_tolerance}
+        """The scenario's keys of ``uarl/Town-v0`` (options at their neutral value left to the env's same default)."""
+        from uarl.behaviour import identity
+
+        mine = identity(self)
+        return {"duration": float(duration), **{k: mine[k] for k in SCENARIO if k in mine and k != "duration"}}
 
 
 class DataConfig(Section):

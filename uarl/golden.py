@@ -43,7 +43,7 @@ LOGS = ("steps.parquet", "episodes.csv", "collisions.csv", "diagnostics.csv")
 SEED = 5
 
 STUDY = {
-    "env": {"obstacles": 4},
+    "env": {"obstacles": 12, "obstacle_min_gap": 8.0},  # close parked cars: collisions in a few hundred steps
     "ddpg": {"buffer_size": 1000, "learning_starts": 100, "batch_size": 16, "net_arch": [16], "encoder": "il_features"},
     "run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 10_000, "record_every": 1_000,
             "max_recorded": 0, "diagnostics_every": 100, "seeds": [SEED]},
@@ -108,7 +108,7 @@ def tiny_il(d: Path, members: int = 2, image_size: int = 64, seed: int = 0) -> P
 def _inputs(work: Path):
     from uarl.artifacts import Artifact
 
-    il = Artifact(root=work / "il", name="il", kind="imitation", params={"seed": 0}, components=("il_network",))
+    il = Artifact(root=work / "il", name="il", kind="imitation", params={"seed": 0}, behaviour=behaviour.versions(["il_network"]))
     il.ensure(lambda d: tiny_il(d, members=1) and None)
     cal = Artifact(root=work / "cal", name="calibration", kind="risk_calibration", params={"seed": 0})
     cal.ensure(lambda d: [shutil.copy(f, d) for f in (il.dir / "calibration").iterdir()])

@@ -17,6 +17,7 @@ import os
 import random
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -25,9 +26,11 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from uarl import artifacts
-from uarl.config import ILConfig
 from uarl.data import SteeringDataset
 from uarl.model import ResNet18Dropout, device
+
+if TYPE_CHECKING:  # annotations only: the config imports the risk estimators, which load IL members
+    from uarl.config import ILConfig
 
 HISTORY, METRICS, SPLITS = "history.csv", "metrics.json", "splits.npz"
 
@@ -206,11 +209,11 @@ def load_member(il_dir: str | os.PathLike, k: int, device: torch.device | str = 
 
 
 def _train_member(job: tuple) -> tuple[int, dict]:
-    cfg_dump, seed, demos_path, splits, out_dir, member, progress = job
+    cfg, seed, demos_path, splits, out_dir, member, progress = job
     torch.set_num_threads(1)  # one thread per member: faster than members sharing threads, and the same numbers
     with np.load(demos_path) as z:
         images, steering = z["images"], z["steering"]
-    model, _, best = train(ILConfig(**cfg_dump), seed, images, steering, splits, out_dir, member=member, progress=progress)
+    model, _, best = train(cfg, seed, images, steering, splits, out_dir, member=member, progress=progress)
     return member, {**best, **{s: regression_metrics(steering[splits[s]], predict(model, images, splits[s])) for s in ("val", "eval")}}
 
 
@@ -224,7 +227,7 @@ def train_ensemble(cfg: ILConfig, seed: int, demos_path: str | os.PathLike, spli
 
     k = cfg.ensemble_size
     workers = min(cfg.workers or os.cpu_count() or 1, k)
-    jobs = [(cfg.model_dump(), seed + m, str(demos_path), splits, str(out_dir), m, progress and workers == 1) for m in range(k)]
+    jobs = [(cfg, seed + m, str(demos_path), splits, str(out_dir), m, progress and workers == 1) for m in range(k)]
     bar = tqdm(total=k, desc="ensemble members", unit="net", disable=not progress)
     out = {}
     if workers == 1:

@@ -10,7 +10,7 @@ reads exactly what the parameters name, never a leftover of other parameters.
 
 from __future__ import annotations
 
-from functools import cached_property
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from uarl import behaviour as B
@@ -27,7 +27,7 @@ MADE_BY = {"dataset": "01_data", "imitation": "02_imitation", "mc_evaluation": "
 
 
 def _artifact(P: Paths, root, name: str, kind: str, params: dict, inputs: dict, components, seed: int) -> Artifact:
-    return Artifact(root=root, name=name, kind=kind, params=params, inputs=inputs, components=tuple(components), seed=seed,
+    return Artifact(root=root, name=name, kind=kind, params=params, inputs=inputs, behaviour=B.versions(components), seed=seed,
                     profile=P.profile, require_clean=P.require_clean,
                     made_by=f"notebooks/{MADE_BY[kind]} (python -m uarl.notebook {MADE_BY[kind]} --profile {P.profile})")
 
@@ -183,54 +183,46 @@ def rl_run_params(study: Study, condition: Condition, seed: int) -> dict:
             "run": identity(study.run, exclude=RUN_NOT_IN_IDENTITY)}
 
 
-class Stages:
-    """A notebook's view of the study: the validated ``study``, its ``Paths`` and, on first
-    access, each upstream artifact (so a notebook asks only for what exists by its turn)."""
+@dataclass(frozen=True)
+class RunSpec:
+    """One DDPG run: a condition of the study, a seed, its artifact and the folders its estimator reads."""
 
-    def __init__(self, profile: str, overrides: dict | None = None) -> None:
-        from uarl import config
-        from uarl.paths import paths
+    study: Study
+    condition: Condition
+    seed: int
+    artifact: Artifact
+    input_dirs: dict = field(default_factory=dict)
+    """"imitation" / "calibration" -> folder of that (verified) artifact."""
+    record_root: Path | None = None
+    """Folder of committed run records (``uarl.records``), or None."""
 
-        self.study = config.load(profile, overrides)  # validated before any work
-        self.P = paths(profile)
-        self.P.figures.mkdir(parents=True, exist_ok=True)
+    @property
+    def name(self) -> str:
+        return self.artifact.name
 
-    @cached_property
-    def dataset(self) -> Artifact:
-        return dataset(self.study, self.P)
+    @property
+    def env_maps(self) -> list[str]:
+        maps = self.study.env.train_maps
+        return [maps[i % len(maps)] for i in range(self.study.run.n_envs)]
 
-    @cached_property
-    def il(self) -> Artifact:
-        return imitation(self.study, self.P, self.dataset)
+    def coefficients(self):
+        from uarl.reward import RewardCoefficients
 
-    @cached_property
-    def calib(self) -> Artifact:
-        return calibration(self.study, self.P, self.dataset, self.il)
+        r = self.study.reward
+        return RewardCoefficients(l_task=r.l_task, l_coll=r.l_coll, l_risk=self.condition.l_risk)
 
-    @cached_property
-    def runs(self) -> list:
-        """Every (condition, seed) run; fails now if an estimator's input artifact is missing or corrupt."""
-        from uarl import rl
 
-        return rl.specs(self.study, self.P, self.il, self.calib)
-
-    @cached_property
-    def analysis_runs(self) -> list:
-        """The runs whose logs the results read: the build's, where the IL artifact is here
-        (each run from its folder or its record); else every run from its committed record
-        (``make figures`` on a fresh clone: no build folder needed)."""
-        from uarl import records
-        from uarl.artifacts import ArtifactError
-
-        try:
-            built = self.il.is_valid() and self.calib.is_valid()
-        except ArtifactError:  # not even the dataset is here
-            built = False
-        return self.runs if built else records.recorded_specs(self.study, self.P)
-
-    @cached_property
-    def policy_runs(self) -> list:
-        """The runs 06_policy_signals drives (``risk_study.policy_conditions`` / ``policy_seeds``)."""
-        rs = self.study.risk_study
-        return [r for r in self.runs if (rs.policy_conditions is None or r.condition.name in rs.policy_conditions)
-                and (rs.policy_seeds is None or r.seed in rs.policy_seeds)]
+def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = None) -> list[RunSpec]:
+    """Every condition x seed of the study, in the order of the parameters."""
+    out = []
+    for c in study.conditions:
+        inputs = run_inputs(c, il, calib, study.ddpg.encoder)
+        for name, a in inputs.items():
+            if a is None:
+                why = f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None else "ddpg.encoder='il_features'"
+                raise ValueError(f"{why} needs the {name} artifact")
+            a.manifest()  # missing or corrupt: fail now, before any training
+        for seed in study.run.seeds:
+            out.append(RunSpec(study, c, int(seed), rl_run(study, P, c, seed, inputs),
+                               {n: str(a.dir) for n, a in inputs.items()}, getattr(P, "records", None)))
+    return out

@@ -156,43 +156,6 @@ def plan(runs, need_models=()) -> list:
     return sorted(todo, key=lambda r: r.seed)  # seed-major: a part of the study that finishes is paired across conditions
 
 
-def train_and_record(todo, runs, *, poll_s: float = 20.0, **run_all_kwargs) -> None:
-    """Train ``todo`` (``rl.run_all``) and export every run of ``runs`` to its record as soon as
-    it is complete (a watcher thread, every ``poll_s`` seconds, and once at the end), so that a
-    study cut short (a session that ends, a machine taken back) keeps every run that finished."""
-    import threading
-
-    from uarl import rl
-
-    done: set[str] = set()  # exported in this call: not hashed again at every poll
-
-    def export_finished() -> None:
-        for r in runs:
-            name = r.artifact.dir.name
-            if name not in done and r.record_root is not None and r.artifact.is_valid():
-                export(r)
-                done.add(name)
-
-    stop = threading.Event()
-
-    def watch() -> None:
-        while not stop.wait(poll_s):
-            try:
-                export_finished()
-            except Exception:  # noqa: BLE001 - a failed copy is retried at the next poll and at the end
-                pass
-
-    watcher = threading.Thread(target=watch, daemon=True)
-    watcher.start()
-    try:
-        if todo:
-            rl.run_all(todo, **run_all_kwargs)
-    finally:
-        stop.set()
-        watcher.join()
-        export_finished()
-
-
 class _Recorded:
     """An input artifact known only by the content hash a record's manifest names."""
 
@@ -208,7 +171,7 @@ def recorded_specs(study, P, say=print) -> list:
     and its record must be there under that key with every file as its manifest lists it.
     Records of the same runs with other inputs are ignored (``say`` reports how many). A run
     without a valid record is an error that names it."""
-    from uarl import pipeline, rl
+    from uarl import pipeline
 
     root = Path(P.records)
     named = locked_inputs(study, root)
@@ -227,7 +190,7 @@ def recorded_specs(study, P, say=print) -> list:
                 continue
             art = pipeline.rl_run(study, P, c, seed, inputs)
             if is_valid_record(root / art.dir.name, art.key):
-                out.append(rl.RunSpec(study, c, int(seed), art, {}, root))
+                out.append(pipeline.RunSpec(study, c, int(seed), art, {}, root))
             else:
                 missing.append(f"{c.name}_seed{seed}")
             ignored += sum(1 for m in root.glob(f"{c.name}_seed{seed}-*") if m.name != art.dir.name)

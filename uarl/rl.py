@@ -44,72 +44,17 @@ import multiprocessing as mp
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from uarl import artifacts
-from uarl.artifacts import Artifact
-from uarl.config import Condition, Study
-from uarl.reward import RewardCoefficients
-
-EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
-DIAGNOSTICS, STEPS = "diagnostics.csv", "steps.parquet"
-STEP_COLUMNS = {  # column -> (dtype, decimals kept; None: all of float32)
-    "step": ("int32", None), "episode": ("int32", None), "env": ("int8", None), "t": ("int16", None),
-    "speed": ("float32", 3), "throttle": ("float32", 4), "steering": ("float32", 4), "g": ("float32", None),
-    "signal": ("float32", None), "r_task": ("float32", None), "c_coll": ("float32", 3), "c_risk": ("float32", None),
-    "reward": ("float32", None), "gap": ("float32", 2), "ttc": ("float32", 2), "lateral_offset": ("float32", 3),
-    "distance": ("float32", 2), "crashed": ("bool", None), "off_road": ("bool", None), "termination": ("str", None),
-}
-CHECKPOINT_DIR = "checkpoint"
+from uarl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, PROGRESS, STATE, STEP_COLUMNS, STEPS,  # noqa: F401
+                       read_steps, write_steps)
+from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
 
 
-@dataclass(frozen=True)
-class RunSpec:
-    """One DDPG run: a condition of the study, a seed, its artifact and the folders its estimator reads."""
-
-    study: Study
-    condition: Condition
-    seed: int
-    artifact: Artifact
-    input_dirs: dict = field(default_factory=dict)
-    """"imitation" / "calibration" -> folder of that (verified) artifact."""
-    record_root: Path | None = None
-    """Folder of committed run records (``uarl.records``), or None."""
-
-    @property
-    def name(self) -> str:
-        return self.artifact.name
-
-    @property
-    def env_maps(self) -> list[str]:
-        maps = self.study.env.train_maps
-        return [maps[i % len(maps)] for i in range(self.study.run.n_envs)]
-
-    def coefficients(self) -> RewardCoefficients:
-        r = self.study.reward
-        return RewardCoefficients(l_task=r.l_task, l_coll=r.l_coll, l_risk=self.condition.l_risk)
-
-
-def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = None) -> list[RunSpec]:
-    """Every condition x seed of the study, in the order of the parameters."""
-    from uarl import pipeline
-
-    out = []
-    for c in study.conditions:
-        inputs = pipeline.run_inputs(c, il, calib, study.ddpg.encoder)
-        for name, a in inputs.items():
-            if a is None:
-                why = f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None else "ddpg.encoder='il_features'"
-                raise ValueError(f"{why} needs the {name} artifact")
-            a.manifest()  # missing or corrupt: fail now, before any training
-        for seed in study.run.seeds:
-            out.append(RunSpec(study, c, int(seed), pipeline.rl_run(study, P, c, seed, inputs),
-                               {n: str(a.dir) for n, a in inputs.items()}, getattr(P, "records", None)))
-    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -337,24 +282,6 @@ class RunLogger:
 
     def progress(self, step: int, total: int) -> dict:
         return {"steps": step, "total": total, "episodes": len(self.episodes), "collisions": len(self.collisions), "pid": os.getpid()}
-
-
-def write_steps(table, path: Path) -> None:
-    """``steps.parquet``: zstd-compressed, no timestamps in the file (same rows, same bytes)."""
-    import pyarrow.parquet as pq
-
-    with artifacts.atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd", compression_level=9, use_dictionary=["termination"], write_statistics=False)
-
-
-def read_steps(path: str | os.PathLike, n_rows: int | None = None) -> dict[str, list]:
-    """A step log back as columns (the first ``n_rows`` only: a resumed run's checkpointed rows)."""
-    import pyarrow.parquet as pq
-
-    table = pq.read_table(path)
-    if n_rows is not None:
-        table = table.slice(0, n_rows)
-    return {c: table.column(c).to_pylist() if c == "termination" else table.column(c).to_numpy().tolist() for c in STEP_COLUMNS}
 
 
 DIAGNOSTIC_BATCH = 256
@@ -640,77 +567,6 @@ def _ray_tasks(ray, runs, bars, total: int, max_retries: int, started: bool) -> 
     return [p for p in out if p is not None]
 
 
-# --------------------------------------------------------------------------------------
-# Reading the logs
-# --------------------------------------------------------------------------------------
-def load_logs(runs: list[RunSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Episodes and collisions of exactly these runs (each verified; a missing one is an error).
-
-    A run's logs come from its artifact folder, or, where that is absent, from its committed
-    record of the same identity (``uarl.records``: logs and manifest, no model)."""
-    dirs = log_dirs(runs)
-    episodes = pd.concat([pd.read_csv(d / EPISODES) for d in dirs], ignore_index=True)
-    collisions = pd.concat([pd.read_csv(d / COLLISIONS) for d in dirs], ignore_index=True)
-    return episodes, collisions
-
-
-def scored(t: np.ndarray, last: np.ndarray, every: int) -> np.ndarray:
-    """Which steps the risk estimator scored: every ``every``-th step of an episode (``t`` from 0)
-    and its last one (``uarl.reward.RiskAwareVecReward``); the others hold the last value."""
-    t = np.asarray(t)
-    return (t % int(every) == 0) | np.asarray(last, dtype=bool)
-
-
-def load_steps(runs: list[RunSpec], columns: list[str] | None = None) -> pd.DataFrame:
-    """The per-step logs of exactly these runs, with ``condition`` and ``seed`` columns, and
-    ``scored`` (derived: did the estimator score this step, ``scored``) where ``t`` is read."""
-    import pyarrow.parquet as pq
-
-    frames = []
-    for r, d in zip(runs, log_dirs(runs)):
-        df = pq.read_table(d / STEPS, columns=columns).to_pandas()
-        if {"t", "episode"} <= set(df.columns):
-            df["scored"] = scored(df["t"].to_numpy(), df["t"].to_numpy() == df.groupby("episode")["t"].transform("max").to_numpy(),
-                                  r.study.run.risk_every)
-        df.insert(0, "seed", np.int32(r.seed))
-        df.insert(0, "condition", r.condition.name)
-        frames.append(df)
-    out = pd.concat(frames, ignore_index=True)
-    out["condition"] = pd.Categorical(out["condition"], categories=list(dict.fromkeys(r.condition.name for r in runs)))
-    return out
-
-
-def log_dirs(runs: list[RunSpec]) -> list[Path]:
-    """Where each run's verified logs are: its artifact folder, else its committed record."""
-    from uarl import records
-
-    if not runs:
-        raise ValueError("no runs named: give at least one condition and one seed")
-    dirs, missing = [], []
-    for r in runs:
-        d = records.source(r)
-        (missing.append(r.name) if d is None else dirs.append(d))
-    if missing:
-        raise artifacts.ArtifactError(f"runs {missing} are missing or incomplete under {runs[0].artifact.root}"
-                                      + (f" (and have no record under {runs[0].record_root})" if runs[0].record_root else "")
-                                      + ": run notebooks/05_ddpg with the same parameters first")
-    return dirs
-
-
-def load_recordings(run_dir: str | os.PathLike, risk_every: int | None = None) -> list[dict]:
-    """The recorded episodes of a run; with ``risk_every``, each with ``scored`` (bool per frame)."""
-    out = []
-    for f in sorted((Path(run_dir) / "recorded").glob("ep_*.npz")):
-        with np.load(f) as z:
-            rec = {k: z[k] for k in z.files if k != "meta"}
-            rec.update(json.loads(str(z["meta"])))
-        if risk_every is not None:
-            n = len(rec["signal"])
-            rec["scored"] = scored(np.arange(n), np.arange(n) == n - 1, risk_every)
-        out.append(rec)
-    return out
-
-
 def random_policy_distance(maps, episodes_per_map: int, seed: int, image_size: int = 64, **env_kwargs) -> pd.DataFrame:
     """Episodes of a uniformly random policy on the same maps: the 'learned to drive' yardstick."""
     from uarl.sim import make_env
@@ -742,3 +598,40 @@ def learned_check(episodes: pd.DataFrame, random_ref: pd.DataFrame, total_steps:
     out["ratio_to_random"] = out["last_tenth_mean_distance"] / ref
     out["learned_to_drive"] = out["ratio_to_random"] >= bar
     return out
+
+
+def train_and_record(todo, runs, *, poll_s: float = 20.0, **run_all_kwargs) -> None:
+    """Train ``todo`` (``run_all``) and export every run of ``runs`` to its record as soon as
+    it is complete (a watcher thread, every ``poll_s`` seconds, and once at the end), so that a
+    study cut short (a session that ends, a machine taken back) keeps every run that finished."""
+    import threading
+
+    from uarl import records
+
+    done: set[str] = set()  # exported in this call: not hashed again at every poll
+
+    def export_finished() -> None:
+        for r in runs:
+            name = r.artifact.dir.name
+            if name not in done and r.record_root is not None and r.artifact.is_valid():
+                records.export(r)
+                done.add(name)
+
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.wait(poll_s):
+            try:
+                export_finished()
+            except Exception:  # noqa: BLE001 - a failed copy is retried at the next poll and at the end
+                pass
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        if todo:
+            run_all(todo, **run_all_kwargs)
+    finally:
+        stop.set()
+        watcher.join()
+        export_finished()

@@ -41,7 +41,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Obstacle
 
-ENV_ID = "uarl/Town-v0"
+from uarl.scenario import ENV_ID, MAP_NAMES, MIN_IMAGE_SIZE, SCENARIO, register  # noqa: E402,F401
 
 # name -> (road builder, description). The builders are highway-env's own racetrack roads.
 MAPS: dict[str, tuple[object, str]] = {
@@ -51,10 +51,7 @@ MAPS: dict[str, tuple[object, str]] = {
 }
 DEFAULT_MAPS = ("track", "large", "oval")
 DEFAULT_HELDOUT_MAP = "large"
-MIN_IMAGE_SIZE = 32
-
-SCENARIO = {"duration": 40.0, "max_distance": 300.0, "other_vehicles": 4, "obstacles": 3, "waypoint_tolerance": 2.5}
-"""The scenario's defaults, the one source for ``TownEnv.default_config`` and ``uarl.config.EnvConfig``."""
+assert tuple(MAPS) == MAP_NAMES, "uarl.scenario.MAP_NAMES must name uarl.sim.MAPS"
 
 _POSITIVE = ("duration", "max_distance", "speed_limit", "obstacle_min_gap", "waypoint_spacing", "waypoint_tolerance",
              "camera_view_m")
@@ -350,7 +347,7 @@ class TownEnv(AbstractEnv):
                 "policy_frequency": 5,
                 **SCENARIO,  # duration [s], max_distance [m], other_vehicles, obstacles, waypoint_tolerance [m]
                 "speed_limit": 10.0,  # [m/s]
-                "obstacle_min_gap": 35.0,  # [m] between obstacles and from the ego's start
+                # obstacle_min_gap [m]: between obstacles and from the ego's start (in SCENARIO)
                 "initial_speed": [3.0, 6.0],
                 "waypoint_spacing": 5.0,
                 # highway-env's hand-written slanted segments leave ~0.1 m gaps between
@@ -586,11 +583,6 @@ def make_env(map_name: str = "track", image_size: int = 64, render_mode: str | N
     check_image_size(image_size)
     cfg = {"map": map_name, "image_size": image_size, **config}
     return gym.make(ENV_ID, config=cfg, render_mode=render_mode, disable_env_checker=True)
-
-
-def register() -> None:
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="uarl.sim:TownEnv", max_episode_steps=None)
 
 
 register()

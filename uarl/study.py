@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from uarl.claims import PAPER
+from uarl import paper
 
 METRICS = {
     # name: (lower is better?, description)
@@ -78,7 +78,7 @@ def _run_metrics(s: pd.DataFrame) -> dict:
 def per_seed_metrics(steps: pd.DataFrame, learning_starts: int) -> pd.DataFrame:
     """One row per (condition, seed, window) with every metric of ``METRICS``.
 
-    ``steps`` is ``rl.load_steps(runs)``. ``common_distance`` cuts every run at the smallest
+    ``steps`` is ``logs.load_steps(runs)``. ``common_distance`` cuts every run at the smallest
     total distance driven by any run in ``steps`` (whole steps, in the order they were driven).
     """
     s = steps.copy()
@@ -309,12 +309,12 @@ def _lower_median(items: list, key) -> object:
 
 def select_examples(runs, treatment: str | None, seed: int) -> dict[str, dict]:
     """The recorded episodes and states the figures show, by ``RULES`` (reads the runs' recordings)."""
-    from uarl import rl
+    from uarl import logs
     from uarl.sim import pixels_of_others
 
     recs: dict[str, list] = {}
     for r in runs:
-        for rec in rl.load_recordings(r.artifact.dir, r.study.run.risk_every):
+        for rec in logs.load_recordings(r.artifact.dir, r.study.run.risk_every):
             rec.update(run=r.artifact.dir.name, key=r.artifact.key)
             recs.setdefault(r.condition.name, []).append(rec)
     out = {}
@@ -435,7 +435,7 @@ def headline(summary: pd.DataFrame, comp: pd.DataFrame, conditions, ref: str) ->
     return out[cols + rest]
 
 
-PAPER_EFFECT = PAPER["headline"]["change"]  # the paper's headline: mean collision speed 2.092 -> 1.932 m/s
+PAPER_EFFECT = paper.HEADLINE["change"]  # the paper's headline: mean collision speed 2.092 -> 1.932 m/s
 
 
 def primary_lines(comp: pd.DataFrame, treatment: str | None, controls, required_seeds: int = 0) -> list[str]:
