@@ -199,7 +199,7 @@ plots.save(fig, P.figures, "learning_curves", close=False)
 
 # %%
 examples_dir = P.records.parent / "examples"
-treatment = R.primary_treatment or next((c.name for c in study.conditions if c.risk is not None and c.risk.estimator == "mc_dropout"), None)
+treatment = R.primary_treatment or next((c.name for c in study.conditions if c.kind == "treatment"), None)
 if built:
     st.save_examples(st.select_examples(runs, treatment, study.seed), examples_dir)
 examples = st.load_examples(examples_dir, runs)
@@ -239,22 +239,30 @@ print(f"{len(animations)} animations under {P.figures / 'animations'}")
 
 # %%
 F = P.figures
-ledger = []
-for name, fn in (("table1_mc_dropout.csv", lambda t, s: claims.table1_claims(t, s)),
-                 ("il_metrics.csv", lambda t, s: claims.il_claims(t, s)),
-                 ("data_counts.csv", lambda t, s: [claims.imbalance_claim(t, s)])):
-    if (F / name).exists():
-        ledger += fn(pd.read_csv(F / name), f"figures/{name}")
-    else:
-        print(f"{F / name} missing: run notebooks 01-03 first")
+ledger, tables_read = [], []
+for nb, name, fn in (("03_mc_dropout", "table1_mc_dropout.csv", lambda t, s: claims.table1_claims(t, s)),
+                     ("02_imitation", "il_metrics.csv", lambda t, s: claims.il_claims(t, s)),
+                     ("01_data", "data_counts.csv", lambda t, s: [claims.imbalance_claim(t, s)])):
+    try:  # only a table published with this study's parameters (its notebook's manifest, verified)
+        table, read = stages.published_table(study, P, nb, name)
+    except artifacts.ArtifactError as e:
+        print(f"claims from {name} left out: {e}")
+        continue
+    ledger += fn(table, f"figures/{name}")
+    tables_read.append(read)
 constant = st.matched_constant(study.conditions, treatment) if treatment else None
 if treatment:
     ledger += claims.headline_claims(comp, treatment, constant, "figures/study_comparisons.csv")
     ledger.append(claims.frontier_claim(front, treatment, "figures/study_frontier.csv",
-                                        "untrained" if "untrained" in conditions else None))
+                                        next((c.name for c in study.conditions if c.kind == "placebo"), None)))
     ledger.append(claims.speed_share_claim(collisions, treatment, ref, "collisions.csv of the runs", R.n_boot, study.seed))
     ledger.append(claims.variance_rise_claim(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
-    pol = pd.read_csv(F / "risk_signal_policies.csv") if (F / "risk_signal_policies.csv").exists() else None
+    try:
+        pol, read = stages.published_table(study, P, "06_policy_signals", "risk_signal_policies.csv")
+        tables_read.append(read)
+    except artifacts.ArtifactError as e:
+        print(f"policy signals left out: {e}")
+        pol = None
     ledger.append(claims.low_variance_claim(steps, treatment, pol, "steps.parquet; figures/risk_signal_policies.csv"))
 ledger = claims.mark_interim(ledger, len(study.run.seeds), 10)  # the protocol's >= 10 paired seeds
 claims.write(ledger, F)
@@ -278,5 +286,6 @@ cost
 inputs = {r.artifact.dir.name: records.verify(records.source(r), r.artifact.key)["content_hash"] for r in runs}
 artifacts.write_json(P.figures / "manifest.json", artifacts.manifest(
     "figures", study.model_dump(mode="json"), study.seed, profile=profile, inputs=inputs, read_from="build" if built else "records",
+    tables_read=tables_read,
     scale=(f"paper profile: {len(study.run.seeds)} seeds x {study.run.total_steps:,} DDPG steps per condition"
-           if profile == "paper" else f"{profile} profile (tiny scale, not for conclusions)")))
+           if P.publish else f"{profile} profile (tiny scale, not for conclusions)")))

@@ -1,5 +1,7 @@
 # Paper scale (make paper). Only values that differ from the defaults in uarl/config.py.
 # Sizes: >= 10,000 pairs remain after balancing; IL at half width (CPU budget, see README).
+# figures/ and results/paper/, and only from a committed work tree
+publish: true
 seed: 0
 env:
   train_maps: [track, oval]
@@ -39,14 +41,14 @@ run:
 # 0.01 is the sensitivity check. The pure speed penalty (constant g = the calibrated mean g) at
 # 0.01, 0.02, 0.04 and the baseline (0) map its dose-response.
 conditions:
-  - {name: baseline}
-  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}}
-  - {name: constant, l_risk: 0.02, risk: {estimator: constant}}
-  - {name: untrained, l_risk: 0.02, risk: {estimator: untrained}}
-  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {ttc_scale: 1.0}}}
-  - {name: uncertainty_aware_low, l_risk: 0.01, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}}
-  - {name: constant_low, l_risk: 0.01, risk: {estimator: constant}}
-  - {name: constant_high, l_risk: 0.04, risk: {estimator: constant}}
+  - {name: baseline, role: control}
+  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment}
+  - {name: constant, l_risk: 0.02, risk: {estimator: constant}, role: dose}
+  - {name: untrained, l_risk: 0.02, risk: {estimator: untrained}, role: placebo}
+  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {ttc_scale: 1.0}}, role: positive_control}
+  - {name: uncertainty_aware_low, l_risk: 0.01, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment}
+  - {name: constant_low, l_risk: 0.01, risk: {estimator: constant}, role: dose}
+  - {name: constant_high, l_risk: 0.04, risk: {estimator: constant}, role: dose}
 results:
   n_boot: 10000
   # the primary comparison, fixed before the runs: mean collision speed, all of training

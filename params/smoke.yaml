@@ -41,15 +41,16 @@ run:
   seeds: [0, 1]
   checkpoint_every: 1000
   random_episodes_per_map: 3
-  max_recorded: 6
+  record_every: 1
+  max_recorded: 12
 # every kind of condition of the paper profile's study, once
 conditions:
-  - {name: baseline}
-  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}}
-  - {name: constant, l_risk: 0.02, risk: {estimator: constant}}
-  - {name: constant_high, l_risk: 0.04, risk: {estimator: constant}}
-  - {name: untrained, l_risk: 0.02, risk: {estimator: untrained}}
-  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {ttc_scale: 1.0}}}
+  - {name: baseline, role: control}
+  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment}
+  - {name: constant, l_risk: 0.02, risk: {estimator: constant}, role: dose}
+  - {name: constant_high, l_risk: 0.04, risk: {estimator: constant}, role: dose}
+  - {name: untrained, l_risk: 0.02, risk: {estimator: untrained}, role: placebo}
+  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {ttc_scale: 1.0}}, role: positive_control}
 results:
   n_boot: 500
   primary_treatment: uncertainty_aware

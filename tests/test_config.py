@@ -137,3 +137,30 @@ def test_reward_coefficients_refuse_numeric_strings():
     with pytest.raises(ValidationError, match="not a string"):
         RewardCoefficients(l_task="0.1")
     assert RewardCoefficients(l_task=0.1).l_task == 0.1
+
+
+def test_a_conditions_role_is_declared_data_and_not_part_of_a_runs_identity():
+    from types import SimpleNamespace
+
+    from uarl import pipeline
+
+    cond = {"name": "c", "l_risk": 0.02, "risk": {"estimator": "constant"}}
+    plain = config.validate({"conditions": [cond], "results": {"compare_to": "c"}})
+    declared = config.validate({"conditions": [{**cond, "role": "placebo"}], "results": {"compare_to": "c"}})
+    assert plain.conditions[0].kind == "dose" and declared.conditions[0].kind == "placebo"  # the estimator's, or declared
+    P = SimpleNamespace(profile="t", rl="rl", require_clean=False)
+    inputs = {"calibration": SimpleNamespace(content_hash="x")}
+    assert pipeline.rl_run(plain, P, plain.conditions[0], 0, inputs).key == \
+        pipeline.rl_run(declared, P, declared.conditions[0], 0, inputs).key
+    with pytest.raises(ConfigError, match="role"):
+        config.validate({"conditions": [{**cond, "role": "treatmnt"}], "results": {"compare_to": "c"}})
+
+
+def test_publishing_is_a_declared_property_of_the_profile(tmp_path, monkeypatch):
+    from uarl import paths
+
+    assert paths.paths("paper").publish and paths.paths("paper").require_clean
+    assert paths.paths("paper").figures == paths.ROOT / "figures"
+    assert not paths.paths("smoke").publish and paths.paths("smoke").figures.is_relative_to(paths.BUILD)
+    with pytest.raises(ConfigError, match="'publish' cannot be overridden"):
+        config.load("smoke", {"publish": True})

@@ -77,3 +77,40 @@ def test_runs_with_overrides_withdraw_makes_stamp_and_runners_keep_their_own_fai
     monkeypatch.setattr(papermill, "execute_notebook", _FakePapermill())
     notebook.run("01_data", "smoke", log_output=False)
     assert other.exists() and not list(out.parent.glob(".*.running.ipynb")) and not list(out.parent.glob(".*.source.ipynb"))
+
+
+def test_07_reads_only_tables_published_with_the_studys_parameters(tmp_path):
+    """After `03_mc_dropout -p table1.max_eval_samples 50`, a default 07 must not take that Table I."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from uarl import artifacts, config, stages
+    from uarl.artifacts import ArtifactError
+
+    P = SimpleNamespace(figures=tmp_path)
+    study = config.load("smoke")
+
+    def publish(params_study, overrides, content="p_dropout,N\n0.2,10\n"):
+        (tmp_path / "table1_mc_dropout.csv").write_text(content)
+        artifacts.write_json(tmp_path / "manifests" / "03_mc_dropout.json", artifacts.manifest(
+            "notebook_figures", params_study.model_dump(mode="json"), 0, notebook="03_mc_dropout", overrides=overrides,
+            figures={"table1_mc_dropout.csv": artifacts.sha256_file(tmp_path / "table1_mc_dropout.csv")}))
+
+    publish(study, {})
+    table, read = stages.published_table(study, P, "03_mc_dropout", "table1_mc_dropout.csv")
+    assert list(table.columns) == ["p_dropout", "N"] and read["notebook"] == "03_mc_dropout"
+    over = {"table1.max_eval_samples": 50}
+    publish(config.load("smoke", over), over)
+    with pytest.raises(ArtifactError, match="made with overrides"):
+        stages.published_table(study, P, "03_mc_dropout", "table1_mc_dropout.csv")
+    publish(config.load("smoke", over), {})  # the same, from a profile whose file says so
+    with pytest.raises(ArtifactError, match=r"made with other \['table1'\] parameters"):
+        stages.published_table(study, P, "03_mc_dropout", "table1_mc_dropout.csv")
+    publish(study, {})
+    (tmp_path / "table1_mc_dropout.csv").write_text("p_dropout,N\n0.9,10\n")  # rewritten by something else
+    with pytest.raises(ArtifactError, match="not the file"):
+        stages.published_table(study, P, "03_mc_dropout", "table1_mc_dropout.csv")
+    # a different study section that 03 does not depend on does not matter
+    publish(study, {})
+    assert stages.published_table(config.load("smoke", {"results.n_boot": 7}), P, "03_mc_dropout", "table1_mc_dropout.csv")

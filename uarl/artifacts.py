@@ -367,11 +367,16 @@ def markdown_table(df, floatfmt: str = ".4g") -> str:
     return "\n".join(lines) + "\n"
 
 
+CSV_FLOAT = "%.8g"
+"""Tables' precision: 8 significant digits, so that the order of a floating-point sum (which moves
+the 15th digit between machines and library versions) never changes a table's bytes."""
+
+
 def write_table(df, directory: str | os.PathLike, name: str, floatfmt: str = ".4g") -> list[Path]:
-    """``name.csv`` and ``name.md`` atomically."""
+    """``name.csv`` (``CSV_FLOAT``) and ``name.md`` atomically."""
     directory = Path(directory)
     with atomic_path(directory / f"{name}.csv") as tmp:
-        df.to_csv(tmp)
+        df.to_csv(tmp, float_format=CSV_FLOAT)
     with atomic_path(directory / f"{name}.md") as tmp:
         tmp.write_text(markdown_table(df, floatfmt))
     return [directory / f"{name}.csv", directory / f"{name}.md"]

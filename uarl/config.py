@@ -193,12 +193,37 @@ class RiskSpec(Section):
         return {"estimator": self.estimator, "params": identity(REGISTRY[self.estimator].Params(**self.params))}
 
 
+Role = Literal["control", "treatment", "placebo", "dose", "positive_control"]
+
+
 class Condition(Section):
-    """One arm of the RL study: a name, a risk estimator and its coefficient."""
+    """One arm of the RL study: a name, a risk estimator and its coefficient, and its role."""
 
     name: Name
     risk: RiskSpec | None = None
     l_risk: NonNegReal = 0.0
+    role: Role | None = None
+    """What the condition is for in the analysis: ``control`` (no risk term), ``treatment`` (the
+    signal under test), ``dose`` (an information-free speed penalty: the trade-off curve),
+    ``placebo`` (a state-dependent signal without information) or ``positive_control`` (an
+    informative signal). None: the estimator's declared role (``uarl.risk``). Never part of a
+    run's identity: it changes the reading, not the run."""
+
+    @property
+    def kind(self) -> str:
+        """The declared role, or the estimator's."""
+        if self.role is not None:
+            return self.role
+        if self.risk is None:
+            return "control"
+        from uarl.risk import REGISTRY
+
+        return REGISTRY[self.risk.estimator].role
+
+    def __identity__(self) -> dict:
+        from uarl.behaviour import identity
+
+        return {"name": self.name, "risk": identity(self.risk), "l_risk": self.l_risk}
 
     @model_validator(mode="after")
     def _consistent(self) -> "Condition":
@@ -324,6 +349,9 @@ class ResultsConfig(Section):
 
 
 class Study(Section):
+    publish: bool = False
+    """The profile publishes: figures to ``figures/``, run records to ``results/<profile>/``, and only
+    from a committed work tree (``uarl.paths``). A property of the profile, not an override."""
     seed: NonNegInt = 0
     """Seeds everything: data, splits, networks, runs (with each run's own seed)."""
     env: EnvConfig = EnvConfig()
@@ -403,8 +431,8 @@ def _section_model(path: list[str]) -> type[BaseModel] | None:
 
 def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
     """``spec[a][b] = value`` for ``name = "a.b"``; the name must be a declared parameter."""
-    if name == "profile":
-        raise ConfigError(f"{source}: 'profile' cannot be overridden; choose it with --profile")
+    if name in ("profile", "publish"):
+        raise ConfigError(f"{source}: {name!r} cannot be overridden; choose the profile with --profile")
     parts = name.split(".")
     model: Any = Study
     for i, part in enumerate(parts):

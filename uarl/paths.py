@@ -1,9 +1,10 @@
 """Where every artifact of a profile lives.
 
-``build/<profile>/`` holds the data, checkpoints, logs and executed notebooks of a profile;
-figures and tables go to ``figures/`` for the ``paper`` profile and to
-``build/<profile>/figures/`` for every other profile (so a smoke run never overwrites the
-paper's figures).
+``build/<profile>/`` holds the data, checkpoints, logs and executed notebooks of a profile.
+A profile that declares ``publish: true`` in its parameters file (``params/paper.yaml``) writes
+its figures and tables to ``figures/`` and its run records to ``results/<profile>/``, and only
+from a committed work tree; every other profile writes them under ``build/<profile>/`` (so a
+smoke run never overwrites the paper's figures).
 """
 
 from __future__ import annotations
@@ -16,7 +17,18 @@ ROOT = Path(__file__).resolve().parents[1]
 BUILD = Path(os.environ.get("UARL_BUILD", ROOT / "build")).absolute()
 """Where builds go (``UARL_BUILD``, relative to the caller's directory, or ``build/``): one absolute
 path, which ``uarl.notebook`` hands to the kernel (that runs in ``notebooks/``)."""
-PROFILES = ("smoke", "paper")
+
+
+def publishes(profile: str) -> bool:
+    """The profile's declared ``publish`` (its parameters file's top-level key; False without one)."""
+    import yaml
+
+    path = ROOT / "params" / f"{profile}.yaml"
+    try:
+        spec = yaml.safe_load(path.read_text()) or {}
+    except (FileNotFoundError, yaml.YAMLError):
+        return False
+    return isinstance(spec, dict) and spec.get("publish") is True
 
 
 @dataclass(frozen=True)
@@ -26,6 +38,11 @@ class Paths:
     def __post_init__(self) -> None:
         if not self.profile or not str(self.profile).replace("_", "").replace("-", "").isalnum():
             raise ValueError(f"profile={self.profile!r}: must be a non-empty name of letters, digits, '-' or '_'")
+
+    @property
+    def publish(self) -> bool:
+        """Figures to ``figures/``, records to ``results/<profile>/``, only from a clean tree."""
+        return publishes(self.profile)
 
     @property
     def root(self) -> Path:
@@ -57,13 +74,13 @@ class Paths:
 
     @property
     def records(self) -> Path:
-        """Committed run records (``uarl.records``): ``results/paper/runs`` for the paper profile."""
-        return ROOT / "results" / "paper" / "runs" if self.profile == "paper" else self.root / "results" / "runs"
+        """Committed run records (``uarl.records``): ``results/<profile>/runs`` for a publishing profile."""
+        return ROOT / "results" / self.profile / "runs" if self.publish else self.root / "results" / "runs"
 
     @property
     def require_clean(self) -> bool:
-        """The paper profile writes only from a committed work tree."""
-        return self.profile == "paper"
+        """A publishing profile writes only from a committed work tree."""
+        return self.publish
 
     @property
     def notebooks(self) -> Path:
@@ -71,7 +88,7 @@ class Paths:
 
     @property
     def figures(self) -> Path:
-        return ROOT / "figures" if self.profile == "paper" else self.root / "figures"
+        return ROOT / "figures" if self.publish else self.root / "figures"
 
 
 def paths(profile: str) -> Paths:

@@ -201,6 +201,13 @@ class RunSpec:
         return self.artifact.name
 
     @property
+    def algo(self) -> str:
+        """The run's algorithm (``uarl.algos``)."""
+        from uarl.algos import DEFAULT
+
+        return DEFAULT
+
+    @property
     def env_maps(self) -> list[str]:
         maps = self.study.env.train_maps
         return [maps[i % len(maps)] for i in range(self.study.run.n_envs)]

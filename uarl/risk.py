@@ -80,6 +80,8 @@ class Estimator:
     name: ClassVar[str]
     needs: ClassVar[tuple[str, ...]] = ()
     """Artifacts the estimator reads: "imitation" and/or "calibration"."""
+    role: ClassVar[str] = "treatment"
+    """A condition's role in the study when it uses this estimator and declares none (``Condition.role``)."""
     Params: ClassVar[type[_Params]] = _Params
 
     def __init__(self, params: dict, ctx: RiskContext) -> None:
@@ -179,6 +181,7 @@ class Ensemble(Estimator):
 @register
 class Constant(Estimator):
     name = "constant"
+    role = "dose"
     needs = ("calibration",)
 
     def __call__(self, images, infos) -> RiskOutput:
@@ -189,6 +192,7 @@ class Constant(Estimator):
 @register
 class Shuffled(Estimator):
     name = "shuffled"
+    role = "placebo"
     needs = ("calibration",)
 
     def __init__(self, params: dict, ctx: RiskContext) -> None:
@@ -204,6 +208,7 @@ class Shuffled(Estimator):
 @register
 class Untrained(Estimator):
     name = "untrained"
+    role = "placebo"
     needs = ("calibration",)
 
     def __init__(self, params: dict, ctx: RiskContext) -> None:
@@ -242,6 +247,7 @@ class _Oracle(_Params):
 @register
 class Oracle(Estimator):
     name = "oracle"
+    role = "positive_control"
     Params = _Oracle
 
     def __call__(self, images, infos) -> RiskOutput:

@@ -65,17 +65,18 @@ _POLICIES: dict = {}
 class TrainedPolicy:
     """A trained DDPG actor with its training exploration noise (Gaussian, sd ``noise``)."""
 
-    def __init__(self, model_path: str, noise: float, rng: np.random.Generator, il_dir: str | None = None) -> None:
+    def __init__(self, model_path: str, noise: float, rng: np.random.Generator, il_dir: str | None = None,
+                 algo: str = "ddpg") -> None:
         """``il_dir``: the run saw the frozen IL features of that IL artifact (``ddpg.encoder: il_features``)."""
-        key = (model_path, il_dir)
+        key = (model_path, il_dir, algo)
         if key not in _POLICIES:
             import torch
-            from stable_baselines3 import DDPG
 
+            from uarl import algos
             from uarl.encoder import ILFeatures
 
             torch.set_num_threads(1)
-            _POLICIES[key] = (DDPG.load(model_path, device="cpu"), ILFeatures(il_dir, "cpu") if il_dir else None)
+            _POLICIES[key] = (algos.get(algo).load(model_path, device="cpu"), ILFeatures(il_dir, "cpu") if il_dir else None)
         (self.model, self.encoder), self.noise, self.rng = _POLICIES[key], float(noise), rng
 
     def __call__(self, obs) -> np.ndarray:

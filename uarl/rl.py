@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts
+from uarl import algos, artifacts
 from uarl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, PROGRESS, STATE, STEP_COLUMNS, STEPS,  # noqa: F401
                        read_steps, write_steps)
 from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
@@ -109,35 +109,9 @@ def make_vec_env(spec: RunSpec, encoder=None):
 
 
 def _new_model(spec: RunSpec, venv):
-    from stable_baselines3.common.noise import NormalActionNoise
-
-    from uarl.ddpg import DDPG
-
     from uarl.model import device
 
-    a = spec.study.ddpg
-    n_actions = venv.action_space.shape[0]
-    return DDPG(
-        "MultiInputPolicy",
-        venv,
-        learning_rate=a.learning_rate,
-        buffer_size=a.buffer_size,
-        learning_starts=a.learning_starts,
-        batch_size=a.batch_size,
-        tau=a.tau,
-        gamma=a.gamma,
-        train_freq=1,
-        gradient_steps=a.gradient_steps,
-        action_noise=NormalActionNoise(np.zeros(n_actions), a.action_noise * np.ones(n_actions)),
-        actor_warmup=a.actor_warmup,
-        preact_l2=a.preact_l2,
-        policy_kwargs=({"net_arch": list(a.net_arch), "features_extractor_kwargs": {"cnn_output_dim": a.cnn_features},
-                        "share_features_extractor": a.share_features_extractor} if a.encoder == "cnn"
-                       else {"net_arch": list(a.net_arch)}),
-        seed=spec.seed,
-        device=device(spec.study.run.device),
-        verbose=0,
-    )
+    return algos.get(spec.algo).build(spec, venv, device(spec.study.run.device))
 
 
 def _write_csv(df: pd.DataFrame, path: Path) -> None:
@@ -339,8 +313,6 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from uarl.ddpg import DDPG
-
     from uarl.imitation import seed_everything
     from uarl.model import device
 
@@ -365,7 +337,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 model = _new_model(spec, venv)
                 episodes, collisions, diagnostics, next_episode, recorded = [], [], [], 0, 0
             else:
-                model = DDPG.load(ckpt / state["model"], env=venv, device=device(run_cfg.device))
+                model = algos.get(spec.algo).load(ckpt / state["model"], env=venv, device=device(run_cfg.device))
                 model.load_replay_buffer(ckpt / state["replay"])
                 episodes = pd.read_csv(staging / EPISODES).to_dict("records") if state["episodes"] else []
                 collisions = pd.read_csv(staging / COLLISIONS).to_dict("records") if state["collisions"] else []

@@ -57,3 +57,40 @@ class Stages:
         rs = self.study.risk_study
         return [r for r in self.runs if (rs.policy_conditions is None or r.condition.name in rs.policy_conditions)
                 and (rs.policy_seeds is None or r.seed in rs.policy_seeds)]
+
+
+SECTIONS = {
+    "01_data": ("seed", "env", "data"),
+    "02_imitation": ("seed", "env", "data", "il"),
+    "03_mc_dropout": ("seed", "env", "data", "il", "table1", "calibration"),
+    "04_risk_signals": ("seed", "env", "data", "il", "calibration", "risk_study"),
+    "06_policy_signals": ("seed", "env", "data", "il", "calibration", "risk_study", "reward", "ddpg", "run", "conditions"),
+}
+"""The parameter sections that determine each notebook's published tables."""
+
+
+def published_table(study, P, notebook: str, filename: str):
+    """A table an earlier notebook published (``P.figures``), read only if its manifest
+    (``figures/manifests/<notebook>.json``) lists it with this file's hash and was made with this
+    study's parameters in every section that determines it, without overrides. Returns
+    ``(DataFrame, {"file", "sha256", "notebook"})``; raises ``ArtifactError`` saying why not."""
+    import pandas as pd
+
+    from uarl import artifacts, config
+    from uarl.artifacts import ArtifactError
+    from uarl.behaviour import identity
+
+    path, man_path = P.figures / filename, P.figures / "manifests" / f"{notebook}.json"
+    if not path.exists() or not man_path.exists():
+        raise ArtifactError(f"{path}: not published (run notebooks/{notebook} first)")
+    man = artifacts.read_json(man_path)
+    digest = artifacts.sha256_file(path)
+    if man.get("figures", {}).get(filename) != digest:
+        raise ArtifactError(f"{path}: not the file {man_path.name} lists (written by another run): run notebooks/{notebook} again")
+    if man.get("overrides"):
+        raise ArtifactError(f"{path}: made with overrides {man['overrides']}: run notebooks/{notebook} with this study's parameters")
+    made = config.validate(man["params"], str(man_path))
+    differ = [s for s in SECTIONS[notebook] if identity(getattr(made, s)) != identity(getattr(study, s))]
+    if differ:
+        raise ArtifactError(f"{path}: made with other {differ} parameters: run notebooks/{notebook} with this study's")
+    return pd.read_csv(path), {"file": filename, "sha256": digest, "notebook": notebook}

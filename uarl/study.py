@@ -270,19 +270,19 @@ def comparisons(metrics: pd.DataFrame, pairs: list[tuple[str, str]], window: str
 
 
 def matched_constant(conditions, name: str) -> str | None:
-    """The ``constant`` condition with the same ``l_risk`` as ``name`` (its information-free control)."""
+    """The ``dose`` condition (an information-free speed penalty) with the same ``l_risk`` as ``name``."""
     by = {c.name: c for c in conditions}
     me = by[name]
     for c in conditions:
-        if c.risk is not None and c.risk.estimator == "constant" and c.l_risk == me.l_risk and c.name != name:
+        if c.kind == "dose" and c.l_risk == me.l_risk and c.name != name:
             return c.name
     return None
 
 
 def dose_response(conditions) -> list[str]:
-    """The pure speed-penalty conditions in order of dose: ``l_risk = 0`` runs, then ``constant`` by ``l_risk``."""
-    zero = [c for c in conditions if c.risk is None]
-    const = sorted((c for c in conditions if c.risk is not None and c.risk.estimator == "constant"), key=lambda c: c.l_risk)
+    """The pure speed-penalty conditions in order of dose: the control (``l_risk = 0``), then the ``dose`` conditions by ``l_risk``."""
+    zero = [c for c in conditions if c.kind == "control"]
+    const = sorted((c for c in conditions if c.kind == "dose"), key=lambda c: c.l_risk)
     return [c.name for c in zero[:1] + const]
 
 
