@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.uarl-installed
 NOTEBOOKS := $(sort $(basename $(notdir $(wildcard notebooks/[0-9][0-9]_*.py))))
 
-.PHONY: env paper figures smoke test bench lab clean clean-smoke
+.PHONY: env paper figures smoke test bench report lab clean clean-smoke
 .DEFAULT_GOAL := help
 
 help:
@@ -15,7 +15,8 @@ help:
 	@echo "make figures - the study's figures and tables from the committed run records (results/paper/), no training"
 	@echo "make smoke   - every notebook at tiny scale (build/smoke/)"
 	@echo "make test    - pytest, including a smoke run of every notebook"
-	@echo "make bench   - speed benchmarks (printed)"
+	@echo "make bench   - speed benchmarks (printed, and build/bench/bench.json)"
+	@echo "make report  - the executed paper notebooks as a static HTML site (build/paper/report/index.html)"
 	@echo "make lab     - JupyterLab on notebooks/ (the .py sources open as notebooks)"
 	@echo "make env     - only create the environment ($(VENV))"
 
@@ -50,6 +51,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m uarl.bench
+
+# The executed notebooks of a profile as HTML (make report PROFILE=smoke for the smoke run's)
+report: | $(STAMP)
+	$(BIN)/python -m uarl.report --profile $(or $(PROFILE),paper)
 
 lab: $(STAMP)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-lab.txt

@@ -20,6 +20,7 @@ dependencies:
       - jupytext==1.19.6
       - ipykernel==7.4.0
       - nbformat==5.11.1
+      - nbconvert==7.18.0
       - pytest==9.2.0
       - pydantic==2.14.3
       - scikit-learn==1.9.1

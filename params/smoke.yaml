@@ -35,7 +35,7 @@ risk_study:
   policy_seeds: [0]
 ddpg:
   buffer_size: 2000
-  learning_starts: 100
+  learning_starts: 200         # random warm-up episodes collide with the close parked cars: Fig. 5 and the animations run
 run:
   total_steps: 300
   seeds: [0, 1]

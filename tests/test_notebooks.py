@@ -113,3 +113,16 @@ def test_results_rebuild_from_the_committed_records_alone(tmp_path):
     r = subprocess.run([sys.executable, "-m", "uarl.notebook", "07_results", "--profile", "smoke"], env=env,
                        capture_output=True, text=True)
     assert r.returncode != 0 and "constant_seed1" in (r.stdout + r.stderr)
+
+
+def test_the_report_is_a_page_per_executed_notebook_showing_its_figures():
+    from uarl import report
+
+    index = report.build("smoke")
+    text = index.read_text()
+    for name in notebook_names():
+        page = index.parent / f"{name}.html"
+        assert f'href="{name}.html"' in text and page.exists()
+    for name in ("01_data", "03_mc_dropout", "07_results"):  # notebooks that draw figures: embedded, self-contained
+        page = (index.parent / f"{name}.html").read_text()
+        assert page.count('src="data:image/png;base64,') >= 1, name
