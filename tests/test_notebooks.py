@@ -13,7 +13,7 @@ EXPECTED = {
     "05_ddpg": ["study_runs.md", "study_runs.csv"],
     "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md", "fig_tradeoff.png",
                    "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
-                   "fig6_variance_states.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "study_learned.csv", "manifest.json"],
+                   "fig6_variance_states.png", "fig5_variance_episode.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "study_learned.csv", "manifest.json"],
     "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],
 }
 
@@ -29,6 +29,8 @@ def test_notebook_runs_at_smoke_scale(name):
 
     record = json.loads((figures / "manifests" / f"{name}.json").read_text())  # what this run wrote, with hashes
     assert set(EXPECTED[name]) <= set(record["figures"]) and record["notebook"] == name and record["git_commit"]
+    if name == "07_results":  # the smoke scenario collides, so every figure path runs
+        assert list((figures / "animations").glob("*.gif")), "no animation at smoke scale"
 
 
 def test_unknown_profile_fails_fast():

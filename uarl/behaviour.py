@@ -23,11 +23,14 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     # component: (version, what it covers)
     "scenario": (1, "uarl/sim.py: maps, traffic, parked cars, vehicle physics, camera, waypoints, termination, info"),
     "expert": (1, "uarl/expert.py: the IDM/MOBIL expert's steering and speed"),
-    "demonstrations": (1, "uarl/data.py: collection schedule, balancing, dataset files"),
+    "demonstrations": (1, "uarl/data.py and notebooks/01_data make(): collection schedule, balancing, dataset files"),
     "il_network": (1, "uarl/model.py: the ResNet18-with-dropout architecture and its initialisation"),
-    "il_training": (1, "uarl/imitation.py: split, augmentation, Huber loss, optimiser, early stopping, member files"),
+    "il_training": (1, "uarl/imitation.py and notebooks/02_imitation make(): split, augmentation, Huber loss, "
+                       "optimiser, early stopping, member files"),
     "mc_dropout": (1, "uarl/uncertainty.py: MC-dropout passes, mean and unbiased variance, NLL/MSE/L1"),
-    "calibration": (1, "uarl/risk.py calibrate(): the placebos' reference g and bank"),
+    "table1": (1, "notebooks/03_mc_dropout make(): the Table I rows, Fig. 3's predictions, the variance findings"),
+    "calibration": (1, "uarl/risk.py calibrate() and notebooks/03_mc_dropout make_calibration(): the states drawn, "
+                       "the placebos' reference g and bank"),
     "reward": (1, "uarl/reward.py: R = l_task R_task - l_coll v^2 1[coll] - l_risk v^2 g, the risk schedule (risk_every)"),
     "estimator.mc_dropout": (1, "uarl/risk.py MCDropout"),
     "estimator.mc_dropout_last": (1, "uarl/risk.py MCDropoutLast"),
@@ -40,7 +43,8 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl.py"),
     "algo.ddpg": (1, "uarl/ddpg.py and its construction in uarl/rl.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
     "training_loop": (1, "uarl/rl.py run() and RunLogger: seeding, env construction, callbacks, what a run logs"),
-    "risk_study": (1, "uarl/riskstudy.py: rollout policies, scoring, AUROC, gain, cost"),
+    "risk_study": (1, "uarl/riskstudy.py and the make() of notebooks/04_risk_signals and 06_policy_signals: rollout "
+                      "policies, scoring, AUROC, gain, cost, the tables they write"),
 }
 """Component -> (declared behaviour version, what it covers)."""
 
@@ -60,7 +64,7 @@ def estimator(name: str) -> str:
 # The components each artifact kind depends on (besides the identities of what it reads).
 DATASET = ("scenario", "expert", "demonstrations")
 IMITATION = ("il_network", "il_training")
-MC_EVALUATION = ("il_network", "mc_dropout")
+MC_EVALUATION = ("il_network", "mc_dropout", "table1")
 CALIBRATION = ("il_network", "mc_dropout", "calibration", "estimator.mc_dropout", "estimator.untrained")
 
 
