@@ -10,7 +10,9 @@ versions of the components the run uses (``uarl.behaviour``). For every record u
 3. verifies every recorded file's hash (``uarl.records.verify``),
 4. writes the new key into the manifest (the old one kept under ``key_history``) and renames
    the folder ``<name>-<old key>`` -> ``<name>-<new key>``; the logs are not touched;
-5. writes ``inputs.json`` beside the records: the input identities the study's runs read (all
+5. rewrites the committed examples (``results/<profile>/examples/*.npz``: Figs. 5/6 and the
+   animations) to name their runs by the new keys (their arrays untouched);
+6. writes ``inputs.json`` beside the records: the input identities the study's runs read (all
    records must name the same ones), so that records-only readers take exactly those.
 
     python scripts/migrate_source_keys.py paper     # idempotent: migrated records are skipped
@@ -57,7 +59,38 @@ def migrate(profile: str) -> int:
             if named.setdefault(k, v) != v:
                 raise SystemExit(f"{m}: names {k}={v!r}, other records {named[k]!r}: no single set of inputs to lock")
     records.lock_inputs(study, P.records, named)
+    migrate_examples(Path(P.records).parent / "examples", Path(P.records))
     return moved
+
+
+def migrate_examples(directory: Path, root: Path) -> int:
+    """Old run key -> new one (from the records' ``key_history``) in every example's meta."""
+    import json
+
+    import numpy as np
+
+    new_of = {}
+    for m in sorted(root.glob(f"*/{artifacts.MANIFEST}")):
+        man = artifacts.read_json(m)
+        for old in man.get("key_history", []):
+            new_of[old["key"]] = man["key"]
+    changed = 0
+    for f in sorted(directory.glob("*.npz")):
+        with np.load(f) as z:
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+            meta = json.loads(str(z["meta"]))
+        keys = [k for k in str(meta.get("key", "")).split(",") if k]
+        if not any(k in new_of for k in keys):
+            continue
+        meta["key"] = ",".join(sorted({new_of.get(k, k) for k in keys}))
+        rename = lambda run: run.rsplit("-", 1)[0] + "-" + new_of.get(run.rsplit("-", 1)[1], run.rsplit("-", 1)[1])  # noqa: E731
+        if "run" in meta:
+            meta["run"] = rename(meta["run"])
+        if "runs" in meta:
+            meta["runs"] = [rename(r) for r in meta["runs"]]
+        artifacts.save_npz(f, **arrays, meta=np.array(json.dumps(meta, sort_keys=True)))
+        changed += 1
+    return changed
 
 
 if __name__ == "__main__":
