@@ -35,7 +35,7 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, records, rl, stages
+from uarl import artifacts, pipeline, records, rl, stages
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
@@ -70,6 +70,10 @@ if calib.is_valid():
 print(f"{len(todo)} of {len(runs)} runs to train")
 # every finished run's logs and manifest -> its record, as soon as the run is complete
 rl.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
+# the IL networks and the calibration the runs read, committed beside the records: a machine whose
+# simulator rebuilds other data and weights from the same parameters reads these and reuses the records
+needed = {n for c in study.conditions for n in pipeline.input_names(c, study.ddpg.encoder)}
+records.publish_upstream(study, P.records, *[a for n, a in (("imitation", S.il), ("calibration", calib)) if n in needed])
 
 # %% [markdown]
 # ## What this call trained and what it reused

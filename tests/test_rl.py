@@ -506,3 +506,43 @@ def test_a_kill_9_of_the_driver_leaves_no_ray_process_behind(tmp_path):
         for p in alive:
             p.kill()
         pytest.fail(f"{len(alive)} Ray processes outlived the driver: {names}")
+
+
+def test_committed_upstream_artifacts_stand_in_for_another_machines_rebuild(tmp_path):
+    """The IL networks and calibration the runs read are committed beside the records; a machine whose
+    dataset (and so IL key) differs reads them, its runs keep their keys, and a corrupt copy is refused."""
+    import shutil
+
+    from uarl import records, stages
+
+    study = _study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"},
+                   conditions=[{"name": "baseline"}, {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant"}}])
+    P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False,
+                        data=tmp_path / "data", imitation=tmp_path / "il", calibration=tmp_path / "cal")
+
+    def dataset(content: bytes) -> Artifact:
+        a = Artifact(root=tmp_path / f"data-{content.decode()}", name="demos", kind="dataset", params={"c": content.decode()})
+        a.ensure(lambda d: (d / "demos.npz").write_bytes(content))
+        return a
+
+    data_a = dataset(b"machine-a")
+    il = pipeline.imitation(study, P, data_a)
+    il.ensure(lambda d: tiny_il(d, members=1) and None)
+    cal = pipeline.calibration(study, P, data_a, il)
+    cal.ensure(lambda d: [shutil.copy(f, d) for f in (il.dir / "calibration").iterdir()])
+    runs_a = rl.specs(study, P, il, cal)
+    records.publish_upstream(study, P.records, il, cal)
+    # machine B: its own dataset (other content), no IL networks or calibration built
+    S = object.__new__(stages.Stages)
+    S.study, S.P = study, P
+    S.__dict__["dataset"] = dataset(b"machine-b")
+    shutil.rmtree(il.dir)
+    shutil.rmtree(cal.dir)
+    assert S.il.root == records.upstream_root(P.records) and S.il.is_valid() and S.calib.is_valid()
+    runs_b = pipeline.specs(study, P, S.il, S.calib)
+    assert [r.artifact.key for r in runs_b] == [r.artifact.key for r in runs_a]  # machine A's records are this machine's
+    assert records.committed_upstream(_study(ddpg={"encoder": "il_features"}, il={"dropout": 0.25}), P.records, "imitation") is None
+    member = next(records.upstream_root(P.records).glob("il-*/member_0.pt"))
+    member.write_bytes(member.read_bytes()[:-10] + b"0123456789")
+    with pytest.raises(ArtifactError, match=r"member_0\.pt: content differs"):
+        records.committed_upstream(study, P.records, "imitation")

@@ -210,3 +210,72 @@ def is_valid_record(directory: Path, key: str) -> bool:
         return True
     except ArtifactError:
         return False
+
+
+# --------------------------------------------------------------------------------------
+# Committed upstream artifacts: the IL networks and the calibration the runs read
+# --------------------------------------------------------------------------------------
+UPSTREAM = "upstream"
+UPSTREAM_KINDS = {"imitation": "imitation_params", "risk_calibration": "calibration_params"}
+
+
+def upstream_root(root) -> Path:
+    return Path(root).parent / UPSTREAM
+
+
+def publish_upstream(study, root, *arts) -> list[Path]:
+    """Commit-ready copies of the runs' upstream artifacts (the IL networks, the calibration) beside
+    the records (``<records>/../upstream/<name>-<key>/``, every file with its hash in the manifest),
+    indexed by the study's upstream key: another machine, whose simulator rebuilds other data and
+    weights from the same parameters, then reads these and reuses the records."""
+    from uarl import pipeline
+
+    up = upstream_root(root)
+    index_path = up / "index.json"
+    try:
+        index = artifacts.read_json(index_path)
+    except FileNotFoundError:
+        index = {}
+    entry = index.setdefault(pipeline.upstream_key(study), {})
+    out = []
+    for a in arts:
+        if a.kind not in UPSTREAM_KINDS:
+            raise ValueError(f"{a.kind}: not an upstream artifact kind; allowed: {sorted(UPSTREAM_KINDS)}")
+        a.manifest()  # complete and verified
+        target = up / a.dir.name
+        if not target.exists():
+            staging = up / f".{a.dir.name}.partial"
+            shutil.rmtree(staging, ignore_errors=True)
+            shutil.copytree(a.dir, staging, ignore=shutil.ignore_patterns(".*"))
+            staging.rename(target)
+        entry.setdefault(a.kind, a.dir.name)
+        out.append(target)
+    artifacts.write_json(index_path, index)
+    return out
+
+
+def committed_upstream(study, root, kind: str):
+    """The committed upstream artifact of ``kind`` for this study's upstream key, verified (same
+    parameters and behaviour versions as this study's, every file as its manifest lists), or None."""
+    from uarl import behaviour, pipeline
+    from uarl.artifacts import Artifact
+
+    up = upstream_root(root)
+    try:
+        name = artifacts.read_json(up / "index.json").get(pipeline.upstream_key(study), {}).get(kind)
+    except FileNotFoundError:
+        return None
+    if name is None:
+        return None
+    man_path = up / name / MANIFEST
+    try:
+        man = artifacts.read_json(man_path)
+    except (FileNotFoundError, ValueError) as e:
+        raise ArtifactError(f"{man_path}: missing or corrupt ({e}): restore {up / name} from git") from None
+    params = getattr(pipeline, UPSTREAM_KINDS[kind])(study)
+    if artifacts.canonical(params) != man["params"] or man.get("behaviour") != behaviour.versions(man.get("behaviour", {})):
+        return None  # made by other parameters or another behaviour version: not this study's
+    art = Artifact(root=up, name=man["name"], kind=kind, params=params, inputs=man["inputs"], behaviour=man["behaviour"],
+                   seed=man.get("seed"), profile=man.get("profile", ""))
+    art.manifest()  # same key, every file as listed: else an error naming the file
+    return art

@@ -24,13 +24,32 @@ class Stages:
     def dataset(self) -> Artifact:
         return pipeline.dataset(self.study, self.P)
 
+    def _built_or_committed(self, kind: str, build):
+        """The build's artifact where it is here; else the committed copy for this study's upstream
+        parameters (``records.committed_upstream``: another machine's data and weights, verified);
+        else the build's, to be made."""
+        from uarl import records
+        from uarl.artifacts import ArtifactError
+
+        try:
+            built = build()
+            if built.is_valid():
+                return built
+        except ArtifactError:  # no dataset here to name it by
+            built = None
+        committed = records.committed_upstream(self.study, self.P.records, kind)
+        if committed is not None:
+            return committed
+        return built if built is not None else build()  # raises: which notebook to run first
+
     @cached_property
     def il(self) -> Artifact:
-        return pipeline.imitation(self.study, self.P, self.dataset)
+        return self._built_or_committed("imitation", lambda: pipeline.imitation(self.study, self.P, self.dataset))
 
     @cached_property
     def calib(self) -> Artifact:
-        return pipeline.calibration(self.study, self.P, self.dataset, self.il)
+        return self._built_or_committed("risk_calibration",
+                                        lambda: pipeline.calibration(self.study, self.P, self.dataset, self.il))
 
     @cached_property
     def runs(self) -> list:
