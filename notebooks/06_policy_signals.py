@@ -28,7 +28,7 @@ overrides = {}
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts, pipeline, records, risk, riskstudy, rl, stages
+from uarl import artifacts, pipeline, records, risk, riskstudy, stages
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

@@ -83,7 +83,6 @@ def test_07_reads_only_tables_published_with_the_studys_parameters(tmp_path):
     """After `03_mc_dropout -p table1.max_eval_samples 50`, a default 07 must not take that Table I."""
     from types import SimpleNamespace
 
-    import pandas as pd
 
     from uarl import artifacts, config, stages
     from uarl.artifacts import ArtifactError
