@@ -57,7 +57,9 @@ def test_perturbed_expert_rollout_logs_every_acting_state():
 
 
 def test_cost_is_cpu_time_with_one_thread_not_wall_time():
-    """A call that sleeps costs wall time but no CPU; a call that computes costs CPU."""
+    """A call that sleeps costs wall time but no CPU; a call that computes costs CPU; another thread
+    burning CPU meanwhile is not counted."""
+    import threading
     import time
 
     import torch
@@ -71,8 +73,15 @@ def test_cost_is_cpu_time_with_one_thread_not_wall_time():
             x += i * 0.5
         return x
 
+    stop = threading.Event()
+    busy = threading.Thread(target=lambda: [None for _ in iter(lambda: stop.is_set(), True)], daemon=True)
+    busy.start()  # another thread of this process, busy all along
     threads = torch.get_num_threads()
-    cost = riskstudy.cost_ms_per_state({"sleeper": sleeper, "worker": worker}, np.zeros((4, 3, 8, 8)), [{}] * 4, calls=5)
+    try:
+        cost = riskstudy.cost_ms_per_state({"sleeper": sleeper, "worker": worker}, np.zeros((4, 3, 8, 8)), [{}] * 4, calls=5)
+    finally:
+        stop.set()
+        busy.join()
     assert cost["sleeper"] < 1.0  # 5 ms of sleep per state (wall time) are not counted
     assert cost["worker"] > cost["sleeper"]
     assert torch.get_num_threads() == threads  # restored

@@ -170,8 +170,9 @@ def compute_signals(estimators: dict, images: np.ndarray, infos: list[dict], see
 
 def cost_ms_per_state(estimators: dict, images: np.ndarray, infos: list[dict], calls: int, batch: int = 2) -> dict[str, float]:
     """CPU ms per state of each estimator on batches of ``batch`` states, interleaved in one loop,
-    with one torch thread (process CPU time: what a one-thread RL worker pays, not wall time,
-    which the notebook's other threads and other processes inflate)."""
+    with one torch thread (the calling thread's CPU time, where one-thread torch computes: what a
+    one-thread RL worker pays; not wall time, which other processes inflate, nor the process's
+    CPU time, which the notebook's other threads inflate)."""
     import torch
 
     threads = torch.get_num_threads()
@@ -184,9 +185,9 @@ def cost_ms_per_state(estimators: dict, images: np.ndarray, infos: list[dict], c
         for _ in range(calls):
             idx = rng.integers(len(images), size=batch)
             for n, est in estimators.items():
-                t = time.process_time()
+                t = time.thread_time()
                 est(images[idx], [infos[i] for i in idx])
-                times[n] += time.process_time() - t
+                times[n] += time.thread_time() - t
     finally:
         torch.set_num_threads(threads)
     return {n: 1000 * t / (calls * batch) for n, t in times.items()}
