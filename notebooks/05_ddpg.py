@@ -72,7 +72,7 @@ print(f"{len(todo)} of {len(runs)} runs to train")
 rl.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 # the IL networks and the calibration the runs read, committed beside the records: a machine whose
 # simulator rebuilds other data and weights from the same parameters reads these and reuses the records
-needed = {n for c in study.conditions for n in pipeline.input_names(c, study.ddpg.encoder)}
+needed = {n for c in study.conditions for n in pipeline.input_names(c, study.algo.encoder)}
 records.publish_upstream(study, P.records, *[a for n, a in (("imitation", S.il), ("calibration", calib)) if n in needed])
 
 # %% [markdown]

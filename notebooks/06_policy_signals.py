@@ -42,8 +42,9 @@ estimators = {s.estimator: risk.build(s.estimator, s.params, ctx) for s in rs.si
 
 # %%
 def make(d):
-    policies = [(r.artifact.name, str(r.artifact.path("final_model.zip")), study.ddpg.action_noise,
-                 r.input_dirs.get("imitation") if study.ddpg.encoder == "il_features" else None) for r in runs]
+    agent = () if study.algo.name == "ddpg" and not study.algo.previous_action else (study.algo.name, study.algo.previous_action)
+    policies = [(r.artifact.name, str(r.artifact.path("final_model.zip")), study.algo.action_noise,
+                 r.input_dirs.get("imitation") if study.algo.encoder == "il_features" else None, *agent) for r in runs]
     rows, images = riskstudy.rollouts(policies, list(study.env.all_maps), rs.policy_episodes_per_map, study.seed,
                                       study.env.image_size, study.env.env_kwargs(rs.duration), workers=1, first_index=2)
     rows = riskstudy.add_labels(rows, rs.horizons)

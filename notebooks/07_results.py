@@ -91,7 +91,7 @@ learned.pivot(index="seed", columns="condition", values="ratio_to_random").round
 # `learning_starts`), `common_distance` (every run cut at the same driven distance).
 
 # %%
-per_seed = st.per_seed_metrics(steps, study.ddpg.learning_starts)
+per_seed = st.per_seed_metrics(steps, study.algo.learning_starts)
 artifacts.write_table(per_seed.set_index(["condition", "seed", "window"]), P.figures, "study_per_seed")
 print(f"common driven distance: {per_seed.attrs['common_distance_km']:.2f} km per run")
 summary = st.summary(per_seed, "all", R.n_boot, study.seed)

@@ -24,7 +24,7 @@ risk_study:
   # 06 drives the final models of these runs only (their models must be built here)
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]
-ddpg:
+algo:
   buffer_size: 20000          # = total_steps: the buffer keeps all of training
   learning_starts: 3000
 run:

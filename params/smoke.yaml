@@ -33,7 +33,7 @@ risk_study:
     - {estimator: untrained}
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0]
-ddpg:
+algo:
   buffer_size: 2000
   learning_starts: 200         # random warm-up episodes collide with the close parked cars: Fig. 5 and the animations run
 run:
@@ -43,6 +43,7 @@ run:
   random_episodes_per_map: 3
   record_every: 1
   max_recorded: 12
+  eval_episodes_per_map: 1       # the final policies' evaluation (uarl.competence) runs at smoke scale
 # every kind of condition of the paper profile's study, once
 conditions:
   - {name: baseline, role: control}

@@ -21,12 +21,12 @@ def test_profiles_validate_and_keep_the_heldout_map_out_of_training():
 @pytest.mark.parametrize(
     "overrides, match",
     [
-        ({"ddpg.lr": 1e-4}, r"smoke\.yaml.*'ddpg\.lr' is not a parameter.*learning_rate"),
+        ({"algo.lr": 1e-4}, r"smoke\.yaml.*'algo\.lr' is not a parameter.*learning_rate"),
         ({"data.episodes": 3}, r"'data\.episodes' is not a parameter.*episodes_per_map"),
         ({"profile": "paper"}, r"'profile' cannot be overridden"),
         ({"run.seeds": [-1]}, r"run\.seeds\.0=-1.*greater than or equal to 0"),
         ({"run.seeds": [1.5]}, r"run\.seeds\.0=1\.5.*integer"),
-        ({"ddpg.batch_size": 2.5}, r"ddpg\.batch_size=2\.5.*integer"),
+        ({"algo.batch_size": 2.5}, r"algo\.batch_size=2\.5.*integer"),
         ({"data.duration": float("nan")}, r"data\.duration=nan.*finite"),
         ({"run.duration": float("inf")}, r"run\.duration=inf.*finite"),
         ({"reward.l_coll": True}, r"reward\.l_coll=True.*not a boolean"),
@@ -48,8 +48,8 @@ def test_bad_overrides_fail_with_file_parameter_and_allowed_values(overrides, ma
 
 
 def test_override_values_are_typed_by_their_declared_field():
-    s = config.load("smoke", {"ddpg.learning_rate": config.parse_override("1e-4"), "run.seeds": config.parse_override("[0, 1]")})
-    assert s.ddpg.learning_rate == 1e-4 and isinstance(s.ddpg.learning_rate, float)
+    s = config.load("smoke", {"algo.learning_rate": config.parse_override("1e-4"), "run.seeds": config.parse_override("[0, 1]")})
+    assert s.algo.learning_rate == 1e-4 and isinstance(s.algo.learning_rate, float)
     assert s.run.seeds == (0, 1)
     assert config.load("smoke", {"reward.l_task": np.float32(2.0)}).reward.l_task == 2.0  # numpy numbers are numbers
 
@@ -59,8 +59,8 @@ def test_unknown_keys_in_a_profile_file_are_errors(tmp_path, monkeypatch):
     (tmp_path / "typo.yaml").write_text("seed: 0\ncommon: {maps: [track]}\n")
     with pytest.raises(ConfigError, match=r"typo\.yaml: common=.*unknown parameter.*parameters of the study"):
         config.load("typo")
-    (tmp_path / "nested.yaml").write_text("ddpg: {bufer_size: 10}\n")
-    with pytest.raises(ConfigError, match=r"ddpg\.bufer_size=10: unknown parameter.*buffer_size"):
+    (tmp_path / "nested.yaml").write_text("algo: {bufer_size: 10}\n")
+    with pytest.raises(ConfigError, match=r"algo\.bufer_size=10: unknown parameter.*buffer_size"):
         config.load("nested")
     (tmp_path / "list.yaml").write_text("- a\n- b\n")
     with pytest.raises(ConfigError, match=r"list\.yaml: must be a mapping of sections"):
@@ -110,7 +110,7 @@ def test_study_cross_references_are_checked_before_any_work(override, message):
 def test_a_key_given_twice_in_a_params_file_is_an_error(tmp_path, monkeypatch):
     from uarl import config
 
-    (tmp_path / "twice.yaml").write_text("ddpg:\n  gamma: 0.9\n  tau: 0.01\n  gamma: 0.95\n")
+    (tmp_path / "twice.yaml").write_text("algo:\n  gamma: 0.9\n  tau: 0.01\n  gamma: 0.95\n")
     monkeypatch.setattr(config, "PARAMS", tmp_path)
     with pytest.raises(config.ConfigError, match=r"twice\.yaml: not valid YAML .*duplicate key 'gamma'"):
         config.load("twice")

@@ -20,7 +20,7 @@ from uarl.artifacts import ArtifactError
 from uarl.paths import ROOT, paths
 
 RUN_MODULES = ("sim", "expert", "data", "model", "imitation", "uncertainty", "risk", "reward", "encoder", "ddpg", "rl",
-               "config", "pipeline", "behaviour", "artifacts", "records")
+               "config", "pipeline", "behaviour", "artifacts", "records", "algos", "competence", "logs")
 
 
 def _copy(tmp_path: Path) -> Path:
@@ -110,7 +110,7 @@ from pathlib import Path
 from uarl import config, records
 from uarl.paths import paths
 study = config.load("paper")
-assert "new_option" in config.DDPGConfig.model_fields and study.ddpg.new_option == 3
+assert "new_option" in config.AlgoConfig.model_fields and study.algo.new_option == 3
 specs = records.recorded_specs(study, paths("paper"))  # raises unless every record's key is computed again
 keys = {s.artifact.dir.name for s in specs}
 recorded = {p.name for p in Path("results/paper/runs").iterdir() if (p / "manifest.json").exists()}
@@ -137,7 +137,7 @@ def test_a_version_bump_or_a_changed_option_rekeys_the_records(monkeypatch):
     study, P = config.load("paper"), paths("paper")
     assert len(records.recorded_specs(study, P)) == 80
     with pytest.raises(ArtifactError, match=r"no committed record .* \(80 of 80\)"):
-        records.recorded_specs(config.load("paper", {"ddpg.gamma": 0.97}), P)
+        records.recorded_specs(config.load("paper", {"algo.gamma": 0.97}), P)
     v, what = behaviour.COMPONENTS["training_loop"]
     monkeypatch.setitem(behaviour.COMPONENTS, "training_loop", (v + 1, what))
     with pytest.raises(ArtifactError, match=r"\(80 of 80\)"):

@@ -18,7 +18,7 @@ from uarl.artifacts import Artifact, ArtifactError
 
 TINY = {"run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 100, "record_every": 3,
                 "max_recorded": 5, "seeds": [3]},
-        "ddpg": {"buffer_size": 1000, "learning_starts": 60, "batch_size": 16, "net_arch": [16], "cnn_features": 16,
+        "algo": {"buffer_size": 1000, "learning_starts": 60, "batch_size": 16, "net_arch": [16], "cnn_features": 16,
                  "encoder": "cnn", "actor_warmup": 0},
         "conditions": [{"name": "baseline"},
                        {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}}]}
@@ -207,7 +207,7 @@ def test_missing_il_artifact_fails_before_training(tmp_path):
 
 
 def test_il_features_runs_see_the_frozen_il_features_and_still_record_camera_frames(tmp_path):
-    study = _study(ddpg={"encoder": "il_features", "actor_warmup": 20}, run={"total_steps": 200, "diagnostics_every": 40})
+    study = _study(algo={"encoder": "il_features", "actor_warmup": 20}, run={"total_steps": 200, "diagnostics_every": 40})
     il, cal = _il_artifacts(tmp_path)
     base, aware = rl.specs(study, _paths(tmp_path), il, cal)
     rl.run(base, threads=1)
@@ -223,7 +223,7 @@ def test_il_features_runs_see_the_frozen_il_features_and_still_record_camera_fra
     assert recs and all(r["images"].shape[1:] == (3, 64, 64) and r["images"].std() > 0 for r in recs)
     diag = pd.read_csv(base.artifact.path(rl.DIAGNOSTICS))
     assert list(diag["step"]) == [40, 80, 120, 160, 200]
-    after = diag[diag["step"] > study.ddpg.learning_starts]
+    after = diag[diag["step"] > study.algo.learning_starts]
     assert np.isfinite(after["q_mean"]).all() and (after["updates"] > 0).all()
     assert ((diag["exec_brake_frac"] >= 0) & (diag["exec_brake_frac"] <= 1)).all()
     # another IL network: the baseline is another identity too (it sees that network's features)
@@ -232,8 +232,8 @@ def test_il_features_runs_see_the_frozen_il_features_and_still_record_camera_fra
 
 
 def test_il_features_without_the_il_artifact_fails_naming_the_encoder(tmp_path):
-    with pytest.raises(ValueError, match="ddpg.encoder='il_features' needs the imitation artifact"):
-        rl.specs(_study(ddpg={"encoder": "il_features"}, conditions=[{"name": "baseline"}]), _paths(tmp_path))
+    with pytest.raises(ValueError, match="algo.encoder='il_features' needs the imitation artifact"):
+        rl.specs(_study(algo={"encoder": "il_features"}, conditions=[{"name": "baseline"}]), _paths(tmp_path))
 
 
 def test_ray_backend_gives_the_same_logs_as_the_local_pool(tmp_path):
@@ -316,7 +316,7 @@ def test_seeds_are_paired_across_conditions_during_the_warm_up(tmp_path):
     """Seed k gives every condition the same warm-up actions, traffic and starts: up to
     learning_starts the trajectories of a baseline and a risk-penalised run are identical
     (only their rewards differ), whatever the estimator consumes of torch's random stream."""
-    study = _study(run={"total_steps": 200}, ddpg={"learning_starts": 120},
+    study = _study(run={"total_steps": 200}, algo={"learning_starts": 120},
                    conditions=[{"name": "baseline"}, {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}},
                                {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant"}}])
     il, cal = _il_artifacts(tmp_path)
@@ -424,7 +424,7 @@ def test_a_run_identifies_the_il_networks_by_their_weights_not_their_file_bytes(
     assert a.content_hash != b.content_hash  # other bytes ...
     assert pipeline.input_identity(a) == pipeline.input_identity(b)  # ... the same networks
     assert pipeline.input_identity(c) != pipeline.input_identity(a)  # other weights
-    study = _study(conditions=[{"name": "baseline"}], ddpg={"encoder": "il_features"})
+    study = _study(conditions=[{"name": "baseline"}], algo={"encoder": "il_features"})
     [ra] = rl.specs(study, _paths(tmp_path / "ra"), a, None)
     [rb] = rl.specs(study, _paths(tmp_path / "rb"), b, None)
     [rc] = rl.specs(study, _paths(tmp_path / "rc"), c, None)
@@ -441,8 +441,8 @@ def test_records_only_readers_take_the_inputs_the_study_names_never_the_newest(t
 
     P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
     conditions = [{"name": "baseline"}, {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}}]
-    study = _study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"}, conditions=conditions)
-    experiment = _study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"}, conditions=conditions,
+    study = _study(run={"total_steps": 80, "seeds": [3]}, algo={"encoder": "il_features"}, conditions=conditions)
+    experiment = _study(run={"total_steps": 80, "seeds": [3]}, algo={"encoder": "il_features"}, conditions=conditions,
                         il={"dropout": 0.25})
     made = {}
     for name, s, seed in (("study", study, 0), ("experiment", experiment, 1)):  # the experiment's records are newer
@@ -460,7 +460,7 @@ def test_records_only_readers_take_the_inputs_the_study_names_never_the_newest(t
         [r.artifact.key for r in made["experiment"]]
     # a study whose upstream parameters never recorded a run: refused by name, nothing guessed
     with pytest.raises(ArtifactError, match=r"inputs\.json names no inputs for this study's data, IL and calibration"):
-        records.recorded_specs(_study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"},
+        records.recorded_specs(_study(run={"total_steps": 80, "seeds": [3]}, algo={"encoder": "il_features"},
                                       conditions=conditions, il={"dropout": 0.2}), P)
 
 
@@ -515,7 +515,7 @@ def test_committed_upstream_artifacts_stand_in_for_another_machines_rebuild(tmp_
 
     from uarl import records, stages
 
-    study = _study(run={"total_steps": 80, "seeds": [3]}, ddpg={"encoder": "il_features"},
+    study = _study(run={"total_steps": 80, "seeds": [3]}, algo={"encoder": "il_features"},
                    conditions=[{"name": "baseline"}, {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant"}}])
     P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False,
                         data=tmp_path / "data", imitation=tmp_path / "il", calibration=tmp_path / "cal")
@@ -541,7 +541,7 @@ def test_committed_upstream_artifacts_stand_in_for_another_machines_rebuild(tmp_
     assert S.il.root == records.upstream_root(P.records) and S.il.is_valid() and S.calib.is_valid()
     runs_b = pipeline.specs(study, P, S.il, S.calib)
     assert [r.artifact.key for r in runs_b] == [r.artifact.key for r in runs_a]  # machine A's records are this machine's
-    assert records.committed_upstream(_study(ddpg={"encoder": "il_features"}, il={"dropout": 0.25}), P.records, "imitation") is None
+    assert records.committed_upstream(_study(algo={"encoder": "il_features"}, il={"dropout": 0.25}), P.records, "imitation") is None
     member = next(records.upstream_root(P.records).glob("il-*/member_0.pt"))
     member.write_bytes(member.read_bytes()[:-10] + b"0123456789")
     with pytest.raises(ArtifactError, match=r"member_0\.pt: content differs"):

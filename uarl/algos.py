@@ -1,8 +1,9 @@
 """The RL algorithms behind one registry: every consumer (training, resume, the policy rollouts of
 06) builds and loads an agent through ``ALGOS[name]``, never through a class it imports itself.
 
-The paper's (and today's only) algorithm is DDPG (``uarl.ddpg``: stable-baselines3's DDPG with an
-optional critic warm-up and pre-tanh penalty). An algorithm's behaviour version is the component
+The paper's algorithm, and the default, is DDPG (``uarl.ddpg``: stable-baselines3's DDPG with an
+optional critic warm-up and pre-tanh penalty); TD3 and SAC are stable-baselines3's, chosen with
+``algo.name`` (``uarl.config.AlgoConfig``). An algorithm's behaviour version is the component
 ``algo.<name>`` of ``uarl.behaviour``.
 """
 
@@ -15,35 +16,61 @@ from typing import Callable
 DEFAULT = "ddpg"
 
 
-def _ddpg(spec, venv, device):
+def _policy_kwargs(a) -> dict:
+    if a.encoder == "cnn":
+        return {"net_arch": list(a.net_arch), "features_extractor_kwargs": {"cnn_output_dim": a.cnn_features},
+                "share_features_extractor": a.share_features_extractor}
+    return {"net_arch": list(a.net_arch)}
+
+
+def _common(spec, venv, device) -> dict:
+    a = spec.study.algo
+    return dict(policy="MultiInputPolicy", env=venv, learning_rate=a.learning_rate, buffer_size=a.buffer_size,
+                learning_starts=a.learning_starts, batch_size=a.batch_size, tau=a.tau, gamma=a.gamma, train_freq=1,
+                gradient_steps=a.gradient_steps, policy_kwargs=_policy_kwargs(a), seed=spec.seed, device=device, verbose=0)
+
+
+def _noise(a, venv):
     import numpy as np
     from stable_baselines3.common.noise import NormalActionNoise
 
+    n_actions = venv.action_space.shape[0]
+    return NormalActionNoise(np.zeros(n_actions), a.action_noise * np.ones(n_actions))
+
+
+def _ddpg(spec, venv, device):
     from uarl.ddpg import DDPG
 
-    a = spec.study.ddpg
-    n_actions = venv.action_space.shape[0]
-    return DDPG(
-        "MultiInputPolicy",
-        venv,
-        learning_rate=a.learning_rate,
-        buffer_size=a.buffer_size,
-        learning_starts=a.learning_starts,
-        batch_size=a.batch_size,
-        tau=a.tau,
-        gamma=a.gamma,
-        train_freq=1,
-        gradient_steps=a.gradient_steps,
-        action_noise=NormalActionNoise(np.zeros(n_actions), a.action_noise * np.ones(n_actions)),
-        actor_warmup=a.actor_warmup,
-        preact_l2=a.preact_l2,
-        policy_kwargs=({"net_arch": list(a.net_arch), "features_extractor_kwargs": {"cnn_output_dim": a.cnn_features},
-                        "share_features_extractor": a.share_features_extractor} if a.encoder == "cnn"
-                       else {"net_arch": list(a.net_arch)}),
-        seed=spec.seed,
-        device=device,
-        verbose=0,
-    )
+    a = spec.study.algo
+    return DDPG(**_common(spec, venv, device), action_noise=_noise(a, venv), actor_warmup=a.actor_warmup,
+                preact_l2=a.preact_l2)
+
+
+def _td3(spec, venv, device):
+    from stable_baselines3 import TD3
+
+    a = spec.study.algo
+    return TD3(**_common(spec, venv, device), action_noise=_noise(a, venv), policy_delay=a.policy_delay,
+               target_policy_noise=a.target_policy_noise, target_noise_clip=a.target_noise_clip)
+
+
+def _sac(spec, venv, device):
+    from stable_baselines3 import SAC
+
+    a = spec.study.algo
+    return SAC(**_common(spec, venv, device), ent_coef=a.ent_coef if a.ent_coef == "auto" else float(a.ent_coef))
+
+
+def _deterministic_actor(model, obs):
+    """DDPG/TD3: the actor's pre-tanh output (its ``mu`` ends with the tanh)."""
+    actor = model.actor
+    return actor.mu[:-1](actor.extract_features(obs, actor.features_extractor))
+
+
+def _sac_actor(model, obs):
+    """SAC: the mean of the squashed Gaussian before its tanh."""
+    actor = model.actor
+    return actor.mu(actor.latent_pi(actor.extract_features(obs, actor.features_extractor)))
 
 
 @dataclass(frozen=True)
@@ -53,6 +80,11 @@ class Algorithm:
     """``module:Class`` of the stable-baselines3-style class (``.load(path, env=, device=)``)."""
     build: Callable
     """``build(spec, venv, device)``: a new agent for one run (``uarl.pipeline.RunSpec``)."""
+    pre_tanh: Callable
+    """``pre_tanh(model, obs)``: the deterministic action before its tanh, on a batch of observations
+    (torch tensors), for the diagnostics."""
+    explores_by_noise: bool = True
+    """Exploration by added Gaussian noise (``algo.action_noise``); SAC explores by its own policy."""
 
     @property
     def component(self) -> str:
@@ -66,10 +98,14 @@ class Algorithm:
         return self.cls().load(path, **kwargs)
 
 
-ALGOS: dict[str, Algorithm] = {"ddpg": Algorithm("ddpg", "uarl.ddpg:DDPG", _ddpg)}
+ALGOS: dict[str, Algorithm] = {
+    "ddpg": Algorithm("ddpg", "uarl.ddpg:DDPG", _ddpg, _deterministic_actor),
+    "td3": Algorithm("td3", "stable_baselines3:TD3", _td3, _deterministic_actor),
+    "sac": Algorithm("sac", "stable_baselines3:SAC", _sac, _sac_actor, explores_by_noise=False),
+}
 
 
 def get(name: str = DEFAULT) -> Algorithm:
     if name not in ALGOS:
-        raise ValueError(f"algo={name!r} is not an algorithm; allowed: {sorted(ALGOS)}")
+        raise ValueError(f"algo.name={name!r} is not an algorithm; allowed: {sorted(ALGOS)}")
     return ALGOS[name]

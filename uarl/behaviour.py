@@ -41,7 +41,12 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "estimator.oracle": (1, "uarl/risk.py Oracle"),
     "encoder.il_features": (1, "uarl/encoder.py: frozen IL features and the MLP policy on them"),
     "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl.py"),
-    "algo.ddpg": (1, "uarl/ddpg.py and its construction in uarl/rl.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
+    "algo.ddpg": (1, "uarl/ddpg.py and its construction in uarl/algos.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
+    "algo.td3": (1, "uarl/algos.py: stable-baselines3's TD3 as constructed there (noise, policy delay, target smoothing)"),
+    "algo.sac": (1, "uarl/algos.py: stable-baselines3's SAC as constructed there (entropy coefficient, policy)"),
+    "observation.previous_action": (1, "uarl/encoder.py PreviousAction: the agent's previous action in its observation"),
+    "evaluation": (1, "uarl/competence.py: the deterministic evaluation episodes of a final policy (seeds, maps, "
+                      "what evaluation.csv holds)"),
     "training_loop": (1, "uarl/rl.py run() and RunLogger: seeding, env construction, callbacks, what a run logs"),
     "risk_study": (1, "uarl/riskstudy.py and the make() of notebooks/04_risk_signals and 06_policy_signals: rollout "
                       "policies, scoring, AUROC, gain, cost, the tables they write"),
@@ -68,10 +73,16 @@ MC_EVALUATION = ("il_network", "mc_dropout", "table1")
 CALIBRATION = ("il_network", "mc_dropout", "calibration", "estimator.mc_dropout", "estimator.untrained")
 
 
-def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg") -> tuple[str, ...]:
+def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, previous_action: bool = False,
+           evaluation: bool = False) -> tuple[str, ...]:
     """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
-    encoder, the algorithm and the training loop (which also fixes what it logs)."""
+    encoder, the algorithm and the training loop (which also fixes what it logs); the previous
+    action in the observation and the final policy's evaluation where the run has them."""
     out = ["scenario", "reward", f"encoder.{encoder}", f"algo.{algo}", "training_loop"]
+    if previous_action:
+        out.append("observation.previous_action")
+    if evaluation:
+        out += ["evaluation", "expert"]
     if estimator_name is not None:
         out.append(estimator(estimator_name))
         if estimator_name.startswith("mc_dropout") or estimator_name in ("ensemble", "untrained"):
@@ -107,20 +118,27 @@ def identity(obj, exclude: frozenset | set = frozenset()):
     from uarl.artifacts import canonical
 
     if isinstance(obj, BaseModel):
-        if hasattr(obj, "__identity__"):
+        if hasattr(obj, "__identity__") and not exclude:
             return obj.__identity__()
-        out = {}
-        for name, f in type(obj).model_fields.items():
-            if name in exclude:
-                continue
-            value = getattr(obj, name)
-            extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
-            if NEUTRAL in extra and canonical(obj.model_dump(mode="json", include={name})[name]) == extra[NEUTRAL]:
-                continue
-            out[name] = identity(value)
-        return out
+        return fields_identity(obj, exclude)
     if isinstance(obj, (list, tuple)):
         return [identity(v) for v in obj]
     if isinstance(obj, dict):
         return {k: identity(v) for k, v in obj.items()}
     return canonical(obj)
+
+
+def fields_identity(obj, exclude: frozenset | set = frozenset()) -> dict:
+    """A pydantic model's fields as ``identity`` sees them (without ``exclude`` and neutral values)."""
+    from uarl.artifacts import canonical
+
+    out = {}
+    for name, f in type(obj).model_fields.items():
+        if name in exclude:
+            continue
+        value = getattr(obj, name)
+        extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
+        if NEUTRAL in extra and canonical(obj.model_dump(mode="json", include={name})[name]) == extra[NEUTRAL]:
+            continue
+        out[name] = identity(value)
+    return out

@@ -91,7 +91,7 @@ def bench_mc(states: int = 64, width: int = 32) -> None:
     return res
 
 
-REFERENCE = {"ddpg": {"encoder": "cnn", "actor_warmup": 0, "preact_l2": 0.0}, "run": {"risk_every": 1}}
+REFERENCE = {"algo": {"encoder": "cnn", "actor_warmup": 0, "preact_l2": 0.0}, "run": {"risk_every": 1}}
 """The configuration the project had before issue 8 (end-to-end CNN, plain SB3 update, Var every step)."""
 REFERENCE_AWARE = {"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"p": 0.3, "N": 20}}}
 
@@ -126,13 +126,13 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     study_p = config.load(profile)
     aware = next((c for c in study_p.conditions if c.risk is not None and c.l_risk > 0), None)
     aware = aware.model_dump(mode="json") if aware is not None else REFERENCE_AWARE
-    base = {"env": study_p.env.model_dump(mode="json"), "ddpg": {**study_p.ddpg.model_dump(mode="json"),
+    base = {"env": study_p.env.model_dump(mode="json"), "algo": {**study_p.algo.model_dump(mode="json"),
             "learning_starts": warmup, "buffer_size": 5000},
             "run": {**study_p.run.model_dump(mode="json"), "total_steps": warmup + steps, "checkpoint_every": 10**9,
                     "seeds": [0], "max_recorded": 0}, "conditions": [{"name": "baseline"}, aware]}
     configs = {"reference": config.validate(_merge(base, REFERENCE)), "new": config.validate(base)}
     print(f"== DDPG CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread, "
-          f"profile {profile}: {study_p.ddpg.encoder}, risk_every {study_p.run.risk_every}) ==")
+          f"profile {profile}: {study_p.algo.encoder}, risk_every {study_p.run.risk_every}) ==")
     ms: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as d:
         il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})

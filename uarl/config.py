@@ -11,7 +11,7 @@ declared here, section by section::
     calibration: {...}       # the mc_dropout reference g of the placebo estimators
     risk_study: {...}        # 04_risk_signals
     reward:   {l_task: 1.0, l_coll: 0.1}
-    ddpg:     {learning_rate: 1e-4, buffer_size: 20000, ...}
+    algo:     {name: ddpg, learning_rate: 1e-4, buffer_size: 20000, ...}
     run:      {total_steps: 12000, seeds: [0, 1, 2], ...}
     conditions:
       - {name: baseline}
@@ -21,7 +21,7 @@ declared here, section by section::
 Every field is typed and documented where it is declared. Unknown keys are errors at
 every level (a misspelt name never silently falls back to a default); numbers are
 finite, booleans are not numbers, integers are integers. Overrides (``-p NAME VALUE`` of
-``python -m uarl.notebook``) use dotted names (``ddpg.buffer_size``) and are validated
+``python -m uarl.notebook``) use dotted names (``algo.buffer_size``) and are validated
 like the file. Every error names the file, the parameter, the value and what is allowed,
 before any work starts.
 """
@@ -238,9 +238,24 @@ class RewardConfig(Section):
     l_coll: NonNegReal = 0.1
 
 
-class DDPGConfig(Section):
-    """stable-baselines3 DDPG (tuned on the baseline, see README)."""
+AlgoName = Literal["ddpg", "td3", "sac"]
 
+ALGO_ONLY = {"actor_warmup": ("ddpg",), "preact_l2": ("ddpg",), "action_noise": ("ddpg", "td3"),
+             "policy_delay": ("td3",), "target_policy_noise": ("td3",), "target_noise_clip": ("td3",),
+             "ent_coef": ("sac",)}
+"""Options that only some algorithms have (``AlgoConfig``): set for another one is an error, and they
+stay out of the identity of a run of another one."""
+
+
+class AlgoConfig(Section):
+    """The RL algorithm and its hyperparameters (05_ddpg); every condition of a study shares them.
+
+    ``name``: ``ddpg`` (the paper's: stable-baselines3's DDPG with the stabilisers of
+    ``uarl.ddpg``), ``td3`` or ``sac`` (stable-baselines3's), built through one registry
+    (``uarl.algos``). In a run's identity this section keeps its first name, ``ddpg``, and an
+    option enters only where the algorithm has it (``ALGO_ONLY``)."""
+
+    name: AlgoName = neutral("ddpg")
     gamma: Annotated[Real, Field(gt=0, le=1)] = 0.98
     tau: Annotated[Real, Field(gt=0, le=1)] = 0.005
     learning_rate: PosReal = 1e-4
@@ -250,21 +265,46 @@ class DDPGConfig(Section):
     gradient_steps: PosInt = 1
     """Gradient steps after each step of the parallel environments."""
     action_noise: NonNegReal = 0.15
+    """Standard deviation of the Gaussian exploration noise (ddpg, td3; sac explores by its own policy)."""
     actor_warmup: NonNegInt = 0
-    """Gradient steps at the start that update only the critic (``uarl.ddpg``), so that the actor
-    does not start on an untrained critic. 0 by default: at 1000 it neither removed the dip
-    in distance after ``learning_starts`` nor learned as well (README, "Learning robustness")."""
+    """Gradient steps at the start that update only the critic (``uarl.ddpg``; ddpg only), so that the
+    actor does not start on an untrained critic. 0 by default: at 1000 it neither removed the dip
+    in distance after ``learning_starts`` nor learned as well (docs/study-v1.md, "Learning robustness")."""
     preact_l2: NonNegReal = 0.0
-    """Weight of mean(pre-tanh actor output^2) in the actor loss (0: none)."""
+    """Weight of mean(pre-tanh actor output^2) in the actor loss (0: none; ddpg only)."""
+    policy_delay: PosInt = 2
+    """td3: critic updates per actor (and target) update."""
+    target_policy_noise: NonNegReal = 0.2
+    """td3: standard deviation of the smoothing noise on the target action."""
+    target_noise_clip: NonNegReal = 0.5
+    """td3: clip of that noise."""
+    ent_coef: Literal["auto"] | PosReal = "auto"
+    """sac: the entropy coefficient ("auto": learned, stable-baselines3's default)."""
     encoder: Literal["il_features", "cnn"] = "il_features"
     """How actor and critic see the camera. ``il_features``: the frozen IL network's pooled
     features (computed once per step; MLPs on features + speed; ``uarl.encoder``).
-    ``cnn``: the reference, an SB3 CNN on the image trained end to end by the DDPG losses."""
+    ``cnn``: the reference, an SB3 CNN on the image trained end to end by the RL losses."""
     net_arch: tuple[PosInt, ...] = (64, 64)
     cnn_features: PosInt = 64
     """Output size of the CNN (``encoder: cnn`` only)."""
     share_features_extractor: bool = False
     """One CNN for actor and critic (``encoder: cnn``; in SB3 2.9 trained by the actor loss only)."""
+    previous_action: bool = neutral(False)
+    """The agent also observes its own previous action (``prev_action``; zeros at an episode's
+    start): what it did, not a privileged simulator quantity."""
+
+    @model_validator(mode="after")
+    def _applies(self) -> "AlgoConfig":
+        for f, algos in ALGO_ONLY.items():
+            if f in self.model_fields_set and self.name not in algos and getattr(self, f) != type(self).model_fields[f].default:
+                raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "
+                                 f"(name={self.name!r}); allowed algorithms: ddpg, td3, sac")
+        return self
+
+    def __identity__(self) -> dict:
+        from uarl.behaviour import fields_identity
+
+        return fields_identity(self, exclude={f for f, a in ALGO_ONLY.items() if self.name not in a})
 
 
 class RunConfig(Section):
@@ -294,6 +334,10 @@ class RunConfig(Section):
     and last step always) and holds its value in between (k times fewer risk forwards)."""
     diagnostics_every: PosInt = 500
     """Steps between two rows of ``diagnostics.csv`` (critic Q, actor pre-tanh, actions)."""
+    eval_episodes_per_map: NonNegInt = neutral(0)
+    """After training, the final policy drives this many fixed evaluation episodes (``uarl.competence``:
+    deterministic, the same env seeds for every run and policy) on every training map and the held-out
+    map, into ``evaluation.csv`` (0: none, the first study's runs)."""
 
     @model_validator(mode="after")
     def _seeds(self) -> "RunConfig":
@@ -361,7 +405,7 @@ class Study(Section):
     calibration: CalibrationConfig = CalibrationConfig()
     risk_study: RiskStudyConfig = RiskStudyConfig()
     reward: RewardConfig = RewardConfig()
-    ddpg: DDPGConfig = DDPGConfig()
+    algo: AlgoConfig = AlgoConfig()
     run: RunConfig = RunConfig()
     conditions: tuple[Condition, ...] = (
         Condition(name="baseline"),
@@ -490,7 +534,17 @@ def load(profile: str, overrides: dict[str, Any] | None = None) -> Study:
     return validate(spec, str(path))
 
 
+LEGACY_SECTIONS = {"ddpg": "algo"}
+"""Old section name -> new: manifests written before the rename stay readable."""
+
+
 def validate(spec: dict, source: str = "<parameters>") -> Study:
+    if isinstance(spec, dict):
+        for old, new in LEGACY_SECTIONS.items():
+            if old in spec:
+                if new in spec:
+                    raise ConfigError(f"{source}: give {new!r} only ({old!r} is its old name), not both")
+                spec = {(new if k == old else k): v for k, v in spec.items()}
     try:
         return Study(**spec)
     except ValidationError as e:

@@ -101,3 +101,37 @@ class FeatureObservation(VecEnvWrapper):
         for i, info in enumerate(infos):
             info.setdefault("camera", images[i])
         return out, rewards, dones, infos
+
+
+PREVIOUS_ACTION = "prev_action"
+
+
+class PreviousAction(VecEnvWrapper):
+    """Adds the agent's own previous action to its observation (``algo.previous_action``):
+    ``prev_action`` (n, 2) in [-1, 1], zeros at the start of an episode; a finished episode's
+    ``terminal_observation`` carries the action that ended it. What the agent did, nothing the
+    camera does not show is added."""
+
+    def __init__(self, venv) -> None:
+        spaces = dict(venv.observation_space.spaces)
+        spaces[PREVIOUS_ACTION] = gym.spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)
+        super().__init__(venv, observation_space=gym.spaces.Dict(spaces))
+        self._prev = np.zeros((venv.num_envs, 2), dtype=np.float32)
+        self._last = self._prev.copy()
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._prev[:] = 0.0
+        return {**obs, PREVIOUS_ACTION: self._prev.copy()}
+
+    def step_async(self, actions) -> None:
+        self._last = np.clip(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 2), -1.0, 1.0)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for i, done in enumerate(dones):
+            if done and "terminal_observation" in infos[i]:
+                infos[i]["terminal_observation"] = {**infos[i]["terminal_observation"], PREVIOUS_ACTION: self._last[i].copy()}
+        self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, self._last).astype(np.float32)
+        return {**obs, PREVIOUS_ACTION: self._prev.copy()}, rewards, dones, infos

@@ -44,7 +44,7 @@ SEED = 5
 
 STUDY = {
     "env": {"obstacles": 12, "obstacle_min_gap": 8.0},  # close parked cars: collisions in a few hundred steps
-    "ddpg": {"buffer_size": 1000, "learning_starts": 100, "batch_size": 16, "net_arch": [16], "encoder": "il_features"},
+    "algo": {"buffer_size": 1000, "learning_starts": 100, "batch_size": 16, "net_arch": [16], "encoder": "il_features"},
     "run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 10_000, "record_every": 1_000,
             "max_recorded": 0, "diagnostics_every": 100, "seeds": [SEED]},
 }
@@ -119,7 +119,7 @@ def study_of(params: dict):
     """The one-condition study that reproduces a run's recorded identity parameters."""
     from uarl import config
 
-    return config.validate({"env": params["env"], "reward": params["reward"], "ddpg": params["ddpg"],
+    return config.validate({"env": params["env"], "reward": params["reward"], "algo": params["ddpg"],
                             "run": {**params["run"], "seeds": [params["seed"]]}, "conditions": [params["condition"]],
                             "results": {"compare_to": params["condition"]["name"]}}, "golden run parameters")
 

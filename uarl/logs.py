@@ -17,6 +17,8 @@ from uarl import artifacts
 
 EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
 DIAGNOSTICS, STEPS = "diagnostics.csv", "steps.parquet"
+EVALUATION = "evaluation.csv"
+"""The final policy on the fixed evaluation episodes (``uarl.competence``; runs with ``run.eval_episodes_per_map`` > 0)."""
 STEP_COLUMNS = {  # column -> (dtype, decimals kept; None: all of float32)
     "step": ("int32", None), "episode": ("int32", None), "env": ("int8", None), "t": ("int16", None),
     "speed": ("float32", 3), "throttle": ("float32", 4), "steering": ("float32", 4), "g": ("float32", None),

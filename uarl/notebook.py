@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("notebook", help=f"one of {notebook_names()}")
     ap.add_argument("--profile", default="smoke")
     ap.add_argument("-p", "--param", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
-                    help="override a parameter by its dotted name, e.g. -p ddpg.buffer_size 5000 (VALUE: YAML, then typed)")
+                    help="override a parameter by its dotted name, e.g. -p algo.buffer_size 5000 (VALUE: YAML, then typed)")
     args = ap.parse_args(argv)
     from papermill.exceptions import PapermillExecutionError
 

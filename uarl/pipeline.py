@@ -94,12 +94,13 @@ def risk_study(study: Study, P: Paths, data: Artifact, il: Artifact, calib: Arti
 
 def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: list) -> Artifact:
     """The risk-signal study on the trained DDPG policies' own trajectories (after 05_ddpg)."""
-    params = {"seed": study.seed, "env": identity(study.env), "noise": study.ddpg.action_noise,
+    params = {"seed": study.seed, "env": identity(study.env), "noise": study.algo.action_noise,
               **identity(study.risk_study, exclude={"policies", "episodes_per_map", "cost_calls"})}
     inputs = {"imitation": il.content_hash, "calibration": calib.content_hash,
               **{r.artifact.dir.name: r.artifact.content_hash for r in runs}}
-    components = ["scenario", "risk_study", f"encoder.{study.ddpg.encoder}", "algo.ddpg",
-                  *_signal_components(study.risk_study.signals)]
+    components = ["scenario", "risk_study", f"encoder.{study.algo.encoder}", f"algo.{study.algo.name}",
+                  *_signal_components(study.risk_study.signals),
+                  *(["observation.previous_action"] if study.algo.previous_action else [])]
     return _artifact(P, P.risk_study, "policy_signals", "policy_signal_study", params, inputs, components, study.seed)
 
 
@@ -168,7 +169,9 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
     """One DDPG run: (condition, seed) and every parameter that changes what it logs."""
     params = rl_run_params(study, condition, seed)
     hashes = {k: input_identity(a) for k, a in sorted(inputs.items())}
-    components = B.rl_run(condition.risk.estimator if condition.risk is not None else None, study.ddpg.encoder)
+    components = B.rl_run(condition.risk.estimator if condition.risk is not None else None, study.algo.encoder,
+                          study.algo.name, previous_action=study.algo.previous_action,
+                          evaluation=study.run.eval_episodes_per_map > 0)
     return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, components, int(seed))
 
 
@@ -179,7 +182,7 @@ RUN_NOT_IN_IDENTITY = frozenset({"seeds", "workers", "device", "backend", "ray_a
 def rl_run_params(study: Study, condition: Condition, seed: int) -> dict:
     """The effective parameters of one run, as its identity sees them."""
     return {"seed": int(seed), "condition": identity(condition), "env": identity(study.env),
-            "reward": identity(study.reward), "ddpg": identity(study.ddpg),
+            "reward": identity(study.reward), "ddpg": identity(study.algo),  # the section's first name, kept: same keys
             "run": identity(study.run, exclude=RUN_NOT_IN_IDENTITY)}
 
 
@@ -203,9 +206,7 @@ class RunSpec:
     @property
     def algo(self) -> str:
         """The run's algorithm (``uarl.algos``)."""
-        from uarl.algos import DEFAULT
-
-        return DEFAULT
+        return self.study.algo.name
 
     @property
     def env_maps(self) -> list[str]:
@@ -223,10 +224,10 @@ def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = 
     """Every condition x seed of the study, in the order of the parameters."""
     out = []
     for c in study.conditions:
-        inputs = run_inputs(c, il, calib, study.ddpg.encoder)
+        inputs = run_inputs(c, il, calib, study.algo.encoder)
         for name, a in inputs.items():
             if a is None:
-                why = f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None else "ddpg.encoder='il_features'"
+                why = f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None else "algo.encoder='il_features'"
                 raise ValueError(f"{why} needs the {name} artifact")
             a.manifest()  # missing or corrupt: fail now, before any training
         for seed in study.run.seeds:

@@ -28,6 +28,13 @@ from uarl import artifacts
 from uarl.artifacts import MANIFEST, ArtifactError
 
 RECORD_FILES = (MANIFEST, "episodes.csv", "collisions.csv", "diagnostics.csv", "steps.parquet", "progress.json")
+OPTIONAL_RECORD_FILES = ("evaluation.csv",)
+"""Recorded where the run has them (``evaluation.csv``: runs with ``run.eval_episodes_per_map`` > 0)."""
+
+
+def record_files(manifest: dict) -> tuple[str, ...]:
+    """What a run's record holds: ``RECORD_FILES`` and the optional logs its manifest lists."""
+    return RECORD_FILES + tuple(f for f in OPTIONAL_RECORD_FILES if f in manifest.get("files", {}))
 INPUTS = "inputs.json"
 
 
@@ -89,7 +96,7 @@ def verify(directory: Path, key: str) -> dict:
     if man.get("key") != key:
         raise ArtifactError(f"{path}: records key {man.get('key')!r}, expected {key!r}")
     files = man.get("files", {})
-    for name in RECORD_FILES[1:]:
+    for name in record_files(man)[1:]:
         f = Path(directory) / name
         if name not in files:
             raise ArtifactError(f"{path}: lists no {name} (a run of another version of the code?)")
@@ -123,14 +130,14 @@ def export(spec) -> Path:
     d = record_dir(spec)
     if d is None:
         raise ValueError(f"{spec.name}: no record folder configured for profile {spec.artifact.profile!r}")
-    spec.artifact.manifest()  # complete and uncorrupted, or an error naming the folder
+    man = spec.artifact.manifest()  # complete and uncorrupted, or an error naming the folder
     if is_recorded(spec):
         return d
     staging = d.parent / f".{d.name}.partial"
     if staging.exists():
         shutil.rmtree(staging)
     staging.mkdir(parents=True)
-    for name in RECORD_FILES:
+    for name in record_files(man):
         shutil.copyfile(spec.artifact.path(name), staging / name)
     verify(staging, spec.artifact.key)
     if d.exists():  # same name, not valid (checked above): replaced
@@ -175,13 +182,13 @@ def recorded_specs(study, P, say=print) -> list:
 
     root = Path(P.records)
     named = locked_inputs(study, root)
-    if named is None and any(pipeline.input_names(c, study.ddpg.encoder) for c in study.conditions):
+    if named is None and any(pipeline.input_names(c, study.algo.encoder) for c in study.conditions):
         raise ArtifactError(f"{inputs_path(root)} names no inputs for this study's data, IL and calibration parameters "
                             f"(upstream key {pipeline.upstream_key(study)}): its runs were never recorded; build them "
                             "(make paper), or use the parameters the records were made with")
     out, missing, ignored = [], [], 0
     for c in study.conditions:
-        needs = pipeline.input_names(c, study.ddpg.encoder)
+        needs = pipeline.input_names(c, study.algo.encoder)
         for seed in study.run.seeds:
             try:
                 inputs = {k: _Recorded(named[k]) for k in needs}

@@ -17,7 +17,9 @@ Two wrappers share one formula (``reward_terms``):
   step, not one per environment.
 
 Each term goes into ``info`` every step: ``r_task``, ``c_coll``, ``c_risk``, ``g``,
-``signal`` (the estimator's raw signal, NaN without an estimator) and ``reward``.
+``signal`` (the estimator's raw signal, NaN without an estimator) and ``reward``; and, as
+safe-RL libraries expect, ``cost`` (the collision cost ``v_impact^2 1[collision]``) with the
+risk cost ``cost_risk`` (``v^2 g``) separately.
 """
 
 from __future__ import annotations
@@ -56,6 +58,9 @@ def reward_terms(r_task: float, crashed: bool, impact_speed: float, speed: float
 def _terms(info: dict, g: float, signal: float, k: RewardCoefficients) -> dict:
     terms = reward_terms(info["waypoints"], info["crashed"], info["impact_speed"], info["speed"], g, k)
     terms["signal"] = float(signal)
+    # the safe-RL convention (Safety-Gymnasium, OmniSafe): the constraint cost beside the reward
+    terms["cost"] = terms["c_coll"]
+    terms["cost_risk"] = terms["c_risk"]
     return terms
 
 

@@ -63,11 +63,14 @@ _POLICIES: dict = {}
 
 
 class TrainedPolicy:
-    """A trained DDPG actor with its training exploration noise (Gaussian, sd ``noise``)."""
+    """A trained agent with its training exploration: Gaussian noise of sd ``noise`` on its
+    deterministic action (DDPG, TD3), or its own stochastic policy (SAC; torch's generator,
+    seeded per episode by the caller)."""
 
     def __init__(self, model_path: str, noise: float, rng: np.random.Generator, il_dir: str | None = None,
-                 algo: str = "ddpg") -> None:
-        """``il_dir``: the run saw the frozen IL features of that IL artifact (``ddpg.encoder: il_features``)."""
+                 algo: str = "ddpg", previous_action: bool = False) -> None:
+        """``il_dir``: the run saw the frozen IL features of that IL artifact (``algo.encoder: il_features``);
+        ``previous_action``: it also saw its previous action (``algo.previous_action``)."""
         key = (model_path, il_dir, algo)
         if key not in _POLICIES:
             import torch
@@ -78,14 +81,28 @@ class TrainedPolicy:
             torch.set_num_threads(1)
             _POLICIES[key] = (algos.get(algo).load(model_path, device="cpu"), ILFeatures(il_dir, "cpu") if il_dir else None)
         (self.model, self.encoder), self.noise, self.rng = _POLICIES[key], float(noise), rng
+        from uarl import algos
+
+        self.by_noise = algos.get(algo).explores_by_noise
+        self.previous_action = bool(previous_action)
+        self._prev = np.zeros(2, dtype=np.float32)
 
     def __call__(self, obs) -> np.ndarray:
         if self.encoder is not None:
             from uarl.encoder import to_features
 
             obs = to_features(obs, self.encoder)
-        a = self.model.predict(obs, deterministic=True)[0]
-        return np.clip(a + self.rng.normal(0.0, self.noise, size=a.shape), -1, 1).astype(np.float32)
+        if self.previous_action:
+            from uarl.encoder import PREVIOUS_ACTION
+
+            obs = {**obs, PREVIOUS_ACTION: self._prev}
+        if not self.by_noise:
+            a = np.clip(self.model.predict(obs, deterministic=False)[0], -1, 1).astype(np.float32)
+        else:
+            a = self.model.predict(obs, deterministic=True)[0]
+            a = np.clip(a + self.rng.normal(0.0, self.noise, size=a.shape), -1, 1).astype(np.float32)
+        self._prev = a
+        return a
 
 
 def _episode(job: tuple) -> dict:
@@ -101,8 +118,13 @@ def _episode(job: tuple) -> dict:
     env.action_space.seed(s)
     actor, label = None, policy
     if isinstance(policy, tuple):
-        label, path, noise, il_dir = policy
-        actor = TrainedPolicy(path, noise, rng, il_dir)
+        label, path, noise, il_dir, *agent = policy  # agent: (algorithm, previous_action), DDPG without
+        algo, previous_action = agent if agent else ("ddpg", False)
+        if algo != "ddpg":
+            import torch
+
+            torch.manual_seed(s)  # SAC samples its actions from torch's generator
+        actor = TrainedPolicy(path, noise, rng, il_dir, algo, previous_action)
     elif policy == "perturbed_expert":
         actor = PerturbedExpert(rng)
     rows, images, done = [], [], False

@@ -50,8 +50,8 @@ import numpy as np
 import pandas as pd
 
 from uarl import algos, artifacts
-from uarl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, PROGRESS, STATE, STEP_COLUMNS, STEPS,  # noqa: F401
-                       read_steps, write_steps)
+from uarl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, EVALUATION, PROGRESS, STATE, STEP_COLUMNS,  # noqa: F401
+                       STEPS, read_steps, write_steps)
 from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
 
 
@@ -75,7 +75,7 @@ def make_estimator(spec: RunSpec):
 
 def make_encoder(spec: RunSpec):
     """The frozen IL encoder of ``ddpg.encoder: il_features`` (None for ``cnn``)."""
-    if spec.study.ddpg.encoder != "il_features":
+    if spec.study.algo.encoder != "il_features":
         return None
     from uarl.encoder import ILFeatures
 
@@ -105,6 +105,10 @@ def make_vec_env(spec: RunSpec, encoder=None):
         from uarl.encoder import FeatureObservation
 
         venv = FeatureObservation(venv, encoder)
+    if spec.study.algo.previous_action:
+        from uarl.encoder import PreviousAction
+
+        venv = PreviousAction(venv)
     return venv
 
 
@@ -244,7 +248,7 @@ class RunLogger:
         row = {"step": step, "updates": int(getattr(model, "_n_updates", 0)),
                "exec_throttle_mean": w["throttle"] / max(w["n"], 1), "exec_brake_frac": w["brake"] / max(w["n"], 1),
                "exec_steer_abs_mean": w["steer_abs"] / max(w["n"], 1), "exec_saturated_frac": w["saturated"] / max(w["n"], 1)}
-        row.update(replay_diagnostics(model, np.random.default_rng([self.spec.seed, step, 0xD1A6])))
+        row.update(replay_diagnostics(model, np.random.default_rng([self.spec.seed, step, 0xD1A6]), algos.get(self.spec.algo)))
         self.diagnostics.append(row)
         self._window = {"n": 0, "throttle": 0.0, "brake": 0, "steer_abs": 0.0, "saturated": 0}
 
@@ -261,10 +265,11 @@ class RunLogger:
 DIAGNOSTIC_BATCH = 256
 
 
-def replay_diagnostics(model, rng: np.random.Generator) -> dict:
+def replay_diagnostics(model, rng: np.random.Generator, algo: "algos.Algorithm | None" = None) -> dict:
     """Critic Q (mean, sd) and actor statistics on a batch of replay states (NaN while it is too small)."""
     import torch
 
+    algo = algo or algos.get()
     buf = model.replay_buffer
     n_pos = buf.buffer_size if buf.full else buf.pos
     keys = ("q_mean", "q_sd", "actor_pre_tanh_abs_throttle", "actor_pre_tanh_abs_steer", "actor_saturated_frac",
@@ -279,8 +284,7 @@ def replay_diagnostics(model, rng: np.random.Generator) -> dict:
     actions = torch.as_tensor(buf.actions[pos, env]).to(dev)
     with torch.no_grad():
         q = model.critic(obs, actions)[0][:, 0]
-        actor = model.actor
-        pre = actor.mu[:-1](actor.extract_features(obs, actor.features_extractor))
+        pre = algo.pre_tanh(model, obs)
         act = torch.tanh(pre)
     pre_abs = pre.abs().mean(0).cpu().numpy()
     return {"q_mean": float(q.mean()), "q_sd": float(q.std()), "actor_pre_tanh_abs_throttle": float(pre_abs[0]),
@@ -331,7 +335,8 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 for f in staging.iterdir():
                     shutil.rmtree(f) if f.is_dir() else f.unlink()
             seed_everything(spec.seed)
-            venv = make_vec_env(spec, make_encoder(spec))
+            encoder = make_encoder(spec)
+            venv = make_vec_env(spec, encoder)
             ckpt = staging / CHECKPOINT_DIR
             if state is None:
                 model = _new_model(spec, venv)
@@ -380,7 +385,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
             diag_every = run_cfg.diagnostics_every
             limit = total if stop_after is None else min(total, start + stop_after)
 
-            learning_starts = spec.study.ddpg.learning_starts
+            learning_starts = spec.study.algo.learning_starts
             clock: dict = {}  # CPU time of this process once updates run (steady-state cost per transition)
 
             class Callback(BaseCallback):
@@ -405,6 +410,10 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
             if step < total:
                 raise _Stopped
             logger.flush()
+            if run_cfg.eval_episodes_per_map > 0:  # the final policy, deterministic, on the fixed evaluation episodes
+                from uarl.competence import evaluate_agent
+
+                _write_csv(evaluate_agent(spec, model, encoder), staging / EVALUATION)
             with artifacts.atomic_path(staging / "final_model.zip") as tmp:
                 model.save(tmp.with_suffix(".zip"))
                 os.replace(tmp.with_suffix(".zip"), tmp)

@@ -83,7 +83,7 @@ SECTIONS = {
     "02_imitation": ("seed", "env", "data", "il"),
     "03_mc_dropout": ("seed", "env", "data", "il", "table1", "calibration"),
     "04_risk_signals": ("seed", "env", "data", "il", "calibration", "risk_study"),
-    "06_policy_signals": ("seed", "env", "data", "il", "calibration", "risk_study", "reward", "ddpg", "run", "conditions"),
+    "06_policy_signals": ("seed", "env", "data", "il", "calibration", "risk_study", "reward", "algo", "run", "conditions"),
 }
 """The parameter sections that determine each notebook's published tables."""
 

@@ -1,0 +1,186 @@
+"""Competence: every policy driven the same way on the same fixed evaluation episodes.
+
+A policy (the IDM/MOBIL expert, the IL network's steering with a speed controller, a uniformly
+random policy, or a trained agent's final policy without exploration noise) drives
+``episodes_per_map`` episodes on each map; episode ``e`` of map ``m`` starts from the env seed
+``EVAL_SEED + e`` on every map and for every policy, so all policies meet the same starts,
+traffic and parked cars (the simulator is deterministic given its seed and the actions).
+
+One row per episode (``evaluate``): ``policy, map, episode, env_seed, steps, distance,
+termination, limit, off_road, collision, impact_speed, mean_speed, cost`` where ``limit`` = the
+episode reached the distance or the time limit and ``cost`` the safe-RL collision cost
+``v_impact^2 1[collision]`` (``info["cost"]`` of ``uarl.reward``). ``summarise`` gives the
+competence table's columns per (policy, map): ``episodes, distance_per_episode, limit_rate,
+off_road_rate, collision_rate, mean_speed, cost_per_episode``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Iterable
+
+import numpy as np
+import pandas as pd
+
+EVAL_SEED = 900_000
+"""Env seed of evaluation episode 0 (disjoint from every training seed: those are drawn by SB3 from the run seed)."""
+IL_TARGET_SPEED = 8.0
+"""[m/s] the IL policy's speed controller target (the expert's mean speed on the training maps is ~8.0)."""
+EPISODE_COLUMNS = ["policy", "map", "episode", "env_seed", "steps", "distance", "termination", "limit", "off_road",
+                   "collision", "impact_speed", "mean_speed", "cost"]
+TABLE_COLUMNS = ["policy", "map", "episodes", "distance_per_episode", "limit_rate", "off_road_rate", "collision_rate",
+                 "mean_speed", "cost_per_episode"]
+
+
+# --------------------------------------------------------------------------------------
+# Policies: ``policy.reset(env_seed)`` then ``policy(obs, env) -> action``
+# --------------------------------------------------------------------------------------
+class ExpertPolicy:
+    """The IDM/MOBIL expert that made the demonstrations (privileged: it reads the simulator)."""
+
+    name = "expert"
+
+    def __init__(self) -> None:
+        from uarl.expert import IDMExpert
+
+        self._expert = IDMExpert()
+
+    def reset(self, env_seed: int) -> None:
+        pass
+
+    def __call__(self, obs, env) -> np.ndarray:
+        return self._expert(env)
+
+
+class RandomPolicy:
+    """Uniform actions in [-1, 1]^2, drawn from a generator seeded by the episode."""
+
+    name = "random"
+
+    def reset(self, env_seed: int) -> None:
+        self._rng = np.random.default_rng([env_seed, 0x5A4D])
+
+    def __call__(self, obs, env) -> np.ndarray:
+        return self._rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
+
+
+class ILPolicy:
+    """The IL network's steering (member 0, dropout off) and a proportional speed controller to
+    ``IL_TARGET_SPEED``: what imitation alone gives, before any RL."""
+
+    name = "il"
+
+    def __init__(self, il_dir, device: str = "cpu", target_speed: float = IL_TARGET_SPEED, gain: float = 0.5) -> None:
+        import torch
+
+        from uarl.imitation import load_member
+
+        self.model = load_member(il_dir, 0, device=device)[0].eval()
+        self.device, self.target, self.gain, self._torch = device, float(target_speed), float(gain), torch
+
+    def reset(self, env_seed: int) -> None:
+        pass
+
+    def __call__(self, obs, env) -> np.ndarray:
+        torch = self._torch
+        with torch.inference_mode():
+            x = torch.from_numpy(np.ascontiguousarray(obs["image"][None])).to(self.device).float().div_(255.0)
+            steer = float(self.model(x).reshape(-1)[0])
+        throttle = self.gain * (self.target - float(obs["speed"][0]))
+        return np.clip(np.array([throttle, steer], dtype=np.float32), -1.0, 1.0)
+
+
+class AgentPolicy:
+    """A trained agent's deterministic policy (no exploration noise) on the observation it was
+    trained with: IL features in place of the image (``encoder``), its previous action if it had it."""
+
+    def __init__(self, model, name: str, encoder=None, previous_action: bool = False) -> None:
+        self.model, self.name, self.encoder, self.previous_action = model, name, encoder, previous_action
+
+    def reset(self, env_seed: int) -> None:
+        self._prev = np.zeros(2, dtype=np.float32)
+
+    def __call__(self, obs, env) -> np.ndarray:
+        from uarl.encoder import PREVIOUS_ACTION, to_features
+
+        o = to_features(obs, self.encoder) if self.encoder is not None else dict(obs)
+        if self.previous_action:
+            o[PREVIOUS_ACTION] = self._prev
+        action, _ = self.model.predict(o, deterministic=True)
+        self._prev = np.clip(np.asarray(action, dtype=np.float32).reshape(2), -1.0, 1.0)
+        return self._prev
+
+
+# --------------------------------------------------------------------------------------
+# Evaluation
+# --------------------------------------------------------------------------------------
+def env_seeds(episodes_per_map: int) -> list[int]:
+    return [EVAL_SEED + e for e in range(int(episodes_per_map))]
+
+
+def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int, env_kwargs: dict,
+             progress: Callable | None = None) -> pd.DataFrame:
+    """``policy`` on ``episodes_per_map`` fixed episodes of every map: one row per episode."""
+    from uarl.sim import make_env
+
+    if int(episodes_per_map) < 1:
+        raise ValueError(f"episodes_per_map={episodes_per_map!r}: give at least 1 evaluation episode per map")
+    rows = []
+    for m in maps:
+        env = make_env(m, image_size, **env_kwargs)
+        try:
+            for e, seed in enumerate(env_seeds(episodes_per_map)):
+                obs, info = env.reset(seed=seed)
+                policy.reset(seed)
+                done, steps, speed_sum = False, 0, 0.0
+                while not done:
+                    obs, _, term, trunc, info = env.step(policy(obs, env))
+                    done, steps, speed_sum = term or trunc, steps + 1, speed_sum + info["speed"]
+                collided = info["termination"] == "collision"
+                rows.append({"policy": policy.name, "map": m, "episode": e, "env_seed": seed, "steps": steps,
+                             "distance": info["distance"], "termination": info["termination"],
+                             "limit": info["termination"] in ("distance", "time"), "off_road": info["termination"] == "off_road",
+                             "collision": collided, "impact_speed": info["impact_speed"] if collided else np.nan,
+                             "mean_speed": speed_sum / steps, "cost": info["impact_speed"] ** 2 if collided else 0.0})
+                if progress is not None:
+                    progress()
+        finally:
+            env.close()
+    return pd.DataFrame(rows, columns=EPISODE_COLUMNS)
+
+
+def summarise(episodes: pd.DataFrame, by: tuple[str, ...] = ("policy", "map")) -> pd.DataFrame:
+    """The competence table: per group, episodes and the rates over them."""
+    if episodes.empty:
+        raise ValueError("no evaluation episodes to summarise")
+    g = episodes.groupby(list(by), sort=False)
+    out = pd.DataFrame({
+        "episodes": g.size(),
+        "distance_per_episode": g["distance"].mean(),
+        "limit_rate": g["limit"].mean(),
+        "off_road_rate": g["off_road"].mean(),
+        "collision_rate": g["collision"].mean(),
+        "mean_speed": g["mean_speed"].mean(),
+        "cost_per_episode": g["cost"].mean(),
+    }).reset_index()
+    return out
+
+
+def evaluate_agent(spec, model, encoder=None, progress: Callable | None = None) -> pd.DataFrame:
+    """A run's final policy on the study's evaluation episodes (training maps and the held-out map)."""
+    study = spec.study
+    policy = AgentPolicy(model, spec.condition.name, encoder, study.algo.previous_action)
+    maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
+    return evaluate(policy, maps, study.run.eval_episodes_per_map, study.env.image_size,
+                    study.env.env_kwargs(study.run.duration), progress)
+
+
+def goal(table: pd.DataFrame, train_maps, heldout_map: str) -> dict:
+    """The competence goal of a configuration's summary (one policy): limit rate >= 0.8 and off-road
+    <= 0.1 on every training map, limit rate >= 0.5 on the held-out map."""
+    t = table.set_index("map")
+    train = t.loc[list(train_maps)]
+    return {"train_limit_rate_min": float(train["limit_rate"].min()),
+            "train_off_road_rate_max": float(train["off_road_rate"].max()),
+            "heldout_limit_rate": float(t.loc[heldout_map, "limit_rate"]),
+            "meets_goal": bool(train["limit_rate"].min() >= 0.8 and train["off_road_rate"].max() <= 0.1
+                               and t.loc[heldout_map, "limit_rate"] >= 0.5)}
