@@ -56,3 +56,5 @@ results:
   n_boot: 500
   primary_treatment: uncertainty_aware
   primary_controls: [constant, baseline]
+competence:
+  episodes_per_map: 1

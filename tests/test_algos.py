@@ -106,7 +106,8 @@ def test_every_policy_meets_the_same_fixed_evaluation_episodes_and_the_expert_dr
     pd.testing.assert_frame_equal(expert, again)  # fixed episodes: the same every time
     rand = competence.evaluate(competence.RandomPolicy(), ["track"], 2, 32, kwargs)
     assert list(rand["env_seed"]) == list(expert["env_seed"]) == competence.env_seeds(2)
-    assert expert["limit"].all() and not expert["off_road"].any()  # the expert reaches the time limit
+    assert expert["limit"].all() and not expert["off_road"].any()  # the expert reaches the time limit, driving
+    assert (expert["distance"] > 60).all() and (expert["mean_speed"] > 5).all()
     assert rand["distance"].mean() < expert["distance"].mean()
     t = competence.summarise(pd.concat([expert, rand]))
     assert list(t.columns) == ["policy", "map", *competence.TABLE_COLUMNS[2:]]

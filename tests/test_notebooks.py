@@ -15,6 +15,7 @@ EXPECTED = {
                    "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
                    "fig6_variance_states.png", "fig5_variance_episode.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "study_learned.csv", "manifest.json"],
     "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],
+    "08_competence": ["competence.csv", "competence.md", "competence.png"],
 }
 
 

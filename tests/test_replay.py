@@ -7,6 +7,7 @@
   neutral value, keeps every committed record's key; a version bump re-keys them.
 """
 
+import json
 import os
 import shutil
 import subprocess
@@ -67,9 +68,23 @@ def test_golden_runs_replay(replayed):
 
 
 def test_every_component_of_a_run_is_exercised_by_a_golden():
-    used = set().union(*[set(behaviour.rl_run(c.get("risk", {}).get("estimator"), "il_features")) for c in golden.CASES.values()])
-    assert {"scenario", "reward", "algo.ddpg", "training_loop", "encoder.il_features", "estimator.mc_dropout",
-            "estimator.constant", "estimator.oracle"} <= used
+    used = set()
+    for d in golden.GOLDEN.glob(f"{golden.machine_kind()}/*/golden.json"):
+        used |= set(json.loads(d.read_text())["behaviour"])
+    assert {"scenario", "reward", "algo.ddpg", "algo.td3", "algo.sac", "training_loop", "encoder.il_features",
+            "estimator.mc_dropout", "estimator.constant", "estimator.oracle", "observation.previous_action",
+            "evaluation"} <= used
+    assert set(golden.CASES) == {d.parent.name for d in golden.GOLDEN.glob(f"{golden.machine_kind()}/*/golden.json")}
+
+
+def test_an_undeclared_change_of_the_observation_fails_the_replay_and_is_named(tmp_path):
+    root = _copy(tmp_path)
+    _edit(root, "encoder", "self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, self._last)",
+          "self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, 0.9 * self._last)")
+    out = _run(root, "import sys; from uarl import golden; sys.exit(golden.main(['check', 'baseline', 'td3']))")
+    assert out.returncode == 1 and "golden run 'td3'" in out.stdout and "'observation.previous_action'" in out.stdout, \
+        out.stdout + out.stderr
+    assert "golden run 'baseline'" not in out.stdout
 
 
 @pytest.mark.parametrize("kind", ["", "OtherVendor-avx2"])

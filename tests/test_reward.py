@@ -117,3 +117,52 @@ def test_risk_every_must_be_a_positive_integer():
 
     with pytest.raises(ValueError, match="every=0"):
         RiskAwareVecReward(DummyVecEnv([lambda: make_env("oval")]), RewardCoefficients(l_risk=0.05), FixedRisk(0.1), every=0)
+
+
+def test_aligned_risk_schedule_scores_the_environments_together():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from uarl.sim import make_env as mk
+
+    def calls(aligned: bool) -> list[int]:
+        est = CountingRisk()
+        # episodes of different lengths (4.0 s and 5.4 s): per-episode schedules drift apart
+        venv = RiskAwareVecReward(DummyVecEnv([lambda: mk("oval", duration=4.0), lambda: mk("track", duration=5.4)]),
+                                  RewardCoefficients(l_risk=0.05), est, every=2, aligned=aligned)
+        venv.seed(0)
+        venv.reset()
+        for _ in range(120):
+            venv.step_async(np.array([[0.3, 0.0], [0.3, 0.0]], np.float32))
+            _, _, _, infos = venv.step_wait()
+            assert all(math.isfinite(i["g"]) for i in infos)
+        return est.calls
+
+    drift, aligned = calls(False), calls(True)
+    assert sum(b == 2 for b in aligned) > 2 * sum(b == 2 for b in drift)  # batched forwards
+    assert sum(aligned) >= sum(drift) - 4  # every state still scored at least every 2nd step
+    assert len(aligned) < len(drift)  # fewer calls
+
+
+def test_folded_batchnorm_is_the_same_network_up_to_rounding():
+    import torch
+
+    from uarl.model import ResNet18Dropout, fold_batchnorm, mc_dropout
+    from uarl.uncertainty import mc_samples
+
+    torch.manual_seed(0)
+    m = ResNet18Dropout(0.3, width=16)
+    for bn in [x for x in m.modules() if isinstance(x, torch.nn.BatchNorm2d)]:  # non-trivial statistics
+        bn.running_mean.uniform_(-0.5, 0.5), bn.running_var.uniform_(0.5, 2.0), bn.weight.data.uniform_(0.5, 1.5)
+    m.eval()
+    f = fold_batchnorm(m)
+    assert not any(isinstance(x, torch.nn.BatchNorm2d) for x in f.modules())
+    x = torch.rand(3, 3, 64, 64)
+    torch.testing.assert_close(f(x), m(x), rtol=1e-4, atol=1e-5)
+    torch.manual_seed(1)
+    a = mc_samples(m, x, 8)
+    torch.manual_seed(1)
+    b = mc_samples(f, x, 8)  # the same dropout masks: the same draws up to rounding
+    torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    assert m.training is False and any(isinstance(x, torch.nn.BatchNorm2d) for x in m.modules())  # the original untouched
+    with mc_dropout(f):
+        pass

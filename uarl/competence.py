@@ -11,7 +11,9 @@ termination, limit, off_road, collision, impact_speed, mean_speed, cost`` where 
 episode reached the distance or the time limit and ``cost`` the safe-RL collision cost
 ``v_impact^2 1[collision]`` (``info["cost"]`` of ``uarl.reward``). ``summarise`` gives the
 competence table's columns per (policy, map): ``episodes, distance_per_episode, limit_rate,
-off_road_rate, collision_rate, mean_speed, cost_per_episode``.
+distance_limit_rate, off_road_rate, collision_rate, mean_speed, cost_per_episode``
+(``distance_limit_rate``: the share that reached the distance limit; a policy that stands still
+reaches the time limit, never the distance).
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ IL_TARGET_SPEED = 8.0
 """[m/s] the IL policy's speed controller target (the expert's mean speed on the training maps is ~8.0)."""
 EPISODE_COLUMNS = ["policy", "map", "episode", "env_seed", "steps", "distance", "termination", "limit", "off_road",
                    "collision", "impact_speed", "mean_speed", "cost"]
-TABLE_COLUMNS = ["policy", "map", "episodes", "distance_per_episode", "limit_rate", "off_road_rate", "collision_rate",
-                 "mean_speed", "cost_per_episode"]
+TABLE_COLUMNS = ["policy", "map", "episodes", "distance_per_episode", "limit_rate", "distance_limit_rate", "off_road_rate",
+                 "collision_rate", "mean_speed", "cost_per_episode"]
 
 
 # --------------------------------------------------------------------------------------
@@ -152,11 +154,16 @@ def summarise(episodes: pd.DataFrame, by: tuple[str, ...] = ("policy", "map")) -
     """The competence table: per group, episodes and the rates over them."""
     if episodes.empty:
         raise ValueError("no evaluation episodes to summarise")
+    numeric = ["distance", "limit", "off_road", "collision", "mean_speed", "cost"]
+    episodes = episodes.assign(**{c: episodes[c].astype(float) for c in numeric},
+                               distance_limit=(episodes["termination"] == "distance").astype(float))
     g = episodes.groupby(list(by), sort=False)
     out = pd.DataFrame({
         "episodes": g.size(),
         "distance_per_episode": g["distance"].mean(),
         "limit_rate": g["limit"].mean(),
+        # reaching the time limit alone may mean standing still (behind a parked car): the distance limit cannot
+        "distance_limit_rate": g["distance_limit"].mean(),
         "off_road_rate": g["off_road"].mean(),
         "collision_rate": g["collision"].mean(),
         "mean_speed": g["mean_speed"].mean(),
@@ -184,3 +191,79 @@ def goal(table: pd.DataFrame, train_maps, heldout_map: str) -> dict:
             "heldout_limit_rate": float(t.loc[heldout_map, "limit_rate"]),
             "meets_goal": bool(train["limit_rate"].min() >= 0.8 and train["off_road_rate"].max() <= 0.1
                                and t.loc[heldout_map, "limit_rate"] >= 0.5)}
+
+
+def reference(study, il_dir, progress: bool = True) -> pd.DataFrame:
+    """The expert, the IL policy and the random policy on the study's fixed evaluation episodes."""
+    from tqdm import tqdm
+
+    maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
+    n = study.competence.episodes_per_map
+    policies = [ExpertPolicy(), ILPolicy(il_dir), RandomPolicy()]
+    out = []
+    with tqdm(total=len(policies) * len(maps) * n, desc="reference policies", unit="ep", disable=not progress) as bar:
+        for p in policies:
+            out.append(evaluate(p, maps, n, study.env.image_size, study.env.env_kwargs(study.run.duration), bar.update))
+    return pd.concat(out, ignore_index=True)
+
+
+def run_evaluations(sources: list[tuple[str, object]]) -> pd.DataFrame | None:
+    """The ``evaluation.csv`` of each (label, run folder), relabelled ``policy=label`` with the run's ``seed``
+    (None: no source)."""
+    from uarl import artifacts
+
+    out = []
+    for label, d in sources:
+        ev = pd.read_csv(d / "evaluation.csv")
+        ev["policy"] = label
+        ev["seed"] = artifacts.read_json(d / "manifest.json")["seed"]
+        out.append(ev)
+    return pd.concat(out, ignore_index=True) if out else None
+
+
+def table(episodes: pd.DataFrame, maps: list[str]) -> pd.DataFrame:
+    """The competence table (``TABLE_COLUMNS``), policies in order of appearance, maps in ``maps`` order,
+    with each trained policy's number of seeds."""
+    t = summarise(episodes)
+    order = {p: i for i, p in enumerate(dict.fromkeys(episodes["policy"]))}
+    map_order = {m: i for i, m in enumerate(maps)}
+    t = (t.assign(_p=t["policy"].map(order), _m=t["map"].map(map_order)).sort_values(["_p", "_m"])
+         .drop(columns=["_p", "_m"]).reset_index(drop=True))
+    if "seed" in episodes:
+        seeds = episodes.groupby("policy")["seed"].nunique()
+        t.insert(1, "seeds", t["policy"].map(seeds).fillna(0).astype(int))
+    return t
+
+
+def plot(t: pd.DataFrame, path, title: str = "") -> None:
+    """How each policy's evaluation episodes end, per map (stacked: limit, collision, off road)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uarl import artifacts
+
+    maps = list(dict.fromkeys(t["map"]))
+    policies = list(dict.fromkeys(t["policy"]))
+    fig, axes = plt.subplots(1, len(maps), figsize=(4.5 * len(maps), 0.45 * len(policies) + 1.8), sharey=True)
+    axes = np.atleast_1d(axes)
+    colours = {"limit_rate": "#2a9d8f", "collision_rate": "#e76f51", "off_road_rate": "#8d99ae"}
+    names = {"limit_rate": "reached the limit", "collision_rate": "collision", "off_road_rate": "off road"}
+    for ax, m in zip(axes, maps):
+        sub = t[t["map"] == m].set_index("policy").reindex(policies)
+        left = np.zeros(len(policies))
+        for c in ("limit_rate", "collision_rate", "off_road_rate"):
+            v = sub[c].fillna(0).to_numpy()
+            ax.barh(range(len(policies)), v, left=left, color=colours[c], label=names[c])
+            left += v
+        ax.set(title=f"{m}", xlim=(0, 1), xlabel="share of evaluation episodes")
+        ax.axvline(0.8, color="k", lw=0.6, ls=":")
+        ax.set_yticks(range(len(policies)), policies, fontsize=8)
+        ax.invert_yaxis()
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(title or "How evaluation episodes end (deterministic policies, fixed episodes; dotted: the 0.8 goal)", fontsize=10)
+    fig.tight_layout()
+    with artifacts.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)

@@ -332,6 +332,10 @@ class RunConfig(Section):
     risk_every: PosInt = 2
     """The risk estimator runs on an environment's state every k-th step of its episode (first
     and last step always) and holds its value in between (k times fewer risk forwards)."""
+    risk_schedule: Literal["episode", "aligned"] = neutral("episode")
+    """``episode``: every k-th step of each episode (the first study's); ``aligned``: every k-th
+    step of the vector env, all environments in one batched forward (first and last steps still
+    always; ``uarl.reward.RiskAwareVecReward``)."""
     diagnostics_every: PosInt = 500
     """Steps between two rows of ``diagnostics.csv`` (critic Q, actor pre-tanh, actions)."""
     eval_episodes_per_map: NonNegInt = neutral(0)
@@ -375,6 +379,16 @@ class RiskStudyConfig(Section):
     """Timed calls (2 states each, as in a 2-env RL step) per estimator."""
 
 
+class CompetenceConfig(Section):
+    """How well every policy drives (08_competence, ``uarl.competence``)."""
+
+    episodes_per_map: PosInt = 10
+    """Fixed evaluation episodes per map (training maps and the held-out map) of the reference
+    policies (expert, IL, random); trained policies are evaluated on the first
+    ``run.eval_episodes_per_map`` of the same episodes; every evaluation episode has the
+    training episodes' limits (``run.duration``, the scenario's distance)."""
+
+
 class ResultsConfig(Section):
     compare_to: Name = "baseline"
     """The condition every other one is compared with."""
@@ -407,6 +421,7 @@ class Study(Section):
     reward: RewardConfig = RewardConfig()
     algo: AlgoConfig = AlgoConfig()
     run: RunConfig = RunConfig()
+    competence: CompetenceConfig = CompetenceConfig()
     conditions: tuple[Condition, ...] = (
         Condition(name="baseline"),
         Condition(name="uncertainty_aware", l_risk=0.02, risk=RiskSpec(estimator="mc_dropout")),

@@ -40,6 +40,8 @@ from uarl.paths import ROOT
 
 GOLDEN = ROOT / "tests" / "golden"
 LOGS = ("steps.parquet", "episodes.csv", "collisions.csv", "diagnostics.csv")
+OPTIONAL_LOGS = ("evaluation.csv",)
+"""Compared where the golden run has them (runs with ``run.eval_episodes_per_map`` > 0)."""
 SEED = 5
 
 STUDY = {
@@ -55,8 +57,22 @@ CASES = {
     "uncertainty_aware": {"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}},
     "constant": {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant"}},
     "oracle": {"name": "oracle", "l_risk": 0.05, "risk": {"estimator": "oracle"}},
+    "td3": {"name": "baseline"},
+    "sac_aware": {"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4, "fold_bn": True}}},
 }
 """Golden case -> its condition; together they exercise every component of an RL run."""
+CASE_STUDY = {
+    "td3": {"algo": {"name": "td3", "previous_action": True}, "run": {"eval_episodes_per_map": 1}},
+    "sac_aware": {"algo": {"name": "sac"}, "run": {"risk_schedule": "aligned"}},
+}
+"""Golden case -> what its study sets beside ``STUDY`` (the other algorithms and options)."""
+
+
+def case_study(case: str) -> dict:
+    out = json.loads(json.dumps(STUDY))
+    for section, values in CASE_STUDY.get(case, {}).items():
+        out[section] = {**out.get(section, {}), **values}
+    return out
 
 
 def machine_kind() -> str:
@@ -134,7 +150,7 @@ def train(case: str, work: Path, params: dict | None = None) -> tuple[Path, dict
     from uarl import config, pipeline, rl
 
     if params is None:
-        spec = {**STUDY, "conditions": [CASES[case]], "results": {"compare_to": CASES[case]["name"]}}
+        spec = {**case_study(case), "conditions": [CASES[case]], "results": {"compare_to": CASES[case]["name"]}}
         study = config.validate(json.loads(json.dumps(spec)), "uarl.golden.STUDY")
     else:
         study = study_of(params)
@@ -149,8 +165,9 @@ def train(case: str, work: Path, params: dict | None = None) -> tuple[Path, dict
 
 
 def read_logs(d: Path) -> dict[str, pd.DataFrame]:
+    names = [*LOGS, *[n for n in OPTIONAL_LOGS if (d / n).exists()]]
     return {n: (pd.read_parquet(d / n) if n.endswith(".parquet") else pd.read_csv(d / n, keep_default_na=False))
-            for n in LOGS}
+            for n in names}
 
 
 def write(kind: str | None = None) -> Path:
@@ -164,7 +181,7 @@ def write(kind: str | None = None) -> Path:
         for case in tqdm(CASES, desc="golden runs"):
             out, ident = train(case, Path(tmp) / case)
             (staging / case).mkdir(parents=True)
-            for n in LOGS:
+            for n in [*LOGS, *[n for n in OPTIONAL_LOGS if (out / n).exists()]]:
                 shutil.copyfile(out / n, staging / case / n)
             artifacts.write_json(staging / case / "golden.json", {**ident, "case": case, "machine": artifacts.machine(),
                                                                   "machine_kind": machine_kind()})
@@ -224,7 +241,9 @@ def replay(case: str, work: Path, kind: str | None = None) -> dict:
     now = behaviour.versions(meta["behaviour"])
     declared = sorted(c for c in now if now[c] != meta["behaviour"][c])
     want, got = read_logs(gdir), read_logs(out)
-    diffs = {n: _first_difference(want[n], got[n]) for n in LOGS}
+    diffs = {n: (_first_difference(want[n], got[n]) if n in got else f"{n}: not written (the golden run has it)")
+             for n in want}
+    diffs.update({n: f"{n}: written (the golden run has none)" for n in got if n not in want})
     first = next(((n, d) for n, d in diffs.items() if d), None)
     exact = first is None
     if gkind == here:

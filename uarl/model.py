@@ -142,6 +142,27 @@ class ResNet18Dropout(nn.Module):
         return self.from_stem(self.features_stem(x))
 
 
+def fold_batchnorm(model: "ResNet18Dropout") -> "ResNet18Dropout":
+    """An eval-mode copy with every BatchNorm folded into the convolution before it
+    (``torch.nn.utils.fusion.fuse_conv_bn_eval``): the same function in eval mode up to float
+    rounding, fewer passes over the activations. For inference only (MC dropout keeps working:
+    the dropout layers sit after the blocks)."""
+    import copy
+
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    out = copy.deepcopy(model).eval()
+    out.stem[0] = fuse_conv_bn_eval(out.stem[0], out.stem[1])
+    out.stem[1] = nn.Identity()
+    for m in out.modules():
+        if isinstance(m, BasicBlock):
+            m.conv1, m.bn1 = fuse_conv_bn_eval(m.conv1, m.bn1), nn.Identity()
+            m.conv2, m.bn2 = fuse_conv_bn_eval(m.conv2, m.bn2), nn.Identity()
+            if isinstance(getattr(m, "downsample", None), nn.Sequential) and len(m.downsample) == 2:
+                m.downsample = nn.Sequential(fuse_conv_bn_eval(m.downsample[0], m.downsample[1]))
+    return out
+
+
 def check_dropout(p: float, name: str = "p") -> float:
     if not (0.0 <= float(p) < 1.0):
         raise ValueError(f"{name}={p!r}: dropout probability must be in [0, 1)")

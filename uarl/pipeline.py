@@ -22,7 +22,7 @@ from uarl.paths import Paths
 
 MADE_BY = {"dataset": "01_data", "imitation": "02_imitation", "mc_evaluation": "03_mc_dropout",
            "risk_calibration": "03_mc_dropout", "risk_signal_study": "04_risk_signals", "ddpg_run": "05_ddpg",
-           "policy_signal_study": "06_policy_signals"}
+           "policy_signal_study": "06_policy_signals", "competence_reference": "08_competence"}
 """The notebook that makes each kind of artifact."""
 
 
@@ -102,6 +102,13 @@ def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: 
                   *_signal_components(study.risk_study.signals),
                   *(["observation.previous_action"] if study.algo.previous_action else [])]
     return _artifact(P, P.risk_study, "policy_signals", "policy_signal_study", params, inputs, components, study.seed)
+
+
+def competence_reference(study: Study, P: Paths, il: Artifact) -> Artifact:
+    """The reference policies (expert, IL steering with a speed controller, random) on the fixed evaluation episodes."""
+    params = {"env": identity(study.env), "duration": study.run.duration, **identity(study.competence)}
+    return _artifact(P, P.root / "competence", "reference", "competence_reference", params, {"imitation": input_identity(il)},
+                     ["scenario", "expert", "evaluation", "il_network"], study.seed)
 
 
 def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:

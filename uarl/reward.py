@@ -97,14 +97,19 @@ class RiskAwareVecReward(VecEnvWrapper):
     ``every`` = k > 1 evaluates the estimator on an environment's state only every k-th
     step of its episode (its first step and its last, the collision frame, always), and
     holds the last value in between: ~k times fewer risk forwards (``run.risk_every``).
+    ``aligned`` (``run.risk_schedule: aligned``): every k-th step of the *vector* env instead of
+    each episode's, so that the environments are scored together in one batched forward (their
+    episodes' first and last steps still always); without it the schedules drift apart and most
+    forwards run at batch 1.
     """
 
-    def __init__(self, venv, coefficients: RewardCoefficients, estimator=None, every: int = 1):
+    def __init__(self, venv, coefficients: RewardCoefficients, estimator=None, every: int = 1, aligned: bool = False):
         super().__init__(venv)
         _check(coefficients, estimator)
         if int(every) != every or every < 1:
             raise ValueError(f"every={every!r}: the risk estimator runs every k-th step, k an integer >= 1")
-        self.k, self.estimator, self.every = coefficients, estimator, int(every)
+        self.k, self.estimator, self.every, self.aligned = coefficients, estimator, int(every), bool(aligned)
+        self._t = 0  # vector steps so far (the aligned schedule's clock)
         n = venv.num_envs
         self._age = np.full(n, -1)  # steps since env i's risk was computed (-1: new episode)
         self._g, self._signal = np.full(n, np.nan), np.full(n, np.nan)
@@ -116,8 +121,13 @@ class RiskAwareVecReward(VecEnvWrapper):
     def step_wait(self):
         obs, _, dones, infos = self.venv.step_wait()
         n = len(infos)
+        self._t += 1
         if self.estimator is not None:
-            due = [i for i in range(n) if dones[i] or self._age[i] < 0 or self._age[i] + 1 >= self.every]
+            if self.aligned:
+                on_clock = self._t % self.every == 0
+                due = [i for i in range(n) if dones[i] or self._age[i] < 0 or on_clock]
+            else:
+                due = [i for i in range(n) if dones[i] or self._age[i] < 0 or self._age[i] + 1 >= self.every]
             if due:
                 images = np.stack(
                     [infos[i]["terminal_observation"]["image"] if dones[i] and "terminal_observation" in infos[i] else obs["image"][i]

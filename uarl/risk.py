@@ -35,6 +35,7 @@ from typing import Annotated, ClassVar, NamedTuple
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from uarl.behaviour import neutral
 from uarl.numbers import DropoutP, Int, PosReal
 
 CALIBRATION, BANK = "calibration.json", "bank.npz"
@@ -126,6 +127,9 @@ def _load_il(ctx: RiskContext, member: int = 0):
 class _MC(_Params):
     p: DropoutP = 0.3
     N: Annotated[Int, Field(ge=2)] = 20
+    fold_bn: bool = neutral(False)
+    """Each BatchNorm folded into the convolution before it (``uarl.model.fold_batchnorm``): the same
+    function in eval mode up to float rounding, ~1.3x faster on CPU. Other numerics: other g values."""
 
 
 @register
@@ -138,6 +142,10 @@ class MCDropout(Estimator):
     def __init__(self, params: dict, ctx: RiskContext) -> None:
         super().__init__(params, ctx)
         self.model = _load_il(ctx)
+        if self.params.fold_bn:
+            from uarl.model import fold_batchnorm
+
+            self.model = fold_batchnorm(self.model)
 
     def variance(self, images: np.ndarray) -> np.ndarray:
         from uarl.uncertainty import MCConfig, mc_predict

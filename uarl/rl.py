@@ -100,7 +100,8 @@ def make_vec_env(spec: RunSpec, encoder=None):
         return lambda: make_env(m, size, **kwargs)
 
     venv = DummyVecEnv([factory(m) for m in spec.env_maps])
-    venv = RiskAwareVecReward(venv, spec.coefficients(), make_estimator(spec), every=spec.study.run.risk_every)
+    venv = RiskAwareVecReward(venv, spec.coefficients(), make_estimator(spec), every=spec.study.run.risk_every,
+                              aligned=spec.study.run.risk_schedule == "aligned")
     if encoder is not None:
         from uarl.encoder import FeatureObservation
 

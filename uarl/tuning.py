@@ -283,3 +283,16 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def evaluation_sources() -> list[tuple[str, Path]]:
+    """(label, record folder) of every recorded tuning run with an evaluation: label
+    ``tuning <round>/<config> (<algo>)``."""
+    runs = recorded_runs()
+    out = []
+    for _, r in runs.iterrows():
+        d = RUNS / r["run"]
+        if (d / "evaluation.csv").exists():
+            algo = artifacts.read_json(d / "manifest.json")["params"]["ddpg"].get("name", "ddpg")
+            out.append((f"tuning {r['round']}/{r['config']} ({algo})", d))
+    return out

@@ -1,0 +1,92 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#     notebook_metadata_filter: kernelspec,jupytext,-jupytext.text_representation
+#   kernelspec:
+#     display_name: Python (uarl)
+#     language: python
+#     name: uarl
+# ---
+
+# %% [markdown]
+# # 08 · Competence: can the agents drive?
+#
+# Every policy is driven the same way on the same fixed evaluation episodes (`uarl.competence`:
+# episode `e` of every map starts from env seed `900000 + e`, for every policy), on both training
+# maps and the held-out map, without exploration noise:
+#
+# * the IDM/MOBIL **expert** that made the demonstrations (privileged: it reads the simulator);
+# * the **IL** network's steering (member 0, dropout off) with a proportional speed controller;
+# * a uniformly **random** policy;
+# * every trained configuration's **final policies**: the runs of this study that evaluated their
+#   final policy (`run.eval_episodes_per_map`), and, for the paper profile, every recorded tuning
+#   run (`results/tuning/`: the baseline only, seeds >= 100).
+#
+# `limit_rate` = episodes that reach the distance (300 m) or the time limit. The goal for the
+# baseline that the second study uses: limit rate >= 0.8 and off-road <= 0.1 on each training map,
+# >= 0.5 on the held-out map.
+
+# %% tags=["parameters"]
+profile = "smoke"
+overrides = {}
+
+# %%
+import pandas as pd
+
+from uarl import artifacts, competence, pipeline, records, stages, tuning
+from uarl.paths import ROOT
+
+S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
+study, P = S.study, S.P
+il = S.il
+maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
+ref = pipeline.competence_reference(study, P, il)
+
+# %% [markdown]
+# ## The reference policies (an artifact, reused while its parameters and the IL weights stay)
+
+# %%
+def make(d):
+    episodes = competence.reference(study, il.dir)
+    with artifacts.atomic_path(d / "episodes.csv") as tmp:
+        episodes.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
+
+
+ref.ensure(make)
+reference = pd.read_csv(ref.path("episodes.csv"))
+competence.summarise(reference)
+
+# %% [markdown]
+# ## Trained policies
+# The study's runs that evaluated their final policy (from their folder or their record), then the
+# tuning runs (paper profile; each configuration pooled over its seeds).
+
+# %%
+sources = []
+for r in S.analysis_runs:
+    d = records.source(r)
+    if d is not None and (d / "evaluation.csv").exists():
+        sources.append((f"{r.condition.name} ({study.algo.name}, this study)", d))
+if profile == tuning.BASE_PROFILE:
+    sources += tuning.evaluation_sources()
+trained = competence.run_evaluations(sources)
+print(f"{len(sources)} trained runs with an evaluation; {0 if trained is None else trained['policy'].nunique()} configurations")
+
+# %%
+episodes = pd.concat([reference.assign(seed=pd.NA), *([] if trained is None else [trained])], ignore_index=True)
+table = competence.table(episodes, maps)
+artifacts.write_table(table.set_index(["policy", "seeds", "map"]), P.figures, "competence")
+competence.plot(table, P.figures / "competence.png")
+with pd.option_context("display.width", 200, "display.max_columns", 20):
+    print(table.to_string(index=False))
+
+# %% [markdown]
+# ## Which trained configurations meet the goal?
+
+# %%
+rows = []
+for policy, t in table.groupby("policy", sort=False):
+    if set(maps) <= set(t["map"]):
+        rows.append({"policy": policy, "seeds": int(t["seeds"].iloc[0]), **competence.goal(t, study.env.train_maps, study.env.heldout_map)})
+pd.DataFrame(rows)
