@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -122,17 +123,28 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     from uarl.imitation import member_file, save_checkpoint
     from uarl.model import ResNet18Dropout
 
+    from uarl import tuning
+
     torch.set_num_threads(1)
+    chosen = tuning.chosen()
     study_p = config.load(profile)
-    aware = next((c for c in study_p.conditions if c.risk is not None and c.l_risk > 0), None)
-    aware = aware.model_dump(mode="json") if aware is not None else REFERENCE_AWARE
-    base = {"env": study_p.env.model_dump(mode="json"), "algo": {**study_p.algo.model_dump(mode="json"),
-            "learning_starts": warmup, "buffer_size": 5000},
-            "run": {**study_p.run.model_dump(mode="json"), "total_steps": warmup + steps, "checkpoint_every": 10**9,
-                    "seeds": [0], "max_recorded": 0}, "conditions": [{"name": "baseline"}, aware]}
-    configs = {"reference": config.validate(_merge(base, REFERENCE)), "new": config.validate(base)}
-    print(f"== DDPG CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread, "
-          f"profile {profile}: {study_p.algo.encoder}, risk_every {study_p.run.risk_every}) ==")
+    study_new = config.load(profile, {**chosen["overrides"], **chosen["speed"]})
+
+    def base_of(s, estimator_params: dict) -> dict:
+        aware = next((c for c in s.conditions if c.risk is not None and c.l_risk > 0), None)
+        aware = aware.model_dump(mode="json") if aware is not None else json.loads(json.dumps(REFERENCE_AWARE))
+        aware["risk"]["params"] = {**aware["risk"]["params"], **estimator_params}
+        return {"env": s.env.model_dump(mode="json"), "algo": {**s.algo.model_dump(mode="json"),
+                "learning_starts": warmup, "buffer_size": 5000},
+                "run": {**s.run.model_dump(mode="json"), "total_steps": warmup + steps, "checkpoint_every": 10**9,
+                        "seeds": [0], "max_recorded": 0, "eval_episodes_per_map": 0}, "conditions": [{"name": "baseline"}, aware]}
+
+    base = base_of(study_p, {})  # a dump holds the options other algorithms have at their defaults: valid
+    configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base),
+               "new": config.validate(base_of(study_new, chosen["estimator_params"]))}
+    print(f"== RL CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread, "
+          f"profile {profile}; new = {chosen['config']}: {study_new.algo.name}, {study_new.algo.encoder}, "
+          f"risk_every {study_new.run.risk_every} {study_new.run.risk_schedule}, estimator {chosen['estimator_params']}) ==")
     ms: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as d:
         il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})
@@ -148,6 +160,10 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
             print("  rep", rep + 1, {k: round(v[-1], 1) for k, v in ms.items()})
     med = {k: float(np.median(v)) for k, v in ms.items()}
     res = {
+        "rl_new_config": chosen["config"],
+        "rl_v1_baseline_transitions_per_cpu_s": 1000 / med["v1_baseline"],
+        "rl_v1_aware_over_baseline": float(np.median(np.array(ms["v1_aware"]) / np.array(ms["v1_baseline"]))),
+        "rl_v1_speedup_vs_reference": float(np.median(np.array(ms["reference_baseline"]) / np.array(ms["v1_baseline"]))),
         "rl_reference_transitions_per_cpu_s": 1000 / med["reference_baseline"],
         "rl_baseline_transitions_per_cpu_s": 1000 / med["new_baseline"],
         "rl_reference_aware_transitions_per_cpu_s": 1000 / med["reference_aware"],
@@ -159,12 +175,13 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     }
     for k, v in med.items():
         print(f"  {k:20s} {v:6.1f} ms/transition  ({1000 / v:5.1f} transitions per CPU-s)")
-    print(f"  new / reference speed-up: baseline {res['rl_speedup_vs_reference']:.2f}x (goal >= 4), "
-          f"aware {res['rl_aware_speedup_vs_reference']:.2f}x (goal >= 3); aware / baseline cost {res['rl_aware_over_baseline']:.2f}")
-    # the profile's RL work at these costs
+    print(f"  new / reference speed-up: baseline {res['rl_speedup_vs_reference']:.2f}x (goal >= 7), "
+          f"aware {res['rl_aware_speedup_vs_reference']:.2f}x; aware / baseline cost {res['rl_aware_over_baseline']:.2f} "
+          f"(goal <= 1.6; the first study's configuration: {res['rl_v1_aware_over_baseline']:.2f})")
+    # the profile's RL work at the new configuration's costs
     n_runs = {c.name: len(study_p.run.seeds) for c in study_p.conditions}
     cost = {c.name: med["new_aware"] if (c.risk is not None and c.l_risk > 0) else med["new_baseline"] for c in study_p.conditions}
-    core_h = sum(n_runs[c] * study_p.run.total_steps * cost[c] for c in n_runs) / 1000 / 3600
+    core_h = sum(n_runs[c] * study_new.run.total_steps * cost[c] for c in n_runs) / 1000 / 3600
     cores = os.cpu_count() or 1
     res.update({"paper_rl_core_hours_estimate": core_h, "paper_rl_wall_hours_estimate_here": core_h / min(cores, sum(n_runs.values())),
                 "paper_rl_runs": sum(n_runs.values()), "paper_rl_transitions_per_run": study_p.run.total_steps})

@@ -296,3 +296,22 @@ def evaluation_sources() -> list[tuple[str, Path]]:
             algo = artifacts.read_json(d / "manifest.json")["params"]["ddpg"].get("name", "ddpg")
             out.append((f"tuning {r['round']}/{r['config']} ({algo})", d))
     return out
+
+
+CHOSEN = TUNING / "chosen.yaml"
+"""The configuration the tuning chose (``RULE.md`` applied) with the study's speed options; written
+after the last round. Read by ``make bench`` (its "new" configuration)."""
+
+
+def chosen() -> dict:
+    """``{"config", "overrides", "speed", "estimator_params"}`` of ``CHOSEN`` (the first study's
+    configuration, no options, while there is none)."""
+    import yaml
+
+    if not CHOSEN.exists():
+        return {"config": "the first study's (no tuning winner yet)", "overrides": {}, "speed": {}, "estimator_params": {}}
+    spec = yaml.safe_load(CHOSEN.read_text()) or {}
+    missing = {"config", "overrides", "speed", "estimator_params"} - set(spec)
+    if missing:
+        raise ValueError(f"{CHOSEN}: missing {sorted(missing)}")
+    return spec
