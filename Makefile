@@ -12,7 +12,7 @@ NOTEBOOKS := $(sort $(basename $(notdir $(wildcard notebooks/[0-9][0-9]_*.py))))
 
 help:
 	@echo "make paper   - every notebook at paper scale (figures/ and build/paper/)"
-	@echo "make figures - the study's figures and tables from the committed run records (results/paper/), no training"
+	@echo "make figures - the studies' figures and tables from their committed run records (results/v1/, results/paper/), no training"
 	@echo "make smoke   - every notebook at tiny scale (build/smoke/)"
 	@echo "make test    - pytest, including a smoke run of every notebook"
 	@echo "make bench   - speed benchmarks (printed, and build/bench/bench.json)"
@@ -40,11 +40,16 @@ $(foreach i,$(shell seq 1 $(words $(NOTEBOOKS))),$(eval $(call NOTEBOOK_RULE,$(w
 paper: $(foreach n,$(NOTEBOOKS),build/paper/notebooks/$(n).ipynb)
 smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
 
-# The study's results (07) from results/paper/runs alone: minutes, no data, networks or training.
-# While the study is incomplete, SEEDS restricts it to the seeds recorded so far (an interim
-# view, recorded in figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
+# The studies' results (07) from their committed records alone: minutes, no data, networks or
+# training. The first study (profile v1: results/v1/runs -> results/v1/figures), then the second
+# edition (profile paper: results/paper/runs -> figures/) once it has records; while it is
+# incomplete, SEEDS restricts it to the seeds recorded so far (an interim view, recorded in
+# figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
 figures: | $(STAMP)
-	$(BIN)/python -m uarl.notebook 07_results --profile paper $(if $(SEEDS),-p run.seeds "$(SEEDS)")
+	$(BIN)/python -m uarl.notebook 07_results --profile v1
+	@if ls results/paper/runs/*/manifest.json >/dev/null 2>&1; then \
+	  $(BIN)/python -m uarl.notebook 07_results --profile paper $(if $(SEEDS),-p run.seeds "$(SEEDS)"); \
+	else echo "the second edition (profile paper) has no committed run yet: only the first study's figures were rebuilt"; fi
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests

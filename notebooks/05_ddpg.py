@@ -24,7 +24,7 @@
 # each, resume from their last checkpoint if interrupted, and die with this notebook.
 #
 # Results are data: every finished run's logs and manifest are copied to its *record*
-# (`results/paper/runs/<run>/` for the paper profile, committed; `uarl.records`). A run whose
+# (`results/<profile>/runs/<run>/` for a publishing profile, committed; `uarl.records`). A run whose
 # record of the same identity is already there is not trained again, unless notebook 06
 # drives its final model (`risk_study.policy_conditions` x `policy_seeds`).
 

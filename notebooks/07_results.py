@@ -21,7 +21,7 @@
 # collision) a positive control.
 #
 # Reads only the runs' logs (from `build/` or from their committed records under
-# `results/paper/runs/`): `make figures` rebuilds every number here without training.
+# `results/<profile>/runs/`): `make figures` rebuilds every number here without training.
 # Statistics on per-seed values (seed k of every condition shares its warm-up actions,
 # traffic and starts): IQM with bootstrap 95% CIs over seeds, paired differences with
 # bootstrap CIs, exact paired permutation tests, probability of improvement (`uarl.study`).
@@ -287,5 +287,5 @@ inputs = {r.artifact.dir.name: records.verify(records.source(r), r.artifact.key)
 artifacts.write_json(P.figures / "manifest.json", artifacts.manifest(
     "figures", study.model_dump(mode="json"), study.seed, profile=profile, inputs=inputs, read_from="build" if built else "records",
     tables_read=tables_read,
-    scale=(f"paper profile: {len(study.run.seeds)} seeds x {study.run.total_steps:,} DDPG steps per condition"
+    scale=(f"{profile} profile: {len(study.run.seeds)} seeds x {study.run.total_steps:,} DDPG steps per condition"
            if P.publish else f"{profile} profile (tiny scale, not for conclusions)")))

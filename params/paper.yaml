@@ -1,6 +1,8 @@
-# Paper scale (make paper). Only values that differ from the defaults in uarl/config.py.
+# The second edition of the study (issue 19; make paper): figures/ and results/paper/, only from a
+# committed work tree. DRAFT: until its pre-registration (figures/prereg.md) is committed this file
+# holds the first study's parameters (params/v1.yaml) and no run of it may start.
+# Paper scale. Only values that differ from the defaults in uarl/config.py.
 # Sizes: >= 10,000 pairs remain after balancing; IL at half width (CPU budget, see README).
-# figures/ and results/paper/, and only from a committed work tree
 publish: true
 seed: 0
 env:

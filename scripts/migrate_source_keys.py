@@ -94,4 +94,4 @@ def migrate_examples(directory: Path, root: Path) -> int:
 
 
 if __name__ == "__main__":
-    print(f"{migrate(sys.argv[1] if len(sys.argv) > 1 else 'paper')} records migrated")
+    print(f"{migrate(sys.argv[1] if len(sys.argv) > 1 else 'v1')} records migrated")

@@ -30,13 +30,13 @@ def test_the_old_section_name_reads_as_algo_and_both_are_refused():
 
 
 def test_a_run_identity_holds_only_the_options_its_algorithm_has():
-    ddpg = pipeline.rl_run_params(config.load("paper"), config.load("paper").conditions[0], 0)["ddpg"]
+    ddpg = pipeline.rl_run_params(config.load("v1"), config.load("v1").conditions[0], 0)["ddpg"]
     assert "name" not in ddpg and not {"policy_delay", "target_policy_noise", "ent_coef", "previous_action"} & set(ddpg)
     assert {"actor_warmup", "preact_l2", "action_noise"} <= set(ddpg)  # the first study's keys, unchanged
-    td3 = pipeline.rl_run_params(s := config.load("paper", {"algo.name": "td3"}), s.conditions[0], 0)["ddpg"]
+    td3 = pipeline.rl_run_params(s := config.load("v1", {"algo.name": "td3"}), s.conditions[0], 0)["ddpg"]
     assert td3["name"] == "td3" and {"policy_delay", "target_policy_noise", "action_noise"} <= set(td3)
     assert not {"actor_warmup", "preact_l2", "ent_coef"} & set(td3)
-    sac = pipeline.rl_run_params(s := config.load("paper", {"algo.name": "sac"}), s.conditions[0], 0)["ddpg"]
+    sac = pipeline.rl_run_params(s := config.load("v1", {"algo.name": "sac"}), s.conditions[0], 0)["ddpg"]
     assert sac["name"] == "sac" and "ent_coef" in sac and not {"action_noise", "policy_delay"} & set(sac)
     keys = {n: pipeline.rl_run(s := config.load("smoke", {"algo.name": n}), _paths_of(), s.conditions[0], 0, {}).key
             for n in algos.ALGOS}

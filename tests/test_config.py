@@ -11,7 +11,7 @@ from uarl.config import ConfigError
 
 
 def test_profiles_validate_and_keep_the_heldout_map_out_of_training():
-    for profile in ("smoke", "pilot", "paper"):
+    for profile in ("smoke", "pilot", "paper", "v1"):
         s = config.load(profile)
         assert s.env.heldout_map not in s.env.train_maps
         assert s.run.n_envs % len(s.env.train_maps) == 0
@@ -161,6 +161,8 @@ def test_publishing_is_a_declared_property_of_the_profile(tmp_path, monkeypatch)
 
     assert paths.paths("paper").publish and paths.paths("paper").require_clean
     assert paths.paths("paper").figures == paths.ROOT / "figures"
+    assert paths.paths("v1").figures == paths.ROOT / "results" / "v1" / "figures" and paths.paths("v1").publish
+    assert paths.paths("v1").records == paths.ROOT / "results" / "v1" / "runs"
     assert not paths.paths("smoke").publish and paths.paths("smoke").figures.is_relative_to(paths.BUILD)
     with pytest.raises(ConfigError, match="'publish' cannot be overridden"):
         config.load("smoke", {"publish": True})

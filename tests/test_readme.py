@@ -68,4 +68,4 @@ def test_an_unknown_block_is_an_error(tmp_path):
 def test_the_committed_readme_agrees_with_the_committed_figures():
     text = (readme.ROOT / "README.md").read_text()
     assert {m.group("name") for m in readme.BLOCK.finditer(text)} == set(readme.BLOCKS)
-    assert readme.stale_blocks(readme.ROOT / "README.md", readme.ROOT / "figures") == []
+    assert readme.stale_blocks(readme.ROOT / "README.md", readme.lead_figures()) == []

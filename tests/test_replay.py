@@ -30,9 +30,9 @@ def _copy(tmp_path: Path) -> Path:
     shutil.copytree(ROOT / "uarl", root / "uarl", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(ROOT / "tests" / "golden", root / "tests" / "golden")
     shutil.copytree(ROOT / "params", root / "params")
-    (root / "results" / "paper").mkdir(parents=True)
-    os.symlink(ROOT / "results" / "paper" / "runs", root / "results" / "paper" / "runs")
-    shutil.copy(ROOT / "results" / "paper" / "inputs.json", root / "results" / "paper" / "inputs.json")
+    (root / "results" / "v1").mkdir(parents=True)
+    os.symlink(ROOT / "results" / "v1" / "runs", root / "results" / "v1" / "runs")
+    shutil.copy(ROOT / "results" / "v1" / "inputs.json", root / "results" / "v1" / "inputs.json")
     return root
 
 
@@ -124,11 +124,11 @@ import json
 from pathlib import Path
 from uarl import config, records
 from uarl.paths import paths
-study = config.load("paper")
+study = config.load("v1")
 assert "new_option" in config.AlgoConfig.model_fields and study.algo.new_option == 3
-specs = records.recorded_specs(study, paths("paper"))  # raises unless every record's key is computed again
+specs = records.recorded_specs(study, paths("v1"))  # raises unless every record's key is computed again
 keys = {s.artifact.dir.name for s in specs}
-recorded = {p.name for p in Path("results/paper/runs").iterdir() if (p / "manifest.json").exists()}
+recorded = {p.name for p in Path("results/v1/runs").iterdir() if (p / "manifest.json").exists()}
 assert keys == recorded, sorted(recorded - keys)[:3]
 print("KEYS", len(keys))
 """
@@ -149,10 +149,10 @@ def test_docstrings_comments_and_neutral_options_keep_every_committed_key(tmp_pa
 
 
 def test_a_version_bump_or_a_changed_option_rekeys_the_records(monkeypatch):
-    study, P = config.load("paper"), paths("paper")
+    study, P = config.load("v1"), paths("v1")
     assert len(records.recorded_specs(study, P)) == 80
     with pytest.raises(ArtifactError, match=r"no committed record .* \(80 of 80\)"):
-        records.recorded_specs(config.load("paper", {"algo.gamma": 0.97}), P)
+        records.recorded_specs(config.load("v1", {"algo.gamma": 0.97}), P)
     v, what = behaviour.COMPONENTS["training_loop"]
     monkeypatch.setitem(behaviour.COMPONENTS, "training_loop", (v + 1, what))
     with pytest.raises(ArtifactError, match=r"\(80 of 80\)"):

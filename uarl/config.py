@@ -410,6 +410,9 @@ class Study(Section):
     publish: bool = False
     """The profile publishes: figures to ``figures/``, run records to ``results/<profile>/``, and only
     from a committed work tree (``uarl.paths``). A property of the profile, not an override."""
+    figures_dir: Annotated[str, Field(pattern=r"^[A-Za-z0-9_./-]+$")] = "figures"
+    """Where a publishing profile's figures and tables go, relative to the repository (the first
+    study's: ``results/v1/figures``). A property of the profile, not an override."""
     seed: NonNegInt = 0
     """Seeds everything: data, splits, networks, runs (with each run's own seed)."""
     env: EnvConfig = EnvConfig()
@@ -490,7 +493,7 @@ def _section_model(path: list[str]) -> type[BaseModel] | None:
 
 def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
     """``spec[a][b] = value`` for ``name = "a.b"``; the name must be a declared parameter."""
-    if name in ("profile", "publish"):
+    if name in ("profile", "publish", "figures_dir"):
         raise ConfigError(f"{source}: {name!r} cannot be overridden; choose the profile with --profile")
     parts = name.split(".")
     model: Any = Study

@@ -19,16 +19,25 @@ BUILD = Path(os.environ.get("UARL_BUILD", ROOT / "build")).absolute()
 path, which ``uarl.notebook`` hands to the kernel (that runs in ``notebooks/``)."""
 
 
-def publishes(profile: str) -> bool:
-    """The profile's declared ``publish`` (its parameters file's top-level key; False without one)."""
+def _top_level(profile: str) -> dict:
     import yaml
 
     path = ROOT / "params" / f"{profile}.yaml"
     try:
         spec = yaml.safe_load(path.read_text()) or {}
     except (FileNotFoundError, yaml.YAMLError):
-        return False
-    return isinstance(spec, dict) and spec.get("publish") is True
+        return {}
+    return spec if isinstance(spec, dict) else {}
+
+
+def publishes(profile: str) -> bool:
+    """The profile's declared ``publish`` (its parameters file's top-level key; False without one)."""
+    return _top_level(profile).get("publish") is True
+
+
+def figures_dir(profile: str) -> Path:
+    """Where a publishing profile's figures go: its ``figures_dir`` (relative to the repository), else ``figures/``."""
+    return ROOT / str(_top_level(profile).get("figures_dir") or "figures")
 
 
 @dataclass(frozen=True)
@@ -41,7 +50,8 @@ class Paths:
 
     @property
     def publish(self) -> bool:
-        """Figures to ``figures/``, records to ``results/<profile>/``, only from a clean tree."""
+        """Figures to ``figures/`` (or the profile's ``figures_dir``), records to ``results/<profile>/``, only
+        from a clean tree."""
         return publishes(self.profile)
 
     @property
@@ -88,7 +98,7 @@ class Paths:
 
     @property
     def figures(self) -> Path:
-        return ROOT / "figures" if self.publish else self.root / "figures"
+        return figures_dir(self.profile) if self.publish else self.root / "figures"
 
 
 def paths(profile: str) -> Paths:

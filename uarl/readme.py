@@ -108,11 +108,17 @@ def stale_blocks(readme: Path, figures: Path) -> list[str]:
     return [n for n in old_blocks if old_blocks[n] != new_blocks[n]]
 
 
+def lead_figures() -> Path:
+    """The figures the README leads with: the second edition's (``figures/``) once it has an answer,
+    until then the first study's (``results/v1/figures``)."""
+    return ROOT / "figures" if (ROOT / "figures" / "answer.md").exists() else ROOT / "results" / "v1" / "figures"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--check", action="store_true", help="only report blocks that differ from figures/")
+    ap.add_argument("--check", action="store_true", help="only report blocks that differ from the figures")
     ap.add_argument("--readme", type=Path, default=ROOT / "README.md")
-    ap.add_argument("--figures", type=Path, default=ROOT / "figures")
+    ap.add_argument("--figures", type=Path, default=lead_figures())
     args = ap.parse_args(argv)
     if args.check:
         stale = stale_blocks(args.readme, args.figures)

@@ -39,7 +39,8 @@ RUNS = TUNING / "runs"
 INDEX = TUNING / "index.csv"
 MIN_SEED = 100
 """Tuning seeds start here; the study's seeds stay below."""
-BASE_PROFILE = "paper"
+BASE_PROFILE = "v1"
+"""The tuning studies are the first study's parameters with the rounds' overrides."""
 LATE = 0.9
 """Late training: episodes that end in the last tenth of the transitions."""
 
