@@ -34,6 +34,29 @@ def test_notebook_runs_at_smoke_scale(name):
         assert list((figures / "animations").glob("*.gif")), "no animation at smoke scale"
 
 
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_05_trains_the_study_with_another_algorithm(algo):
+    """``-p algo.name td3`` / ``sac`` at smoke scale: the runs train, evaluate and are recorded under that algorithm."""
+    import json
+
+    conditions = [{"name": "baseline", "role": "control"},
+                  {"name": "uncertainty_aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"N": 4}},
+                   "role": "treatment"},
+                  {"name": "constant", "l_risk": 0.02, "risk": {"estimator": "constant"}, "role": "dose"}]
+    overrides = {"algo.name": algo, "algo.previous_action": True, "run.seeds": [0], "conditions": conditions,
+                 "risk_study.policy_seeds": [0]}
+    out = run("05_ddpg", "smoke", overrides, log_output=False)
+    assert out.name.startswith("05_ddpg.p-")
+    P = paths("smoke")
+    manifests = [json.loads(m.read_text()) for m in P.rl.glob("*/manifest.json")]
+    mine = [m for m in manifests if m["params"]["ddpg"].get("name") == algo]
+    assert sorted(m["params"]["condition"]["name"] for m in mine) == ["baseline", "constant", "uncertainty_aware"]
+    assert all(f"algo.{algo}" in m["behaviour"] and "evaluation.csv" in m["files"] for m in mine)
+    for m in mine:  # each recorded, with its evaluation
+        [record] = P.records.glob(f"*-{m['key']}")
+        assert (record / "evaluation.csv").exists()
+
+
 def test_unknown_profile_fails_fast():
     from uarl.config import ConfigError
 
