@@ -546,3 +546,28 @@ def test_committed_upstream_artifacts_stand_in_for_another_machines_rebuild(tmp_
     member.write_bytes(member.read_bytes()[:-10] + b"0123456789")
     with pytest.raises(ArtifactError, match=r"member_0\.pt: content differs"):
         records.committed_upstream(study, P.records, "imitation")
+
+
+def test_paired_runs_meet_the_same_scene_episode_by_episode(tmp_path):
+    """Common random numbers, as they are: episode k of env i starts from the same scene in the
+    baseline and a risk condition of one seed, after learning_starts too (the env's generator is
+    drawn only at a reset), even though the two policies and their episode lengths differ."""
+    il, cal = _il_artifacts(tmp_path)
+    conditions = [{"name": "baseline"}, {"name": "constant", "l_risk": 0.5, "risk": {"estimator": "constant"}}]
+    study = _study(algo={"encoder": "il_features", "learning_starts": 40}, run={"total_steps": 240}, conditions=conditions)
+    first, actions = {}, {}
+    for spec in rl.specs(study, _paths(tmp_path), il, cal):
+        d = rl.run(spec, threads=1)
+        ep = pd.read_csv(d / rl.EPISODES)
+        steps = pd.read_parquet(d / rl.STEPS)
+        actions[spec.condition.name] = steps.set_index(["step", "env"])["throttle"]
+        f = steps[steps["t"] == 0].merge(ep[["episode", "env", "length"]], on="episode", suffixes=("", "_ep"))
+        f["k"] = f.groupby("env").cumcount()
+        first[spec.condition.name] = f.set_index(["env", "k"])
+    both = first["baseline"].index.intersection(first["constant"].index)
+    assert len(both) >= 8
+    a, b = first["baseline"].loc[both], first["constant"].loc[both]
+    common = actions["baseline"].index.intersection(actions["constant"].index)
+    assert (actions["baseline"].loc[common] != actions["constant"].loc[common]).any()  # the runs differ ...
+    # ... yet every episode starts alike (speed drawn in [3, 6] m/s), up to the first action of two policies
+    np.testing.assert_allclose(a["speed"], b["speed"], atol=0.1)
