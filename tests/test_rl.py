@@ -571,3 +571,61 @@ def test_paired_runs_meet_the_same_scene_episode_by_episode(tmp_path):
     assert (actions["baseline"].loc[common] != actions["constant"].loc[common]).any()  # the runs differ ...
     # ... yet every episode starts alike (speed drawn in [3, 6] m/s), up to the first action of two policies
     np.testing.assert_allclose(a["speed"], b["speed"], atol=0.1)
+
+
+def test_runs_on_a_multi_node_ray_cluster_survive_the_loss_of_a_node(tmp_path):
+    """A real two-node Ray cluster on this machine (ray.cluster_utils.Cluster): the runs land on both
+    nodes; the node of one is removed after its first checkpoint; its task is retried on the other
+    node and resumes from the checkpoint, its logs neither lost nor duplicated."""
+    import threading
+
+    import psutil
+    import ray
+    from ray.cluster_utils import Cluster
+
+    study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 600, "checkpoint_every": 100, "seeds": [3, 4]})
+    runs = rl.specs(study, _paths(tmp_path))
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+    second = cluster.add_node(num_cpus=1)
+    removed = []
+
+    def on_second(pid: int) -> bool:
+        raylet = second.all_processes["raylet"][0].process.pid
+        try:
+            return any(p.pid == raylet for p in psutil.Process(pid).parents())
+        except psutil.NoSuchProcess:
+            return False
+
+    def remover():
+        deadline = time.time() + 240
+        while time.time() < deadline and not removed:
+            for r in runs:
+                st = r.artifact.staging
+                try:
+                    prog = json.loads((st / rl.PROGRESS).read_text())
+                    state = json.loads((st / rl.CHECKPOINT_DIR / rl.STATE).read_text())
+                except (FileNotFoundError, json.JSONDecodeError):
+                    continue
+                if prog["steps"] >= state["step"] + 40 and on_second(prog["pid"]):
+                    cluster.remove_node(second, allow_graceful=False)
+                    removed.append(r.artifact.dir.name)
+                    return
+            time.sleep(0.1)
+
+    t = threading.Thread(target=remover)
+    t.start()
+    try:
+        out = rl.run_all(runs, progress=False, backend="ray", address=cluster.address)
+    finally:
+        removed.append(None)
+        t.join()
+        ray.shutdown()
+        cluster.shutdown()
+    assert removed[0] is not None, "no run was seen on the second node after a checkpoint"
+    victim = next(r for r in runs if r.artifact.dir.name == removed[0])
+    man = victim.artifact.manifest()
+    assert man["resumed_from"] is not None and man["resumed_from"] > 0  # retried, from its checkpoint
+    for r, d in zip(runs, out):
+        _check_logs(d, r.artifact.manifest()["steps"])
+        _check_steps(d, pd.read_csv(d / rl.EPISODES))
+    assert rl.RAY_NODES[victim.artifact.dir.name] != second.unique_id  # finished on the node that remained

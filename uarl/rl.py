@@ -499,11 +499,17 @@ def _run_all_local(runs, bars, total: int, workers: int) -> list[Path]:
     return out
 
 
-def _ray_job(spec: RunSpec) -> str:
+RAY_NODES: dict[str, str] = {}
+"""Run folder name -> the Ray node that finished it (the last ``run_all`` with the Ray backend)."""
+
+
+def _ray_job(spec: RunSpec) -> tuple[str, str]:
+    import ray
+
     from uarl.data import die_with_parent
 
     die_with_parent()
-    return str(run(spec, threads=1))
+    return str(run(spec, threads=1)), ray.get_runtime_context().get_node_id()
 
 
 def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) -> list[Path]:
@@ -537,7 +543,10 @@ def _ray_tasks(ray, runs, bars, total: int, max_retries: int, started: bool) -> 
         while pending:
             done, _ = ray.wait(list(pending), num_returns=len(pending), timeout=1.0)
             for ref in done:
-                out[pending.pop(ref)] = Path(ray.get(ref))  # re-raises a task's exception
+                i = pending.pop(ref)
+                path, node = ray.get(ref)  # re-raises a task's exception
+                out[i] = Path(path)
+                RAY_NODES[runs[i].artifact.dir.name] = node
             _poll_bars(bars, runs, total)
     finally:
         if started:
