@@ -77,3 +77,18 @@ def test_estimator_needing_an_artifact_says_which(images):
         risk.build("mc_dropout", {}, risk.RiskContext())
     with pytest.raises(ValueError, match="needs the risk calibration"):
         risk.build("constant", {}, risk.RiskContext())(images, INFOS)
+
+
+def test_doses_set_on_policy_constant_g_and_oracle_gain(ctx, images):
+    """The second edition's dose options: a constant's g given directly, an oracle's gain; at their
+    neutral values the estimators' identities are the first study's."""
+    from uarl.behaviour import identity
+
+    assert np.allclose(risk.build("constant", {"g": 0.0861}, ctx)(images, INFOS).g, 0.0861)
+    base = risk.build("oracle", {}, ctx)(images, INFOS).g
+    np.testing.assert_allclose(risk.build("oracle", {"gain": 3.0}, ctx)(images, INFOS).g, 3.0 * base)
+    assert identity(RiskSpec(estimator="constant", params={})) == identity(RiskSpec(estimator="constant", params={"g": None}))
+    assert identity(RiskSpec(estimator="oracle", params={"gain": 1.0})) == identity(RiskSpec(estimator="oracle", params={}))
+    assert identity(RiskSpec(estimator="oracle", params={"gain": 2.0}))["params"] == {"ttc_scale": 1.0, "gain": 2.0}
+    with pytest.raises(ValueError, match="g"):
+        RiskSpec(estimator="constant", params={"g": -1.0})

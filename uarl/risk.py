@@ -186,14 +186,22 @@ class Ensemble(Estimator):
         return RiskOutput(g_of_variance(var), var)
 
 
+class _Constant(_Params):
+    g: PosReal | None = neutral(None)
+    """The constant g; None: the calibrated mean g of mc_dropout on IL validation states (the
+    first study's). The second edition sets it to the aware agent's on-policy mean g (a pilot's)."""
+
+
 @register
 class Constant(Estimator):
     name = "constant"
     role = "dose"
     needs = ("calibration",)
+    Params = _Constant
 
     def __call__(self, images, infos) -> RiskOutput:
-        g = np.full(len(images), float(self.ctx.calibration()["mean_g"]))
+        value = self.params.g if self.params.g is not None else self.ctx.calibration()["mean_g"]
+        g = np.full(len(images), float(value))
         return RiskOutput(g, g.copy())
 
 
@@ -250,6 +258,9 @@ def untrained_network(architecture: dict, seed: int, device: str = "auto"):
 class _Oracle(_Params):
     ttc_scale: PosReal = 1.0
     """Seconds: g = tanh(ttc_scale / ttc), 0.76 at ttc = ttc_scale, 0 with nothing closing in."""
+    gain: PosReal = neutral(1.0)
+    """g is multiplied by this: sets the oracle's on-policy dose (its mean g on the agent's own
+    states) to the placebo's, so that it differs from the speed penalty only in where it puts it."""
 
 
 @register
@@ -262,6 +273,8 @@ class Oracle(Estimator):
         ttc = np.array([float(i["ttc"]) for i in infos], dtype=np.float64)
         with np.errstate(divide="ignore"):
             g = np.tanh(self.params.ttc_scale / np.maximum(ttc, 1e-6))
+        if self.params.gain != 1.0:
+            g = self.params.gain * g
         return RiskOutput(g, ttc)
 
 
