@@ -35,10 +35,11 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, pipeline, records, rl, stages
+from uarl import artifacts, pipeline, prereg, records, rl, stages
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
+prereg_commit = prereg.require(study, P, profile)  # a pre-registered study trains only after its committed protocol
 calib, runs = S.calib, S.runs  # fails now if an estimator's input artifact is missing or corrupt
 todo = records.plan(runs, S.policy_runs)  # what must be trained
 pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimator if r.condition.risk else "-",

@@ -208,6 +208,10 @@ class Condition(Section):
     ``placebo`` (a state-dependent signal without information) or ``positive_control`` (an
     informative signal). None: the estimator's declared role (``uarl.risk``). Never part of a
     run's identity: it changes the reading, not the run."""
+    seeds: tuple[NonNegInt, ...] | None = None
+    """This condition's seeds (None: ``run.seeds``): the second edition runs its primary pair and
+    positive control on more seeds than the other conditions. Never part of a run's identity (a
+    run's own seed is)."""
 
     @property
     def kind(self) -> str:
@@ -379,6 +383,30 @@ class RiskStudyConfig(Section):
     """Timed calls (2 states each, as in a 2-env RL step) per estimator."""
 
 
+class PreregConfig(Section):
+    """The pre-registration of a study (``uarl.prereg``: ``figures/prereg.md``, generated from these
+    parameters and committed before the study's first run)."""
+
+    required: bool = False
+    """05 trains no run of this study unless its pre-registration is committed and matches the parameters."""
+    equivalence_margin: Annotated[Real, Field(gt=0, lt=1)] = 0.0764
+    """TOST margin of the primary comparison: relative changes within ±this count as no difference
+    (the paper's effect, -7.64%)."""
+    superiority_effect: Annotated[Real, Field(gt=-1, lt=0)] = -0.0764
+    """The effect the seeds are powered to detect (the paper's)."""
+    alpha: Annotated[Real, Field(gt=0, lt=0.5)] = 0.05
+    power: Annotated[Real, Field(gt=0.5, lt=1)] = 0.8
+    pilot_sd_log_ratio: PosReal | None = None
+    """The pilot's paired spread (sd over seeds of log(treatment/control) of the primary metric): the seeds follow from it."""
+    secondary: tuple[tuple[Name, Name], ...] = ()
+    """(treatment, control) pairs tested as the secondary family (Holm)."""
+    competence_gate: Annotated[Real, Field(ge=0, le=1)] = 0.8
+    """A run whose final policy's limit rate on the training maps is below this is reported as failing
+    the competence gate (never dropped)."""
+    notes: tuple[str, ...] = ()
+    """Where the doses and the spread came from, and anything else the analysis must state."""
+
+
 class CompetenceConfig(Section):
     """How well every policy drives (08_competence, ``uarl.competence``)."""
 
@@ -425,6 +453,7 @@ class Study(Section):
     algo: AlgoConfig = AlgoConfig()
     run: RunConfig = RunConfig()
     competence: CompetenceConfig = CompetenceConfig()
+    prereg: PreregConfig = PreregConfig()
     conditions: tuple[Condition, ...] = (
         Condition(name="baseline"),
         Condition(name="uncertainty_aware", l_risk=0.02, risk=RiskSpec(estimator="mc_dropout")),
@@ -458,6 +487,10 @@ class Study(Section):
             raise ValueError(f"run.n_envs={self.run.n_envs}: must be a multiple of the {len(self.env.train_maps)} "
                              f"training maps {list(self.env.train_maps)} so that every map is driven equally")
         return self
+
+    def seeds_of(self, condition: Condition) -> tuple[int, ...]:
+        """The seeds of one condition (its own, else ``run.seeds``)."""
+        return tuple(condition.seeds) if condition.seeds is not None else tuple(self.run.seeds)
 
     def condition(self, name: str) -> Condition:
         for c in self.conditions:

@@ -237,7 +237,7 @@ def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = 
                 why = f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None else "algo.encoder='il_features'"
                 raise ValueError(f"{why} needs the {name} artifact")
             a.manifest()  # missing or corrupt: fail now, before any training
-        for seed in study.run.seeds:
+        for seed in study.seeds_of(c):
             out.append(RunSpec(study, c, int(seed), rl_run(study, P, c, seed, inputs),
                                {n: str(a.dir) for n, a in inputs.items()}, getattr(P, "records", None)))
     return out

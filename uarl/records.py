@@ -189,7 +189,7 @@ def recorded_specs(study, P, say=print) -> list:
     out, missing, ignored = [], [], 0
     for c in study.conditions:
         needs = pipeline.input_names(c, study.algo.encoder)
-        for seed in study.run.seeds:
+        for seed in study.seeds_of(c):
             try:
                 inputs = {k: _Recorded(named[k]) for k in needs}
             except (KeyError, TypeError):

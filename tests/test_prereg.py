@@ -1,0 +1,48 @@
+"""The pre-registration: generated from the parameters, required before a registered study's runs."""
+
+import pytest
+
+from uarl import artifacts, config, prereg
+from uarl.artifacts import ArtifactError
+from uarl.paths import ROOT
+
+
+def _study(**prereg_options):
+    return config.load("smoke", {**{f"prereg.{k}": v for k, v in prereg_options.items()}})
+
+
+def test_the_protocol_is_generated_from_the_parameters():
+    s = _study(pilot_sd_log_ratio=0.15, secondary=[["uncertainty_aware", "baseline"]], notes=["doses from the pilot"])
+    text = prereg.render(s, "smoke")
+    for c in s.conditions:
+        assert f"| {c.name} | {c.kind} |" in text
+    need = prereg.planned_seeds(s)
+    assert need["superiority"] > 10 and need["tost"] > 10
+    assert f"needs {need['superiority']}" in text and f"needs {need['tost']}" in text
+    assert "- uncertainty_aware against baseline" in text and "- doses from the pilot" in text
+    assert prereg.render(_study(pilot_sd_log_ratio=0.3), "smoke") != text  # other parameters, other protocol
+
+
+def test_a_registered_study_needs_its_committed_protocol(tmp_path):
+    from types import SimpleNamespace
+
+    s = _study(required=True)
+    P = SimpleNamespace(figures=tmp_path)
+    with pytest.raises(ArtifactError, match="no pre-registration"):
+        prereg.require(s, P, "smoke")
+    (tmp_path / prereg.FILE).write_text("# another protocol\n")
+    with pytest.raises(ArtifactError, match="differs from the protocol"):
+        prereg.require(s, P, "smoke")
+    (tmp_path / prereg.FILE).write_text(prereg.render(s, "smoke"))
+    with pytest.raises(ArtifactError, match="not committed"):  # outside the repository's tracked files
+        prereg.require(s, P, "smoke")
+    assert prereg.require(_study(), P, "smoke") is None  # a study that registers nothing
+
+
+def test_records_must_descend_from_the_protocol_commit():
+    head = artifacts.git_commit().replace("-dirty", "")
+    first = prereg._git("rev-list", "--max-parents=0", "HEAD").splitlines()[0]
+    assert prereg.committed_commit(ROOT / "README.md") is not None or prereg._git("status", "--porcelain", "README.md")
+    assert prereg.check_records(first, [{"git_commit": head, "seed": 0, "params": {"condition": {"name": "a"}}}]) == []
+    assert prereg.check_records(head, [{"git_commit": first, "seed": 1, "params": {"condition": {"name": "b"}}}]) == \
+        [f"b_seed1 ({first[:8]})"]
