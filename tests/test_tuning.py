@@ -1,0 +1,70 @@
+"""Tuning rounds: the baseline only, seeds disjoint from the study's, every run recorded and summarised."""
+
+import pandas as pd
+import pytest
+from test_rl import _il_artifacts, _paths, _study
+
+from uarl import pipeline, records, rl, tuning
+
+
+def _round(tmp_path, monkeypatch, text: str) -> str:
+    rounds = tmp_path / "rounds"
+    rounds.mkdir(exist_ok=True)
+    (rounds / "r.yaml").write_text(text)
+    monkeypatch.setattr(tuning, "ROUNDS", rounds)
+    return "r"
+
+
+def test_a_round_runs_the_baseline_only_on_seeds_disjoint_from_the_study(tmp_path, monkeypatch):
+    name = _round(tmp_path, monkeypatch, "seeds: [100, 101]\noverrides: {run.eval_episodes_per_map: 2}\n"
+                                         "configs:\n  - {name: a, overrides: {}}\n  - {name: b, overrides: {algo.name: sac}}\n")
+    spec = tuning.load_round(name)
+    for cfg in spec["configs"]:
+        s = tuning.study_of(spec, cfg)
+        assert [c.name for c in s.conditions] == ["baseline"] and s.run.seeds == (100, 101)
+        assert s.run.eval_episodes_per_map == 2
+    assert tuning.study_of(spec, spec["configs"][1]).algo.name == "sac"
+
+
+@pytest.mark.parametrize("text, match", [
+    ("seeds: [5]\nconfigs:\n  - {name: a}\n", r"seeds=\[5\]: give integer seeds >= 100"),
+    ("seeds: [100]\nconfigs:\n  - {name: a}\n  - {name: a}\n", "unique name"),
+    ("seeds: [100]\nconfigs:\n  - {name: a, overrides: {conditions: []}}\n", "cannot be overridden"),
+    ("seeds: [100]\nconfigs:\n  - {name: a, overrides: {algo.gama: 0.9}}\n", r"config 'a'.*'algo\.gama' is not a parameter"),
+    ("seeds: [100]\nconfigs:\n  - {name: a, overrides: {}, extra: 1}\n", "keys name and overrides only"),
+])
+def test_a_bad_round_fails_before_any_training(tmp_path, monkeypatch, text, match):
+    with pytest.raises(ValueError, match=match):
+        tuning.load_round(_round(tmp_path, monkeypatch, text))
+    with pytest.raises(ValueError, match="round='nope'"):
+        tuning.load_round("nope")
+
+
+def test_the_summary_scores_each_configuration_from_its_recorded_evaluations(tmp_path, monkeypatch):
+    il, cal = _il_artifacts(tmp_path)
+    monkeypatch.setattr(tuning, "RUNS", tmp_path / "runs")
+    monkeypatch.setattr(tuning, "INDEX", tmp_path / "index.csv")
+    named = []
+    for cfg, algo in (("ddpg_small", "ddpg"), ("td3_small", "td3")):
+        study = _study(algo={"encoder": "il_features", "name": algo}, conditions=[{"name": "baseline"}],
+                       run={"total_steps": 120, "eval_episodes_per_map": 1, "seeds": [100, 101]})
+        for s in rl.specs(study, _paths(tmp_path / cfg), il, cal):
+            rl.run(s, threads=1)
+            records.export(pipeline.RunSpec(s.study, s.condition, s.seed, s.artifact, s.input_dirs, tuning.RUNS))
+            named.append((cfg, s))
+    tuning.write_index("r1", named)
+    table, per_run = tuning.summary()
+    assert list(table["config"]) == ["ddpg_small", "td3_small"] and list(table["seeds"]) == [2, 2]
+    assert list(table["algo"]) == ["ddpg", "td3"]
+    for cfg in ("ddpg_small", "td3_small"):
+        ev = pd.concat(pd.read_csv(tuning.RUNS / s.artifact.dir.name / "evaluation.csv") for c, s in named if c == cfg)
+        ev = ev.assign(seed=[s.seed for c, s in named if c == cfg for _ in range(3)])  # 3 maps, 1 episode each
+        per_seed = ev[ev["map"].isin(["track", "oval"])]
+        want = per_seed.groupby(["seed", "map"])["limit"].mean().groupby("seed").min().mean()
+        assert table.set_index("config").loc[cfg, "score"] == pytest.approx(want)
+    assert set(per_run["config"]) == {"ddpg_small", "td3_small"} and len(per_run) == 4
+    # a record that no longer verifies leaves the summary
+    victim = tuning.RUNS / named[0][1].artifact.dir.name / "episodes.csv"
+    victim.write_text("changed")
+    assert tuning.summary()[0].set_index("config").loc["ddpg_small", "seeds"] == 1
+    assert tuning.learning_curves(out=tmp_path / "curves.png").stat().st_size > 1000
