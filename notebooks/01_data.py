@@ -27,9 +27,11 @@ profile = "smoke"
 overrides = {}
 
 # %%
-from uarl import config, data, plots, stages
-from uarl.expert import expert_statistics
-from uarl.sim import TownEnv
+from uarl import config, stages
+from uarl.scenario import data
+from uarl.analysis import plots
+from uarl.scenario.expert import expert_statistics
+from uarl.scenario.sim import TownEnv
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

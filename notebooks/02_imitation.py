@@ -27,7 +27,10 @@ overrides = {}
 import pandas as pd
 import torch
 
-from uarl import artifacts, config, data, imitation, plots, stages
+from uarl import artifacts, config, stages
+from uarl.scenario import data
+from uarl.imitation import train as imitation
+from uarl.analysis import plots
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
@@ -64,7 +67,7 @@ plots.save(fig, P.figures, "il_training_curves", close=False)
 
 # %%
 m0 = metrics["member_0"]
-from uarl.paper import IL as paper  # validation MSE ~0.06, evaluation 0.1596
+from uarl.analysis.paper import IL as paper  # validation MSE ~0.06, evaluation 0.1596
 table = pd.DataFrame({f"{k} ({s})": {"ours": m0[s][k], "paper": paper[s][k]} for s in ("val", "eval") for k in ("MSE", "RMSE")}).T
 table.index.name = "metric"
 artifacts.write_table(table, P.figures, "il_metrics")

@@ -29,9 +29,14 @@ import numpy as np
 import pandas as pd
 import torch
 
-from uarl import artifacts, data, imitation, pipeline, plots, risk, stages, uncertainty
-from uarl.sim import TownEnv
-from uarl.sim import pixels_of_others as others_in_view
+from uarl import artifacts, pipeline, stages
+from uarl.scenario import data
+from uarl.imitation import train as imitation
+from uarl.analysis import plots
+from uarl.risk import estimators as risk
+from uarl.imitation import uncertainty
+from uarl.scenario.sim import TownEnv
+from uarl.scenario.sim import pixels_of_others as others_in_view
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
@@ -52,7 +57,7 @@ print(f"evaluation: {len(eval_idx)} samples of {study.env.heldout_map!r} (held o
 # ## Table I (and the variance findings), as an artifact
 
 # %%
-from uarl.paper import TABLE1 as PAPER  # the paper's Table I: (p, N) -> NLL, MSE, L1
+from uarl.analysis.paper import TABLE1 as PAPER  # the paper's Table I: (p, N) -> NLL, MSE, L1
 mc = pipeline.mc_evaluation(study, P, dataset, il)
 
 

@@ -32,7 +32,10 @@ import numpy as np
 import pandas as pd
 import torch
 
-from uarl import artifacts, config, pipeline, plots, risk, riskstudy, stages
+from uarl import artifacts, config, pipeline, stages
+from uarl.analysis import plots
+from uarl.risk import estimators as risk
+from uarl.risk import study as riskstudy
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

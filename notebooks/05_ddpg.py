@@ -14,7 +14,7 @@
 #
 # Paper §III-B (MDP, reward with speed-dependent penalty, DDPG, Algorithm 2). The
 # conditions are data (`conditions:` in the profile): a name, a risk estimator
-# (`uarl.risk`) and `l_risk`; every other parameter is shared:
+# (`uarl.risk.estimators`) and `l_risk`; every other parameter is shared:
 #
 # `R = l_task R_task - l_coll v^2 1[collision] - l_risk v^2 g`, g the estimator's risk
 # factor (the paper's: `tanh(sqrt(Var))`, Var the IL network's MC-dropout variance).
@@ -35,7 +35,9 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, pipeline, prereg, records, rl, stages
+from uarl import artifacts, pipeline, records, stages
+from uarl.analysis import prereg
+from uarl.rl import train as rl
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
@@ -53,7 +55,7 @@ pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimat
 
 # %%
 if calib.is_valid():
-    from uarl.risk import CALIBRATION
+    from uarl.risk.estimators import CALIBRATION
 
     mean_g = artifacts.read_json(calib.path(CALIBRATION))["mean_g"]
     v, spacing, dt = 8.0, 5.0, 0.2  # m/s, waypoint spacing (m), policy period (s)

@@ -28,7 +28,9 @@ overrides = {}
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts, pipeline, records, risk, riskstudy, stages
+from uarl import artifacts, pipeline, records, stages
+from uarl.risk import estimators as risk
+from uarl.risk import study as riskstudy
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

@@ -24,7 +24,7 @@
 # `results/<profile>/runs/`): `make figures` rebuilds every number here without training.
 # Statistics on per-seed values (seed k of every condition shares its warm-up actions,
 # traffic and starts): IQM with bootstrap 95% CIs over seeds, paired differences with
-# bootstrap CIs, exact paired permutation tests, probability of improvement (`uarl.study`).
+# bootstrap CIs, exact paired permutation tests, probability of improvement (`uarl.analysis.study`).
 # The primary comparison was fixed in the parameters before the runs
 # (`results.primary_treatment` vs `results.primary_controls`, mean collision speed, all of
 # training).
@@ -37,8 +37,12 @@ overrides = {}
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts, claims, logs, plots, records, rl, stages
-from uarl import study as st
+from uarl import artifacts, records, stages
+from uarl.analysis import claims
+from uarl.rl import logs
+from uarl.analysis import plots
+from uarl.rl import train as rl
+from uarl.analysis import study as st
 
 S = stages.Stages(profile, overrides)  # the validated study
 study, P = S.study, S.P

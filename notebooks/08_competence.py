@@ -12,7 +12,7 @@
 # %% [markdown]
 # # 08 · Competence: can the agents drive?
 #
-# Every policy is driven the same way on the same fixed evaluation episodes (`uarl.competence`:
+# Every policy is driven the same way on the same fixed evaluation episodes (`uarl.rl.competence`:
 # episode `e` of every map starts from env seed `900000 + e`, for every policy), on both training
 # maps and the held-out map, without exploration noise:
 #
@@ -34,8 +34,9 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, competence, pipeline, records, stages, tuning
-from uarl.paths import ROOT
+from uarl import artifacts, pipeline, records, stages
+from uarl.rl import competence
+from uarl.rl import tuning
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

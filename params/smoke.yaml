@@ -43,7 +43,7 @@ run:
   random_episodes_per_map: 3
   record_every: 1
   max_recorded: 12
-  eval_episodes_per_map: 1       # the final policies' evaluation (uarl.competence) runs at smoke scale
+  eval_episodes_per_map: 1       # the final policies' evaluation (uarl.rl.competence) runs at smoke scale
 # every kind of condition of the paper profile's study, once
 conditions:
   - {name: baseline, role: control}

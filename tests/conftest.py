@@ -19,6 +19,6 @@ def assert_not_blank(image):
 
 @pytest.fixture
 def tiny_collect():
-    from uarl.data import CollectConfig
+    from uarl.scenario.data import CollectConfig
 
     return CollectConfig(maps=("track", "oval"), episodes_per_map=1, image_size=64, seed=0, env_kwargs={"duration": 4.0}, workers=1)

@@ -6,7 +6,10 @@ import pandas as pd
 import pytest
 from test_rl import _il_artifacts, _paths, _study
 
-from uarl import algos, behaviour, competence, config, pipeline, records, rl
+from uarl import behaviour, config, pipeline, records
+from uarl.rl import algos
+from uarl.rl import competence
+from uarl.rl import train as rl
 from uarl.config import ConfigError
 
 
@@ -80,8 +83,8 @@ def test_td3_and_sac_train_resume_through_the_registry_and_evaluate_their_final_
 def test_previous_action_is_the_action_just_taken_and_zero_at_an_episode_start():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from uarl.encoder import PREVIOUS_ACTION, PreviousAction
-    from uarl.sim import make_env
+    from uarl.rl.encoder import PREVIOUS_ACTION, PreviousAction
+    from uarl.scenario.sim import make_env
 
     venv = PreviousAction(DummyVecEnv([lambda: make_env("track", 32, duration=1.0)]))
     venv.seed(3)
@@ -117,7 +120,7 @@ def test_every_policy_meets_the_same_fixed_evaluation_episodes_and_the_expert_dr
 
 
 def test_info_reports_the_safe_rl_cost_beside_the_reward():
-    from uarl.reward import RewardCoefficients, _terms
+    from uarl.rl.reward import RewardCoefficients, _terms
 
     info = {"waypoints": 1, "crashed": True, "impact_speed": 6.0, "speed": 5.0}
     t = _terms(info, 0.5, 0.2, RewardCoefficients(l_risk=0.02))

@@ -14,7 +14,7 @@ def test_an_unknown_section_is_refused_by_name(capsys):
 
 
 def test_the_rl_section_times_the_reference_the_first_study_and_the_chosen_configuration(tmp_path, monkeypatch):
-    from uarl import tuning
+    from uarl.rl import tuning
 
     chosen = tmp_path / "chosen.yaml"
     chosen.write_text("config: test/td3\noverrides: {algo.name: td3, algo.previous_action: true}\n"

@@ -81,8 +81,8 @@ def test_notebook_cli_rejects_a_bad_parameter_before_running():
 def test_paper_profile_refuses_a_dirty_work_tree(monkeypatch):
     from uarl import artifacts
 
-    monkeypatch.setattr(artifacts, "dirty_files", lambda: ["uarl/rl.py"])
-    with pytest.raises(artifacts.ArtifactError, match=r"profile 'paper' refuses to write from a dirty work tree \(uarl/rl\.py"):
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: ["uarl/rl/train.py"])
+    with pytest.raises(artifacts.ArtifactError, match=r"profile 'paper' refuses to write from a dirty work tree \(uarl/rl/train\.py"):
         artifacts.require_clean_tree("paper")
     art = artifacts.Artifact(root=artifacts.ROOT / "build" / "never", name="x", kind="x", params={}, profile="paper", require_clean=True)
     with pytest.raises(artifacts.ArtifactError, match="dirty work tree"):
@@ -132,7 +132,7 @@ def test_numbers_are_strict_everywhere(spec):
 def test_reward_coefficients_refuse_numeric_strings():
     from pydantic import ValidationError
 
-    from uarl.reward import RewardCoefficients
+    from uarl.rl.reward import RewardCoefficients
 
     with pytest.raises(ValidationError, match="not a string"):
         RewardCoefficients(l_task="0.1")

@@ -4,7 +4,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uarl import artifacts, data
+from uarl import artifacts
+from uarl.scenario import data
 from uarl.artifacts import Artifact, ArtifactError
 
 

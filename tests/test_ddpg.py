@@ -1,9 +1,9 @@
-"""The two stabilisers of uarl.ddpg on a small continuous-control task (gymnasium's Pendulum)."""
+"""The two stabilisers of uarl.rl.ddpg on a small continuous-control task (gymnasium's Pendulum)."""
 
 import numpy as np
 import torch
 
-from uarl.ddpg import DDPG
+from uarl.rl.ddpg import DDPG
 
 
 def _params(module):

@@ -1,8 +1,8 @@
 import numpy as np
 
-from uarl.data import CollectConfig, collect
-from uarl.expert import IDMExpert, expert_statistics
-from uarl.sim import STEERING_RANGE, make_env
+from uarl.scenario.data import CollectConfig, collect
+from uarl.scenario.expert import IDMExpert, expert_statistics
+from uarl.scenario.sim import STEERING_RANGE, make_env
 
 
 def test_recorded_action_is_the_applied_action():

@@ -3,7 +3,7 @@ import pandas as pd
 import pytest
 import torch
 
-from uarl import imitation
+from uarl.imitation import train as imitation
 
 
 def _samples():
@@ -65,7 +65,7 @@ def test_training_learns_and_checkpoint_round_trips(tmp_path):
 
 
 def test_predict_keeps_the_callers_order_and_mode():
-    from uarl.model import ResNet18Dropout
+    from uarl.imitation.model import ResNet18Dropout
 
     torch.manual_seed(0)
     model = ResNet18Dropout(0.3, width=8, image_size=32)

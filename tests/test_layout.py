@@ -17,19 +17,36 @@ def _imports(path) -> set[str]:
     for node in ast.walk(tree):
         if id(node) in skip:
             continue
-        if isinstance(node, ast.ImportFrom) and node.module:
-            if node.module == "uarl":
-                out |= {a.name for a in node.names}
-            elif node.module.startswith("uarl."):
-                out.add(node.module.split(".")[1])
+        if isinstance(node, ast.ImportFrom) and node.module and (node.module == "uarl" or node.module.startswith("uarl.")):
+            base = node.module[len("uarl"):].lstrip(".")
+            out.add(base)  # the module (or package) itself
+            out |= {f"{base}.{a.name}".lstrip(".") for a in node.names}  # a submodule imported by name
         elif isinstance(node, ast.Import):
-            out |= {a.name.split(".")[1] for a in node.names if a.name.startswith("uarl.")}
+            out |= {a.name[len("uarl."):] for a in node.names if a.name.startswith("uarl.")}
+    return out
+
+
+def modules() -> dict[str, object]:
+    """Dotted name (within ``uarl``) -> file, packages by their ``__init__``."""
+    out = {}
+    for p in (ROOT / "uarl").rglob("*.py"):
+        rel = p.relative_to(ROOT / "uarl").with_suffix("")
+        parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+        if parts:
+            out[".".join(parts)] = p
     return out
 
 
 def graph() -> dict[str, set[str]]:
-    mods = {p.stem: p for p in (ROOT / "uarl").glob("*.py") if p.stem != "__init__"}
+    mods = modules()
     return {m: (_imports(p) & set(mods)) - {m} for m, p in mods.items()}
+
+
+def test_the_study_parts_are_subpackages():
+    mods = modules()
+    for part in ("scenario", "imitation", "risk", "rl", "analysis"):
+        assert part in mods and mods[part].name == "__init__.py" and mods[part].read_text().startswith('"""'), part
+    assert {"scenario.sim", "imitation.model", "risk.estimators", "rl.train", "rl.logs", "analysis.study"} <= set(mods)
 
 
 def cycles(g: dict[str, set[str]]) -> list[list[str]]:
@@ -59,8 +76,8 @@ def test_no_import_cycles():
 
 
 def test_the_analysis_imports_neither_the_simulator_nor_pygame():
-    code = ("import sys; import uarl, uarl.study, uarl.claims, uarl.logs, uarl.records, uarl.config, uarl.stages; "
-            "print(sorted(m for m in ('pygame', 'highway_env', 'uarl.sim', 'torch', 'stable_baselines3') if m in sys.modules))")
+    code = ("import sys; import uarl, uarl.analysis.study, uarl.analysis.claims, uarl.rl.logs, uarl.records, uarl.config, uarl.stages; "
+            "print(sorted(m for m in ('pygame', 'highway_env', 'uarl.scenario.sim', 'torch', 'stable_baselines3') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
 

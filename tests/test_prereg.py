@@ -2,7 +2,8 @@
 
 import pytest
 
-from uarl import artifacts, config, prereg
+from uarl import artifacts, config
+from uarl.analysis import prereg
 from uarl.artifacts import ArtifactError
 from uarl.paths import ROOT
 

@@ -1,13 +1,13 @@
 """The README's result blocks are generated from figures/ and checked against them."""
 
-import json
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from uarl import artifacts, claims, readme
-from uarl import study as st
+from uarl import artifacts, readme
+from uarl.analysis import claims
+from uarl.analysis import study as st
 from test_study import _conditions
 
 

@@ -20,8 +20,9 @@ from uarl import behaviour, config, golden, records
 from uarl.artifacts import ArtifactError
 from uarl.paths import ROOT, paths
 
-RUN_MODULES = ("sim", "expert", "data", "model", "imitation", "uncertainty", "risk", "reward", "encoder", "ddpg", "rl",
-               "config", "pipeline", "behaviour", "artifacts", "records", "algos", "competence", "logs")
+RUN_MODULES = ("scenario/sim", "scenario/expert", "scenario/data", "imitation/model", "imitation/train",
+               "imitation/uncertainty", "risk/estimators", "rl/reward", "rl/encoder", "rl/ddpg", "rl/train", "config",
+               "pipeline", "behaviour", "artifacts", "records", "rl/algos", "rl/competence", "rl/logs")
 
 
 def _copy(tmp_path: Path) -> Path:
@@ -79,7 +80,7 @@ def test_every_component_of_a_run_is_exercised_by_a_golden():
 
 def test_an_undeclared_change_of_the_observation_fails_the_replay_and_is_named(tmp_path):
     root = _copy(tmp_path)
-    _edit(root, "encoder", "self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, self._last)",
+    _edit(root, "rl/encoder", "self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, self._last)",
           "self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, 0.9 * self._last)")
     out = _run(root, "import sys; from uarl import golden; sys.exit(golden.main(['check', 'baseline', 'td3']))")
     assert out.returncode == 1 and "golden run 'td3'" in out.stdout and "'observation.previous_action'" in out.stdout, \
@@ -91,7 +92,7 @@ def test_an_undeclared_change_of_the_observation_fails_the_replay_and_is_named(t
 def test_an_undeclared_change_of_an_estimator_fails_the_replay_and_is_named(tmp_path, kind):
     """Also on a machine kind without goldens of its own (the warm-up compared within a tolerance)."""
     root = _copy(tmp_path)
-    _edit(root, "risk", "        var = self.variance(images)\n        return RiskOutput(g_of_variance(var), var)\n",
+    _edit(root, "risk/estimators", "        var = self.variance(images)\n        return RiskOutput(g_of_variance(var), var)\n",
           "        var = self.variance(images)\n        return RiskOutput(g_of_variance(1.01 * var), var)\n")
     out = _run(root, "import sys; from uarl import golden; sys.exit(golden.main(['check', 'baseline', 'uncertainty_aware']))",
                kind)
@@ -103,7 +104,7 @@ def test_an_undeclared_change_of_an_estimator_fails_the_replay_and_is_named(tmp_
 
 def test_an_undeclared_change_of_the_reward_fails_the_replay(tmp_path):
     root = _copy(tmp_path)
-    _edit(root, "reward", "reward = k.l_task * float(r_task) - k.l_coll * c_coll - k.l_risk * c_risk",
+    _edit(root, "rl/reward", "reward = k.l_task * float(r_task) - k.l_coll * c_coll - k.l_risk * c_risk",
           "reward = 1.01 * k.l_task * float(r_task) - k.l_coll * c_coll - k.l_risk * c_risk")
     out = _run(root, "import sys; from uarl import golden; sys.exit(golden.main(['check', 'baseline']))")
     assert out.returncode == 1 and "undeclared behaviour change" in out.stdout and "'reward'" in out.stdout, out.stdout + out.stderr
@@ -111,7 +112,7 @@ def test_an_undeclared_change_of_the_reward_fails_the_replay(tmp_path):
 
 def test_a_declared_change_asks_for_fresh_goldens(tmp_path):
     root = _copy(tmp_path)
-    _edit(root, "reward", "reward = k.l_task * float(r_task) - k.l_coll * c_coll - k.l_risk * c_risk",
+    _edit(root, "rl/reward", "reward = k.l_task * float(r_task) - k.l_coll * c_coll - k.l_risk * c_risk",
           "reward = 1.01 * k.l_task * float(r_task) - k.l_coll * c_coll - k.l_risk * c_risk")
     v = behaviour.COMPONENTS["reward"][0]
     _edit(root, "behaviour", f'"reward": ({v}, ', f'"reward": ({v + 1}, ')

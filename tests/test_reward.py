@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from uarl.reward import RewardCoefficients, RiskAwareReward, RiskAwareVecReward, reward_terms
-from uarl.risk import RiskOutput
-from uarl.sim import make_env
+from uarl.rl.reward import RewardCoefficients, RiskAwareReward, RiskAwareVecReward, reward_terms
+from uarl.risk.estimators import RiskOutput
+from uarl.scenario.sim import make_env
 
 
 @pytest.mark.parametrize(
@@ -85,7 +85,7 @@ class CountingRisk:
         self.calls = []
 
     def __call__(self, images, infos):
-        from uarl.risk import RiskOutput
+        from uarl.risk.estimators import RiskOutput
 
         self.calls.append(len(images))
         g = np.full(len(images), float(len(self.calls)))
@@ -95,7 +95,7 @@ class CountingRisk:
 def test_risk_every_k_steps_holds_the_value_and_rescores_every_episode_end():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from uarl.sim import make_env as mk
+    from uarl.scenario.sim import make_env as mk
 
     est = CountingRisk()
     venv = RiskAwareVecReward(DummyVecEnv([lambda: mk("oval", duration=1.0)]), RewardCoefficients(l_risk=0.05), est, every=3)
@@ -122,7 +122,7 @@ def test_risk_every_must_be_a_positive_integer():
 def test_aligned_risk_schedule_scores_the_environments_together():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from uarl.sim import make_env as mk
+    from uarl.scenario.sim import make_env as mk
 
     def calls(aligned: bool) -> list[int]:
         est = CountingRisk()
@@ -146,8 +146,8 @@ def test_aligned_risk_schedule_scores_the_environments_together():
 def test_folded_batchnorm_is_the_same_network_up_to_rounding():
     import torch
 
-    from uarl.model import ResNet18Dropout, fold_batchnorm, mc_dropout
-    from uarl.uncertainty import mc_samples
+    from uarl.imitation.model import ResNet18Dropout, fold_batchnorm, mc_dropout
+    from uarl.imitation.uncertainty import mc_samples
 
     torch.manual_seed(0)
     m = ResNet18Dropout(0.3, width=16)

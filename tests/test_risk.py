@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from helpers import tiny_il
 
-from uarl import risk
+from uarl.risk import estimators as risk
 from uarl.config import RiskSpec
 
 
@@ -45,7 +45,7 @@ def test_untrained_network_is_the_same_for_the_same_seed_and_not_the_il_network(
     arch = ctx.calibration()["architecture"]
     a, b = risk.untrained_network(arch, 5, "cpu"), risk.untrained_network(arch, 5, "cpu")
     assert all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), b.state_dict().values()))
-    from uarl.imitation import load_member
+    from uarl.imitation.train import load_member
 
     il = load_member(ctx.il_dir, 0)[0]
     assert not all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), il.state_dict().values()))
@@ -59,7 +59,7 @@ def test_oracle_rises_as_the_time_to_collision_falls(ctx, images):
 def test_ensemble_variance_is_zero_for_identical_members(tmp_path, images):
     import shutil
 
-    from uarl import imitation
+    from uarl.imitation import train as imitation
 
     d = tiny_il(tmp_path, members=1)
     shutil.copy(d / imitation.member_file(0), d / imitation.member_file(1))

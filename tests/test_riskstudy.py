@@ -1,8 +1,7 @@
 import numpy as np
 import pandas as pd
-import pytest
 
-from uarl import riskstudy
+from uarl.risk import study as riskstudy
 
 
 def _rows():

@@ -13,7 +13,9 @@ import pandas as pd
 import pytest
 from helpers import tiny_il
 
-from uarl import config, logs, pipeline, rl
+from uarl import config, pipeline
+from uarl.rl import logs
+from uarl.rl import train as rl
 from uarl.artifacts import Artifact, ArtifactError
 
 TINY = {"run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 100, "record_every": 3,
@@ -85,7 +87,7 @@ def test_killed_run_resumes_from_its_checkpoint_without_losing_or_duplicating_lo
     study = _study(conditions=[{"name": "baseline"}])
     spec = rl.specs(study, _paths(tmp_path))[0]
     (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
-    code = f"import pickle; from uarl.rl import run; run(pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb')), threads=1)"
+    code = f"import pickle; from uarl.rl.train import run; run(pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb')), threads=1)"
     proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     staging = spec.artifact.staging
     state_file = staging / rl.CHECKPOINT_DIR / rl.STATE
@@ -174,7 +176,7 @@ def test_killing_the_parent_leaves_no_worker_behind(tmp_path):
     study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 20_000})
     [spec] = rl.specs(study, _paths(tmp_path))
     (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
-    code = (f"import pickle; from uarl.rl import run_all; "
+    code = (f"import pickle; from uarl.rl.train import run_all; "
             f"run_all([pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb'))], workers=1, progress=False)")
     parent = subprocess.Popen([sys.executable, "-c", code])
     progress = spec.artifact.staging / rl.PROGRESS
@@ -289,7 +291,7 @@ def test_random_policy_reference():
 
 
 def test_compare_table_of_finished_runs_at_equal_transitions(tmp_path):
-    from uarl import compare
+    from uarl.analysis import compare
 
     a = _study(conditions=[{"name": "baseline"}], run={"total_steps": 120, "seeds": [0, 1], "duration": 2.0})
     b = _study(conditions=[{"name": "baseline"}], run={"total_steps": 100, "seeds": [0], "duration": 2.0})
@@ -483,7 +485,7 @@ def test_a_kill_9_of_the_driver_leaves_no_ray_process_behind(tmp_path):
     study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 20_000})
     [spec] = rl.specs(study, _paths(tmp_path))
     (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
-    code = (f"import pickle; from uarl.rl import run_all; "
+    code = (f"import pickle; from uarl.rl.train import run_all; "
             f"run_all([pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb'))], progress=False, backend='ray')")
     driver = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     progress = spec.artifact.staging / rl.PROGRESS

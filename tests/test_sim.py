@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import assert_not_blank
 
-from uarl.sim import EGO_COLOR, ENV_ID, MAPS, ParkedCar, TownEnv, make_env
+from uarl.scenario.sim import EGO_COLOR, ENV_ID, MAPS, ParkedCar, TownEnv, make_env
 
 
 @pytest.mark.parametrize("map_name", sorted(MAPS))
@@ -48,7 +48,7 @@ def test_ego_faces_up_at_a_fixed_pixel_whatever_its_heading():
 
 def test_frames_are_real_with_sdl_videodriver_dummy():
     code = (
-        "import numpy as np; from uarl.sim import make_env; e = make_env('oval'); o, _ = e.reset(seed=1);"
+        "import numpy as np; from uarl.scenario.sim import make_env; e = make_env('oval'); o, _ = e.reset(seed=1);"
         "im = o['image']; print(im.std(), len(np.unique(im.reshape(3, -1).T, axis=0)))"
     )
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
@@ -126,7 +126,7 @@ def test_braking_stops_the_ego_without_reversing():
 def test_a_crashed_vehicle_is_drawn_like_any_other_of_its_kind():
     from highway_env.vehicle.behavior import IDMVehicle
 
-    from uarl.sim import TRAFFIC_COLOR, pixels_of_others
+    from uarl.scenario.sim import TRAFFIC_COLOR, pixels_of_others
 
     env = make_env("oval", obstacles=0, other_vehicles=0)
     env.reset(seed=0)
@@ -183,7 +183,7 @@ def test_the_registered_env_refuses_bad_configs(config, match):
 
 def test_the_scenario_has_one_source_of_defaults():
     from uarl.config import EnvConfig
-    from uarl.sim import SCENARIO, TownEnv
+    from uarl.scenario.sim import SCENARIO, TownEnv
 
     env, cfg = EnvConfig(), TownEnv.default_config()
     for k in ("max_distance", "other_vehicles", "obstacles", "waypoint_tolerance"):

@@ -1,4 +1,4 @@
-"""The second edition's statistics (uarl.stats) against known values."""
+"""The second edition's statistics (uarl.analysis.stats) against known values."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from uarl import stats
+from uarl.analysis import stats
 
 
 def test_the_t_interval_is_scipys_and_the_effect_is_a_relative_change():

@@ -1,12 +1,13 @@
-"""The controlled study's analysis (uarl.study, uarl.claims) on logs whose answers are known."""
+"""The controlled study's analysis (uarl.analysis.study, uarl.analysis.claims) on logs whose answers are known."""
 
 import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from uarl import claims, config
-from uarl import study as st
+from uarl import config
+from uarl.analysis import claims
+from uarl.analysis import study as st
 
 
 def _episode(cond, seed, episode, start_step, speeds, end, env=0):
@@ -162,7 +163,7 @@ def test_the_variance_rise_claim_reads_the_step_logs():
 def test_episode_animation_writes_a_gif_with_every_frame(tmp_path):
     from PIL import Image
 
-    from uarl import plots
+    from uarl.analysis import plots
 
     n = 6
     rng = np.random.default_rng(0)

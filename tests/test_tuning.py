@@ -4,7 +4,9 @@ import pandas as pd
 import pytest
 from test_rl import _il_artifacts, _paths, _study
 
-from uarl import pipeline, records, rl, tuning
+from uarl import pipeline, records
+from uarl.rl import train as rl
+from uarl.rl import tuning
 
 
 def _round(tmp_path, monkeypatch, text: str) -> str:

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from uarl import uncertainty
-from uarl.model import ResNet18Dropout, mc_dropout
-from uarl.uncertainty import MCConfig
+from uarl.imitation import uncertainty
+from uarl.imitation.model import ResNet18Dropout, mc_dropout
+from uarl.imitation.uncertainty import MCConfig
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def net():
 
 
 def test_architecture_is_resnet18_with_dropout_after_each_block():
-    from uarl.model import BasicBlock, MCDropout
+    from uarl.imitation.model import BasicBlock, MCDropout
 
     m = ResNet18Dropout(0.2)
     body = list(m.body)
@@ -78,7 +78,7 @@ def test_zero_dropout_gives_zero_variance_and_the_deterministic_output(net):
     with torch.no_grad():
         det = net.eval()(x)[:, 0].numpy()
     assert np.allclose(mean, det, atol=1e-5)
-    from uarl.model import dropout_rate
+    from uarl.imitation.model import dropout_rate
 
     with dropout_rate(net, 0.0):
         samples = uncertainty.mc_samples(net, x, 5).numpy()  # the batched path itself: equal to rounding

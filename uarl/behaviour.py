@@ -21,34 +21,34 @@ from __future__ import annotations
 
 COMPONENTS: dict[str, tuple[int, str]] = {
     # component: (version, what it covers)
-    "scenario": (1, "uarl/sim.py: maps, traffic, parked cars, vehicle physics, camera, waypoints, termination, info"),
-    "expert": (1, "uarl/expert.py: the IDM/MOBIL expert's steering and speed"),
-    "demonstrations": (1, "uarl/data.py and notebooks/01_data make(): collection schedule, balancing, dataset files"),
-    "il_network": (1, "uarl/model.py: the ResNet18-with-dropout architecture and its initialisation"),
-    "il_training": (1, "uarl/imitation.py and notebooks/02_imitation make(): split, augmentation, Huber loss, "
+    "scenario": (1, "uarl/scenario/sim.py: maps, traffic, parked cars, vehicle physics, camera, waypoints, termination, info"),
+    "expert": (1, "uarl/scenario/expert.py: the IDM/MOBIL expert's steering and speed"),
+    "demonstrations": (1, "uarl/scenario/data.py and notebooks/01_data make(): collection schedule, balancing, dataset files"),
+    "il_network": (1, "uarl/imitation/model.py: the ResNet18-with-dropout architecture and its initialisation"),
+    "il_training": (1, "uarl/imitation/train.py and notebooks/02_imitation make(): split, augmentation, Huber loss, "
                        "optimiser, early stopping, member files"),
-    "mc_dropout": (1, "uarl/uncertainty.py: MC-dropout passes, mean and unbiased variance, NLL/MSE/L1"),
+    "mc_dropout": (1, "uarl/imitation/uncertainty.py: MC-dropout passes, mean and unbiased variance, NLL/MSE/L1"),
     "table1": (1, "notebooks/03_mc_dropout make(): the Table I rows, Fig. 3's predictions, the variance findings"),
-    "calibration": (1, "uarl/risk.py calibrate() and notebooks/03_mc_dropout make_calibration(): the states drawn, "
+    "calibration": (1, "uarl/risk/estimators.py calibrate() and notebooks/03_mc_dropout make_calibration(): the states drawn, "
                        "the placebos' reference g and bank"),
-    "reward": (1, "uarl/reward.py: R = l_task R_task - l_coll v^2 1[coll] - l_risk v^2 g, the risk schedule (risk_every)"),
-    "estimator.mc_dropout": (1, "uarl/risk.py MCDropout"),
-    "estimator.mc_dropout_last": (1, "uarl/risk.py MCDropoutLast"),
-    "estimator.ensemble": (1, "uarl/risk.py Ensemble"),
-    "estimator.constant": (1, "uarl/risk.py Constant"),
-    "estimator.shuffled": (1, "uarl/risk.py Shuffled"),
-    "estimator.untrained": (1, "uarl/risk.py Untrained (and untrained_network)"),
-    "estimator.oracle": (1, "uarl/risk.py Oracle"),
-    "encoder.il_features": (1, "uarl/encoder.py: frozen IL features and the MLP policy on them"),
-    "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl.py"),
-    "algo.ddpg": (1, "uarl/ddpg.py and its construction in uarl/algos.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
-    "algo.td3": (1, "uarl/algos.py: stable-baselines3's TD3 as constructed there (noise, policy delay, target smoothing)"),
-    "algo.sac": (1, "uarl/algos.py: stable-baselines3's SAC as constructed there (entropy coefficient, policy)"),
-    "observation.previous_action": (1, "uarl/encoder.py PreviousAction: the agent's previous action in its observation"),
-    "evaluation": (1, "uarl/competence.py: the deterministic evaluation episodes of a final policy (seeds, maps, "
+    "reward": (1, "uarl/rl/reward.py: R = l_task R_task - l_coll v^2 1[coll] - l_risk v^2 g, the risk schedule (risk_every)"),
+    "estimator.mc_dropout": (1, "uarl/risk/estimators.py MCDropout"),
+    "estimator.mc_dropout_last": (1, "uarl/risk/estimators.py MCDropoutLast"),
+    "estimator.ensemble": (1, "uarl/risk/estimators.py Ensemble"),
+    "estimator.constant": (1, "uarl/risk/estimators.py Constant"),
+    "estimator.shuffled": (1, "uarl/risk/estimators.py Shuffled"),
+    "estimator.untrained": (1, "uarl/risk/estimators.py Untrained (and untrained_network)"),
+    "estimator.oracle": (1, "uarl/risk/estimators.py Oracle"),
+    "encoder.il_features": (1, "uarl/rl/encoder.py: frozen IL features and the MLP policy on them"),
+    "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl/train.py"),
+    "algo.ddpg": (1, "uarl/rl/ddpg.py and its construction in uarl/rl/algos.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
+    "algo.td3": (1, "uarl/rl/algos.py: stable-baselines3's TD3 as constructed there (noise, policy delay, target smoothing)"),
+    "algo.sac": (1, "uarl/rl/algos.py: stable-baselines3's SAC as constructed there (entropy coefficient, policy)"),
+    "observation.previous_action": (1, "uarl/rl/encoder.py PreviousAction: the agent's previous action in its observation"),
+    "evaluation": (1, "uarl/rl/competence.py: the deterministic evaluation episodes of a final policy (seeds, maps, "
                       "what evaluation.csv holds)"),
-    "training_loop": (1, "uarl/rl.py run() and RunLogger: seeding, env construction, callbacks, what a run logs"),
-    "risk_study": (1, "uarl/riskstudy.py and the make() of notebooks/04_risk_signals and 06_policy_signals: rollout "
+    "training_loop": (1, "uarl/rl/train.py run() and RunLogger: seeding, env construction, callbacks, what a run logs"),
+    "risk_study": (1, "uarl/risk/study.py and the make() of notebooks/04_risk_signals and 06_policy_signals: rollout "
                       "policies, scoring, AUROC, gain, cost, the tables they write"),
 }
 """Component -> (declared behaviour version, what it covers)."""

@@ -19,8 +19,8 @@ def _rate(n: int, seconds: float) -> float:
 
 
 def bench_sim(steps: int = 1500) -> dict:
-    from uarl.expert import IDMExpert
-    from uarl.sim import make_env
+    from uarl.scenario.expert import IDMExpert
+    from uarl.scenario.sim import make_env
 
     print("== scenario (uarl/Town-v0, 64x64 camera, one process) ==")
     res = {}
@@ -46,7 +46,7 @@ def bench_data(episodes_per_map: int = 4, profile: str = "paper") -> dict:
     from dataclasses import replace
 
     from uarl import config
-    from uarl.data import CollectConfig, collect
+    from uarl.scenario.data import CollectConfig, collect
 
     cores = os.cpu_count() or 1
     base = CollectConfig.of(config.load(profile))
@@ -68,8 +68,8 @@ def bench_data(episodes_per_map: int = 4, profile: str = "paper") -> dict:
 def bench_mc(states: int = 64, width: int = 32) -> None:
     import torch
 
-    from uarl.model import ResNet18Dropout
-    from uarl.uncertainty import MCConfig, mc_predict, mc_predict_loop
+    from uarl.imitation.model import ResNet18Dropout
+    from uarl.imitation.uncertainty import MCConfig, mc_predict, mc_predict_loop
 
     torch.manual_seed(0)
     model = ResNet18Dropout(0.3, width=width).eval()
@@ -119,11 +119,12 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
 
     import torch
 
-    from uarl import artifacts, config, rl
-    from uarl.imitation import member_file, save_checkpoint
-    from uarl.model import ResNet18Dropout
+    from uarl import artifacts, config
+    from uarl.rl import train as rl
+    from uarl.imitation.train import member_file, save_checkpoint
+    from uarl.imitation.model import ResNet18Dropout
 
-    from uarl import tuning
+    from uarl.rl import tuning
 
     torch.set_num_threads(1)
     chosen = tuning.chosen()
@@ -204,7 +205,7 @@ def main(argv: list[str]) -> int:
     import torch
 
     from uarl import artifacts
-    from uarl.model import device
+    from uarl.imitation.model import device
     from uarl.paths import ROOT
 
     names = argv or list(SECTIONS)

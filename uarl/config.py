@@ -166,14 +166,14 @@ class CalibrationConfig(Section):
 
 
 class RiskSpec(Section):
-    """A risk estimator by name with its parameters (see ``uarl.risk.REGISTRY``)."""
+    """A risk estimator by name with its parameters (see ``uarl.risk.estimators.REGISTRY``)."""
 
     estimator: str
     params: dict[str, Any] = {}
 
     @model_validator(mode="after")
     def _known(self) -> "RiskSpec":
-        from uarl.risk import REGISTRY
+        from uarl.risk.estimators import REGISTRY
 
         if self.estimator not in REGISTRY:
             raise ValueError(f"estimator={self.estimator!r} is not a risk estimator; allowed: {sorted(REGISTRY)}")
@@ -188,7 +188,7 @@ class RiskSpec(Section):
     def __identity__(self) -> dict:
         """In an identity: the estimator and its parameters without options at their neutral value."""
         from uarl.behaviour import identity
-        from uarl.risk import REGISTRY
+        from uarl.risk.estimators import REGISTRY
 
         return {"estimator": self.estimator, "params": identity(REGISTRY[self.estimator].Params(**self.params))}
 
@@ -206,7 +206,7 @@ class Condition(Section):
     """What the condition is for in the analysis: ``control`` (no risk term), ``treatment`` (the
     signal under test), ``dose`` (an information-free speed penalty: the trade-off curve),
     ``placebo`` (a state-dependent signal without information) or ``positive_control`` (an
-    informative signal). None: the estimator's declared role (``uarl.risk``). Never part of a
+    informative signal). None: the estimator's declared role (``uarl.risk.estimators``). Never part of a
     run's identity: it changes the reading, not the run."""
     seeds: tuple[NonNegInt, ...] | None = None
     """This condition's seeds (None: ``run.seeds``): the second edition runs its primary pair and
@@ -220,7 +220,7 @@ class Condition(Section):
             return self.role
         if self.risk is None:
             return "control"
-        from uarl.risk import REGISTRY
+        from uarl.risk.estimators import REGISTRY
 
         return REGISTRY[self.risk.estimator].role
 
@@ -255,8 +255,8 @@ class AlgoConfig(Section):
     """The RL algorithm and its hyperparameters (05_ddpg); every condition of a study shares them.
 
     ``name``: ``ddpg`` (the paper's: stable-baselines3's DDPG with the stabilisers of
-    ``uarl.ddpg``), ``td3`` or ``sac`` (stable-baselines3's), built through one registry
-    (``uarl.algos``). In a run's identity this section keeps its first name, ``ddpg``, and an
+    ``uarl.rl.ddpg``), ``td3`` or ``sac`` (stable-baselines3's), built through one registry
+    (``uarl.rl.algos``). In a run's identity this section keeps its first name, ``ddpg``, and an
     option enters only where the algorithm has it (``ALGO_ONLY``)."""
 
     name: AlgoName = neutral("ddpg")
@@ -271,7 +271,7 @@ class AlgoConfig(Section):
     action_noise: NonNegReal = 0.15
     """Standard deviation of the Gaussian exploration noise (ddpg, td3; sac explores by its own policy)."""
     actor_warmup: NonNegInt = 0
-    """Gradient steps at the start that update only the critic (``uarl.ddpg``; ddpg only), so that the
+    """Gradient steps at the start that update only the critic (``uarl.rl.ddpg``; ddpg only), so that the
     actor does not start on an untrained critic. 0 by default: at 1000 it neither removed the dip
     in distance after ``learning_starts`` nor learned as well (docs/study-v1.md, "Learning robustness")."""
     preact_l2: NonNegReal = 0.0
@@ -286,7 +286,7 @@ class AlgoConfig(Section):
     """sac: the entropy coefficient ("auto": learned, stable-baselines3's default)."""
     encoder: Literal["il_features", "cnn"] = "il_features"
     """How actor and critic see the camera. ``il_features``: the frozen IL network's pooled
-    features (computed once per step; MLPs on features + speed; ``uarl.encoder``).
+    features (computed once per step; MLPs on features + speed; ``uarl.rl.encoder``).
     ``cnn``: the reference, an SB3 CNN on the image trained end to end by the RL losses."""
     net_arch: tuple[PosInt, ...] = (64, 64)
     cnn_features: PosInt = 64
@@ -339,11 +339,11 @@ class RunConfig(Section):
     risk_schedule: Literal["episode", "aligned"] = neutral("episode")
     """``episode``: every k-th step of each episode (the first study's); ``aligned``: every k-th
     step of the vector env, all environments in one batched forward (first and last steps still
-    always; ``uarl.reward.RiskAwareVecReward``)."""
+    always; ``uarl.rl.reward.RiskAwareVecReward``)."""
     diagnostics_every: PosInt = 500
     """Steps between two rows of ``diagnostics.csv`` (critic Q, actor pre-tanh, actions)."""
     eval_episodes_per_map: NonNegInt = neutral(0)
-    """After training, the final policy drives this many fixed evaluation episodes (``uarl.competence``:
+    """After training, the final policy drives this many fixed evaluation episodes (``uarl.rl.competence``:
     deterministic, the same env seeds for every run and policy) on every training map and the held-out
     map, into ``evaluation.csv`` (0: none, the first study's runs)."""
 
@@ -384,7 +384,7 @@ class RiskStudyConfig(Section):
 
 
 class PreregConfig(Section):
-    """The pre-registration of a study (``uarl.prereg``: ``figures/prereg.md``, generated from these
+    """The pre-registration of a study (``uarl.analysis.prereg``: ``figures/prereg.md``, generated from these
     parameters and committed before the study's first run)."""
 
     required: bool = False
@@ -408,7 +408,7 @@ class PreregConfig(Section):
 
 
 class CompetenceConfig(Section):
-    """How well every policy drives (08_competence, ``uarl.competence``)."""
+    """How well every policy drives (08_competence, ``uarl.rl.competence``)."""
 
     episodes_per_map: PosInt = 10
     """Fixed evaluation episodes per map (training maps and the held-out map) of the reference

@@ -102,9 +102,10 @@ def tiny_il(d: Path, members: int = 2, image_size: int = 64, seed: int = 0) -> P
     networks (width 8) and a risk calibration on random images (in ``d/calibration``)."""
     import torch
 
-    from uarl import imitation, risk
+    from uarl.imitation import train as imitation
+    from uarl.risk import estimators as risk
     from uarl.config import ILConfig
-    from uarl.model import ResNet18Dropout
+    from uarl.imitation.model import ResNet18Dropout
 
     d.mkdir(parents=True, exist_ok=True)
     cfg = ILConfig(width=8)
@@ -147,7 +148,8 @@ def train(case: str, work: Path, params: dict | None = None) -> tuple[Path, dict
 
     from types import SimpleNamespace
 
-    from uarl import config, pipeline, rl
+    from uarl import config, pipeline
+    from uarl.rl import train as rl
 
     if params is None:
         spec = {**case_study(case), "conditions": [CASES[case]], "results": {"compare_to": CASES[case]["name"]}}

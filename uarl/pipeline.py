@@ -113,7 +113,7 @@ def competence_reference(study: Study, P: Paths, il: Artifact) -> Artifact:
 
 def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:
     """The artifacts a run reads: its risk estimator's, and the IL networks for ``encoder: il_features``."""
-    from uarl.risk import REGISTRY
+    from uarl.risk.estimators import REGISTRY
 
     needs = set(REGISTRY[condition.risk.estimator].needs) if condition.risk is not None else set()
     if encoder == "il_features":
@@ -212,7 +212,7 @@ class RunSpec:
 
     @property
     def algo(self) -> str:
-        """The run's algorithm (``uarl.algos``)."""
+        """The run's algorithm (``uarl.rl.algos``)."""
         return self.study.algo.name
 
     @property
@@ -221,7 +221,7 @@ class RunSpec:
         return [maps[i % len(maps)] for i in range(self.study.run.n_envs)]
 
     def coefficients(self):
-        from uarl.reward import RewardCoefficients
+        from uarl.rl.reward import RewardCoefficients
 
         r = self.study.reward
         return RewardCoefficients(l_task=r.l_task, l_coll=r.l_coll, l_risk=self.condition.l_risk)

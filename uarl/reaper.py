@@ -1,6 +1,6 @@
 """Nothing outlives a killed notebook: a watchdog that ends a process's descendants when it dies.
 
-Pool workers die with their parent through ``PR_SET_PDEATHSIG`` (``uarl.data.die_with_parent``),
+Pool workers die with their parent through ``PR_SET_PDEATHSIG`` (``uarl.scenario.data.die_with_parent``),
 but a local Ray instance starts daemons (GCS server, raylet, dashboard and runtime-env agents)
 that ``kill -9`` of the driver leaves running. ``Reaper`` starts a small process that the
 kernel signals when the driver dies (``PR_SET_PDEATHSIG``); until then it keeps a snapshot of

@@ -23,7 +23,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from uarl import artifacts
-from uarl.sim import check_image_size, check_map, make_env
+from uarl.scenario.sim import check_image_size, check_map, make_env
 
 DEMOS, SAMPLES, EPISODES, BALANCED = "demos.npz", "samples.csv", "episodes.csv", "balanced.npz"
 
@@ -69,7 +69,7 @@ def episode_seed(seed: int, map_index: int, episode: int) -> int:
 
 def _drive_episode(job: tuple) -> dict:
     """One expert episode (runs in a worker process)."""
-    from uarl.expert import IDMExpert, episode_summary
+    from uarl.scenario.expert import IDMExpert, episode_summary
 
     map_name, map_index, episode, cfg = job
     env = make_env(map_name, cfg.image_size, **cfg.env_kwargs)

@@ -116,8 +116,8 @@ def g_of_variance(var: np.ndarray) -> np.ndarray:
 
 
 def _load_il(ctx: RiskContext, member: int = 0):
-    from uarl.imitation import load_member
-    from uarl.model import device
+    from uarl.imitation.train import load_member
+    from uarl.imitation.model import device
 
     if ctx.il_dir is None:
         raise ValueError("this estimator needs the IL networks (made by 02_imitation)")
@@ -128,7 +128,7 @@ class _MC(_Params):
     p: DropoutP = 0.3
     N: Annotated[Int, Field(ge=2)] = 20
     fold_bn: bool = neutral(False)
-    """Each BatchNorm folded into the convolution before it (``uarl.model.fold_batchnorm``): the same
+    """Each BatchNorm folded into the convolution before it (``uarl.imitation.model.fold_batchnorm``): the same
     function in eval mode up to float rounding, ~1.3x faster on CPU. Other numerics: other g values."""
 
 
@@ -143,12 +143,12 @@ class MCDropout(Estimator):
         super().__init__(params, ctx)
         self.model = _load_il(ctx)
         if self.params.fold_bn:
-            from uarl.model import fold_batchnorm
+            from uarl.imitation.model import fold_batchnorm
 
             self.model = fold_batchnorm(self.model)
 
     def variance(self, images: np.ndarray) -> np.ndarray:
-        from uarl.uncertainty import MCConfig, mc_predict
+        from uarl.imitation.uncertainty import MCConfig, mc_predict
 
         cfg = MCConfig(self.params.p, self.params.N)
         return mc_predict(self.model, images, cfg, batch_size=max(len(images), 1), last_stage_only=self.last_stage_only)[1]
@@ -179,7 +179,7 @@ class Ensemble(Estimator):
         self.models = [_load_il(ctx, k) for k in range(self.params.K)]
 
     def __call__(self, images, infos) -> RiskOutput:
-        from uarl.imitation import predict_batch
+        from uarl.imitation.train import predict_batch
 
         preds = np.stack([predict_batch(m, images) for m in self.models])
         var = preds.var(axis=0, ddof=1)
@@ -235,7 +235,7 @@ class Untrained(Estimator):
         self.scale = float(cal["untrained_scale"])
 
     def __call__(self, images, infos) -> RiskOutput:
-        from uarl.uncertainty import MCConfig, mc_predict
+        from uarl.imitation.uncertainty import MCConfig, mc_predict
 
         var = mc_predict(self.model, images, MCConfig(*self.cfg), batch_size=max(len(images), 1))[1]
         return RiskOutput(self.scale * g_of_variance(var), var)
@@ -245,8 +245,8 @@ def untrained_network(architecture: dict, seed: int, device: str = "auto"):
     """A randomly initialised network of the IL architecture (the same seed, the same weights)."""
     import torch
 
-    from uarl.model import ResNet18Dropout
-    from uarl.model import device as pick
+    from uarl.imitation.model import ResNet18Dropout
+    from uarl.imitation.model import device as pick
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -280,7 +280,7 @@ class Oracle(Estimator):
 
 def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, batch_size: int = 256) -> tuple[dict, np.ndarray]:
     """mc_dropout's g on ``images`` (the bank), its mean, and the untrained placebo's rescaling."""
-    from uarl.uncertainty import MCConfig, mc_predict
+    from uarl.imitation.uncertainty import MCConfig, mc_predict
 
     cfg = MCConfig(p, N)
     g = g_of_variance(mc_predict(model, images, cfg, batch_size=batch_size)[1])

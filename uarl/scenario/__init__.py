@@ -1,4 +1,4 @@
-"""What the scenario is called and its defaults, without the simulator (``uarl.sim`` builds it).
+"""What the scenario is called and its defaults, without the simulator (``uarl.scenario.sim`` builds it).
 
 The config, the analysis and anything that only needs names and numbers import this module, not
 highway-env or pygame.
@@ -7,7 +7,7 @@ highway-env or pygame.
 ENV_ID = "uarl/Town-v0"
 
 MAP_NAMES = ("track", "large", "oval")
-"""highway-env's three racetrack layouts (``uarl.sim.MAPS`` builds them)."""
+"""highway-env's three racetrack layouts (``uarl.scenario.sim.MAPS`` builds them)."""
 
 MIN_IMAGE_SIZE = 32
 
@@ -21,4 +21,4 @@ def register() -> None:
     import gymnasium as gym
 
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="uarl.sim:TownEnv", max_episode_steps=None)
+        gym.register(id=ENV_ID, entry_point="uarl.scenario.sim:TownEnv", max_episode_steps=None)

@@ -1,4 +1,4 @@
-"""Reading a run's logs (apart from the trainer, ``uarl.rl``, which writes them).
+"""Reading a run's logs (apart from the trainer, ``uarl.rl.train``, which writes them).
 
 File names and the step log's columns are declared here; readers take exactly the runs they are
 given, each from its verified artifact folder or its committed record (``uarl.records``).
@@ -18,7 +18,7 @@ from uarl import artifacts
 EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
 DIAGNOSTICS, STEPS = "diagnostics.csv", "steps.parquet"
 EVALUATION = "evaluation.csv"
-"""The final policy on the fixed evaluation episodes (``uarl.competence``; runs with ``run.eval_episodes_per_map`` > 0)."""
+"""The final policy on the fixed evaluation episodes (``uarl.rl.competence``; runs with ``run.eval_episodes_per_map`` > 0)."""
 STEP_COLUMNS = {  # column -> (dtype, decimals kept; None: all of float32)
     "step": ("int32", None), "episode": ("int32", None), "env": ("int8", None), "t": ("int16", None),
     "speed": ("float32", 3), "throttle": ("float32", 4), "steering": ("float32", 4), "g": ("float32", None),
@@ -60,7 +60,7 @@ def load_logs(runs: list) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 def scored(t: np.ndarray, last: np.ndarray, every: int) -> np.ndarray:
     """Which steps the risk estimator scored: every ``every``-th step of an episode (``t`` from 0)
-    and its last one (``uarl.reward.RiskAwareVecReward``); the others hold the last value."""
+    and its last one (``uarl.rl.reward.RiskAwareVecReward``); the others hold the last value."""
     t = np.asarray(t)
     return (t % int(every) == 0) | np.asarray(last, dtype=bool)
 

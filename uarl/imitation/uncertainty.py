@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from uarl.model import ResNet18Dropout, check_dropout, dropout_rate, mc_dropout
+from uarl.imitation.model import ResNet18Dropout, check_dropout, dropout_rate, mc_dropout
 
 VARIANCE_FLOOR = 1e-6
 """Variances are clamped to at least this before the log in the NLLs (a zero variance,

@@ -10,14 +10,14 @@ A *round* is a committed file ``results/tuning/rounds/<round>.yaml``::
 
 Each configuration is the paper profile (``params/paper.yaml``) with the round's and its own
 overrides (validated like any ``-p``), with one condition only, ``baseline`` (a risk condition is
-never run or read while tuning). Its runs are ordinary DDPG-pipeline runs (``uarl.rl.run``:
+never run or read while tuning). Its runs are ordinary DDPG-pipeline runs (``uarl.rl.train.run``:
 same identity, logs and evaluation), built under ``build/tuning/rl`` and recorded, logs and
 manifests only, under ``results/tuning/runs`` as each finishes; ``results/tuning/index.csv``
 names the runs of each (round, config, seed). The rule that picks the winner is
 ``results/tuning/RULE.md``, committed before the last round.
 
-    python -m uarl.tuning run round1        # train what has no record (2 at a time), record each
-    python -m uarl.tuning summary           # results/tuning/summary.{csv,md}, learning_curves.png
+    python -m uarl.rl.tuning run round1        # train what has no record (2 at a time), record each
+    python -m uarl.rl.tuning summary           # results/tuning/summary.{csv,md}, learning_curves.png
 """
 
 from __future__ import annotations
@@ -127,7 +127,8 @@ def write_index(round_name: str, named) -> None:
 
 
 def run_round(round_name: str, workers: int = 0) -> None:
-    from uarl import records, rl
+    from uarl import records
+    from uarl.rl import train as rl
 
     spec = load_round(round_name)
     named = specs_of(spec)
@@ -174,11 +175,11 @@ def run_summary(d: Path, total_steps: int) -> dict:
 
 def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per (round, config): seeds, the evaluation's competence per map (pooled over seeds) and late-training rates."""
-    from uarl.competence import goal, summarise
+    from uarl.rl.competence import goal, summarise
 
     runs = recorded_runs()
     if runs.empty:
-        raise ValueError(f"no recorded tuning run under {RUNS} (python -m uarl.tuning run <round>)")
+        raise ValueError(f"no recorded tuning run under {RUNS} (python -m uarl.rl.tuning run <round>)")
     per_run, evals = [], []
     for _, r in runs.iterrows():
         d = RUNS / r["run"]
@@ -263,7 +264,7 @@ def write_summary() -> pd.DataFrame:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m uarl.tuning", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m uarl.rl.tuning", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="train a round's runs without a record")
     r.add_argument("round")

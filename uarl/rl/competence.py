@@ -9,7 +9,7 @@ traffic and parked cars (the simulator is deterministic given its seed and the a
 One row per episode (``evaluate``): ``policy, map, episode, env_seed, steps, distance,
 termination, limit, off_road, collision, impact_speed, mean_speed, cost`` where ``limit`` = the
 episode reached the distance or the time limit and ``cost`` the safe-RL collision cost
-``v_impact^2 1[collision]`` (``info["cost"]`` of ``uarl.reward``). ``summarise`` gives the
+``v_impact^2 1[collision]`` (``info["cost"]`` of ``uarl.rl.reward``). ``summarise`` gives the
 competence table's columns per (policy, map): ``episodes, distance_per_episode, limit_rate,
 distance_limit_rate, off_road_rate, collision_rate, mean_speed, cost_per_episode``
 (``distance_limit_rate``: the share that reached the distance limit; a policy that stands still
@@ -42,7 +42,7 @@ class ExpertPolicy:
     name = "expert"
 
     def __init__(self) -> None:
-        from uarl.expert import IDMExpert
+        from uarl.scenario.expert import IDMExpert
 
         self._expert = IDMExpert()
 
@@ -74,7 +74,7 @@ class ILPolicy:
     def __init__(self, il_dir, device: str = "cpu", target_speed: float = IL_TARGET_SPEED, gain: float = 0.5) -> None:
         import torch
 
-        from uarl.imitation import load_member
+        from uarl.imitation.train import load_member
 
         self.model = load_member(il_dir, 0, device=device)[0].eval()
         self.device, self.target, self.gain, self._torch = device, float(target_speed), float(gain), torch
@@ -102,7 +102,7 @@ class AgentPolicy:
         self._prev = np.zeros(2, dtype=np.float32)
 
     def __call__(self, obs, env) -> np.ndarray:
-        from uarl.encoder import PREVIOUS_ACTION, to_features
+        from uarl.rl.encoder import PREVIOUS_ACTION, to_features
 
         o = to_features(obs, self.encoder) if self.encoder is not None else dict(obs)
         if self.previous_action:
@@ -122,7 +122,7 @@ def env_seeds(episodes_per_map: int) -> list[int]:
 def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int, env_kwargs: dict,
              progress: Callable | None = None) -> pd.DataFrame:
     """``policy`` on ``episodes_per_map`` fixed episodes of every map: one row per episode."""
-    from uarl.sim import make_env
+    from uarl.scenario.sim import make_env
 
     if int(episodes_per_map) < 1:
         raise ValueError(f"episodes_per_map={episodes_per_map!r}: give at least 1 evaluation episode per map")

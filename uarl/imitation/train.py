@@ -26,8 +26,8 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from uarl import artifacts
-from uarl.data import SteeringDataset
-from uarl.model import ResNet18Dropout, device
+from uarl.scenario.data import SteeringDataset
+from uarl.imitation.model import ResNet18Dropout, device
 
 if TYPE_CHECKING:  # annotations only: the config imports the risk estimators, which load IL members
     from uarl.config import ILConfig
@@ -223,7 +223,7 @@ def train_ensemble(cfg: ILConfig, seed: int, demos_path: str | os.PathLike, spli
     at a time in processes that die with their parent; returns each member's metrics."""
     import multiprocessing as mp
 
-    from uarl.data import die_with_parent
+    from uarl.scenario.data import die_with_parent
 
     k = cfg.ensemble_size
     workers = min(cfg.workers or os.cpu_count() or 1, k)

@@ -1,6 +1,6 @@
 """Learning of DDPG configurations compared at equal transitions (issue 8's table).
 
-    python -m uarl.compare --profile paper --out figures/learning_comparison \\
+    python -m uarl.analysis.compare --profile paper --out figures/learning_comparison \\
         reference=build/paper/rl/baseline_seed*-<key> new=build/other/baseline_seed*
 
 Each argument ``variant=GLOB`` names finished run folders (verified artifacts); every run
@@ -81,7 +81,7 @@ def curves(variants: dict[str, list[Path]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from uarl import plots
+    from uarl.analysis import plots
 
     fig, ax = plt.subplots(figsize=(7, 3.8))
     for v, folders in variants.items():
@@ -101,7 +101,7 @@ def curves(variants: dict[str, list[Path]], path: Path) -> None:
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m uarl.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m uarl.analysis.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("variants", nargs="+", help="variant=GLOB of run folders")
     ap.add_argument("--random-distance", type=float, required=True, help="the random policy's mean distance per episode (m)")
     ap.add_argument("--out", default="figures/learning_comparison")

@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from uarl import paper
+from uarl.analysis import paper
 
 METRICS = {
     # name: (lower is better?, description)
@@ -309,8 +309,8 @@ def _lower_median(items: list, key) -> object:
 
 def select_examples(runs, treatment: str | None, seed: int) -> dict[str, dict]:
     """The recorded episodes and states the figures show, by ``RULES`` (reads the runs' recordings)."""
-    from uarl import logs
-    from uarl.sim import pixels_of_others
+    from uarl.rl import logs
+    from uarl.scenario.sim import pixels_of_others
 
     recs: dict[str, list] = {}
     for r in runs:

@@ -1,14 +1,14 @@
 """DDPG runs of both conditions (paper §III-B, Algorithm 2), with logs and resumable checkpoints.
 
-DDPG is stable-baselines3's (``uarl.ddpg``: its update, with an optional critic-only warm-up
+DDPG is stable-baselines3's (``uarl.rl.ddpg``: its update, with an optional critic-only warm-up
 and pre-tanh penalty): state = (image, speed), action = (throttle/brake, steering), Gaussian
 exploration noise, replay buffer, target networks with soft updates (tau). The image reaches
 actor and critic as the frozen IL network's features (``ddpg.encoder: il_features``,
-``uarl.encoder``: MLPs on features + speed) or through an SB3 CNN trained end to end
+``uarl.rl.encoder``: MLPs on features + speed) or through an SB3 CNN trained end to end
 (``encoder: cnn``, the reference).
 
 A *run* is one (condition, seed). A condition is data (``uarl.config.Condition``): a name,
-a risk estimator (``uarl.risk``) and ``l_risk``; every condition of a study shares every
+a risk estimator (``uarl.risk.estimators``) and ``l_risk``; every condition of a study shares every
 other parameter. Env i of a run drives ``train_maps[i % len(train_maps)]``.
 
 Files of a run, in its artifact folder ``build/<profile>/rl/<condition>_seed<k>-<key>/``:
@@ -49,8 +49,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from uarl import algos, artifacts
-from uarl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, EVALUATION, PROGRESS, STATE, STEP_COLUMNS,  # noqa: F401
+from uarl import artifacts
+from uarl.rl import algos
+from uarl.rl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, EVALUATION, PROGRESS, STATE, STEP_COLUMNS,  # noqa: F401
                        STEPS, read_steps, write_steps)
 from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
 
@@ -65,7 +66,7 @@ def make_estimator(spec: RunSpec):
         return None
     from pathlib import Path as _P
 
-    from uarl.risk import RiskContext, build
+    from uarl.risk.estimators import RiskContext, build
 
     ctx = RiskContext(il_dir=_P(spec.input_dirs["imitation"]) if "imitation" in spec.input_dirs else None,
                       calibration_dir=_P(spec.input_dirs["calibration"]) if "calibration" in spec.input_dirs else None,
@@ -77,7 +78,7 @@ def make_encoder(spec: RunSpec):
     """The frozen IL encoder of ``ddpg.encoder: il_features`` (None for ``cnn``)."""
     if spec.study.algo.encoder != "il_features":
         return None
-    from uarl.encoder import ILFeatures
+    from uarl.rl.encoder import ILFeatures
 
     return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device)
 
@@ -90,8 +91,8 @@ def make_vec_env(spec: RunSpec, encoder=None):
     """
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from uarl.reward import RiskAwareVecReward
-    from uarl.sim import make_env
+    from uarl.rl.reward import RiskAwareVecReward
+    from uarl.scenario.sim import make_env
 
     kwargs = spec.study.env.env_kwargs(spec.study.run.duration)
     size = spec.study.env.image_size
@@ -103,18 +104,18 @@ def make_vec_env(spec: RunSpec, encoder=None):
     venv = RiskAwareVecReward(venv, spec.coefficients(), make_estimator(spec), every=spec.study.run.risk_every,
                               aligned=spec.study.run.risk_schedule == "aligned")
     if encoder is not None:
-        from uarl.encoder import FeatureObservation
+        from uarl.rl.encoder import FeatureObservation
 
         venv = FeatureObservation(venv, encoder)
     if spec.study.algo.previous_action:
-        from uarl.encoder import PreviousAction
+        from uarl.rl.encoder import PreviousAction
 
         venv = PreviousAction(venv)
     return venv
 
 
 def _new_model(spec: RunSpec, venv):
-    from uarl.model import device
+    from uarl.imitation.model import device
 
     return algos.get(spec.algo).build(spec, venv, device(spec.study.run.device))
 
@@ -318,8 +319,8 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from uarl.imitation import seed_everything
-    from uarl.model import device
+    from uarl.imitation.train import seed_everything
+    from uarl.imitation.model import device
 
     if threads:
         torch.set_num_threads(threads)
@@ -412,7 +413,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 raise _Stopped
             logger.flush()
             if run_cfg.eval_episodes_per_map > 0:  # the final policy, deterministic, on the fixed evaluation episodes
-                from uarl.competence import evaluate_agent
+                from uarl.rl.competence import evaluate_agent
 
                 _write_csv(evaluate_agent(spec, model, encoder), staging / EVALUATION)
             with artifacts.atomic_path(staging / "final_model.zip") as tmp:
@@ -481,7 +482,7 @@ def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backen
 
 
 def _run_all_local(runs, bars, total: int, workers: int) -> list[Path]:
-    from uarl.data import die_with_parent
+    from uarl.scenario.data import die_with_parent
 
     cores = os.cpu_count() or 1
     workers = min(workers or cores, len(runs))
@@ -506,7 +507,7 @@ RAY_NODES: dict[str, str] = {}
 def _ray_job(spec: RunSpec) -> tuple[str, str]:
     import ray
 
-    from uarl.data import die_with_parent
+    from uarl.scenario.data import die_with_parent
 
     die_with_parent()
     return str(run(spec, threads=1)), ray.get_runtime_context().get_node_id()
@@ -533,7 +534,7 @@ def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) 
 
 
 def _ray_tasks(ray, runs, bars, total: int, max_retries: int, started: bool) -> list[Path]:
-    from uarl.model import device
+    from uarl.imitation.model import device
 
     try:
         gpus = 1 if device(runs[0].study.run.device).type == "cuda" else 0
@@ -560,7 +561,7 @@ def _ray_tasks(ray, runs, bars, total: int, max_retries: int, started: bool) -> 
 
 def random_policy_distance(maps, episodes_per_map: int, seed: int, image_size: int = 64, **env_kwargs) -> pd.DataFrame:
     """Episodes of a uniformly random policy on the same maps: the 'learned to drive' yardstick."""
-    from uarl.sim import make_env
+    from uarl.scenario.sim import make_env
 
     rows = []
     rng = np.random.default_rng(seed)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from uarl import paper
+from uarl.analysis import paper
 
 
 
@@ -149,7 +149,7 @@ def frontier_claim(front: pd.DataFrame, treatment: str, source: str, placebo: st
 def speed_share_claim(collisions: pd.DataFrame, treatment: str, control: str, source: str, n_boot: int = 10_000,
                       seed: int = 0) -> dict:
     """"Fewer 3-5 m/s and more 0-2 m/s collisions": per-seed shares, paired differences."""
-    from uarl.study import paired_comparison
+    from uarl.analysis.study import paired_comparison
 
     def shares(cond):
         c = collisions[collisions["condition"] == cond]
@@ -179,7 +179,7 @@ def variance_rise_claim(steps: pd.DataFrame, condition: str, source: str, horizo
     """"Variance rises as the agent heads for the obstacle" (Fig. 5): in every episode of ``condition``
     that ends in a collision after >= horizon steps, the mean raw signal in the last 5 steps minus
     that of steps horizon..horizon-5 before the collision; averaged per seed; CI over seeds."""
-    from uarl.study import bootstrap_ci
+    from uarl.analysis.study import bootstrap_ci
 
     s = steps[steps["condition"] == condition]
     ends = s[s["termination"] == "collision"][["seed", "episode", "t"]]

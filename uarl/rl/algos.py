@@ -1,7 +1,7 @@
 """The RL algorithms behind one registry: every consumer (training, resume, the policy rollouts of
 06) builds and loads an agent through ``ALGOS[name]``, never through a class it imports itself.
 
-The paper's algorithm, and the default, is DDPG (``uarl.ddpg``: stable-baselines3's DDPG with an
+The paper's algorithm, and the default, is DDPG (``uarl.rl.ddpg``: stable-baselines3's DDPG with an
 optional critic warm-up and pre-tanh penalty); TD3 and SAC are stable-baselines3's, chosen with
 ``algo.name`` (``uarl.config.AlgoConfig``). An algorithm's behaviour version is the component
 ``algo.<name>`` of ``uarl.behaviour``.
@@ -39,7 +39,7 @@ def _noise(a, venv):
 
 
 def _ddpg(spec, venv, device):
-    from uarl.ddpg import DDPG
+    from uarl.rl.ddpg import DDPG
 
     a = spec.study.algo
     return DDPG(**_common(spec, venv, device), action_noise=_noise(a, venv), actor_warmup=a.actor_warmup,
@@ -99,7 +99,7 @@ class Algorithm:
 
 
 ALGOS: dict[str, Algorithm] = {
-    "ddpg": Algorithm("ddpg", "uarl.ddpg:DDPG", _ddpg, _deterministic_actor),
+    "ddpg": Algorithm("ddpg", "uarl.rl.ddpg:DDPG", _ddpg, _deterministic_actor),
     "td3": Algorithm("td3", "stable_baselines3:TD3", _td3, _deterministic_actor),
     "sac": Algorithm("sac", "stable_baselines3:SAC", _sac, _sac_actor, explores_by_noise=False),
 }

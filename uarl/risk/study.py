@@ -37,7 +37,7 @@ class PerturbedExpert:
     """The expert with perturbation windows (a held steering drift, or braking disabled)."""
 
     def __init__(self, rng: np.random.Generator, start_prob: float = 0.06) -> None:
-        from uarl.expert import IDMExpert
+        from uarl.scenario.expert import IDMExpert
 
         self.expert, self.rng, self.start_prob = IDMExpert(), rng, start_prob
         self.mode, self.left, self.drift = "", 0, 0.0
@@ -75,13 +75,13 @@ class TrainedPolicy:
         if key not in _POLICIES:
             import torch
 
-            from uarl import algos
-            from uarl.encoder import ILFeatures
+            from uarl.rl import algos
+            from uarl.rl.encoder import ILFeatures
 
             torch.set_num_threads(1)
             _POLICIES[key] = (algos.get(algo).load(model_path, device="cpu"), ILFeatures(il_dir, "cpu") if il_dir else None)
         (self.model, self.encoder), self.noise, self.rng = _POLICIES[key], float(noise), rng
-        from uarl import algos
+        from uarl.rl import algos
 
         self.by_noise = algos.get(algo).explores_by_noise
         self.previous_action = bool(previous_action)
@@ -89,11 +89,11 @@ class TrainedPolicy:
 
     def __call__(self, obs) -> np.ndarray:
         if self.encoder is not None:
-            from uarl.encoder import to_features
+            from uarl.rl.encoder import to_features
 
             obs = to_features(obs, self.encoder)
         if self.previous_action:
-            from uarl.encoder import PREVIOUS_ACTION
+            from uarl.rl.encoder import PREVIOUS_ACTION
 
             obs = {**obs, PREVIOUS_ACTION: self._prev}
         if not self.by_noise:
@@ -107,8 +107,8 @@ class TrainedPolicy:
 
 def _episode(job: tuple) -> dict:
     """One episode of a policy: "random", "perturbed_expert" or (name, model_path, noise, il_dir) of a DDPG run."""
-    from uarl.data import episode_seed
-    from uarl.sim import make_env
+    from uarl.scenario.data import episode_seed
+    from uarl.scenario.sim import make_env
 
     policy, policy_index, map_name, map_index, episode, seed, image_size, env_kwargs = job
     s = episode_seed(seed, 100 * (1 + policy_index) + map_index, episode)
@@ -157,7 +157,7 @@ def rollouts(policies, maps, episodes_per_map: int, seed: int, image_size: int, 
     DDPG run (``il_dir`` None, or the IL artifact whose frozen features the run saw) (run those with ``workers=1``: torch in forked workers is not safe).
     Policy i's episodes are seeded with ``first_index + i``.
     """
-    from uarl.data import simulate_in_parallel
+    from uarl.scenario.data import simulate_in_parallel
 
     jobs = [(p, first_index + j, m, i, e, seed, image_size, env_kwargs) for j, p in enumerate(policies)
             for i, m in enumerate(maps) for e in range(episodes_per_map)]

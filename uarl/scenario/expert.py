@@ -1,6 +1,6 @@
 """The IDM/MOBIL expert that drives the ego for demonstrations.
 
-The ego car is an :class:`uarl.sim.EgoVehicle` (an ``IDMVehicle`` that never drives
+The ego car is an :class:`uarl.scenario.sim.EgoVehicle` (an ``IDMVehicle`` that never drives
 itself). The expert asks it for the IDM/MOBIL command, normalises it to the env's action
 ``[throttle/brake, steering]`` in [-1, 1] (clipped), and *sends that action through
 ``env.step``*: the recorded action is exactly the applied one, with the same clipping and
@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-from uarl.sim import TownEnv, normalise_command
+from uarl.scenario.sim import TownEnv, normalise_command
 
 
 class IDMExpert:

@@ -51,7 +51,7 @@ MAPS: dict[str, tuple[object, str]] = {
 }
 DEFAULT_MAPS = ("track", "large", "oval")
 DEFAULT_HELDOUT_MAP = "large"
-assert tuple(MAPS) == MAP_NAMES, "uarl.scenario.MAP_NAMES must name uarl.sim.MAPS"
+assert tuple(MAPS) == MAP_NAMES, "uarl.scenario.MAP_NAMES must name uarl.scenario.sim.MAPS"
 
 _POSITIVE = ("duration", "max_distance", "speed_limit", "obstacle_min_gap", "waypoint_spacing", "waypoint_tolerance",
              "camera_view_m")
@@ -330,7 +330,7 @@ class TownEnv(AbstractEnv):
 
     The base reward is the task reward of the paper: the number of waypoints (every
     ``waypoint_spacing`` m along the lane centre, reached within ``waypoint_tolerance`` m
-    of it) passed this step. The risk-aware reward is a wrapper (``uarl.reward``).
+    of it) passed this step. The risk-aware reward is a wrapper (``uarl.rl.reward``).
     """
 
     @classmethod

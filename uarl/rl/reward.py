@@ -6,7 +6,7 @@
 
 ``R_task`` is the scenario's waypoint reward (waypoints on the lane centre reached this
 step, ``info["waypoints"]``); ``v_impact`` the ego speed at the collision (m/s); ``v`` the
-ego speed; ``g`` the risk factor of a risk estimator (``uarl.risk``): the paper's is
+ego speed; ``g`` the risk factor of a risk estimator (``uarl.risk.estimators``): the paper's is
 ``tanh(sqrt(Var))`` with Var the IL network's MC-dropout variance on the current image.
 
 Two wrappers share one formula (``reward_terms``):
@@ -66,7 +66,7 @@ def _terms(info: dict, g: float, signal: float, k: RewardCoefficients) -> dict:
 
 def _check(coefficients: RewardCoefficients, estimator) -> None:
     if coefficients.l_risk > 0 and estimator is None:
-        raise ValueError("l_risk > 0 needs a risk estimator (uarl.risk)")
+        raise ValueError("l_risk > 0 needs a risk estimator (uarl.risk.estimators)")
 
 
 class RiskAwareReward(gym.Wrapper):

@@ -32,8 +32,8 @@ class ILFeatures:
     def __init__(self, il_dir: str | Path, device: str = "auto", member: int = 0) -> None:
         import torch
 
-        from uarl.imitation import load_member
-        from uarl.model import device as pick
+        from uarl.imitation.train import load_member
+        from uarl.imitation.model import device as pick
 
         self.device = pick(device)
         self.model = load_member(il_dir, member, device=self.device)[0].eval()

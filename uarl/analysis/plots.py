@@ -95,7 +95,7 @@ def predicted_vs_true(sets: dict) -> plt.Figure:
 
 def _steer_ray(ax, size: int, ego_row: float, steer: float, length: float, **kw) -> None:
     """A ray from the ego in the direction of a normalised steering command (0 = ahead)."""
-    from uarl.sim import STEERING_RANGE
+    from uarl.scenario.sim import STEERING_RANGE
 
     angle = steer * STEERING_RANGE[1]
     x0, y0 = size / 2, size * ego_row
@@ -106,7 +106,7 @@ def uncertainty_frames(frames: list[dict], ego_row: float) -> list:
     """Draw camera frames with true steering (blue), MC mean (red) and a +-2 sigma wedge."""
     from matplotlib.patches import Wedge
 
-    from uarl.sim import STEERING_RANGE
+    from uarl.scenario.sim import STEERING_RANGE
 
     def draw(ax, f):
         img = np.transpose(f["image"], (1, 2, 0))
