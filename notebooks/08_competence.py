@@ -21,7 +21,7 @@
 # * a uniformly **random** policy;
 # * every trained configuration's **final policies**: the runs of this study that evaluated their
 #   final policy (`run.eval_episodes_per_map`), and, for the paper profile, every recorded tuning
-#   run (`results/tuning/`: the baseline only, seeds >= 100).
+#   run (`results/tuning/`: the baseline only, seeds >= 100, on the first study's parameters).
 #
 # `limit_rate` = episodes that reach the distance (300 m) or the time limit. The goal for the
 # baseline that the second study uses: limit rate >= 0.8 and off-road <= 0.1 on each training map,
@@ -69,7 +69,7 @@ for r in S.analysis_runs:
     d = records.source(r)
     if d is not None and (d / "evaluation.csv").exists():
         sources.append((f"{r.condition.name} ({study.algo.name}, this study)", d))
-if profile == tuning.BASE_PROFILE:
+if P.publish and profile == "paper":  # the lead study's competence table holds every tuning configuration
     sources += tuning.evaluation_sources()
 trained = competence.run_evaluations(sources)
 print(f"{len(sources)} trained runs with an evaluation; {0 if trained is None else trained['policy'].nunique()} configurations")

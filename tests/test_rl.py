@@ -123,6 +123,23 @@ def test_killed_run_resumes_from_its_checkpoint_without_losing_or_duplicating_lo
     assert steps["step"].is_monotonic_increasing or steps.groupby("env")["step"].apply(lambda s: s.is_monotonic_increasing).all()
 
 
+def test_the_readers_mark_the_steps_the_aligned_schedule_scored(tmp_path):
+    il, cal = _il_artifacts(tmp_path)
+    study = _study(run={"total_steps": 160, "risk_schedule": "aligned"})
+    _, aware = rl.specs(study, _paths(tmp_path), il, cal)
+    rl.run(aware, threads=1)
+    marked = logs.load_steps([aware])
+    prev = marked.groupby("episode")["g"].shift()
+    held, fresh = ~marked["scored"], marked["scored"] & (marked["t"] > 0)
+    assert held.any() and fresh.any()
+    assert (marked.loc[held, "g"] == prev[held]).all()  # a step not scored holds the value before
+    assert (marked.loc[fresh, "g"] != prev[fresh]).mean() > 0.9  # MC dropout draws anew where it scored
+    assert ((marked["step"] // 2) % 2 == 0)[fresh & (marked["termination"] == "")].all()  # on the vector clock
+    for r in logs.load_recordings(aware.artifact.dir, 2):
+        g, s = r["g"], r["scored"]
+        assert s[0] and s[-1] and (g[1:][~s[1:]] == g[:-1][~s[1:]]).all()
+
+
 def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_path):
     study = _study(run={"total_steps": 160})
     il, cal = _il_artifacts(tmp_path)

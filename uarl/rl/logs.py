@@ -58,11 +58,13 @@ def load_logs(runs: list) -> tuple[pd.DataFrame, pd.DataFrame]:
     return episodes, collisions
 
 
-def scored(t: np.ndarray, last: np.ndarray, every: int) -> np.ndarray:
-    """Which steps the risk estimator scored: every ``every``-th step of an episode (``t`` from 0)
-    and its last one (``uarl.rl.reward.RiskAwareVecReward``); the others hold the last value."""
+def scored(t: np.ndarray, last: np.ndarray, every: int, vector_step: np.ndarray | None = None) -> np.ndarray:
+    """Which steps the risk estimator scored (``uarl.rl.reward.RiskAwareVecReward``): an episode's
+    first and last step, and every ``every``-th step of the episode (``t`` from 0) or, with the
+    aligned schedule, of the vector env (``vector_step`` from 1); the others hold the last value."""
     t = np.asarray(t)
-    return (t % int(every) == 0) | np.asarray(last, dtype=bool)
+    clock = (t % int(every) == 0) if vector_step is None else (np.asarray(vector_step) % int(every) == 0) | (t == 0)
+    return clock | np.asarray(last, dtype=bool)
 
 
 def load_steps(runs: list, columns: list[str] | None = None) -> pd.DataFrame:
@@ -74,8 +76,9 @@ def load_steps(runs: list, columns: list[str] | None = None) -> pd.DataFrame:
     for r, d in zip(runs, log_dirs(runs)):
         df = pq.read_table(d / STEPS, columns=columns).to_pandas()
         if {"t", "episode"} <= set(df.columns):
+            aligned = r.study.run.risk_schedule == "aligned" and "step" in df.columns
             df["scored"] = scored(df["t"].to_numpy(), df["t"].to_numpy() == df.groupby("episode")["t"].transform("max").to_numpy(),
-                                  r.study.run.risk_every)
+                                  r.study.run.risk_every, df["step"].to_numpy() // r.study.run.n_envs if aligned else None)
         df.insert(0, "seed", np.int32(r.seed))
         df.insert(0, "condition", r.condition.name)
         frames.append(df)
@@ -110,6 +113,6 @@ def load_recordings(run_dir: str | os.PathLike, risk_every: int | None = None) -
             rec.update(json.loads(str(z["meta"])))
         if risk_every is not None:
             n = len(rec["signal"])
-            rec["scored"] = scored(np.arange(n), np.arange(n) == n - 1, risk_every)
+            rec["scored"] = scored(np.arange(n), np.arange(n) == n - 1, risk_every, rec.get("vector_step"))
         out.append(rec)
     return out

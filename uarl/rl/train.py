@@ -180,7 +180,9 @@ class RunLogger:
                 else:
                     image = info["terminal_observation"]["image"] if done and "terminal_observation" in info else new_obs["image"][0]
                 self.frames.append({"image": image, "throttle": float(actions[0][0]), "steering": float(actions[0][1]),
-                                    **{k: info[k] for k in self.FRAME_KEYS if k in info}})
+                                    **{k: info[k] for k in self.FRAME_KEYS if k in info},
+                                    # the aligned risk schedule's clock, so that readers know the scored frames
+                                    **({"vector_step": step // run.n_envs} if run.risk_schedule == "aligned" else {})})
             if not done:
                 continue
             ep = self.next_episode
@@ -237,6 +239,7 @@ class RunLogger:
             self.dir / "recorded" / f"ep_{episode:05d}.npz",
             images=np.stack([x["image"] for x in f]).astype(np.uint8),
             **{k: np.array([x.get(k, np.nan) for x in f], dtype=np.float32) for k in self.FRAME_KEYS},
+            **({"vector_step": np.array([x["vector_step"] for x in f], dtype=np.int64)} if "vector_step" in f[0] else {}),
             meta=np.array(json.dumps({"episode": episode, "map": info["map"], "termination": info["termination"], "hit": info["hit"],
                                       "condition": self.condition, "seed": self.spec.seed})),
         )

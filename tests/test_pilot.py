@@ -1,0 +1,54 @@
+"""The second edition's pilot: on-policy doses and the paired spread (uarl.rl.pilot)."""
+
+import math
+
+import numpy as np
+import pytest
+from test_rl import _il_artifacts, _paths, _study
+
+from uarl import pipeline, records
+from uarl.rl import logs, pilot
+from uarl.rl import train as rl
+
+
+def _pilot(tmp_path, monkeypatch, text):
+    (tmp_path / "rounds").mkdir(exist_ok=True)
+    (tmp_path / "rounds" / "p.yaml").write_text(text)
+    monkeypatch.setattr(pilot, "ROUNDS", tmp_path / "rounds")
+    return "p"
+
+
+@pytest.mark.parametrize("text, match", [
+    ("profile: smoke\nseeds: [100]\nconditions: [constant]\n", r"seeds=\[100\]: give integer seeds >= 200"),
+    ("profile: smoke\nseeds: [200]\nconditions: [nope]\n", r"conditions=\['nope'\]: give conditions of profile 'smoke'"),
+    ("profile: smoke\nseeds: [200]\n", "keys profile, seeds, conditions"),
+    ("profile: nope\nseeds: [200]\nconditions: [constant]\n", "profile='nope'"),
+])
+def test_a_bad_pilot_fails_before_training(tmp_path, monkeypatch, text, match):
+    with pytest.raises(ValueError, match=match):
+        pilot.load(_pilot(tmp_path, monkeypatch, text))
+
+
+def test_the_pilot_measures_on_policy_doses_and_the_paired_spread(tmp_path, monkeypatch):
+    name = _pilot(tmp_path, monkeypatch, "profile: smoke\nseeds: [200, 201, 202]\nconditions: [uncertainty_aware, constant]\n")
+    il, cal = _il_artifacts(tmp_path)
+    conditions = [{"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}},
+                  {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant", "params": {"g": 0.2}}}]
+    study = _study(conditions=conditions, run={"total_steps": 160, "seeds": [200, 201, 202]}, results={"compare_to": "constant"},
+                   algo={"learning_starts": 60, "encoder": "il_features"})
+    runs = []
+    for s in rl.specs(study, _paths(tmp_path), il, cal):
+        rl.run(s, threads=1)
+        runs.append(pipeline.RunSpec(s.study, s.condition, s.seed, s.artifact, s.input_dirs, tmp_path / "records"))
+        records.export(runs[-1])
+    monkeypatch.setattr(pilot, "specs_of", lambda spec, require_clean=True: runs)
+    per_cond, pairs = pilot.summary(name)
+    c = per_cond.set_index("condition")
+    assert c.loc["constant", "on_policy_g"] == pytest.approx(0.2) and c.loc["constant", "seeds"] == 3
+    aware = [r for r in runs if r.condition.name == "uncertainty_aware"]
+    steps = logs.load_steps(aware)
+    late = steps[(steps["step"] > 60) & steps["scored"]]
+    per_seed = late.groupby("seed")["g"].mean()
+    assert c.loc["uncertainty_aware", "on_policy_g"] == pytest.approx(per_seed.mean(), rel=1e-5)
+    [pair] = pairs.to_dict("records")
+    assert pair["paired_seeds"] <= 3 and (math.isnan(pair["sd_log_ratio"]) or pair["sd_log_ratio"] >= 0)

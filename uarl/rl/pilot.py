@@ -1,0 +1,162 @@
+"""The second edition's pilot: on-policy doses and the paired spread that sizes the study (issue 19).
+
+A pilot is a committed file ``results/pilot/rounds/<name>.yaml``::
+
+    profile: paper                      # the study it prepares (its agent, scenario and conditions)
+    seeds: [200, 201, 202]              # >= 200: neither the study's (0-99) nor the tuning's (100-199)
+    conditions: [uncertainty_aware, constant, oracle]   # conditions of that profile, by name
+    overrides: {}                       # e.g. the doses being checked
+
+Its runs are the profile's own runs (``uarl.rl.train.run``: same identity and logs) on the pilot's
+seeds, built under ``build/pilot/rl`` and recorded under ``results/pilot/runs`` as they finish.
+``summary`` gives, per condition, the **on-policy mean g** (the mean risk factor over the scored
+states the agent itself visited after ``learning_starts``; the dose a placebo must match) and,
+per pair of conditions, the **paired spread**: the sd over seeds of log(a / b) of the primary
+metric (mean collision speed), from which ``uarl.analysis.prereg`` computes the seeds.
+
+    python -m uarl.rl.pilot run doses       # train what has no record
+    python -m uarl.rl.pilot summary doses   # results/pilot/<name>_summary.{csv,md}
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+
+from uarl import artifacts
+from uarl.paths import BUILD, ROOT
+
+PILOT = ROOT / "results" / "pilot"
+ROUNDS = PILOT / "rounds"
+RUNS = PILOT / "runs"
+MIN_SEED = 200
+
+
+def load(name: str) -> dict:
+    import yaml
+
+    from uarl import config
+
+    path = ROUNDS / f"{name}.yaml"
+    if not path.exists():
+        raise ValueError(f"pilot={name!r}: no {path}; known pilots: {sorted(p.stem for p in ROUNDS.glob('*.yaml'))}")
+    spec = yaml.load(path.read_text(), Loader=config._UniqueKeyLoader) or {}
+    allowed = {"profile", "seeds", "conditions", "overrides", "note"}
+    if not isinstance(spec, dict) or set(spec) - allowed or not {"profile", "seeds", "conditions"} <= set(spec):
+        raise ValueError(f"{path}: a mapping with keys profile, seeds, conditions (and overrides, note); got "
+                         f"{sorted(spec) if isinstance(spec, dict) else spec!r}")
+    seeds = spec["seeds"]
+    if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < MIN_SEED for s in seeds):
+        raise ValueError(f"{path}: seeds={seeds!r}: give integer seeds >= {MIN_SEED} (disjoint from the study's and the tuning's)")
+    study = study_of(spec, str(path))
+    known = [c.name for c in study.conditions]
+    if not spec["conditions"] or any(c not in known for c in spec["conditions"]):
+        raise ValueError(f"{path}: conditions={spec['conditions']!r}: give conditions of profile {spec['profile']!r}: {known}")
+    return {"path": path, **spec}
+
+
+def study_of(spec: dict, source: str = "pilot"):
+    from uarl import config
+
+    try:
+        full = config.load(spec["profile"], dict(spec.get("overrides") or {}))
+    except config.ConfigError as e:
+        raise config.ConfigError(f"{source}: {e}") from None
+    return full
+
+
+def specs_of(spec: dict, require_clean: bool = True) -> list:
+    """The pilot's runs: the named conditions of the profile on the pilot's seeds."""
+    from uarl import pipeline
+    from uarl.stages import Stages
+
+    stages = Stages(spec["profile"], dict(spec.get("overrides") or {}))
+    study = stages.study
+    keep = [c for c in study.conditions if c.name in spec["conditions"]]
+    study = study.model_copy(update={"conditions": tuple(keep), "run": study.run.model_copy(update={"seeds": tuple(spec["seeds"])})})
+    study = study.model_copy(update={"conditions": tuple(c.model_copy(update={"seeds": None}) for c in study.conditions)})
+    P = SimpleNamespace(profile="pilot", rl=BUILD / "pilot" / "rl", records=RUNS, require_clean=require_clean)
+    needs_calib = any(c.risk is not None for c in keep)
+    return pipeline.specs(study, P, stages.il, stages.calib if needs_calib else None)
+
+
+def run(name: str, workers: int = 0) -> None:
+    from uarl import records
+    from uarl.rl import train as rl
+
+    runs = specs_of(load(name))
+    todo = records.plan(runs)
+    print(f"pilot {name}: {len(runs)} runs, {len(runs) - len(todo)} recorded, {len(todo)} to train")
+    rl.train_and_record(todo, runs, workers=workers)
+
+
+def on_policy_g(steps: pd.DataFrame, learning_starts: int) -> float:
+    """Mean g over the scored states the agent visited after ``learning_starts``."""
+    s = steps[(steps["step"] > learning_starts) & steps["scored"]] if "scored" in steps else steps[steps["step"] > learning_starts]
+    g = s["g"].astype(float)
+    return float(g[np.isfinite(g)].mean()) if len(g) else math.nan
+
+
+def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per condition: seeds, on-policy mean g (mean and sd over seeds), mean collision speed; per pair:
+    the paired spread of log(a / b) of the mean collision speed."""
+    from uarl import records
+    from uarl.analysis import study as st
+    from uarl.rl import logs
+
+    spec = load(name)
+    runs = [r for r in specs_of(spec, require_clean=False) if records.is_recorded(r)]
+    if not runs:
+        raise ValueError(f"pilot {name}: no recorded run under {RUNS} (python -m uarl.rl.pilot run {name})")
+    ls = runs[0].study.algo.learning_starts
+    rows, metric = [], {}
+    for r in runs:
+        steps = logs.load_steps([r])
+        g = on_policy_g(steps, ls) if r.condition.risk is not None else math.nan
+        m = st.per_seed_metrics(steps, ls)
+        v = float(m[m["window"] == "all"]["mean_collision_speed"].iloc[0])
+        metric[(r.condition.name, r.seed)] = v
+        rows.append({"condition": r.condition.name, "seed": r.seed, "on_policy_g": g, "mean_collision_speed": v})
+    per_seed = pd.DataFrame(rows)
+    per_cond = per_seed.groupby("condition", sort=False).agg(
+        seeds=("seed", "nunique"), on_policy_g=("on_policy_g", "mean"), on_policy_g_sd=("on_policy_g", "std"),
+        mean_collision_speed=("mean_collision_speed", "mean")).reset_index()
+    pairs = []
+    names = list(per_cond["condition"])
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            common = sorted({s for c, s in metric if c == a} & {s for c, s in metric if c == b})
+            x = np.array([math.log(metric[(a, s)] / metric[(b, s)]) for s in common
+                          if metric[(a, s)] > 0 and metric[(b, s)] > 0 and np.isfinite(metric[(a, s)] / metric[(b, s)])])
+            pairs.append({"a": a, "b": b, "paired_seeds": len(x), "mean_log_ratio": x.mean() if len(x) else math.nan,
+                          "sd_log_ratio": x.std(ddof=1) if len(x) > 1 else math.nan})
+    return per_cond, pd.DataFrame(pairs)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m uarl.rl.pilot", description=__doc__.split("\n")[0])
+    ap.add_argument("cmd", choices=["run", "summary"])
+    ap.add_argument("name")
+    ap.add_argument("--workers", type=int, default=0)
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "run":
+            run(args.name, args.workers)
+        per_cond, pairs = summary(args.name)
+        artifacts.write_table(per_cond.set_index("condition"), PILOT, f"{args.name}_summary")
+        artifacts.write_table(pairs.set_index(["a", "b"]), PILOT, f"{args.name}_pairs")
+        print(per_cond.to_string(index=False))
+        print(pairs.to_string(index=False))
+    except (ValueError, artifacts.ArtifactError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
