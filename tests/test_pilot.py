@@ -2,7 +2,6 @@
 
 import math
 
-import numpy as np
 import pytest
 from test_rl import _il_artifacts, _paths, _study
 
