@@ -92,3 +92,13 @@ def test_doses_set_on_policy_constant_g_and_oracle_gain(ctx, images):
     assert identity(RiskSpec(estimator="oracle", params={"gain": 2.0}))["params"] == {"ttc_scale": 1.0, "gain": 2.0}
     with pytest.raises(ValueError, match="g"):
         RiskSpec(estimator="constant", params={"g": -1.0})
+
+
+def test_a_constant_with_its_own_g_reads_no_calibration():
+    from uarl import config, pipeline
+
+    given = config.Condition(name="c", l_risk=0.02, risk=RiskSpec(estimator="constant", params={"g": 0.08}))
+    calibrated = config.Condition(name="c", l_risk=0.02, risk=RiskSpec(estimator="constant"))
+    assert pipeline.input_names(given, "cnn") == () and pipeline.input_names(calibrated, "cnn") == ("calibration",)
+    out = risk.build("constant", {"g": 0.08}, risk.RiskContext())(np.zeros((2, 3, 64, 64), np.uint8), [{}, {}])
+    assert np.allclose(out.g, 0.08)

@@ -115,7 +115,7 @@ def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:
     """The artifacts a run reads: its risk estimator's, and the IL networks for ``encoder: il_features``."""
     from uarl.risk.estimators import REGISTRY
 
-    needs = set(REGISTRY[condition.risk.estimator].needs) if condition.risk is not None else set()
+    needs = set(REGISTRY[condition.risk.estimator].needs_of(condition.risk.params)) if condition.risk is not None else set()
     if encoder == "il_features":
         needs.add("imitation")
     return tuple(sorted(needs))

@@ -81,6 +81,11 @@ class Estimator:
     name: ClassVar[str]
     needs: ClassVar[tuple[str, ...]] = ()
     """Artifacts the estimator reads: "imitation" and/or "calibration"."""
+
+    @classmethod
+    def needs_of(cls, params: dict) -> tuple[str, ...]:
+        """The artifacts it reads with these parameters (its identity names exactly these)."""
+        return cls.needs
     role: ClassVar[str] = "treatment"
     """A condition's role in the study when it uses this estimator and declares none (``Condition.role``)."""
     Params: ClassVar[type[_Params]] = _Params
@@ -198,6 +203,10 @@ class Constant(Estimator):
     role = "dose"
     needs = ("calibration",)
     Params = _Constant
+
+    @classmethod
+    def needs_of(cls, params: dict) -> tuple[str, ...]:
+        return () if cls.Params(**params).g is not None else cls.needs  # a given g reads no calibration
 
     def __call__(self, images, infos) -> RiskOutput:
         value = self.params.g if self.params.g is not None else self.ctx.calibration()["mean_g"]
