@@ -88,7 +88,31 @@ def learned_sentence(figures: Path) -> str:
             + ("" if bad.empty else "; failed: " + ", ".join(f"{r.condition} seed {r.seed}" for r in bad.itertuples())) + ".")
 
 
-BLOCKS = {"answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block}
+def competence_block(figures: Path) -> str:
+    """How every policy drives (``figures/competence.csv``, 08_competence on the lead profile)."""
+    t = pd.read_csv(ROOT / "figures" / "competence.csv")
+    lines = ["| policy | seeds | map | episodes | limit rate | reached 300 m | off road | collision | distance (m) | mean speed (m/s) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in t.itertuples():
+        lines.append(f"| {r.policy} | {r.seeds or '-'} | {r.map} | {r.episodes} | {r.limit_rate:.2f} | {r.distance_limit_rate:.2f} "
+                     f"| {r.off_road_rate:.2f} | {r.collision_rate:.2f} | {r.distance_per_episode:.0f} | {r.mean_speed:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def tuning_block(figures: Path) -> str:
+    """The tuning rounds' configurations (``results/tuning/summary.csv``), the winner rule's score first."""
+    t = pd.read_csv(ROOT / "results" / "tuning" / "summary.csv")
+    lines = ["| round/config | algorithm | seeds | score (min train-map limit rate) | late off-road | late distance (m) "
+             "| eval off-road track / oval | eval limit large | CPU ms/transition |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in t.itertuples():
+        lines.append(f"| {r.round}/{r.config} | {r.algo} | {r.seeds} | {r.score:.2f} | {r.late_off_road_rate:.2f} "
+                     f"| {r.late_distance:.0f} | {r.eval_track_off_road_rate:.2f} / {r.eval_oval_off_road_rate:.2f} "
+                     f"| {r.eval_large_limit_rate:.2f} | {r.cpu_ms_per_transition:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+BLOCKS = {"answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
+          "competence": competence_block, "tuning": tuning_block}
 
 
 def render(text: str, figures: Path) -> str:
