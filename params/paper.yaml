@@ -1,8 +1,7 @@
 # The second edition of the study (issue 19; make paper): figures/ and results/paper/, only from a
-# committed work tree. DRAFT: until its pre-registration (figures/prereg.md) is committed this file
-# holds the first study's parameters (params/v1.yaml) and no run of it may start.
+# committed work tree. DRAFT until its pre-registration (figures/prereg.md, python -m uarl.analysis.prereg)
+# is committed: 05 trains no run of it before (prereg.required). The first study: params/v1.yaml.
 # Paper scale. Only values that differ from the defaults in uarl/config.py.
-# Sizes: >= 10,000 pairs remain after balancing; IL at half width (CPU budget, see README).
 publish: true
 seed: 0
 env:
@@ -27,32 +26,38 @@ risk_study:
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]
 algo:
+  # AGENT: the tuning's choice (results/tuning/chosen.yaml, RULE.md), set once round 1 is scored
   buffer_size: 20000          # = total_steps: the buffer keeps all of training
   learning_starts: 3000
 run:
-  # Training length: the pilot (results/paper/pilot/README.md) found the baseline's distance per
-  # episode flat over the last 20% at 20,000 transitions (fitted change +3.1% of its mean, mean
-  # of 2 seeds; criterion |change| <= results.flat_tolerance); 07 re-checks it on every seed.
   total_steps: 20000
-  seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]      # every condition; the primary pair and the positive control more (below)
   checkpoint_every: 5000
   random_episodes_per_map: 25
-# The controlled study (issue 9). l_risk = 0.02: the value of the earlier runs, where the risk
-# cost at 8 m/s and the calibrated mean g (0.092) is 37% of the task reward per step (05 prints it), enough to
-# slow the agent, not enough to stop it learning (3.2-7.3x the random policy's distance);
-# 0.01 is the sensitivity check. The pure speed penalty (constant g = the calibrated mean g) at
-# 0.01, 0.02, 0.04 and the baseline (0) map its dose-response.
+  eval_episodes_per_map: 10   # deployment: each final policy on the fixed evaluation episodes (uarl.rl.competence)
+  risk_schedule: aligned      # the envs scored together (batched MC forwards)
+# DOSES: placeholders until the pilot (results/pilot/rounds/doses.yaml) measures them on the agent's own
+# states: constant g = the aware agent's on-policy mean g (the first study's: 6.1% below 0.0919 -> 0.0863);
+# the oracle's gain such that its on-policy mean g is the constant's (the first study's 0.023 -> x3.75).
+# SEEDS of the primary pair and the positive control: the pilot's paired spread decides (uarl.analysis.prereg).
 conditions:
   - {name: baseline, role: control}
-  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment}
-  - {name: constant, l_risk: 0.02, risk: {estimator: constant}, role: dose}
-  - {name: untrained, l_risk: 0.02, risk: {estimator: untrained}, role: placebo}
-  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {ttc_scale: 1.0}}, role: positive_control}
-  - {name: uncertainty_aware_low, l_risk: 0.01, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment}
-  - {name: constant_low, l_risk: 0.01, risk: {estimator: constant}, role: dose}
-  - {name: constant_high, l_risk: 0.04, risk: {estimator: constant}, role: dose}
+  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment,
+     seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]}
+  - {name: constant, l_risk: 0.02, risk: {estimator: constant, params: {g: 0.0863}}, role: dose,
+     seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]}
+  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {gain: 3.75}}, role: positive_control,
+     seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]}
+  - {name: constant_quarter, l_risk: 0.005, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
+  - {name: constant_half, l_risk: 0.01, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
+  - {name: constant_double, l_risk: 0.04, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
+  - {name: constant_quadruple, l_risk: 0.08, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
 results:
   n_boot: 10000
-  # the primary comparison, fixed before the runs: mean collision speed, all of training
   primary_treatment: uncertainty_aware
   primary_controls: [constant, baseline]
+prereg:
+  required: true
+  secondary: [[oracle, constant], [uncertainty_aware, baseline], [oracle, baseline]]
+  notes:
+    - "DRAFT: doses, seeds and the agent are set from the tuning (results/tuning) and the pilot (results/pilot) before this protocol is committed"

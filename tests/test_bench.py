@@ -13,14 +13,17 @@ def test_an_unknown_section_is_refused_by_name(capsys):
     assert "unknown sections ['nope']" in capsys.readouterr().err
 
 
-def test_the_rl_section_times_the_reference_the_first_study_and_the_chosen_configuration(tmp_path, monkeypatch):
-    from uarl.rl import tuning
+def test_the_rl_section_times_the_reference_the_first_study_and_the_profile(tmp_path, monkeypatch):
+    import shutil
 
-    chosen = tmp_path / "chosen.yaml"
-    chosen.write_text("config: test/td3\noverrides: {algo.name: td3, algo.previous_action: true}\n"
-                      "speed: {run.risk_schedule: aligned}\nestimator_params: {fold_bn: true, N: 4}\n")
-    monkeypatch.setattr(tuning, "CHOSEN", chosen)
-    res = bench.bench_rl(steps=20, warmup=40, reps=1, width=8, profile="smoke")
-    assert res["rl_new_config"] == "test/td3"
+    from uarl import config
+
+    shutil.copy(config.PARAMS / "smoke.yaml", tmp_path / "first.yaml")
+    new = (config.PARAMS / "smoke.yaml").read_text().replace("algo:\n", "algo:\n  name: td3\n  previous_action: true\n", 1)
+    new = new.replace("run:\n", "run:\n  risk_schedule: aligned\n", 1)
+    (tmp_path / "second.yaml").write_text(new)
+    monkeypatch.setattr(config, "PARAMS", tmp_path)
+    res = bench.bench_rl(steps=20, warmup=40, reps=1, width=8, profile="second", first="first")
+    assert res["rl_new_config"] == "profile second"
     assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "new") for k in ("baseline", "aware")}
     assert all(v[0] > 0 for v in res["rl_cpu_ms_per_transition"].values())

@@ -104,7 +104,8 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32, profile: str = "paper") -> dict:
+def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32, profile: str = "paper",
+             first: str = "v1") -> dict:
     """CPU ms per transition once updates run: today's configuration against the reference, interleaved.
 
     Four configurations (reference / new default x baseline / uncertainty-aware, the aware
@@ -124,28 +125,26 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     from uarl.imitation.train import member_file, save_checkpoint
     from uarl.imitation.model import ResNet18Dropout
 
-    from uarl.rl import tuning
-
     torch.set_num_threads(1)
-    chosen = tuning.chosen()
-    study_p = config.load(profile)
-    study_new = config.load(profile, {**chosen["overrides"], **chosen["speed"]})
+    study_p = config.load(first)  # the first study's configuration
+    study_new = config.load(profile)  # the profile's (the second edition's agent, schedule and estimator)
 
-    def base_of(s, estimator_params: dict) -> dict:
-        aware = next((c for c in s.conditions if c.risk is not None and c.l_risk > 0), None)
+    def base_of(s) -> dict:
+        aware = next((c for c in s.conditions if c.risk is not None and c.l_risk > 0 and c.risk.estimator.startswith("mc_dropout")),
+                     None)
         aware = aware.model_dump(mode="json") if aware is not None else json.loads(json.dumps(REFERENCE_AWARE))
-        aware["risk"]["params"] = {**aware["risk"]["params"], **estimator_params}
+        aware["seeds"] = None
         return {"env": s.env.model_dump(mode="json"), "algo": {**s.algo.model_dump(mode="json"),
                 "learning_starts": warmup, "buffer_size": 5000},
                 "run": {**s.run.model_dump(mode="json"), "total_steps": warmup + steps, "checkpoint_every": 10**9,
                         "seeds": [0], "max_recorded": 0, "eval_episodes_per_map": 0}, "conditions": [{"name": "baseline"}, aware]}
 
-    base = base_of(study_p, {})  # a dump holds the options other algorithms have at their defaults: valid
-    configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base),
-               "new": config.validate(base_of(study_new, chosen["estimator_params"]))}
-    print(f"== RL CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread, "
-          f"profile {profile}; new = {chosen['config']}: {study_new.algo.name}, {study_new.algo.encoder}, "
-          f"risk_every {study_new.run.risk_every} {study_new.run.risk_schedule}, estimator {chosen['estimator_params']}) ==")
+    base = base_of(study_p)  # a dump holds the options other algorithms have at their defaults: valid
+    new = base_of(study_new)
+    configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base), "new": config.validate(new)}
+    print(f"== RL CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread; "
+          f"v1 = profile {first}, new = profile {profile}: {study_new.algo.name}, {study_new.algo.encoder}, "
+          f"risk_every {study_new.run.risk_every} {study_new.run.risk_schedule}, estimator {new['conditions'][1]['risk']}) ==")
     ms: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as d:
         il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})
@@ -161,7 +160,7 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
             print("  rep", rep + 1, {k: round(v[-1], 1) for k, v in ms.items()})
     med = {k: float(np.median(v)) for k, v in ms.items()}
     res = {
-        "rl_new_config": chosen["config"],
+        "rl_new_config": f"profile {profile}",
         "rl_v1_baseline_transitions_per_cpu_s": 1000 / med["v1_baseline"],
         "rl_v1_aware_over_baseline": float(np.median(np.array(ms["v1_aware"]) / np.array(ms["v1_baseline"]))),
         "rl_v1_speedup_vs_reference": float(np.median(np.array(ms["reference_baseline"]) / np.array(ms["v1_baseline"]))),
@@ -180,13 +179,14 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
           f"aware {res['rl_aware_speedup_vs_reference']:.2f}x; aware / baseline cost {res['rl_aware_over_baseline']:.2f} "
           f"(goal <= 1.6; the first study's configuration: {res['rl_v1_aware_over_baseline']:.2f})")
     # the profile's RL work at the new configuration's costs
-    n_runs = {c.name: len(study_p.run.seeds) for c in study_p.conditions}
-    cost = {c.name: med["new_aware"] if (c.risk is not None and c.l_risk > 0) else med["new_baseline"] for c in study_p.conditions}
+    n_runs = {c.name: len(study_new.seeds_of(c)) for c in study_new.conditions}
+    cost = {c.name: med["new_aware"] if (c.risk is not None and c.risk.estimator.startswith("mc_dropout")) else med["new_baseline"]
+            for c in study_new.conditions}
     core_h = sum(n_runs[c] * study_new.run.total_steps * cost[c] for c in n_runs) / 1000 / 3600
     cores = os.cpu_count() or 1
     res.update({"paper_rl_core_hours_estimate": core_h, "paper_rl_wall_hours_estimate_here": core_h / min(cores, sum(n_runs.values())),
-                "paper_rl_runs": sum(n_runs.values()), "paper_rl_transitions_per_run": study_p.run.total_steps})
-    print(f"  {profile} profile RL: {sum(n_runs.values())} runs x {study_p.run.total_steps} transitions ~ {core_h:.2f} core-hours, "
+                "paper_rl_runs": sum(n_runs.values()), "paper_rl_transitions_per_run": study_new.run.total_steps})
+    print(f"  {profile} profile RL: {sum(n_runs.values())} runs x {study_new.run.total_steps} transitions ~ {core_h:.2f} core-hours, "
           f"~{res['paper_rl_wall_hours_estimate_here']:.2f} h wall on {cores} cores")
     return res
 

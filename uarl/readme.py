@@ -89,13 +89,19 @@ def learned_sentence(figures: Path) -> str:
 
 
 def competence_block(figures: Path) -> str:
-    """How every policy drives (``figures/competence.csv``, 08_competence on the lead profile)."""
+    """How every policy drives (``figures/competence.csv``, 08_competence on the lead profile): one row
+    per policy, the rates per map (training maps, then the held-out map)."""
     t = pd.read_csv(ROOT / "figures" / "competence.csv")
-    lines = ["| policy | seeds | map | episodes | limit rate | reached 300 m | off road | collision | distance (m) | mean speed (m/s) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in t.itertuples():
-        lines.append(f"| {r.policy} | {r.seeds or '-'} | {r.map} | {r.episodes} | {r.limit_rate:.2f} | {r.distance_limit_rate:.2f} "
-                     f"| {r.off_road_rate:.2f} | {r.collision_rate:.2f} | {r.distance_per_episode:.0f} | {r.mean_speed:.1f} |")
+    maps = list(dict.fromkeys(t["map"]))
+    per = " / ".join(maps)
+    lines = [f"| policy | seeds | limit rate ({per}) | reached 300 m | off road | collision | distance per episode (m) |",
+             "|---|---|---|---|---|---|---|"]
+    for policy, g in t.groupby("policy", sort=False):
+        g = g.set_index("map").reindex(maps)
+        f = lambda c, fmt="{:.2f}": " / ".join(fmt.format(v) for v in g[c])  # noqa: E731
+        seeds = int(g["seeds"].iloc[0]) if g["seeds"].iloc[0] == g["seeds"].iloc[0] else 0
+        lines.append(f"| {policy} | {seeds or '-'} | {f('limit_rate')} | {f('distance_limit_rate')} | {f('off_road_rate')} "
+                     f"| {f('collision_rate')} | {f('distance_per_episode', '{:.0f}')} |")
     return "\n".join(lines) + "\n"
 
 
