@@ -55,6 +55,9 @@ def test_05_trains_the_study_with_another_algorithm(algo):
     for m in mine:  # each recorded, with its evaluation
         [record] = P.records.glob(f"*-{m['key']}")
         assert (record / "evaluation.csv").exists()
+    assert not (P.notebooks / "05_ddpg.ipynb").exists()  # the -p run withdrew make's stamp ...
+    run("05_ddpg", "smoke", log_output=False)  # ... which the profile's own run (every run reused) writes again
+    assert (P.notebooks / "05_ddpg.ipynb").exists()
 
 
 def test_unknown_profile_fails_fast():
@@ -134,7 +137,10 @@ def test_results_rebuild_from_the_committed_records_alone(tmp_path):
     for table in ("headline.csv", "study_comparisons.csv", "study_per_seed.csv", "study_frontier.csv"):
         pd.testing.assert_frame_equal(pd.read_csv(figures / table), pd.read_csv(built.figures / table))
     # a record that does not match (corrupted) is refused, naming the run
-    victim = next((tmp_path / "smoke" / "results" / "runs").glob("constant_seed1-*"))
+    from uarl.stages import Stages
+
+    name = next(r.artifact.dir.name for r in Stages("smoke").runs if r.condition.name == "constant" and r.seed == 1)
+    victim = tmp_path / "smoke" / "results" / "runs" / name  # this study's record (older ones may lie beside it)
     (victim / "episodes.csv").write_text("corrupt")
     r = subprocess.run([sys.executable, "-m", "uarl.notebook", "07_results", "--profile", "smoke"], env=env,
                        capture_output=True, text=True)
