@@ -70,3 +70,19 @@ def test_the_summary_scores_each_configuration_from_its_recorded_evaluations(tmp
     victim.write_text("changed")
     assert tuning.summary()[0].set_index("config").loc["ddpg_small", "seeds"] == 1
     assert tuning.learning_curves(out=tmp_path / "curves.png").stat().st_size > 1000
+
+
+def test_the_winner_rule_as_written():
+    t = pd.DataFrame([
+        {"round": "r", "config": "a", "algo": "sac", "seeds": 3, "score": 0.50, "train_off_road_rate_max": 0.4, "cpu_ms_per_transition": 30.0},
+        {"round": "r", "config": "b", "algo": "ddpg", "seeds": 3, "score": 0.47, "train_off_road_rate_max": 0.4, "cpu_ms_per_transition": 16.0},
+        {"round": "r", "config": "c", "algo": "td3", "seeds": 3, "score": 0.46, "train_off_road_rate_max": 0.2, "cpu_ms_per_transition": 24.0},
+        {"round": "r", "config": "d", "algo": "ddpg", "seeds": 2, "score": 0.90, "train_off_road_rate_max": 0.0, "cpu_ms_per_transition": 10.0},
+        {"round": "r", "config": "e", "algo": "ddpg", "seeds": 3, "score": 0.30, "train_off_road_rate_max": 0.0, "cpu_ms_per_transition": 10.0},
+    ])
+    w = tuning.winner(t, "r")  # d has too few seeds; a, b, c tie (within 0.05 of 0.50); c has the lowest off-road
+    assert w["config"] == "c" and sorted(w["tied"]) == ["a", "b"]
+    t.loc[t["config"] == "c", "train_off_road_rate_max"] = 0.4  # now a, b, c equal off-road: DDPG (b) wins
+    assert tuning.winner(t, "r")["config"] == "b"
+    with pytest.raises(ValueError, match="no configuration with at least 3"):
+        tuning.winner(t, "other")

@@ -317,3 +317,25 @@ def chosen() -> dict:
     if missing:
         raise ValueError(f"{CHOSEN}: missing {sorted(missing)}")
     return spec
+
+
+TIE = 0.05
+"""Scores within this of the best count as tied (``RULE.md``)."""
+
+
+def winner(table: pd.DataFrame, round_name: str) -> dict:
+    """``RULE.md`` applied to one round of ``summary()``: among configurations with >= 3 seeds, the
+    highest score; within ``TIE`` of it, in turn: meets the goal, the lower worst training-map
+    off-road rate, DDPG, the lower CPU cost. Returns the winning row (a dict) with ``tied`` (the others)."""
+    t = table[(table["round"] == round_name) & (table["seeds"] >= 3)].copy()
+    if t.empty:
+        raise ValueError(f"round {round_name!r}: no configuration with at least 3 recorded seeds")
+    best = t["score"].max()
+    tied = t[t["score"] >= best - TIE].copy()
+    tied["_goal"] = ~tied.get("meets_goal", pd.Series(False, index=tied.index)).fillna(False).astype(bool)
+    tied["_off"] = tied.get("train_off_road_rate_max", pd.Series(np.nan, index=tied.index)).fillna(1.0)
+    tied["_ddpg"] = tied["algo"] != "ddpg"
+    tied = tied.sort_values(["_goal", "_off", "_ddpg", "cpu_ms_per_transition"], kind="stable")
+    row = tied.iloc[0].drop(labels=["_goal", "_off", "_ddpg"]).to_dict()
+    row["tied"] = [c for c in tied["config"] if c != row["config"]]
+    return row
