@@ -7,11 +7,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.uarl-installed
 NOTEBOOKS := $(sort $(basename $(notdir $(wildcard notebooks/[0-9][0-9]_*.py))))
 
-.PHONY: env paper figures smoke test bench report lab clean clean-smoke
+.PHONY: env paper v1 figures smoke test bench report lab clean clean-smoke
 .DEFAULT_GOAL := help
 
 help:
-	@echo "make paper   - every notebook at paper scale (figures/ and build/paper/)"
+	@echo "make paper   - the second edition at paper scale (figures/, results/paper/; its runs only after the committed pre-registration)"
+	@echo "make v1      - the first study at paper scale (results/v1/figures, results/v1/)"
 	@echo "make figures - the studies' figures and tables from their committed run records (results/v1/, results/paper/), no training"
 	@echo "make smoke   - every notebook at tiny scale (build/smoke/)"
 	@echo "make test    - pytest, including a smoke run of every notebook"
@@ -38,6 +39,7 @@ endef
 $(foreach i,$(shell seq 1 $(words $(NOTEBOOKS))),$(eval $(call NOTEBOOK_RULE,$(word $(i),$(NOTEBOOKS)),$(if $(filter 1,$(i)),,build/%/notebooks/$(word $(shell expr $(i) - 1),$(NOTEBOOKS)).ipynb))))
 
 paper: $(foreach n,$(NOTEBOOKS),build/paper/notebooks/$(n).ipynb)
+v1: $(foreach n,$(NOTEBOOKS),build/v1/notebooks/$(n).ipynb)
 smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
 
 # The studies' results (07) from their committed records alone: minutes, no data, networks or

@@ -67,5 +67,8 @@ def test_an_unknown_block_is_an_error(tmp_path):
 
 def test_the_committed_readme_agrees_with_the_committed_figures():
     text = (readme.ROOT / "README.md").read_text()
-    assert {m.group("name") for m in readme.BLOCK.finditer(text)} == set(readme.BLOCKS)
+    assert {m.group("name") for m in readme.BLOCK.finditer(text)} == set(readme.BLOCKS) - {"headline"}
     assert readme.stale_blocks(readme.ROOT / "README.md", readme.lead_figures()) == []
+    v1 = readme.ROOT / "results" / "v1" / "README.md"  # the first study's own table lives with its records
+    assert {m.group("name") for m in readme.BLOCK.finditer(v1.read_text())} == {"headline"}
+    assert readme.stale_blocks(v1, readme.ROOT / "results" / "v1" / "figures") == []
