@@ -65,6 +65,10 @@ def test_the_summary_scores_each_configuration_from_its_recorded_evaluations(tmp
         want = per_seed.groupby(["seed", "map"])["limit"].mean().groupby("seed").min().mean()
         assert table.set_index("config").loc[cfg, "score"] == pytest.approx(want)
     assert set(per_run["config"]) == {"ddpg_small", "td3_small"} and len(per_run) == 4
+    # a configuration's runs pool across rounds when only the seed differs (a confirmation round)
+    labels = {d.name: label for label, d in tuning.evaluation_sources()}
+    assert {labels[s.artifact.dir.name] for c, s in named if c == "ddpg_small"} == {"tuning ddpg_small (ddpg)"}
+    assert {labels[s.artifact.dir.name] for c, s in named if c == "td3_small"} == {"tuning td3_small (td3)"}
     # a record that no longer verifies leaves the summary
     victim = tuning.RUNS / named[0][1].artifact.dir.name / "episodes.csv"
     victim.write_text("changed")

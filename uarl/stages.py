@@ -64,8 +64,9 @@ class Stages:
         from uarl import records
         from uarl.artifacts import ArtifactError
 
+        needs = {n for c in self.study.conditions for n in pipeline.input_names(c, self.study.algo.encoder)}
         try:
-            built = self.il.is_valid() and self.calib.is_valid()
+            built = self.il.is_valid() and ("calibration" not in needs or self.calib.is_valid())
         except ArtifactError:  # not even the dataset is here
             built = False
         return self.runs if built else records.recorded_specs(self.study, self.P)

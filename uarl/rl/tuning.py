@@ -288,16 +288,22 @@ if __name__ == "__main__":
 
 
 def evaluation_sources() -> list[tuple[str, Path]]:
-    """(label, record folder) of every recorded tuning run with an evaluation: label
-    ``tuning <round>/<config> (<algo>)``."""
+    """(label, record folder) of every recorded tuning run with an evaluation, labelled
+    ``tuning <config> (<algo>)``: a configuration's runs pool across rounds (a confirmation round
+    adds seeds) where every parameter but the seed is the same, else ``tuning <round>/<config>``."""
     runs = recorded_runs()
-    out = []
+    found = []
     for _, r in runs.iterrows():
         d = RUNS / r["run"]
         if (d / "evaluation.csv").exists():
-            algo = artifacts.read_json(d / "manifest.json")["params"]["ddpg"].get("name", "ddpg")
-            out.append((f"tuning {r['round']}/{r['config']} ({algo})", d))
-    return out
+            params = artifacts.read_json(d / "manifest.json")["params"]
+            found.append((r["round"], r["config"], params["ddpg"].get("name", "ddpg"),
+                          artifacts.digest({k: v for k, v in params.items() if k != "seed"}), d))
+    kinds = {}
+    for _, config, _, ident, _ in found:
+        kinds.setdefault(config, set()).add(ident)
+    return [(f"tuning {config} ({algo})" if len(kinds[config]) == 1 else f"tuning {rnd}/{config} ({algo})", d)
+            for rnd, config, algo, _, d in found]
 
 
 CHOSEN = TUNING / "chosen.yaml"
