@@ -35,7 +35,6 @@ run:
   checkpoint_every: 5000
   random_episodes_per_map: 25
   eval_episodes_per_map: 10   # deployment: each final policy on the fixed evaluation episodes (uarl.rl.competence)
-  risk_schedule: aligned      # the envs scored together (batched MC forwards)
 # DOSES: placeholders until the pilot (results/pilot/rounds/doses.yaml) measures them on the agent's own
 # states: constant g = the aware agent's on-policy mean g (the first study's: 6.1% below 0.0919 -> 0.0863);
 # the oracle's gain such that its on-policy mean g is the constant's (the first study's 0.023 -> x3.75).

@@ -59,9 +59,12 @@ def claims_block(figures: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def answer_block(figures: Path) -> str:
-    text = (figures / "answer.md").read_text().splitlines()
-    return "\n".join(line for line in text if line.startswith("- ")) + "\n"
+def answer_block(figures: Path, primary: int = 4) -> str:
+    """The answer's first ``primary`` lines (the primary comparisons and their resolution); the rest in answer.md."""
+    lines = [line for line in (figures / "answer.md").read_text().splitlines() if line.startswith("- ")]
+    rest = len(lines) - primary
+    more = [f"- ... {rest} more (the frontier tests) in `{figures.relative_to(ROOT) if figures.is_relative_to(ROOT) else figures}/answer.md`"] if rest > 0 else []
+    return "\n".join(lines[:primary] + more) + "\n"
 
 
 def scale_block(figures: Path) -> str:

@@ -3,5 +3,5 @@
 # from the goal; params/paper.yaml uses it until a later round does better (round 2: rounds/round2.yaml).
 config: round1/ddpg_v1
 overrides: {}
-speed: {run.risk_schedule: aligned}
+speed: {}   # run.risk_schedule aligned measured no gain end to end (make bench, Intel Xeon: aware/baseline 1.84 vs 1.87)
 estimator_params: {}
