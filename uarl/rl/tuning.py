@@ -283,9 +283,6 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
 
 def evaluation_sources() -> list[tuple[str, Path]]:
     """(label, record folder) of every recorded tuning run with an evaluation, labelled
@@ -307,22 +304,8 @@ def evaluation_sources() -> list[tuple[str, Path]]:
 
 
 CHOSEN = TUNING / "chosen.yaml"
-"""The configuration the tuning chose (``RULE.md`` applied) with the study's speed options; written
-after the last round. Read by ``make bench`` (its "new" configuration)."""
-
-
-def chosen() -> dict:
-    """``{"config", "overrides", "speed", "estimator_params"}`` of ``CHOSEN`` (the first study's
-    configuration, no options, while there is none)."""
-    import yaml
-
-    if not CHOSEN.exists():
-        return {"config": "the first study's (no tuning winner yet)", "overrides": {}, "speed": {}, "estimator_params": {}}
-    spec = yaml.safe_load(CHOSEN.read_text()) or {}
-    missing = {"config", "overrides", "speed", "estimator_params"} - set(spec)
-    if missing:
-        raise ValueError(f"{CHOSEN}: missing {sorted(missing)}")
-    return spec
+"""The configuration the tuning chose (``RULE.md`` applied by ``winner``), written after the last round;
+``params/paper.yaml`` (the second edition) uses it."""
 
 
 TIE = 0.05
@@ -345,3 +328,7 @@ def winner(table: pd.DataFrame, round_name: str) -> dict:
     row = tied.iloc[0].drop(labels=["_goal", "_off", "_ddpg"]).to_dict()
     row["tied"] = [c for c in tied["config"] if c != row["config"]]
     return row
+
+
+if __name__ == "__main__":
+    sys.exit(main())
