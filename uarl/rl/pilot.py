@@ -77,9 +77,8 @@ def specs_of(spec: dict, require_clean: bool = True) -> list:
 
     stages = Stages(spec["profile"], dict(spec.get("overrides") or {}))
     study = stages.study
-    keep = [c for c in study.conditions if c.name in spec["conditions"]]
+    keep = [c.model_copy(update={"seeds": None}) for c in study.conditions if c.name in spec["conditions"]]  # the pilot's seeds
     study = study.model_copy(update={"conditions": tuple(keep), "run": study.run.model_copy(update={"seeds": tuple(spec["seeds"])})})
-    study = study.model_copy(update={"conditions": tuple(c.model_copy(update={"seeds": None}) for c in study.conditions)})
     P = SimpleNamespace(profile="pilot", rl=BUILD / "pilot" / "rl", records=RUNS, require_clean=require_clean)
     needs_calib = any(c.risk is not None for c in keep)
     return pipeline.specs(study, P, stages.il, stages.calib if needs_calib else None)
