@@ -43,6 +43,8 @@ from uarl.rl import logs
 from uarl.analysis import plots
 from uarl.rl import train as rl
 from uarl.analysis import study as st
+from uarl.analysis import edition as ed
+from uarl.analysis import prereg
 
 S = stages.Stages(profile, overrides)  # the validated study
 study, P = S.study, S.P
@@ -144,7 +146,14 @@ print("\n".join(primary) if primary else "no primary comparison declared (result
 
 # %%
 dose = st.dose_response(study.conditions)
-fig = plots.tradeoff(per_seed[per_seed["window"] == "all"], summary, dose, conditions)
+signals = [c.name for c in study.conditions if c.risk is not None and c.risk.estimator != "constant"]
+model = None
+if R.edition >= 2:  # the speed penalty's dose-response as a fitted model too (uarl.analysis.edition.dose_model)
+    model = pd.concat([ed.dose_model(per_seed, signals, dose, x, "damage_per_km", n_boot=min(R.n_boot, 2000), seed=study.seed)
+                       for x in ("mean_speed", "distance_per_episode")], ignore_index=True)
+    artifacts.write_table(model.set_index(["treatment", "x", "y"]), P.figures, "dose_model")
+fig = plots.tradeoff(per_seed[per_seed["window"] == "all"], summary, dose, conditions,
+                     model=None if model is None else model[model["x"] == "mean_speed"])
 plots.save(fig, P.figures, "fig_tradeoff", close=False)
 
 # %% [markdown]
@@ -157,7 +166,6 @@ plots.save(fig, P.figures, "fig_tradeoff", close=False)
 # bootstrap over seeds (every condition resampled with the same seeds); no extrapolation.
 
 # %%
-signals = [c.name for c in study.conditions if c.risk is not None and c.risk.estimator != "constant"]
 front = pd.concat([st.frontier(per_seed, signals, dose, w, n_boot=R.n_boot, seed=study.seed) for w in st.WINDOWS],
                   ignore_index=True)
 artifacts.write_table(front.set_index(["treatment", "x", "y", "window"]), P.figures, "study_frontier")
@@ -171,6 +179,59 @@ with artifacts.atomic_path(P.figures / "answer.md") as tmp:
 print(answer)
 front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_treatment", "y_treatment", "y_curve",
                                  "relative_residual", "relative_ci_low", "relative_ci_high", "p_below"]].round(3)
+
+# %% [markdown]
+# ## The second edition's answer (`results.edition` 2)
+# What the pre-registration (`figures/prereg.md`) fixes, computed in `uarl.analysis.edition`: the primary
+# pair's superiority (the conservative interval: t union BCa) and equivalence (TOST at the margin) with
+# the resolution these seeds give; the positive control against the fitted dose-response; the
+# secondary family with Holm; the doses on the agents' own states; the final policies at deployment
+# with the competence gate; and what g carries beyond speed (the mechanism). `answer.md` is rewritten
+# with all of it.
+
+# %%
+if R.edition >= 2:
+    run_manifests = [artifacts.read_json(records.source(r) / "manifest.json") for r in runs]
+    pre_commit = prereg.committed_commit(P.figures / prereg.FILE)
+    if pre_commit is None:
+        prereg_state = f"NO committed pre-registration at {P.figures / prereg.FILE} (exploratory)"
+    else:
+        late = prereg.check_records(pre_commit, run_manifests)
+        prereg_state = (f"{prereg.FILE} committed in {pre_commit[:8]}; "
+                        + (f"every one of the {len(runs)} records descends from it" if not late else
+                           f"{len(late)} records do NOT descend from it: {', '.join(late[:10])}"))
+    primaries = [ed.primary(per_seed, R.primary_treatment, c, study.prereg, n_boot=R.n_boot, seed=study.seed)
+                 for c in R.primary_controls] if R.primary_treatment else []
+    second = ed.secondary(per_seed, study.prereg.secondary, alpha=study.prereg.alpha, n_boot=R.n_boot, seed=study.seed)
+    artifacts.write_table(second.set_index("pair") if len(second) else pd.DataFrame({"pair": []}).set_index("pair"),
+                          P.figures, "secondary")
+    matched = {c.name: st.matched_constant(study.conditions, c.name) for c in study.conditions}
+    pc, pc_lines = ed.positive_control(per_seed, study.conditions, model, front, matched, study.prereg, R.n_boot, study.seed)
+    artifacts.write_table(pc.set_index("condition") if len(pc) else pd.DataFrame({"condition": []}).set_index("condition"),
+                          P.figures, "positive_control")
+    doses = ed.on_policy_dose(steps)
+    artifacts.write_table(doses.set_index(["condition", "seed"]), P.figures, "on_policy_dose")
+    evals = logs.load_evaluations(runs)
+    deploy = per_run_deploy = None
+    if evals is not None:
+        per_run_deploy, deploy = ed.deployment(evals, study.env.train_maps, study.prereg.competence_gate)
+        artifacts.write_table(per_run_deploy.set_index(["condition", "seed", "map"]), P.figures, "deployment_per_seed")
+        artifacts.write_table(deploy.set_index(["condition", "map"]), P.figures, "deployment")
+    mech_seed = ed.mechanism(steps, [c for c in study.conditions if c.risk is not None], R.mechanism_k)
+    mech = ed.mechanism_summary(mech_seed) if len(mech_seed) else None
+    if mech is not None:
+        artifacts.write_table(mech_seed.set_index(["condition", "seed"]), P.figures, "mechanism_per_seed")
+        artifacts.write_table(mech.set_index("condition"), P.figures, "mechanism")
+    interp = [t for t in answer.splitlines() if t.startswith("collision damage per km of")]
+    text = ed.answer(study=study, primaries=primaries, model=model, pc_lines=pc_lines, second=second, doses=doses,
+                     deploy=deploy, per_run_deploy=per_run_deploy, mech=mech, prereg_state=prereg_state,
+                     interp_lines=interp, planned=prereg.planned_seeds(study))
+    with artifacts.atomic_path(P.figures / "answer.md") as tmp:
+        tmp.write_text(text)
+    with artifacts.atomic_path(P.figures / "positive_control.md") as tmp:
+        tmp.write_text("# Positive control (written by notebooks/07_results.py)\n\n" + "\n".join(f"- {t}" for t in pc_lines or
+                       ["no condition with role positive_control"]) + "\n")
+    print(text)
 
 # %% [markdown]
 # ## Fig. 4: collision speed per condition (same bins and axes)

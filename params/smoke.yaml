@@ -58,3 +58,5 @@ results:
   primary_controls: [constant, baseline]
 competence:
   episodes_per_map: 1
+prereg:
+  secondary: [[oracle, constant], [uncertainty_aware, baseline]]   # the second edition's family, at smoke scale

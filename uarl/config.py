@@ -432,6 +432,12 @@ class ResultsConfig(Section):
     flat_tolerance: Annotated[Real, Field(gt=0)] = 0.15
     """'Flat': the fitted change of distance per episode across that window is within this
     fraction of its mean (mean over the baseline's seeds)."""
+    edition: Literal[1, 2] = 2
+    """Which analysis 07 writes: 1, the first study's (profile v1, its figures byte for byte); 2, that
+    and the second edition's (``uarl.analysis.edition``: superiority and TOST, the fitted
+    dose-response, the positive control, deployment, the mechanism)."""
+    mechanism_k: tuple[PosInt, ...] = (10, 25)
+    """The mechanism analysis: g's AUROC for a collision within this many steps."""
 
 
 class Study(Section):

@@ -226,7 +226,8 @@ def learning_curves(episodes, conditions, total_steps: int | None = None, n_bins
     return fig
 
 
-def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_per_episode", y: str = "damage_per_km") -> plt.Figure:
+def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_per_episode", y: str = "damage_per_km",
+             model=None) -> plt.Figure:
     """The study's main figure: collision damage per km against driving (distance per episode,
     mean speed), one dot per seed, condition means with 95% bootstrap CIs, and the pure speed
     penalty's dose-response as a line through its conditions' means, in order of x (the curve
@@ -249,6 +250,14 @@ def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_
         pts = sorted((summary.loc[c, xm], summary.loc[c, y]) for c in dose if c in summary.index)
         if len(pts) >= 2:
             ax.plot(*zip(*pts), color="k", lw=1.2, ls="--", label="speed penalty, no information (baseline + constants)")
+        if model is not None and xm == "mean_speed" and len(model) and "a" in model:
+            from uarl.analysis.edition import model_curve
+
+            fit = model.iloc[0]
+            xs = np.linspace(fit["dose_x_low"], fit["dose_x_high"], 100)
+            mid, lo, hi = model_curve(fit, xs)
+            ax.plot(xs, mid, color="0.3", lw=1.2, ls=":", label=f"fitted speed penalty: y = {np.exp(fit['a']):.3g} v^{fit['b']:.2f}")
+            ax.fill_between(xs, lo, hi, color="0.5", alpha=0.15, lw=0)
         ax.set_xlabel(labels.get(xm, xm))
         ax.set_ylabel(labels.get(y, y))
         ax.grid(alpha=0.3)

@@ -99,9 +99,19 @@ def render(study, profile: str) -> str:
     lines += [f"- {t} against {c}" for t, c in p.secondary] or ["- none"]
     lines += ["", "## Positive control", "",
               "- the conditions with role positive_control must lie below the speed penalty's dose-response curve "
-              "(the dose conditions and the control) with a conservative interval that excludes 0, at the study's seeds; "
+              "(the dose conditions and the control) with a conservative interval that excludes 0, at the study's seeds: "
+              "damage per km at the condition's mean speed against the fitted model log y = a + b log v over every dose "
+              "run, the relative residual's conservative interval (t union BCa, model refitted in every resample) below 0 "
+              "(uarl.analysis.edition.dose_model); the piecewise interpolation through the dose means is reported beside; "
               "if none does, the study reports that this environment cannot reward risk information through a v^2 g "
               "penalty, and why (the mechanism analysis)",
+              "", "## Other outcomes (reported, no verdict)", "",
+              "- deployment: limit rate, collisions and damage per km of the final policies on the fixed evaluation "
+              "episodes, per map (the held-out map included), mean over seeds with t intervals",
+              "- doses on the agents' own states: each risk condition's on-policy mean g and risk penalty per km",
+              f"- mechanism: the share of g's variance within speed deciles and g's AUROC for a collision within "
+              f"{', '.join(map(str, r.mechanism_k))} steps, within speed strata, per seed",
+              "- pairing: the correlation of paired runs' log primary metric and the seeds it saves",
               "", "## Gates and stopping", "",
               f"- competence gate: a run whose final policy reaches the limit in fewer than {p.competence_gate:.0%} of its "
               "evaluation episodes on a training map is reported as failing it, never dropped",

@@ -87,6 +87,27 @@ def load_steps(runs: list, columns: list[str] | None = None) -> pd.DataFrame:
     return out
 
 
+def load_evaluations(runs: list) -> pd.DataFrame | None:
+    """The final policies' evaluation episodes (``evaluation.csv``) of these runs, with ``condition``
+    and ``seed`` columns; None when no run has one (``run.eval_episodes_per_map`` 0), an error when
+    only some have."""
+    have = [(r, d / EVALUATION) for r, d in zip(runs, log_dirs(runs))]
+    present = [(r, p) for r, p in have if p.exists()]
+    if not present:
+        return None
+    if len(present) != len(have):
+        missing = [r.name for r, p in have if not p.exists()]
+        raise ValueError(f"evaluation.csv: missing for {len(missing)} of {len(have)} runs ({', '.join(missing[:5])}): "
+                         "every run of one study evaluates itself or none does (run.eval_episodes_per_map)")
+    frames = []
+    for r, p in present:
+        df = pd.read_csv(p)
+        df.insert(0, "seed", int(r.seed))
+        df.insert(0, "condition", r.condition.name)
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True)
+
+
 def log_dirs(runs: list) -> list[Path]:
     """Where each run's verified logs are: its artifact folder, else its committed record."""
     from uarl import records

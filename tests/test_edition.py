@@ -1,0 +1,149 @@
+"""The second edition's analyses (uarl.analysis.edition) on data whose answer is known by construction."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uarl import config
+from uarl.analysis import edition as ed
+
+PRE = config.PreregConfig()
+
+
+def _pairs(effect: float, n: int = 20, noise: float = 0.05, seed: int = 0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for s in range(n):
+        base = rng.lognormal(0.7, 0.2)
+        rows.append({"condition": "control", "seed": s, "window": "all", "mean_collision_speed": base})
+        rows.append({"condition": "treat", "seed": s, "window": "all",
+                     "mean_collision_speed": base * (1 + effect) * rng.lognormal(0, noise)})
+    return pd.DataFrame(rows)
+
+
+def test_primary_detects_a_built_in_effect_and_shows_equivalence_of_none():
+    p = ed.primary(_pairs(-0.15), "treat", "control", PRE, n_boot=500)
+    assert p["pairs"] == 20 and p["superiority"] == "lower"
+    assert -0.2 < p["change"] < -0.1 and p["conservative"][1] < 0 and not p["tost"]["equivalent"]
+    assert p["excludes_paper_effect"]  # -15% is resolved from -7.64% at this spread
+    assert p["paired_correlation"] > 0.9 and p["seeds_needed_unpaired"] > p["seeds_needed_paired"]
+    q = ed.primary(_pairs(0.0, noise=0.02), "treat", "control", PRE, n_boot=500)
+    assert q["superiority"] == "none" and q["tost"]["equivalent"]
+    text = "\n".join(ed.primary_text(q, PRE))
+    assert "EQUIVALENT" in text and "no difference shown" in text
+
+
+def test_primary_refuses_fewer_than_three_pairs():
+    p = ed.primary(_pairs(-0.1, n=2), "treat", "control", PRE)
+    assert "at least 3" in p["error"] and "at least 3" in ed.primary_text(p, PRE)[0]
+
+
+def test_detectable_change_shrinks_with_seeds_and_matches_the_power():
+    d10, d40 = ed.detectable(10, 0.2), ed.detectable(40, 0.2)
+    assert d40 < d10 < 1
+    from uarl.analysis import stats
+    assert stats.power_paired_t(40, -np.log1p(-d40), 0.2) == pytest.approx(0.8, abs=0.01)
+
+
+def test_secondary_family_is_holm_adjusted():
+    a, b = _pairs(-0.3, seed=1), _pairs(-0.01, seed=2)
+    b["condition"] = b["condition"].map({"control": "c2", "treat": "t2"})
+    out = ed.secondary(pd.concat([a, b]), [("treat", "control"), ("t2", "c2")], n_boot=200)
+    assert list(out["pair"]) == ["treat vs control", "t2 vs c2"]
+    assert (out["p_holm"] >= out["p_t"]).all() and out.iloc[0]["reject_holm"]
+    assert out.iloc[0]["p_holm"] == pytest.approx(min(1, 2 * out.iloc[0]["p_t"]))
+
+
+def _dose_data(factor: dict, seed: int = 0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for c, v in {"baseline": 9.0, "c1": 8.0, "c2": 7.0, "c3": 6.0}.items():
+        for s in range(10):
+            x = v * rng.lognormal(0, 0.05)
+            rows.append({"condition": c, "seed": s, "window": "all", "mean_speed": x, "damage_per_km": 2 * x ** 2 * rng.lognormal(0, 0.1)})
+    for c, f in factor.items():
+        for s in range(10):
+            x = 7.5 * rng.lognormal(0, 0.05)
+            rows.append({"condition": c, "seed": s, "window": "all", "mean_speed": x,
+                         "damage_per_km": f * 2 * x ** 2 * rng.lognormal(0, 0.1)})
+    return pd.DataFrame(rows)
+
+
+def test_dose_model_recovers_the_power_law_and_puts_an_informative_signal_below_it():
+    m = ed.dose_model(_dose_data({"oracle": 0.7, "placebo": 1.0}), ["oracle", "placebo"], ["baseline", "c1", "c2", "c3"],
+                      n_boot=300).set_index("treatment")
+    assert m.loc["oracle", "b"] == pytest.approx(2.0, abs=0.3) and m.loc["oracle", "dose_runs"] == 40
+    assert m.loc["oracle", "below"] and -0.4 < m.loc["oracle", "relative_residual"] < -0.2
+    assert not m.loc["placebo", "below"] and m.loc["placebo", "conservative_low"] < 0 < m.loc["placebo", "conservative_high"]
+    for t in ("oracle", "placebo"):  # the conservative interval contains both of its parts
+        r = m.loc[t]
+        assert r["conservative_low"] <= min(r["t_low"], r["bca_low"]) + 1e-12
+        assert r["conservative_high"] >= max(r["t_high"], r["bca_high"]) - 1e-12
+        assert r["inside"]
+    mid, lo, hi = ed.model_curve(m.loc["oracle"], np.array([6.0, 8.0]))
+    assert (lo < mid).all() and (mid < hi).all() and mid[1] / mid[0] == pytest.approx((8 / 6) ** m.loc["oracle", "b"])
+
+
+def test_positive_control_verdict_follows_the_model():
+    data = _dose_data({"oracle": 0.7})
+    model = ed.dose_model(data, ["oracle"], ["baseline", "c1", "c2", "c3"], n_boot=200)
+    conds = [SimpleNamespace(name="oracle", kind="positive_control"), SimpleNamespace(name="c2", kind="dose")]
+    pc, lines = ed.positive_control(data, conds, model, pd.DataFrame(columns=["treatment", "x", "y", "window", "curve"]),
+                                    {"oracle": "c2"}, PRE, n_boot=200)
+    assert pc.iloc[0]["detected"] and "DETECTS" in lines[0] and "oracle vs c2" in lines[1]
+    model2 = ed.dose_model(_dose_data({"oracle": 1.0}), ["oracle"], ["baseline", "c1", "c2", "c3"], n_boot=200)
+    pc2, lines2 = ed.positive_control(data, conds, model2, pd.DataFrame(columns=["treatment", "x", "y", "window", "curve"]),
+                                      {}, PRE, n_boot=200)
+    assert not pc2.iloc[0]["detected"] and "NOT detected" in lines2[0]
+
+
+def test_deployment_per_run_and_the_competence_gate():
+    rows = []
+    for seed, limits in ((0, [1, 1, 1, 1]), (1, [1, 0, 0, 0])):
+        for mp in ("track", "oval", "large"):
+            for e, lim in enumerate(limits):
+                crash = not lim
+                rows.append({"condition": "a", "seed": seed, "map": mp, "episode": e, "limit": bool(lim), "off_road": False,
+                             "collision": crash, "impact_speed": 3.0 if crash else np.nan, "distance": 300.0 if lim else 100.0,
+                             "mean_speed": 8.0})
+    per, summ = ed.deployment(pd.DataFrame(rows), ["track", "oval"], 0.8)
+    r1 = per[(per["seed"] == 1) & (per["map"] == "track")].iloc[0]
+    assert r1["limit_rate"] == 0.25 and r1["collisions_per_km"] == pytest.approx(3 / 0.6)
+    assert r1["damage_per_km"] == pytest.approx(27 / 0.6) and not r1["passes_gate"]
+    assert per[per["seed"] == 0]["passes_gate"].all()
+    s = summ.set_index("map").loc["track"]
+    assert s["seeds"] == 2 and s["runs_passing_gate"] == 1 and s["limit_rate"] == pytest.approx(0.625)
+
+
+def _mech_steps(informative: bool, seed: int = 0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    frames = []
+    for ep in range(150):
+        n = int(rng.integers(20, 50))
+        crash = rng.random() < 0.5
+        v = rng.uniform(2, 10, size=n)
+        t = np.arange(n)
+        near = crash & ((n - 1 - t) < 10)
+        g = np.where(near, 0.5, 0.1) + 0.01 * rng.normal(size=n) if informative else 0.01 * v
+        term = np.array([""] * n, dtype=object)
+        term[-1] = "collision" if crash else "off_road"
+        frames.append(pd.DataFrame({"condition": "x", "seed": 0, "env": 0, "episode": ep, "t": t, "speed": v, "g": g,
+                                    "termination": term}))
+    return pd.concat(frames, ignore_index=True)
+
+
+def test_collision_ahead_marks_the_last_k_steps_of_collision_episodes_only():
+    s = pd.DataFrame({"condition": "x", "seed": 0, "env": 0, "episode": [0] * 5 + [1] * 3, "t": [0, 1, 2, 3, 4, 0, 1, 2],
+                      "termination": ["", "", "", "", "collision", "", "", "off_road"]})
+    assert ed.collision_ahead(s, 2).tolist() == [False, False, False, True, True, False, False, False]
+
+
+def test_mechanism_tells_a_signal_from_a_function_of_speed():
+    conds = [SimpleNamespace(name="x", risk=object())]
+    inf = ed.mechanism(_mech_steps(True), conds, ks=(10,)).iloc[0]
+    spd = ed.mechanism(_mech_steps(False), conds, ks=(10,)).iloc[0]
+    assert inf["auroc_g_k10_at_speed"] > 0.95 and inf["g_var_within_speed"] > 0.9
+    assert abs(spd["auroc_g_k10_at_speed"] - 0.5) < 0.05 and spd["g_var_within_speed"] < 0.05
+    assert spd["auroc_g_k10"] == pytest.approx(spd["auroc_speed_k10"])  # g = speed / 100 ranks like speed
