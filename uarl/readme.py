@@ -120,7 +120,33 @@ def tuning_block(figures: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-BLOCKS = {"answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
+def progress_block(figures: Path) -> str:
+    """Where the second edition stands: its pre-registration, the pilot's runs and the study's runs
+    recorded per condition against the pre-registered seeds (from the committed files alone)."""
+    import json
+
+    from uarl import config
+    from uarl.analysis import prereg
+
+    study = config.load("paper")
+    pre = ROOT / study.figures_dir / prereg.FILE
+    commit = prereg.committed_commit(pre) if pre.exists() else None
+    lines = [f"- pre-registration `{pre.relative_to(ROOT)}`: " + (f"committed in {commit[:8]}" if commit else
+             "written, not committed" if pre.exists() else "not yet written (the pilot comes first)")]
+    pilot_runs = sorted((ROOT / "results" / "pilot" / "runs").glob("*/manifest.json"))
+    lines.append(f"- pilot (`results/pilot/rounds/doses.yaml`): {len(pilot_runs)} runs recorded")
+    counts: dict[str, int] = {}
+    for m in sorted((ROOT / "results" / "paper" / "runs").glob("*/manifest.json")):
+        name = json.loads(m.read_text())["params"]["condition"]["name"]
+        counts[name] = counts.get(name, 0) + 1
+    cells = [f"{c.name} {counts.get(c.name, 0)}/{len(study.seeds_of(c))}" for c in study.conditions]
+    done = sum(counts.values())
+    total = sum(len(study.seeds_of(c)) for c in study.conditions)
+    lines.append(f"- study runs recorded (`results/paper/runs/`), of the pre-registered seeds: {done}/{total} ({', '.join(cells)})")
+    return "\n".join(lines) + "\n"
+
+
+BLOCKS = {"progress": progress_block, "answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
           "competence": competence_block, "tuning": tuning_block}
 
 
