@@ -47,3 +47,16 @@ def test_records_must_descend_from_the_protocol_commit():
     assert prereg.check_records(first, [{"git_commit": head, "seed": 0, "params": {"condition": {"name": "a"}}}]) == []
     assert prereg.check_records(head, [{"git_commit": first, "seed": 1, "params": {"condition": {"name": "b"}}}]) == \
         [f"b_seed1 ({first[:8]})"]
+
+
+def test_the_protocol_states_its_wall_time_from_the_measured_costs():
+    s = _study(ms_per_transition=10.0, ms_per_transition_il=30.0, parallel_runs=2)
+    il = sum(1 for c in s.conditions if c.risk is not None and c.risk.estimator in prereg.IL_ESTIMATORS)
+    n_seeds, steps = len(s.run.seeds), s.run.total_steps
+    want = (il * 30.0 + (len(s.conditions) - il) * 10.0) * n_seeds * steps / 3.6e6 / 2
+    assert il == 2 and prereg.planned_hours(s) == pytest.approx(want)  # uncertainty_aware and untrained run the IL
+    assert "- compute: about" in prereg.render(s, "smoke") and "MORE than" not in prereg.render(s, "smoke")
+    long = config.load("smoke", {"prereg.ms_per_transition": 10.0, "prereg.ms_per_transition_il": 30.0,
+                                 "run.total_steps": 10_000_000})
+    assert "MORE than 60 h: the primary pair and the positive control run first" in prereg.render(long, "smoke")
+    assert prereg.planned_hours(_study()) is None and "- compute:" not in prereg.render(_study(), "smoke")

@@ -405,6 +405,13 @@ class PreregConfig(Section):
     the competence gate (never dropped)."""
     notes: tuple[str, ...] = ()
     """Where the doses and the spread came from, and anything else the analysis must state."""
+    ms_per_transition: PosReal | None = None
+    """Measured CPU cost of one transition of the agent without an IL-network estimator (the tuning's
+    runs): with the next two, the protocol states the plan's wall time."""
+    ms_per_transition_il: PosReal | None = None
+    """The same for a condition whose estimator runs the IL network (mc_dropout, ensemble, untrained)."""
+    parallel_runs: PosInt = 2
+    """Runs at a time on the machine the wall time is stated for (2 cores: 2)."""
 
 
 class CompetenceConfig(Section):

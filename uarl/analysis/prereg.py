@@ -45,6 +45,21 @@ def planned_seeds(study) -> dict:
             "tost": stats.seeds_for(stats.power_tost, target=p.power, margin=p.equivalence_margin, sd=sd, alpha=p.alpha)}
 
 
+LONG_HOURS = 60
+IL_ESTIMATORS = ("mc_dropout", "mc_dropout_last", "ensemble", "untrained")
+
+
+def planned_hours(study) -> float | None:
+    """The plan's wall time from the measured costs per transition (None where they are not set)."""
+    p = study.prereg
+    if p.ms_per_transition is None or p.ms_per_transition_il is None:
+        return None
+    ms = sum(len(study.seeds_of(c)) * study.run.total_steps
+             * (p.ms_per_transition_il if c.risk is not None and c.risk.estimator in IL_ESTIMATORS else p.ms_per_transition)
+             for c in study.conditions)
+    return ms / 3.6e6 / p.parallel_runs
+
+
 def _estimator(c) -> str:
     if c.risk is None:
         return "-"
@@ -81,7 +96,15 @@ def render(study, profile: str) -> str:
               f"held-out {study.env.heldout_map}), risk scored every {run.risk_every} steps ({run.risk_schedule} schedule)",
               f"- deployment: each final policy drives {run.eval_episodes_per_map} fixed evaluation episodes per map "
               f"(training maps and the held-out map), deterministically",
-              "", "## Primary comparison", ""]
+              ]
+    hours = planned_hours(study)
+    if hours is not None:
+        lines.append(f"- compute: about {hours:,.0f} h of wall time at {p.parallel_runs} runs at a time "
+                     f"({p.ms_per_transition:g} ms per transition, {p.ms_per_transition_il:g} with an IL-network estimator, "
+                     "measured in the tuning and the pilot)"
+                     + (f"; MORE than {LONG_HOURS} h: the primary pair and the positive control run first, the README "
+                        "states what remains" if hours > LONG_HOURS else ""))
+    lines += ["", "## Primary comparison", ""]
     if r.primary_treatment:
         lines += ["- metric: mean collision speed over all of training (m/s), per seed; effect = the relative change "
                   "exp(mean log(treatment/control)) - 1 over paired seeds",
