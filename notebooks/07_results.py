@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from uarl import artifacts, records, stages
+from uarl.paths import ROOT
 from uarl.analysis import claims
 from uarl.rl import logs
 from uarl.analysis import plots
@@ -305,9 +306,10 @@ print(f"{len(animations)} animations under {P.figures / 'animations'}")
 # %%
 F = P.figures
 ledger, tables_read = [], []
+imbalance = claims.imbalance_claim2 if R.edition >= 2 else claims.imbalance_claim
 for nb, name, fn in (("03_mc_dropout", "table1_mc_dropout.csv", lambda t, s: claims.table1_claims(t, s)),
                      ("02_imitation", "il_metrics.csv", lambda t, s: claims.il_claims(t, s)),
-                     ("01_data", "data_counts.csv", lambda t, s: [claims.imbalance_claim(t, s)])):
+                     ("01_data", "data_counts.csv", lambda t, s: [imbalance(t, s)])):
     try:  # only a table published with this study's parameters (its notebook's manifest, verified)
         table, read = stages.published_table(study, P, nb, name)
     except artifacts.ArtifactError as e:
@@ -316,7 +318,16 @@ for nb, name, fn in (("03_mc_dropout", "table1_mc_dropout.csv", lambda t, s: cla
     ledger += fn(table, f"figures/{name}")
     tables_read.append(read)
 constant = st.matched_constant(study.conditions, treatment) if treatment else None
-if treatment:
+if treatment and R.edition >= 2:  # the second edition's ledger: pre-registered tests, the corrections of issue 19
+    by_control = {p["control"]: p for p in primaries}
+    k_vs_b = ed.primary(per_seed, constant, ref, study.prereg, n_boot=R.n_boot, seed=study.seed) if constant else None
+    detected = bool(pc["detected"].any()) if len(pc) and "detected" in pc else None
+    ledger += claims.headline_claims2(by_control.get(constant), by_control.get(ref), k_vs_b, "figures/study_per_seed.csv")
+    ledger.append(claims.frontier_claim2(model, front, treatment, detected, "figures/dose_model.csv; figures/study_frontier.csv"))
+    ledger.append(claims.relative_bins_claim(collisions, treatment, ref, constant, "collisions.csv of the runs"))
+    ledger.append(claims.variance_rise_claim2(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
+    ledger.append(claims.low_variance_claim2(steps, treatment, "steps.parquet of the runs"))
+elif treatment:
     ledger += claims.headline_claims(comp, treatment, constant, "figures/study_comparisons.csv")
     ledger.append(claims.frontier_claim(front, treatment, "figures/study_frontier.csv",
                                         next((c.name for c in study.conditions if c.kind == "placebo"), None)))
@@ -329,8 +340,17 @@ if treatment:
         print(f"policy signals left out: {e}")
         pol = None
     ledger.append(claims.low_variance_claim(steps, treatment, pol, "steps.parquet; figures/risk_signal_policies.csv"))
-ledger = claims.mark_interim(ledger, len(study.run.seeds), 10)  # the protocol's >= 10 paired seeds
+if R.edition >= 2 and treatment:  # interim until the treatment has its pre-registered seeds
+    have = int(per_seed.loc[per_seed["condition"] == treatment, "seed"].nunique())
+    ledger = claims.mark_interim(ledger, have, len(study.seeds_of(by_name[treatment])))
+else:
+    ledger = claims.mark_interim(ledger, len(study.run.seeds), 10)  # the protocol's >= 10 paired seeds
 claims.write(ledger, F)
+if R.edition >= 2:  # a row per claim of the first study whose verdict this edition changes
+    first = ROOT / "results" / "v1" / "figures" / "claims.csv"
+    changed = claims.changes(pd.DataFrame(ledger), pd.read_csv(first)) if first.exists() else pd.DataFrame()
+    artifacts.write_table(changed.set_index("claim") if len(changed) else pd.DataFrame({"claim": []}).set_index("claim"),
+                          F, "claims_changed")
 pd.DataFrame(ledger)[["claim", "ours", "verdict"]]
 
 # %% [markdown]

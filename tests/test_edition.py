@@ -147,3 +147,70 @@ def test_mechanism_tells_a_signal_from_a_function_of_speed():
     assert inf["auroc_g_k10_at_speed"] > 0.95 and inf["g_var_within_speed"] > 0.9
     assert abs(spd["auroc_g_k10_at_speed"] - 0.5) < 0.05 and spd["g_var_within_speed"] < 0.05
     assert spd["auroc_g_k10"] == pytest.approx(spd["auroc_speed_k10"])  # g = speed / 100 ranks like speed
+
+
+# ---- the second edition's claims ledger (uarl.analysis.claims, edition 2) ----
+from uarl.analysis import claims  # noqa: E402
+
+
+def test_claim5_is_direction_only_when_the_constant_alone_does_as_much():
+    a = _pairs(-0.4, seed=3)
+    pb = ed.primary(a, "treat", "control", PRE, n_boot=200)
+    k = a.replace({"treat": "const"})
+    kb = ed.primary(k, "const", "control", PRE, n_boot=200)
+    [row] = claims.headline_claims2(None, pb, kb, "src")
+    assert row["verdict"].startswith("direction only") and "constant alone" in row["ours"]
+    far = _pairs(0.1, seed=4).replace({"treat": "const"})
+    [row2] = claims.headline_claims2(None, pb, ed.primary(far, "const", "control", PRE, n_boot=200), "src")
+    assert row2["verdict"] == "reproduced"
+
+
+def test_claim6_verdict_reads_superiority_then_tost():
+    eq = ed.primary(_pairs(0.0, noise=0.02), "treat", "control", PRE, n_boot=200)
+    [row] = claims.headline_claims2(eq, None, None, "src")
+    assert row["verdict"].startswith("not reproduced (equivalent")
+    wide = ed.primary(_pairs(0.0, n=5, noise=0.3, seed=5), "treat", "control", PRE, n_boot=200)
+    [row] = claims.headline_claims2(wide, None, None, "src")
+    assert row["verdict"].startswith("inconclusive")
+    [row] = claims.headline_claims2(ed.primary(_pairs(-0.2), "treat", "control", PRE, n_boot=200), None, None, "src")
+    assert row["verdict"] == "reproduced"
+
+
+def test_claim7_is_untested_when_the_positive_control_is_not_detected():
+    data = _dose_data({"aware": 1.0})
+    model = ed.dose_model(data, ["aware"], ["baseline", "c1", "c2", "c3"], n_boot=200)
+    empty = pd.DataFrame(columns=["treatment", "x", "y", "window", "curve", "relative_residual"])
+    assert claims.frontier_claim2(model, empty, "aware", False, "s")["verdict"].startswith("untested")
+    assert claims.frontier_claim2(model, empty, "aware", True, "s")["verdict"].startswith("not reproduced")
+
+
+def test_claim8_on_bins_relative_to_the_controls_collision_speeds():
+    rng = np.random.default_rng(0)
+    rows = [{"condition": c, "seed": s, "speed": v} for s in range(6) for c, scale in (("base", 8.0), ("slow", 5.0))
+            for v in rng.uniform(0.5, 1.5, 30) * scale]
+    row = claims.relative_bins_claim(pd.DataFrame(rows), "slow", "base", None, "s")
+    assert row["verdict"].startswith("reproduced")
+    row = claims.relative_bins_claim(pd.DataFrame(rows), "base", "slow", None, "s")
+    assert row["verdict"] == "contradicted"
+
+
+def test_claim10_needs_the_signal_to_beat_an_uninformative_score():
+    inf = _mech_steps(True).rename(columns={"g": "signal"})
+    spd = _mech_steps(False).rename(columns={"g": "signal"})
+    frames = []
+    for seed in range(4):  # four seeds of each
+        frames.append(inf.assign(seed=seed, condition="inf"))
+        frames.append(spd.assign(seed=seed, condition="spd"))
+    s = pd.concat(frames, ignore_index=True)
+    assert claims.low_variance_claim2(s, "spd", "x")["verdict"].startswith("not reproduced (no better")
+    # the informative signal ranks every collision state high: none below the median, nothing missed
+    assert not claims.low_variance_claim2(s, "inf", "x")["verdict"].startswith("reproduced")
+
+
+def test_changed_verdicts_are_listed_against_the_first_study():
+    first = pd.DataFrame([{"claim": "Fig. 5: the variance rises", "verdict": "reproduced"},
+                          {"claim": "Fig. 6: low variance", "verdict": "reproduced"}])
+    ours = pd.DataFrame([{"claim": "Fig. 5: the variance rises", "verdict": "reproduced only through the gap ahead", "why": "w"},
+                         {"claim": "Fig. 6: low variance", "verdict": "reproduced", "why": "w"}])
+    out = claims.changes(ours, first)
+    assert list(out["claim"]) == ["Fig. 5: the variance rises"] and out.iloc[0]["first_study"] == "reproduced"

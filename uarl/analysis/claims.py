@@ -253,3 +253,253 @@ def write(rows: list[dict], directory: str | Path, name: str = "claims") -> list
     df.index = np.arange(1, len(df) + 1)
     df.index.name = "#"
     return artifacts.write_table(df, directory, name)
+
+
+# --------------------------------------------------------------------------------------
+# The second edition's ledger (results.edition 2): the corrections of issue 19
+# --------------------------------------------------------------------------------------
+def _cons(p: dict) -> str:
+    lo, hi = p["conservative"]
+    return f"{p['change']:+.1%} [{lo:+.1%}, {hi:+.1%}] (conservative: t union BCa)"
+
+
+def imbalance_claim2(counts: pd.DataFrame, source: str) -> dict:
+    """Claim 4 is true by construction of the balancing: said so, not scored as a finding."""
+    row = imbalance_claim(counts, source)
+    by_construction = row["verdict"] == "reproduced"
+    return {**row, "verdict": "true by construction" if by_construction else row["verdict"],
+            "why": "balancing drops |steer| <= T samples with probability 1 - p, so the straight share falls by construction; "
+                   "that the raw histogram is dominated by driving straight is the only empirical part"}
+
+
+def headline_claims2(primary_constant: dict | None, primary_baseline: dict | None, constant_vs_baseline: dict | None,
+                     source: str, effect: float = paper.HEADLINE["change"]) -> list[dict]:
+    """Claims 5 and 6 from the pre-registered comparisons (``edition.primary``): verdicts on the
+    conservative interval, equivalence by TOST, and claim 5 read beside what the information-free
+    constant alone does against the baseline."""
+    rows = []
+    for p, label in ((primary_baseline, "the same DDPG without the risk term"),
+                     (primary_constant, "a speed penalty with no information (constant g)")):
+        if p and "error" in p:
+            rows.append({"claim": f"Headline: mean collision speed falls by 7.64% (2.092 -> 1.932 m/s) against {label}",
+                         "ours": p["error"], "verdict": "not reproduced (too few seeds)", "why": "", "source": source})
+    if primary_baseline and "error" not in primary_baseline:
+        p = primary_baseline
+        lo, hi = p["conservative"]
+        verdict = _direction_verdict(p["change"], lo, hi, effect=effect)
+        ours = (f"{p['mean_control']:.3g} -> {p['mean_treatment']:.3g} m/s: {_cons(p)}, {p['pairs']} paired seeds")
+        why = "per-seed means, paired by seed; the verdict on the conservative interval"
+        if constant_vs_baseline and "error" not in constant_vs_baseline and verdict == "reproduced":
+            c = constant_vs_baseline
+            ours += f"; the information-free constant alone: {_cons(c)}"
+            if c["conservative"][1] < 0:
+                verdict = "direction only (a speed penalty with no information does as much or more)"
+                why += "; the constant of the same l_risk lowers it too, so the direction says nothing about the signal"
+        rows.append({"claim": "Headline: mean collision speed falls by 7.64% (2.092 -> 1.932 m/s) against the same DDPG "
+                              "without the risk term", "ours": ours, "verdict": verdict, "why": why, "source": source})
+    if primary_constant and "error" not in primary_constant:
+        p = primary_constant
+        eq = p["tost"]
+        if p["superiority"] == "lower":
+            verdict = "reproduced"
+        elif p["superiority"] == "higher":
+            verdict = "contradicted"
+        elif eq["equivalent"]:
+            verdict = f"not reproduced (equivalent to no change within ±{eq['margin']:.2%}, TOST p = {eq['p']:.3g})"
+        elif p["excludes_paper_effect"]:
+            verdict = f"not reproduced (the interval includes no change and excludes the paper's {effect:+.2%}; equivalence not shown)"
+        else:
+            verdict = f"inconclusive (the interval includes both no change and the paper's {effect:+.2%})"
+        rows.append({"claim": "Headline: mean collision speed falls by 7.64% (2.092 -> 1.932 m/s) against a speed penalty "
+                              "with no information (constant g, the dose matched on the agents' own states; the paper ran no "
+                              "such control)",
+                     "ours": f"{p['mean_control']:.3g} -> {p['mean_treatment']:.3g} m/s: {_cons(p)}; TOST at "
+                             f"±{eq['margin']:.2%} p = {eq['p']:.3g}; {p['pairs']} paired seeds, resolution ±{p['resolution']:.1%}",
+                     "verdict": verdict,
+                     "why": "the pre-registered primary comparison: superiority on the conservative interval, equivalence by TOST",
+                     "source": source})
+    return rows
+
+
+def frontier_claim2(model: pd.DataFrame, front: pd.DataFrame, treatment: str, positive_detected: bool | None,
+                    source: str) -> dict:
+    """Claim 7 on the fitted dose-response (conservative interval) beside the interpolation, and
+    conditional on the positive control: a null where the instrument detects nothing is no answer."""
+    row = {"claim": "Implied: the risk term works through the uncertainty information, not by slowing down "
+                    "(less collision damage than a speed penalty driving as fast; the paper ran no such control)",
+           "why": "damage per km at the treatment's mean speed against the speed penalty's dose-response: the fitted model "
+                  "log y = a + b log v (conservative interval) and the interpolation through the dose means (percentile)",
+           "source": source}
+    m = model[(model["treatment"] == treatment) & (model["x"] == "mean_speed") & (model["y"] == "damage_per_km")]
+    if not len(m) or not np.isfinite(m.iloc[0].get("relative_residual", np.nan)):
+        return {**row, "ours": "too few seeds for the fitted model", "verdict": "not reproduced (no matched comparison)"}
+    r = m.iloc[0]
+    ours = (f"fitted: {r['relative_residual']:+.1%} [{r['conservative_low']:+.1%}, {r['conservative_high']:+.1%}], "
+            f"{int(r['seeds'])} seeds")
+    f = front[(front["treatment"] == treatment) & (front["x"] == "mean_speed") & (front["y"] == "damage_per_km")
+              & (front["window"] == "all") & np.isfinite(pd.to_numeric(front["relative_residual"], errors="coerce"))]
+    for _, fr in f.iterrows():
+        ours += f"; {fr['curve']} interpolation {_fmt_ci(fr['relative_residual'], fr['relative_ci_low'], fr['relative_ci_high'], pct=True)}"
+    verdict = _direction_verdict(r["relative_residual"], r["conservative_low"], r["conservative_high"])
+    if verdict.startswith("not reproduced") and positive_detected is False:
+        verdict = "untested (the positive control is not detected either: the instrument cannot tell)"
+    return {**row, "ours": ours, "verdict": verdict}
+
+
+def relative_bins_claim(collisions: pd.DataFrame, treatment: str, control: str, constant: str | None, source: str) -> dict:
+    """Claim 8 on bins relative to the control's own collision speeds (its pooled quartiles), not the
+    paper's absolute 0-2 / 3-5 m/s (another simulator's speeds): more collisions in the control's lowest
+    quartile and fewer in its upper half, per seed, paired; the constant beside it."""
+    from uarl.analysis import stats
+
+    base = collisions.loc[collisions["condition"] == control, "speed"].to_numpy(float)
+    if len(base) < 8:
+        return {"claim": "Fig. 4: fewer collisions at 3-5 m/s and more at 0-2 m/s than the baseline", "ours": "too few collisions",
+                "verdict": "not reproduced (no data)", "why": "", "source": source}
+    q25, q50 = np.quantile(base, [0.25, 0.5])
+
+    def shares(cond):
+        c = collisions[collisions["condition"] == cond]
+        g = c.groupby("seed")["speed"]
+        return g.apply(lambda s: (s < q25).mean()), g.apply(lambda s: (s >= q50).mean())
+
+    def diff(a, b):
+        seeds = sorted(set(a.index) & set(b.index))
+        d = (a.loc[seeds] - b.loc[seeds]).to_numpy(float)
+        return (d.mean(), *stats.t_interval(d)) if len(d) >= 3 else (np.nan, np.nan, np.nan)
+
+    (c_lo, c_hi) = shares(control)
+    out = {}
+    for cond in [treatment] + ([constant] if constant else []):
+        lo_s, hi_s = shares(cond)
+        out[cond] = (diff(lo_s, c_lo), diff(hi_s, c_hi))
+    (dl, dl_lo, dl_hi), (dh, dh_lo, dh_hi) = out[treatment]
+    if not np.isfinite(dl_lo):
+        verdict = "not reproduced (too few seeds)"
+    elif dl_lo > 0 and dh_hi < 0:
+        verdict = "reproduced (direction, on relative bins)"
+    elif dl_hi < 0 or dh_lo > 0:
+        verdict = "contradicted"
+    else:
+        verdict = "not reproduced (intervals include no change)"
+    ours = (f"bins at the {control}'s collision-speed quartiles ({q25:.2f}, {q50:.2f} m/s): share below the lower quartile "
+            f"{_fmt_ci(dl, dl_lo, dl_hi)}, share above the median {_fmt_ci(dh, dh_lo, dh_hi)} (differences against {control})")
+    if constant:
+        (kl, kl_lo, kl_hi), (kh, kh_lo, kh_hi) = out[constant]
+        ours += f"; {constant}: {_fmt_ci(kl, kl_lo, kl_hi)}, {_fmt_ci(kh, kh_lo, kh_hi)}"
+        if verdict.startswith("reproduced") and np.isfinite(kl_lo) and kl_lo > 0 and kh_hi < 0:
+            verdict = "reproduced (direction, on relative bins; the information-free constant shifts them as well)"
+    return {"claim": "Fig. 4: fewer collisions at 3-5 m/s and more at 0-2 m/s than the baseline", "ours": ours,
+            "verdict": verdict, "why": "the paper's absolute bins are another simulator's speeds; relative bins test the same shift; "
+                                       "per-seed shares, paired differences, t intervals", "source": source}
+
+
+def _episode_rise(s: pd.DataFrame, ends: pd.DataFrame, column: str, horizon: int) -> dict:
+    per_seed: dict = {}
+    idx = s.set_index(["seed", "episode", "t"])[column].sort_index()
+    for sd, ep, tend in ends.itertuples(index=False):
+        if tend < horizon:
+            continue
+        e = idx.loc[(sd, ep)]
+        late, early = e.loc[tend - 4:tend].mean(), e.loc[tend - horizon:tend - horizon + 4].mean()
+        if np.isfinite(late) and np.isfinite(early):
+            per_seed.setdefault(sd, []).append(late - early)
+    return per_seed
+
+
+def variance_rise_claim2(steps: pd.DataFrame, condition: str, source: str, horizon: int = 25, gap_bins: int = 10,
+                         n_boot: int = 10_000, seed: int = 0) -> dict:
+    """Claim 9 three ways: the raw rise of the signal before collisions (as the first study), the
+    rise of what is left of it at a fixed gap ahead (the signal minus its mean in the gap's decile: how
+    much of the rise is the obstacle coming closer), and the rise before off-road endings."""
+    from uarl.analysis.study import bootstrap_ci
+
+    s = steps[steps["condition"] == condition].copy()
+    gap = s["gap"].to_numpy(float)
+    ok = np.isfinite(gap)
+    s["gap_bin"] = -1
+    if ok.sum() > gap_bins:
+        s.loc[ok, "gap_bin"] = pd.qcut(gap[ok], gap_bins, labels=False, duplicates="drop")
+    s["signal_at_gap"] = s["signal"] - s.groupby("gap_bin")["signal"].transform("mean")
+    claim = "Fig. 5: the variance rises as the agent heads for the obstacle"
+    parts, verdicts, n_coll = [], {}, 0
+    for label, column, ending in (("raw", "signal", "collision"), ("at a fixed gap", "signal_at_gap", "collision"),
+                                  ("before off-road endings", "signal", "off_road")):
+        ends = s[s["termination"] == ending][["seed", "episode", "t"]]
+        per = _episode_rise(s, ends, column, horizon)
+        vals = np.array([np.mean(v) for v in per.values()])
+        if ending == "collision" and column == "signal":
+            n_coll = sum(len(v) for v in per.values())
+        if len(vals) < 2:
+            parts.append(f"{label}: no data")
+            verdicts[label] = None
+            continue
+        lo, hi = bootstrap_ci(vals, np.mean, n_boot, seed)
+        tlo, thi = (np.nan, np.nan)
+        if len(vals) >= 3:
+            from uarl.analysis import stats
+
+            tlo, thi = stats.t_interval(vals)
+        clo, chi = (min(lo, tlo), max(hi, thi)) if np.isfinite(tlo) else (lo, hi)
+        parts.append(f"{label}: {_fmt_ci(vals.mean(), clo, chi)}")
+        verdicts[label] = "rise" if clo > 0 else "fall" if chi < 0 else "none"
+    raw, at_gap = verdicts.get("raw"), verdicts.get("at a fixed gap")
+    if raw == "rise" and at_gap == "rise":
+        verdict = "reproduced (and beyond the gap ahead)"
+    elif raw == "rise":
+        verdict = "reproduced only through the gap ahead (no rise at a fixed gap)"
+    elif raw == "fall":
+        verdict = "contradicted"
+    else:
+        verdict = "not reproduced (the interval includes no rise)" if raw else "not reproduced (no data)"
+    return {"claim": claim,
+            "ours": f"Var in the last 5 steps minus Var {horizon}-{horizon - 4} steps before the end ({n_coll} collision episodes of "
+                    f"{condition}): " + "; ".join(parts),
+            "verdict": verdict,
+            "why": "per-seed mean of the per-episode rise; intervals the union of the bootstrap and t over seeds; 'at a fixed gap' "
+                   "subtracts the signal's mean in the decile of the gap to the car ahead",
+            "source": source}
+
+
+def low_variance_claim2(steps: pd.DataFrame, condition: str, source: str) -> dict:
+    """Claim 10 with a criterion that can fail: an uninformative score puts half of the collision
+    states below its median, a perfect one none. 'Low variance in some high-risk states' is borne out
+    when the share is below one half (the signal is informative: t interval over seeds) and above 0."""
+    from uarl.analysis import stats
+
+    s = steps[(steps["condition"] == condition) & np.isfinite(steps["signal"])]
+    shares = []
+    for _, d in s.groupby("seed"):
+        crash = d[d["termination"] == "collision"]
+        if len(crash):
+            shares.append(float((crash["signal"] < d["signal"].median()).mean()))
+    shares = np.array(shares)
+    claim = "Fig. 6: in some high-risk states the variance is low, underestimating the risk"
+    if len(shares) < 3:
+        return {"claim": claim, "ours": f"{len(shares)} seeds with collisions", "verdict": "not reproduced (too few seeds)",
+                "why": "", "source": source}
+    lo, hi = stats.t_interval(shares)
+    if hi < 0.5 and shares.mean() > 0:
+        verdict = "reproduced (informative, yet it misses some collision states)"
+    elif lo > 0.5:
+        verdict = "contradicted (collision states have lower variance than most)"
+    else:
+        verdict = "not reproduced (no better than an uninformative score, which leaves half below its median)"
+    return {"claim": claim, "ours": f"share of collision states below the run's median Var {_fmt_ci(shares.mean(), lo, hi)} "
+                                    f"({len(shares)} seeds; 0.5 = uninformative)",
+            "verdict": verdict, "why": "per-seed share, t interval over seeds, against the 0.5 of a score with no information",
+            "source": source}
+
+
+def changes(ours: pd.DataFrame, first: pd.DataFrame) -> pd.DataFrame:
+    """One row per claim whose verdict differs from the first study's ledger (matched by the claim's
+    text up to the first parenthesis or colon)."""
+    def key(c):
+        return str(c).split(" (")[0].split(" against ")[0] + (" vs constant" if "no information" in str(c) else "")
+    f = {key(r["claim"]): r for _, r in first.iterrows()}
+    rows = []
+    for _, r in ours.iterrows():
+        old = f.get(key(r["claim"]))
+        if old is not None and str(old["verdict"]) != str(r["verdict"]):
+            rows.append({"claim": r["claim"], "first_study": old["verdict"], "second_edition": r["verdict"], "why": r["why"]})
+    return pd.DataFrame(rows, columns=["claim", "first_study", "second_edition", "why"])
