@@ -26,13 +26,14 @@ risk_study:
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]
 algo:
-  # AGENT: the tuning's choice (results/tuning/chosen.yaml, RULE.md), set once round 1 is scored
-  buffer_size: 20000          # = total_steps: the buffer keeps all of training
+  # AGENT: the tuning's choice (results/tuning/chosen.yaml: round3/ddpg_v1_60k by RULE.md), the first
+  # study's DDPG at 3x its transitions; it does not meet the competence goal (README, issue 18)
+  buffer_size: 60000          # = total_steps: the buffer keeps all of training
   learning_starts: 3000
 run:
-  total_steps: 20000
+  total_steps: 60000
+  checkpoint_every: 10000
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]      # every condition; the primary pair and the positive control more (below)
-  checkpoint_every: 5000
   random_episodes_per_map: 25
   eval_episodes_per_map: 10   # deployment: each final policy on the fixed evaluation episodes (uarl.rl.competence)
 # DOSES: placeholders until the pilot (results/pilot/rounds/doses.yaml) measures them on the agent's own

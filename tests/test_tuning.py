@@ -90,3 +90,27 @@ def test_the_winner_rule_as_written():
     assert tuning.winner(t, "r")["config"] == "b"
     with pytest.raises(ValueError, match="no configuration with at least 3"):
         tuning.winner(t, "other")
+
+
+def test_the_paper_profile_runs_the_agent_the_tuning_chose():
+    """results/tuning/chosen.yaml names a round's configuration; the second edition's baseline on a tuning
+    seed is that configuration's run, key for key (so the study cannot drift from the tuned agent)."""
+    import yaml
+
+    from uarl import pipeline
+    from uarl.rl import tuning
+    from uarl.stages import Stages
+
+    chosen = yaml.safe_load((tuning.TUNING / "chosen.yaml").read_text())
+    round_name, config_name = chosen["config"].split("/")
+    spec = tuning.load_round(round_name)
+    [cfg] = [c for c in spec["configs"] if c["name"] == config_name]
+    seed = spec["seeds"][0]
+    [tuned] = [s for _, s in tuning.specs_of({**spec, "configs": [cfg]}, require_clean=False) if s.seed == seed]
+    only_baseline = {"run.seeds": [seed], "conditions": [{"name": "baseline", "role": "control"}],
+                     "results.primary_treatment": None, "results.primary_controls": [], "prereg.secondary": [],
+                     "risk_study.policy_conditions": ["baseline"], "risk_study.policy_seeds": [seed]}
+    st = Stages("paper", only_baseline)
+    [paper_run] = pipeline.specs(st.study, tuning.tuning_paths(False), st.il, None)
+    assert paper_run.artifact.dir.name == tuned.artifact.dir.name
+    assert (tuning.RUNS / tuned.artifact.dir.name / "manifest.json").exists()  # and that run is recorded
