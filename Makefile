@@ -49,9 +49,11 @@ smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
 # figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
 figures: | $(STAMP)
 	$(BIN)/python -m uarl.notebook 07_results --profile v1
-	@if ls results/paper/runs/*/manifest.json >/dev/null 2>&1; then \
-	  $(BIN)/python -m uarl.notebook 07_results --profile paper $(if $(SEEDS),-p run.seeds "$(SEEDS)"); \
-	else echo "the second edition (profile paper) has no committed run yet: only the first study's figures were rebuilt"; fi
+	@for p in paper paper_sac; do \
+	  if ls results/$$p/runs/*/manifest.json >/dev/null 2>&1; then \
+	    $(BIN)/python -m uarl.notebook 07_results --profile $$p $(if $(SEEDS),-p run.seeds "$(SEEDS)") || exit 1; \
+	  else echo "the second edition (profile $$p) has no committed run yet: its figures were not rebuilt"; fi; \
+	done
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests
