@@ -74,6 +74,10 @@ def test_the_summary_scores_each_configuration_from_its_recorded_evaluations(tmp
     victim.write_text("changed")
     assert tuning.summary()[0].set_index("config").loc["ddpg_small", "seeds"] == 1
     assert tuning.learning_curves(out=tmp_path / "curves.png").stat().st_size > 1000
+    # a later round that keeps a configuration as its reference names the same runs: each counted once
+    tuning.write_index("r2", [(c, s) for c, s in named if c == "td3_small"])
+    sources = [d.name for _, d in tuning.evaluation_sources()]
+    assert len(sources) == len(set(sources)) == 3  # the victim's record no longer verifies
 
 
 def test_the_winner_rule_as_written():

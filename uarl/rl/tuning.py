@@ -287,11 +287,15 @@ def main(argv=None) -> int:
 def evaluation_sources() -> list[tuple[str, Path]]:
     """(label, record folder) of every recorded tuning run with an evaluation, labelled
     ``tuning <config> (<algo>)``: a configuration's runs pool across rounds (a confirmation round
-    adds seeds) where every parameter but the seed is the same, else ``tuning <round>/<config>``."""
+    adds seeds) where every parameter but the seed is the same, else ``tuning <round>/<config>``. A run
+    that several rounds name (a reference kept in a later round) appears once."""
     runs = recorded_runs()
-    found = []
+    found, seen = [], set()
     for _, r in runs.iterrows():
         d = RUNS / r["run"]
+        if r["run"] in seen:  # a later round's reference to an earlier run: the same record, counted once
+            continue
+        seen.add(r["run"])
         if (d / "evaluation.csv").exists():
             params = artifacts.read_json(d / "manifest.json")["params"]
             found.append((r["round"], r["config"], params["ddpg"].get("name", "ddpg"),
