@@ -121,28 +121,41 @@ def tuning_block(figures: Path) -> str:
 
 
 def progress_block(figures: Path) -> str:
-    """Where the second edition stands: its pre-registration, the pilot's runs and the study's runs
-    recorded per condition against the pre-registered seeds (from the committed files alone)."""
+    """Where the second edition stands, per profile (``paper``, ``paper_sac``): its pre-registration, its
+    pilot's runs and its study's runs recorded per condition against the pre-registered seeds (from the
+    committed files alone)."""
     import json
+
+    import yaml
 
     from uarl import config
     from uarl.analysis import prereg
 
-    study = config.load("paper")
-    pre = ROOT / study.figures_dir / prereg.FILE
-    commit = prereg.committed_commit(pre) if pre.exists() else None
-    lines = [f"- pre-registration `{pre.relative_to(ROOT)}`: " + (f"committed in {commit[:8]}" if commit else
-             "written, not committed" if pre.exists() else "not yet written (the pilot comes first)")]
-    pilot_runs = sorted((ROOT / "results" / "pilot" / "runs").glob("*/manifest.json"))
-    lines.append(f"- pilot (`results/pilot/rounds/doses.yaml`): {len(pilot_runs)} runs recorded")
-    counts: dict[str, int] = {}
-    for m in sorted((ROOT / "results" / "paper" / "runs").glob("*/manifest.json")):
-        name = json.loads(m.read_text())["params"]["condition"]["name"]
-        counts[name] = counts.get(name, 0) + 1
-    cells = [f"{c.name} {counts.get(c.name, 0)}/{len(study.seeds_of(c))}" for c in study.conditions]
-    done = sum(counts.values())
-    total = sum(len(study.seeds_of(c)) for c in study.conditions)
-    lines.append(f"- study runs recorded (`results/paper/runs/`), of the pre-registered seeds: {done}/{total} ({', '.join(cells)})")
+    lines = []
+    pilots = {}
+    for f in sorted((ROOT / "results" / "pilot" / "rounds").glob("*.yaml")):
+        spec = yaml.safe_load(f.read_text())
+        pilots[spec["profile"]] = (f.stem, len(spec["seeds"]) * len(spec["conditions"]))
+    algo_of_record: dict[str, int] = {}
+    for m in sorted((ROOT / "results" / "pilot" / "runs").glob("*/manifest.json")):
+        name = json.loads(m.read_text())["params"]["ddpg"].get("name", "ddpg")
+        algo_of_record[name] = algo_of_record.get(name, 0) + 1
+    for profile in ("paper", "paper_sac"):
+        study = config.load(profile)
+        pre = ROOT / study.figures_dir / prereg.FILE
+        commit = prereg.committed_commit(pre) if pre.exists() else None
+        state = (f"committed in {commit[:8]}" if commit else "written, not committed" if pre.exists() else
+                 "not yet written (the pilot comes first)")
+        counts: dict[str, int] = {}
+        for m in sorted((ROOT / "results" / profile / "runs").glob("*/manifest.json")):
+            name = json.loads(m.read_text())["params"]["condition"]["name"]
+            counts[name] = counts.get(name, 0) + 1
+        cells = [f"{c.name} {counts.get(c.name, 0)}/{len(study.seeds_of(c))}" for c in study.conditions]
+        total = sum(len(study.seeds_of(c)) for c in study.conditions)
+        pilot, planned = pilots.get(profile, ("-", 0))
+        lines += [f"- `{profile}` ({study.algo.name}): pre-registration `{pre.relative_to(ROOT)}` {state}; pilot `{pilot}` "
+                  f"{algo_of_record.get(study.algo.name, 0)}/{planned} runs recorded; study runs recorded "
+                  f"{sum(counts.values())}/{total} ({', '.join(cells)})"]
     return "\n".join(lines) + "\n"
 
 
