@@ -2,6 +2,7 @@
 
 import math
 
+import pandas as pd
 import pytest
 from test_rl import _il_artifacts, _paths, _study
 
@@ -51,3 +52,22 @@ def test_the_pilot_measures_on_policy_doses_and_the_paired_spread(tmp_path, monk
     assert c.loc["uncertainty_aware", "on_policy_g"] == pytest.approx(per_seed.mean(), rel=1e-5)
     [pair] = pairs.to_dict("records")
     assert pair["paired_seeds"] <= 3 and (math.isnan(pair["sd_log_ratio"]) or pair["sd_log_ratio"] >= 0)
+
+
+def test_the_pilot_suggests_matched_doses_and_a_floored_spread():
+    from uarl import config
+
+    study = config.load("smoke", {"conditions": [
+        {"name": "baseline", "role": "control"},
+        {"name": "uncertainty_aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout"}, "role": "treatment"},
+        {"name": "constant", "l_risk": 0.02, "risk": {"estimator": "constant", "params": {"g": 0.09}}, "role": "dose"},
+        {"name": "oracle", "l_risk": 0.02, "risk": {"estimator": "oracle", "params": {"gain": 2.0}}, "role": "positive_control"}]})
+    per_cond = pd.DataFrame({"condition": ["uncertainty_aware", "constant", "oracle"], "on_policy_g": [0.08, 0.09, 0.04]})
+    pairs = pd.DataFrame({"a": ["uncertainty_aware"], "b": ["constant"], "sd_log_ratio": [0.3]})
+    s = pilot.suggest(per_cond, pairs, study)
+    assert s["constant_g"] == pytest.approx(0.08) and s["oracle_gain"] == pytest.approx(2.0 * 0.08 / 0.04)
+    assert s["pilot_sd_log_ratio"] == pytest.approx(0.3) and s["sd_source"] == "pilot"
+    s = pilot.suggest(per_cond, pairs.assign(sd_log_ratio=[0.05]), study)
+    assert s["pilot_sd_log_ratio"] == pilot.FIRST_STUDY_SD and s["pilot_sd"] == pytest.approx(0.05)
+    s = pilot.suggest(per_cond.iloc[:1], pairs.iloc[:0], study)  # one seed of the aware agent only
+    assert s["constant_g"] == pytest.approx(0.08) and "oracle_gain" not in s and s["pilot_sd_log_ratio"] == pilot.FIRST_STUDY_SD

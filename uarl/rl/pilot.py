@@ -137,6 +137,32 @@ def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     return per_cond, pd.DataFrame(pairs)
 
 
+FIRST_STUDY_SD = 0.158
+"""The first study's paired spread, sd over its 10 seeds of log(uncertainty_aware / constant) of the mean
+collision speed: the floor of the spread the seeds are planned for (3 pilot seeds estimate it poorly)."""
+
+
+def suggest(per_cond: pd.DataFrame, pairs: pd.DataFrame, study, treatment: str = "uncertainty_aware",
+            placebo: str = "constant", positive: str = "oracle", floor_sd: float = FIRST_STUDY_SD) -> dict:
+    """What the pilot says to write into the profile: the placebo's g (the treatment's on-policy mean g),
+    the positive control's gain (rescaled so that its on-policy mean g is that g: the oracle's g is linear
+    in its gain) and the spread the seeds are planned for (the pilot's, at least ``floor_sd``)."""
+    c = per_cond.set_index("condition")
+    by = {k.name: k for k in study.conditions}
+    out: dict = {}
+    if treatment in c.index and np.isfinite(c.loc[treatment, "on_policy_g"]):
+        out["constant_g"] = float(c.loc[treatment, "on_policy_g"])
+    if positive in c.index and "constant_g" in out and np.isfinite(c.loc[positive, "on_policy_g"]) and c.loc[positive, "on_policy_g"] > 0:
+        gain = float(by[positive].risk.params.get("gain", 1.0)) if positive in by else 1.0
+        out["oracle_gain"] = gain * out["constant_g"] / float(c.loc[positive, "on_policy_g"])
+    p = pairs[((pairs["a"] == treatment) & (pairs["b"] == placebo)) | ((pairs["a"] == placebo) & (pairs["b"] == treatment))]
+    sd = float(p["sd_log_ratio"].iloc[0]) if len(p) and np.isfinite(p["sd_log_ratio"].iloc[0]) else math.nan
+    out["pilot_sd"] = sd
+    out["pilot_sd_log_ratio"] = max(sd, floor_sd) if np.isfinite(sd) else floor_sd
+    out["sd_source"] = "pilot" if np.isfinite(sd) and sd >= floor_sd else "the first study's (floor)"
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m uarl.rl.pilot", description=__doc__.split("\n")[0])
     ap.add_argument("cmd", choices=["run", "summary"])
@@ -151,6 +177,7 @@ def main(argv=None) -> int:
         artifacts.write_table(pairs.set_index(["a", "b"]), PILOT, f"{args.name}_pairs")
         print(per_cond.to_string(index=False))
         print(pairs.to_string(index=False))
+        print("suggested for the profile:", suggest(per_cond, pairs, study_of(load(args.name))))
     except (ValueError, artifacts.ArtifactError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
