@@ -22,6 +22,10 @@ def test_the_protocol_is_generated_from_the_parameters():
     assert f"needs {need['superiority']}" in text and f"needs {need['tost']}" in text
     assert "- uncertainty_aware against baseline" in text and "- doses from the pilot" in text
     assert prereg.render(_study(pilot_sd_log_ratio=0.3), "smoke") != text  # other parameters, other protocol
+    assert "FEWER than the" in text  # smoke's 2 seeds are not the >10 the tests need
+    enough = config.load("smoke", {"prereg.pilot_sd_log_ratio": 0.01, "run.seeds": list(range(8)),
+                                   "risk_study.policy_seeds": [0]})
+    assert "runs 8 paired seeds: enough for both" in prereg.render(enough, "smoke")
 
 
 def test_a_registered_study_needs_its_committed_protocol(tmp_path):

@@ -116,6 +116,12 @@ def render(study, profile: str) -> str:
                   f"(sd of the log ratio {p.pilot_sd_log_ratio if p.pilot_sd_log_ratio is not None else 'not yet measured'}): "
                   f"superiority at {p.superiority_effect:+.2%} needs {need['superiority']}, TOST at ±{p.equivalence_margin:.2%} "
                   f"needs {need['tost']}"]
+        by = {c.name: c for c in study.conditions}
+        if need["superiority"] and need["tost"] and r.primary_treatment in by:
+            have = min(len(study.seeds_of(by[n])) for n in [r.primary_treatment, *r.primary_controls[:1]] if n in by)
+            want = max(need["superiority"], need["tost"])
+            lines.append(f"- the primary pair runs {have} paired seeds: " + ("enough for both" if have >= want else
+                         f"FEWER than the {want} both tests need: the protocol's resolution is stated, not its power"))
     else:
         lines.append("- none declared")
     lines += ["", "## Secondary family (Holm)", ""]
