@@ -98,23 +98,24 @@ def test_the_winner_rule_as_written():
 
 def test_the_paper_profile_runs_the_agent_the_tuning_chose():
     """results/tuning/chosen.yaml names a round's configuration; the second edition's baseline on a tuning
-    seed is that configuration's run, key for key (so the study cannot drift from the tuned agent)."""
+    seed is that configuration's recorded run, key for key (computed from the committed records alone, so
+    the study cannot drift from the tuned agent)."""
     import yaml
 
-    from uarl import pipeline
+    from uarl import config, records
     from uarl.rl import tuning
-    from uarl.stages import Stages
 
     chosen = yaml.safe_load((tuning.TUNING / "chosen.yaml").read_text())
     round_name, config_name = chosen["config"].split("/")
-    spec = tuning.load_round(round_name)
-    [cfg] = [c for c in spec["configs"] if c["name"] == config_name]
-    seed = spec["seeds"][0]
-    [tuned] = [s for _, s in tuning.specs_of({**spec, "configs": [cfg]}, require_clean=False) if s.seed == seed]
+    index = pd.read_csv(tuning.INDEX)
+    mine = index[(index["round"] == round_name) & (index["config"] == config_name)]
+    seed = int(mine["seed"].iloc[0])
     only_baseline = {"run.seeds": [seed], "conditions": [{"name": "baseline", "role": "control"}],
                      "results.primary_treatment": None, "results.primary_controls": [], "prereg.secondary": [],
                      "risk_study.policy_conditions": ["baseline"], "risk_study.policy_seeds": [seed]}
-    st = Stages("paper", only_baseline)
-    [paper_run] = pipeline.specs(st.study, tuning.tuning_paths(False), st.il, None)
-    assert paper_run.artifact.dir.name == tuned.artifact.dir.name
-    assert (tuning.RUNS / tuned.artifact.dir.name / "manifest.json").exists()  # and that run is recorded
+    study = config.load("paper", only_baseline)
+    [spec] = records.recorded_specs(study, tuning.tuning_paths(False))  # raises unless its record is there
+    assert spec.artifact.dir.name == mine[mine["seed"] == seed]["run"].iloc[0]
+    other = config.load("paper", {**only_baseline, "algo.gamma": 0.99})  # another agent is not that run
+    with pytest.raises(Exception, match="no committed record"):
+        records.recorded_specs(other, tuning.tuning_paths(False))
