@@ -485,3 +485,82 @@ def answer(*, study, primaries: list[dict], model: pd.DataFrame, pc_lines: list[
                          f"{r.get(f'auroc_g_k{k}_at_speed', np.nan):.3f}, speed alone {r.get(f'auroc_speed_k{k}', np.nan):.3f} "
                          f"({int(r['seeds'])} seeds)")
     return "\n".join(lines) + "\n"
+
+
+def reanalyse(profile: str, out=None, n_boot: int = 2000) -> str:
+    """The second edition's instrument on any study's records (the first study's included), without
+    touching its figures: the primary comparisons, the fitted dose-response, the mechanism, the doses
+    and the corrected claims, written to ``out`` (default ``build/<profile>/edition2``)."""
+    from pathlib import Path
+
+    from uarl import artifacts, stages
+    from uarl.analysis import claims
+    from uarl.analysis import study as st
+    from uarl.paths import BUILD
+    from uarl.rl import logs
+
+    S = stages.Stages(profile, {})
+    study, runs = S.study, S.analysis_runs
+    out = Path(out) if out else BUILD / profile / "edition2"
+    _, collisions = logs.load_logs(runs)
+    steps = logs.load_steps(runs)
+    per_seed = st.per_seed_metrics(steps, study.algo.learning_starts)
+    R, ref = study.results, study.results.compare_to
+    prim = [primary(per_seed, R.primary_treatment, c, study.prereg, n_boot=n_boot, seed=study.seed)
+            for c in R.primary_controls] if R.primary_treatment else []
+    dose = st.dose_response(study.conditions)
+    signals = [c.name for c in study.conditions if c.risk is not None and c.risk.estimator != "constant"]
+    model = dose_model(per_seed, signals, dose, n_boot=n_boot, seed=study.seed)
+    mech = mechanism_summary(mechanism(steps, [c for c in study.conditions if c.risk is not None], R.mechanism_k))
+    doses = on_policy_dose(steps).groupby("condition", observed=True, sort=False)[["mean_g", "risk_cost_per_km"]].mean()
+    constant = st.matched_constant(study.conditions, R.primary_treatment) if R.primary_treatment else None
+    rows = []
+    if R.primary_treatment:
+        by = {p["control"]: p for p in prim}
+        k_vs_b = primary(per_seed, constant, ref, study.prereg, n_boot=n_boot, seed=study.seed) if constant else None
+        rows += claims.headline_claims2(by.get(constant), by.get(ref), k_vs_b, "study_per_seed")
+        rows.append(claims.relative_bins_claim(collisions, R.primary_treatment, ref, constant, "collisions"))
+        rows.append(claims.variance_rise_claim2(steps, R.primary_treatment, "steps", n_boot=n_boot, seed=study.seed))
+        rows.append(claims.low_variance_claim2(steps, R.primary_treatment, "steps"))
+    out.mkdir(parents=True, exist_ok=True)
+    artifacts.write_table(model.set_index("treatment"), out, "dose_model")
+    artifacts.write_table(mech.set_index("condition"), out, "mechanism")
+    claims.write(rows, out, "claims")
+    lines = [f"# The second edition's instrument on profile `{profile}` ({len(runs)} runs; uarl.analysis.edition.reanalyse)", ""]
+    for p in prim:
+        lines += [f"- {t}" for t in primary_text(p, study.prereg)]
+    for _, r in model.iterrows():
+        if np.isfinite(r.get("relative_residual", np.nan)):
+            lines.append(f"- {r['treatment']} against the fitted dose-response (b = {r['b']:.2f}): {r['relative_residual']:+.1%} "
+                         f"[{r['conservative_low']:+.1%}, {r['conservative_high']:+.1%}]: "
+                         + ("below" if r["below"] else "above" if r["above"] else "not distinguishable"))
+    lines += [f"- on-policy mean g of {c}: {v:.4f}" for c, v in doses["mean_g"].items() if np.isfinite(v)]
+    lines += [f"- claim: {r['claim'][:60]}...: {r['verdict']} ({r['ours']})" for r in rows]
+    text = "\n".join(lines) + "\n"
+    with artifacts.atomic_path(out / "reanalysis.md") as tmp:
+        tmp.write_text(text)
+    return text
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    from uarl import config
+
+    ap = argparse.ArgumentParser(prog="python -m uarl.analysis.edition",
+                                 description="the second edition's instrument on a study's records (figures untouched)")
+    ap.add_argument("--profile", default="v1")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--n-boot", type=int, default=2000)
+    args = ap.parse_args(argv)
+    try:
+        print(reanalyse(args.profile, args.out, args.n_boot))
+    except (config.ConfigError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
