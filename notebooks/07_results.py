@@ -52,6 +52,7 @@ study, P = S.study, S.P
 R = study.results
 runs = S.analysis_runs  # each run from its build folder or its committed record: verified
 episodes, collisions = logs.load_logs(runs)
+run_manifests = [artifacts.read_json(records.source(r) / "manifest.json") for r in runs]
 steps = logs.load_steps(runs)
 conditions = [c.name for c in study.conditions]
 ref = R.compare_to
@@ -192,7 +193,6 @@ front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_tre
 
 # %%
 if R.edition >= 2:
-    run_manifests = [artifacts.read_json(records.source(r) / "manifest.json") for r in runs]
     pre_commit = prereg.committed_commit(P.figures / prereg.FILE)
     if pre_commit is None:
         prereg_state = f"NO committed pre-registration at {P.figures / prereg.FILE} (exploratory)"
@@ -210,7 +210,7 @@ if R.edition >= 2:
     pc, pc_lines = ed.positive_control(per_seed, study.conditions, model, front, matched, study.prereg, R.n_boot, study.seed)
     artifacts.write_table(pc.set_index("condition") if len(pc) else pd.DataFrame({"condition": []}).set_index("condition"),
                           P.figures, "positive_control")
-    doses = ed.on_policy_dose(steps)
+    doses = ed.on_policy_dose(steps, study.algo.learning_starts)
     artifacts.write_table(doses.set_index(["condition", "seed"]), P.figures, "on_policy_dose")
     evals = logs.load_evaluations(runs)
     deploy = per_run_deploy = None
@@ -357,7 +357,6 @@ pd.DataFrame(ledger)[["claim", "ours", "verdict"]]
 # ## What the runs cost, and where they ran (from their manifests)
 
 # %%
-run_manifests = [artifacts.read_json(records.source(r) / "manifest.json") for r in runs]
 cost = st.cost(run_manifests)
 artifacts.write_table(cost, P.figures, "study_cost")
 cost

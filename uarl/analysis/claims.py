@@ -182,16 +182,7 @@ def variance_rise_claim(steps: pd.DataFrame, condition: str, source: str, horizo
     from uarl.analysis.study import bootstrap_ci
 
     s = steps[steps["condition"] == condition]
-    ends = s[s["termination"] == "collision"][["seed", "episode", "t"]]
-    per_seed = {}
-    for (sd, ep, tend) in ends.itertuples(index=False):
-        if tend < horizon:
-            continue
-        e = s[(s["seed"] == sd) & (s["episode"] == ep)].set_index("t")["signal"]
-        late = e.loc[tend - 4:tend].mean()
-        early = e.loc[tend - horizon:tend - horizon + 4].mean()
-        if np.isfinite(late) and np.isfinite(early):
-            per_seed.setdefault(sd, []).append(late - early)
+    per_seed = _episode_rise(s, s[s["termination"] == "collision"][["seed", "episode", "t"]], "signal", horizon)
     vals = np.array([np.mean(v) for v in per_seed.values()])
     n_ep = sum(len(v) for v in per_seed.values())
     if not len(vals):

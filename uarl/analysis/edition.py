@@ -288,17 +288,29 @@ def positive_control(per_seed: pd.DataFrame, conditions, model: pd.DataFrame, fr
 # --------------------------------------------------------------------------------------
 # Doses, deployment, mechanism
 # --------------------------------------------------------------------------------------
-def on_policy_dose(steps: pd.DataFrame) -> pd.DataFrame:
-    """Per (condition, seed): the mean g the penalty applied on the agent's own states, and the mean
-    risk penalty per km (``c_risk`` summed over km driven)."""
+def on_policy_g(steps: pd.DataFrame, learning_starts: int) -> float:
+    """The dose a placebo must match: the mean g over the scored states the agent itself visited after
+    ``learning_starts`` (the pilot's measure, ``uarl.rl.pilot``, and the study's check of it)."""
+    s = steps[steps["step"] > learning_starts]
+    if "scored" in s:
+        s = s[s["scored"]]
+    g = s["g"].astype(float)
+    return float(g[np.isfinite(g)].mean()) if len(g) else math.nan
+
+
+def on_policy_dose(steps: pd.DataFrame, learning_starts: int) -> pd.DataFrame:
+    """Per (condition, seed): the on-policy mean g (``on_policy_g``) and the risk penalty per km over all
+    of training (``c_risk`` summed over the km driven)."""
     from uarl.analysis.study import step_distance
 
     s = steps.copy()
     s["dist_step"] = step_distance(s)
-    g = s.groupby(["condition", "seed"], observed=True).agg(mean_g=("g", "mean"), c_risk=("c_risk", "sum"),
-                                                            m=("dist_step", "sum"), mean_speed=("speed", "mean"))
-    g["risk_cost_per_km"] = g["c_risk"] / (g["m"] / 1000.0)
-    return g.drop(columns=["c_risk", "m"]).reset_index()
+    rows = []
+    for (cond, seed), d in s.groupby(["condition", "seed"], observed=True):
+        rows.append({"condition": cond, "seed": int(seed), "mean_g": on_policy_g(d, learning_starts),
+                     "risk_cost_per_km": float(d["c_risk"].sum() / (d["dist_step"].sum() / 1000.0)),
+                     "mean_speed": float(d["speed"].mean())})
+    return pd.DataFrame(rows)
 
 
 DEPLOY_METRICS = ("limit_rate", "off_road_rate", "collision_rate", "collisions_per_km", "damage_per_km",
@@ -336,15 +348,16 @@ def deployment(evals: pd.DataFrame, train_maps, gate: float) -> tuple[pd.DataFra
 
 
 def collision_ahead(steps: pd.DataFrame, k: int) -> np.ndarray:
-    """For every step: does its episode end in a collision within the next ``k`` steps (itself included)?"""
+    """For every step: does its episode end in a collision within the next ``k`` steps (itself included)?
+    The risk-signal study's label (``uarl.risk.study.add_labels``) on the training logs, whose last step of
+    an episode carries its ending."""
+    from uarl.risk.study import add_labels
+
     key = [c for c in ("condition", "seed", "env", "episode") if c in steps.columns]
-    grp = steps.groupby(key, observed=True, sort=False).ngroup().to_numpy()
-    t = steps["t"].to_numpy(np.int64)
-    crash = (steps["termination"].astype(str) == "collision").to_numpy()
-    ends = np.bincount(grp, weights=crash.astype(float), minlength=grp.max() + 1) > 0
-    last = np.full(grp.max() + 1, -1, dtype=np.int64)
-    np.maximum.at(last, grp, t)
-    return ends[grp] & (last[grp] - t < k)
+    g = steps.groupby(key, observed=True, sort=False)
+    rows = pd.DataFrame({"termination": g["termination"].transform("last").astype(str).to_numpy(),
+                         "steps_to_end": (g["t"].transform("max") - steps["t"] + 1).to_numpy()})
+    return add_labels(rows, [k])[f"collision_{k}"].to_numpy(bool)
 
 
 def _auroc(label: np.ndarray, score: np.ndarray) -> float:
@@ -512,7 +525,7 @@ def reanalyse(profile: str, out=None, n_boot: int = 2000) -> str:
     signals = [c.name for c in study.conditions if c.risk is not None and c.risk.estimator != "constant"]
     model = dose_model(per_seed, signals, dose, n_boot=n_boot, seed=study.seed)
     mech = mechanism_summary(mechanism(steps, [c for c in study.conditions if c.risk is not None], R.mechanism_k))
-    doses = on_policy_dose(steps).groupby("condition", observed=True, sort=False)[["mean_g", "risk_cost_per_km"]].mean()
+    doses = on_policy_dose(steps, study.algo.learning_starts).groupby("condition", observed=True, sort=False)[["mean_g", "risk_cost_per_km"]].mean()
     constant = st.matched_constant(study.conditions, R.primary_treatment) if R.primary_treatment else None
     rows = []
     if R.primary_treatment:

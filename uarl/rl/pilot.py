@@ -94,18 +94,12 @@ def run(name: str, workers: int = 0) -> None:
     rl.train_and_record(todo, runs, workers=workers)
 
 
-def on_policy_g(steps: pd.DataFrame, learning_starts: int) -> float:
-    """Mean g over the scored states the agent visited after ``learning_starts``."""
-    s = steps[(steps["step"] > learning_starts) & steps["scored"]] if "scored" in steps else steps[steps["step"] > learning_starts]
-    g = s["g"].astype(float)
-    return float(g[np.isfinite(g)].mean()) if len(g) else math.nan
-
-
 def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per condition: seeds, on-policy mean g (mean and sd over seeds), mean collision speed; per pair:
     the paired spread of log(a / b) of the mean collision speed."""
     from uarl import records
     from uarl.analysis import study as st
+    from uarl.analysis.edition import on_policy_g
     from uarl.rl import logs
 
     spec = load(name)
