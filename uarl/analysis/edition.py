@@ -342,6 +342,8 @@ def deployment(evals: pd.DataFrame, train_maps, gate: float) -> tuple[pd.DataFra
             row[m] = float(v.mean()) if len(v) else math.nan
             if len(v) >= 2:
                 lo, hi = stats.t_interval(v)
+                if m.endswith("_rate"):  # a share: its interval within [0, 1]
+                    lo, hi = max(lo, 0.0), min(hi, 1.0)
                 row[f"{m}_ci_low"], row[f"{m}_ci_high"] = lo, hi
         rows.append(row)
     return per, pd.DataFrame(rows)

@@ -99,13 +99,9 @@ def load_evaluations(runs: list) -> pd.DataFrame | None:
         missing = [r.name for r, p in have if not p.exists()]
         raise ValueError(f"evaluation.csv: missing for {len(missing)} of {len(have)} runs ({', '.join(missing[:5])}): "
                          "every run of one study evaluates itself or none does (run.eval_episodes_per_map)")
-    frames = []
-    for r, p in present:
-        df = pd.read_csv(p)
-        df.insert(0, "seed", int(r.seed))
-        df.insert(0, "condition", r.condition.name)
-        frames.append(df)
-    return pd.concat(frames, ignore_index=True)
+    from uarl.rl.competence import run_evaluations
+
+    return run_evaluations([(r.condition.name, p.parent) for r, p in present]).rename(columns={"policy": "condition"})
 
 
 def log_dirs(runs: list) -> list[Path]:
