@@ -41,7 +41,7 @@ def test_the_pilot_measures_on_policy_doses_and_the_paired_spread(tmp_path, monk
         rl.run(s, threads=1)
         runs.append(pipeline.RunSpec(s.study, s.condition, s.seed, s.artifact, s.input_dirs, tmp_path / "records"))
         records.export(runs[-1])
-    monkeypatch.setattr(pilot, "specs_of", lambda spec, require_clean=True: runs)
+    monkeypatch.setattr(pilot, "recorded_specs", lambda spec: runs)
     per_cond, pairs = pilot.summary(name)
     c = per_cond.set_index("condition")
     assert c.loc["constant", "on_policy_g"] == pytest.approx(0.2) and c.loc["constant", "seeds"] == 3

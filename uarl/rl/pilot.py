@@ -76,12 +76,36 @@ def specs_of(spec: dict, require_clean: bool = True) -> list:
     from uarl.stages import Stages
 
     stages = Stages(spec["profile"], dict(spec.get("overrides") or {}))
-    study = stages.study
-    keep = [c.model_copy(update={"seeds": None}) for c in study.conditions if c.name in spec["conditions"]]  # the pilot's seeds
-    study = study.model_copy(update={"conditions": tuple(keep), "run": study.run.model_copy(update={"seeds": tuple(spec["seeds"])})})
-    P = SimpleNamespace(profile="pilot", rl=BUILD / "pilot" / "rl", records=RUNS, require_clean=require_clean)
-    needs_calib = any(c.risk is not None for c in keep)
-    return pipeline.specs(study, P, stages.il, stages.calib if needs_calib else None)
+    study = _pilot_study(stages.study, spec)
+    needs_calib = any(c.risk is not None for c in study.conditions)
+    return pipeline.specs(study, _paths(require_clean), stages.il, stages.calib if needs_calib else None)
+
+
+def _paths(require_clean: bool = True) -> SimpleNamespace:
+    return SimpleNamespace(profile="pilot", rl=BUILD / "pilot" / "rl", records=RUNS, require_clean=require_clean)
+
+
+def _pilot_study(study, spec: dict):
+    """The profile's study reduced to the pilot's conditions, each on the pilot's seeds."""
+    keep = [c.model_copy(update={"seeds": None}) for c in study.conditions if c.name in spec["conditions"]]
+    return study.model_copy(update={"conditions": tuple(keep), "run": study.run.model_copy(update={"seeds": tuple(spec["seeds"])})})
+
+
+def recorded_specs(spec: dict) -> list:
+    """The pilot's runs that have a committed record, from the records alone (no build folder)."""
+    from uarl import records
+    from uarl.artifacts import ArtifactError
+
+    study = _pilot_study(study_of(spec), spec)
+    out = []
+    for c in study.conditions:
+        for seed in spec["seeds"]:
+            one = study.model_copy(update={"conditions": (c,), "run": study.run.model_copy(update={"seeds": (seed,)})})
+            try:
+                out += records.recorded_specs(one, _paths(False), say=lambda *_: None)
+            except ArtifactError:  # not recorded (yet)
+                pass
+    return out
 
 
 def run(name: str, workers: int = 0) -> None:
@@ -97,13 +121,12 @@ def run(name: str, workers: int = 0) -> None:
 def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per condition: seeds, on-policy mean g (mean and sd over seeds), mean collision speed; per pair:
     the paired spread of log(a / b) of the mean collision speed."""
-    from uarl import records
     from uarl.analysis import study as st
     from uarl.analysis.edition import on_policy_g
     from uarl.rl import logs
 
     spec = load(name)
-    runs = [r for r in specs_of(spec, require_clean=False) if records.is_recorded(r)]
+    runs = recorded_specs(spec)
     if not runs:
         raise ValueError(f"pilot {name}: no recorded run under {RUNS} (python -m uarl.rl.pilot run {name})")
     ls = runs[0].study.algo.learning_starts
