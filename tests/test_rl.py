@@ -275,13 +275,17 @@ def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
 
     study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 400, "checkpoint_every": 100})
     [spec] = rl.specs(study, _paths(tmp_path))
-    staging, killed = spec.artifact.staging, []
+    staging, killed, config = spec.artifact.staging, [], {}
 
     def killer():
+        import ray
+
         state_file = staging / rl.CHECKPOINT_DIR / rl.STATE
         deadline = time.time() + 240
         while time.time() < deadline and not killed:
             try:
+                if not config and ray.is_initialized():  # the local instance this run started
+                    config.update(ray._private.worker._global_node._ray_params._system_config)
                 prog = json.loads((staging / rl.PROGRESS).read_text())
                 if state_file.exists() and prog["steps"] >= json.loads(state_file.read_text())["step"] + 40:
                     os.kill(prog["pid"], signal.SIGKILL)
@@ -300,6 +304,8 @@ def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
     man = spec.artifact.manifest()
     assert killed[0] is not None and man["resumed_from"] is not None and man["resumed_from"] > 0
     _check_logs(out, man["steps"])
+    # its node health check relaxed: a busy machine must not declare its own raylet dead
+    assert {k: config.get(k) for k in rl.LOCAL_RAY_SYSTEM_CONFIG} == rl.LOCAL_RAY_SYSTEM_CONFIG
 
 
 def test_random_policy_reference():

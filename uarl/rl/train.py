@@ -503,6 +503,13 @@ def _run_all_local(runs, bars, total: int, workers: int) -> list[Path]:
     return out
 
 
+LOCAL_RAY_SYSTEM_CONFIG = {"health_check_failure_threshold": 60, "health_check_period_ms": 5000,
+                           "health_check_timeout_ms": 30000}
+"""A local Ray instance's node health check, relaxed: with every core busy training, the default
+detector (5 missed checks of 3 s) once marked this machine's own raylet dead mid-run
+(``LocalRayletDiedError`` in a full test run beside training). A local node cannot be lost to the
+network; a worker's death is still seen at once (its socket), so retries are not slowed."""
+
 RAY_NODES: dict[str, str] = {}
 """Run folder name -> the Ray node that finished it (the last ``run_all`` with the Ray backend)."""
 
@@ -529,8 +536,9 @@ def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) 
         if started:
             # the package travels to the workers through the working directory only on a cluster;
             # locally the workers import it from this environment like the notebook does
+            local = {"_system_config": LOCAL_RAY_SYSTEM_CONFIG} if address is None else {}
             ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False,
-                     runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}})
+                     runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}}, **local)
             if reaper is not None:
                 reaper.mark(ray._private.worker._global_node.get_session_dir_path())
         return _ray_tasks(ray, runs, bars, total, max_retries, started)
