@@ -1,6 +1,7 @@
 # The second edition of the study (issue 19; make paper): figures/ and results/paper/, only from a
-# committed work tree. DRAFT until its pre-registration (figures/prereg.md, python -m uarl.analysis.prereg)
-# is committed: 05 trains no run of it before (prereg.required). The first study: params/v1.yaml.
+# committed work tree. Its pre-registration (figures/prereg.md, python -m uarl.analysis.prereg) is
+# generated from this file and committed before its first run: 05 trains no run of it before
+# (prereg.required). The first study: params/v1.yaml.
 # Paper scale. Only values that differ from the defaults in uarl/config.py.
 publish: true
 seed: 0
@@ -36,22 +37,24 @@ run:
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]      # every condition; the primary pair and the positive control more (below)
   random_episodes_per_map: 25
   eval_episodes_per_map: 10   # deployment: each final policy on the fixed evaluation episodes (uarl.rl.competence)
-# DOSES: placeholders until the pilot (results/pilot/rounds/doses.yaml) measures them on the agent's own
-# states: constant g = the aware agent's on-policy mean g (the first study's: 6.1% below 0.0919 -> 0.0863);
-# the oracle's gain such that its on-policy mean g is the constant's (the first study's 0.023 -> x3.75).
-# SEEDS of the primary pair and the positive control: the pilot's paired spread decides (uarl.analysis.prereg).
+  common_random_numbers: true # paired runs share every random stream (uarl.rl.crn)
+# DOSES, from the pilot (results/pilot/doses_summary.md; python -m uarl.rl.pilot summary doses): every
+# constant's g = the aware agent's on-policy mean g, 0.0738 (3 seeds, sd 0.0018); the oracle's gain
+# rescaled from 3.75 (on-policy g 0.0903) to that g: 3.06.
+# SEEDS of the primary pair and the positive control: 40, at least what the pilot's paired spread
+# (floored at the first study's 0.158) needs for both tests (uarl.analysis.prereg: 33 and 39).
 conditions:
   - {name: baseline, role: control}
   - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment,
      seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]}
-  - {name: constant, l_risk: 0.02, risk: {estimator: constant, params: {g: 0.0863}}, role: dose,
+  - {name: constant, l_risk: 0.02, risk: {estimator: constant, params: {g: 0.0738}}, role: dose,
      seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]}
-  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {gain: 3.75}}, role: positive_control,
+  - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {gain: 3.06}}, role: positive_control,
      seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]}
-  - {name: constant_quarter, l_risk: 0.005, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
-  - {name: constant_half, l_risk: 0.01, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
-  - {name: constant_double, l_risk: 0.04, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
-  - {name: constant_quadruple, l_risk: 0.08, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
+  - {name: constant_quarter, l_risk: 0.005, risk: {estimator: constant, params: {g: 0.0738}}, role: dose}
+  - {name: constant_half, l_risk: 0.01, risk: {estimator: constant, params: {g: 0.0738}}, role: dose}
+  - {name: constant_double, l_risk: 0.04, risk: {estimator: constant, params: {g: 0.0738}}, role: dose}
+  - {name: constant_quadruple, l_risk: 0.08, risk: {estimator: constant, params: {g: 0.0738}}, role: dose}
 results:
   n_boot: 10000
   primary_treatment: uncertainty_aware
@@ -59,5 +62,12 @@ results:
 prereg:
   required: true
   secondary: [[oracle, constant], [uncertainty_aware, baseline], [oracle, baseline]]
+  pilot_sd_log_ratio: 0.158
+  ms_per_transition: 12.0      # the pilot's constant and oracle runs (Intel Xeon, 2 runs at a time): 11.3-13.9
+  ms_per_transition_il: 25.4   # the pilot's aware runs (same machine): 24.9-26.3
+  parallel_runs: 2
   notes:
-    - "DRAFT: doses, seeds and the agent are set from the tuning (results/tuning) and the pilot (results/pilot) before this protocol is committed"
+    - "Agent: results/tuning/chosen.yaml (round3/ddpg_v1_60k by results/tuning/RULE.md): DDPG on the frozen IL features, 60,000 transitions; it does not meet issue 18's competence goal (pooled limit rate on the training maps 0.24 / 0.46), so the competence gate will fail most runs: they are reported, never dropped"
+    - "Doses from the pilot results/pilot/rounds/doses.yaml (seeds 200-202, 60,000 transitions, without common random numbers): aware on-policy mean g 0.0738 (sd 0.0018) -> every constant's g; oracle on-policy g 0.0903 at gain 3.75 -> gain 3.06 (its g is linear in the gain)"
+    - "Spread: the pilot's paired sd of log(aware / constant) 0.079 (3 seeds) is below the first study's 0.158; the seeds are planned for 0.158"
+    - "The pilot ran without common random numbers (added after it): its doses do not depend on them"

@@ -41,6 +41,7 @@ run:
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]      # every condition (>= 10 paired seeds)
   random_episodes_per_map: 25
   eval_episodes_per_map: 10   # deployment: each final policy on the fixed evaluation episodes (uarl.rl.competence)
+  common_random_numbers: true # paired runs share every random stream (uarl.rl.crn); its pilot runs with them too
 # DOSES: placeholders until this algorithm's own pilot (results/pilot/rounds/doses_sac.yaml) measures them on
 # the agent's own states: constant g = the aware agent's on-policy mean g (the first study's: 6.1% below 0.0919 -> 0.0863);
 # the oracle's gain such that its on-policy mean g is the constant's (the first study's 0.023 -> x3.75).

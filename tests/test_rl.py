@@ -654,3 +654,104 @@ def test_runs_on_a_multi_node_ray_cluster_survive_the_loss_of_a_node(tmp_path):
         _check_logs(d, r.artifact.manifest()["steps"])
         _check_steps(d, pd.read_csv(d / rl.EPISODES))
     assert rl.RAY_NODES[victim.artifact.dir.name] != second.unique_id  # finished on the node that remained
+
+
+# --------------------------------------------------------------------------------------
+# Common random numbers (run.common_random_numbers, uarl.rl.crn)
+# --------------------------------------------------------------------------------------
+def test_episode_seeds_make_an_episode_the_same_whenever_it_starts():
+    from uarl.rl import crn
+    from uarl.scenario.sim import make_env
+
+    seeds = {crn.episode_seed(s, i, k) for s in (0, 1) for i in (0, 1) for k in range(50)}
+    assert len(seeds) == 200  # distinct per run seed, env and episode
+    a, b = (crn.EpisodeSeeds(make_env("track", 32, duration=5.0), seed=7, env_index=1) for _ in range(2))
+    a.reset(seed=123), b.reset(seed=456)  # the caller's seed is overridden
+    for env, n in ((a, 3), (b, 17)):  # episode 0 ends at different steps in the two runs
+        for _ in range(n):
+            env.step(env.action_space.sample())
+    (oa, ia), (ob, ib) = a.reset(), b.reset()
+    assert ia["episode_seed"] == ib["episode_seed"] == crn.episode_seed(7, 1, 1)
+    np.testing.assert_array_equal(oa["image"], ob["image"])
+    assert oa["image"].std() > 0  # not a blank frame
+    other = crn.EpisodeSeeds(make_env("track", 32, duration=5.0), seed=8, env_index=1, start=1)
+    assert not np.array_equal(other.reset()[0]["image"], oa["image"])  # another run seed: another episode
+
+
+def test_stream_noise_depends_on_the_seed_alone_and_survives_a_checkpoint():
+    import cloudpickle
+
+    from uarl.rl.crn import StreamNoise
+
+    a, b, c = StreamNoise(3, np.full(2, 0.15)), StreamNoise(3, np.full(2, 0.15)), StreamNoise(4, np.full(2, 0.15))
+    np.random.seed(0)
+    first = [a() for _ in range(5)]
+    np.random.seed(1)  # the global generator is not its stream
+    b.reset()  # an episode's end does not restart it
+    assert np.array_equal(np.stack(first), np.stack([b() for _ in range(5)]))
+    assert not np.array_equal(np.stack(first), np.stack([c() for _ in range(5)]))
+    restored = cloudpickle.loads(cloudpickle.dumps(a))  # saved with the model at a checkpoint
+    assert np.array_equal(restored(), a()) and np.std(first) > 0.05
+
+
+def test_an_estimator_in_a_private_torch_stream_leaves_the_global_stream_alone(tmp_path):
+    import torch
+
+    from uarl.risk.estimators import RiskContext, build
+    from uarl.rl import crn
+
+    il, _ = _il_artifacts(tmp_path)
+    est = crn.private(build("mc_dropout", {"p": 0.3, "N": 4}, RiskContext(il_dir=il.dir, seed=0)), seed=5)
+    images = np.random.default_rng(0).integers(0, 255, (2, 3, 64, 64), dtype=np.uint8)
+    torch.manual_seed(11)
+    before = torch.get_rng_state().clone()
+    v1, v2 = est(images, [{}, {}]).signal, est(images, [{}, {}]).signal
+    assert torch.equal(torch.get_rng_state(), before)  # the algorithm's stream: untouched
+    assert not np.allclose(v1, v2)  # its own stream advances: new masks each call
+    again = crn.private(build("mc_dropout", {"p": 0.3, "N": 4}, RiskContext(il_dir=il.dir, seed=0)), seed=5)
+    torch.manual_seed(99)  # whatever the global state, the private stream is the seed's
+    np.testing.assert_allclose(again(images, [{}, {}]).signal, v1)
+
+
+def test_paired_runs_with_common_random_numbers_share_their_episodes(tmp_path):
+    from uarl.rl import crn
+
+    conditions = [{"name": "baseline"},
+                  {"name": "constant", "l_risk": 3.0, "risk": {"estimator": "constant", "params": {"g": 1.0}}}]
+    study = _study(conditions=conditions, run={"common_random_numbers": True, "total_steps": 300})
+    plain = _study(conditions=conditions)
+    runs, off = rl.specs(study, _paths(tmp_path)), rl.specs(plain, _paths(tmp_path / "off"))
+    assert runs[0].artifact.key != off[0].artifact.key  # a behaviour of its own
+    assert "common_random_numbers" in runs[0].artifact.behaviour and "common_random_numbers" not in off[0].artifact.behaviour
+    eps = []
+    for r in runs:
+        stopped = rl.run(r, threads=1, stop_after=150)  # and resumed from its checkpoint at 100
+        assert stopped == r.artifact.staging
+        ep, _ = _check_logs(rl.run(r, threads=1), study.run.total_steps)
+        eps.append(ep)
+        for i, g in ep.groupby("env"):  # env i's episodes are its seeds in order, none drawn twice
+            ks = [next(k for k in range(200) if crn.episode_seed(3, i, k) == s) for s in g["episode_seed"]]
+            assert ks == sorted(set(ks)) and ks[0] == 0
+    a, b = eps
+    assert not a[["end_step", "length"]].equals(b[["end_step", "length"]])  # the runs did differ
+    for i in (0, 1):
+        sa, sb = (e[e["env"] == i]["episode_seed"].to_numpy() for e in (a, b))
+        n = min(len(sa), len(sb))
+        assert n >= 2 and np.array_equal(sa[:n], sb[:n])  # the same episodes, whenever each started
+
+
+def test_the_primary_pair_and_the_positive_control_are_trained_first(tmp_path):
+    from uarl import records
+
+    conditions = [{"name": "baseline"}, {"name": "half", "l_risk": 0.01, "risk": {"estimator": "constant", "params": {"g": 0.1}}},
+                  {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "constant", "params": {"g": 0.2}}, "role": "treatment"},
+                  {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant", "params": {"g": 0.1}}},
+                  {"name": "oracle", "l_risk": 0.05, "risk": {"estimator": "oracle"}, "role": "positive_control"}]
+    study = _study(conditions=conditions, run={"seeds": [0, 1]},
+                   results={"primary_treatment": "aware", "primary_controls": ["constant"]})
+    order = [(r.condition.name, r.seed) for r in records.plan(rl.specs(study, _paths(tmp_path)))]
+    assert order == [("aware", 0), ("constant", 0), ("oracle", 0), ("aware", 1), ("constant", 1), ("oracle", 1),
+                     ("baseline", 0), ("half", 0), ("baseline", 1), ("half", 1)]
+    plain = _study(conditions=conditions[:2], run={"seeds": [0, 1]})  # no primary comparison: seed-major
+    assert [(r.condition.name, r.seed) for r in records.plan(rl.specs(plain, _paths(tmp_path)))] == \
+        [("baseline", 0), ("half", 0), ("baseline", 1), ("half", 1)]

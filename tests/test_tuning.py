@@ -99,7 +99,8 @@ def test_the_winner_rule_as_written():
 def test_the_paper_profile_runs_the_agent_the_tuning_chose():
     """results/tuning/chosen.yaml names a round's configuration; the second edition's baseline on a tuning
     seed is that configuration's recorded run, key for key (computed from the committed records alone, so
-    the study cannot drift from the tuned agent)."""
+    the study cannot drift from the tuned agent). The study adds common random numbers (how paired runs
+    draw their random streams, not the agent): with them off, its baseline is the tuned run itself."""
     import yaml
 
     from uarl import config, records
@@ -112,7 +113,9 @@ def test_the_paper_profile_runs_the_agent_the_tuning_chose():
     seed = int(mine["seed"].iloc[0])
     only_baseline = {"run.seeds": [seed], "conditions": [{"name": "baseline", "role": "control"}],
                      "results.primary_treatment": None, "results.primary_controls": [], "prereg.secondary": [],
-                     "risk_study.policy_conditions": ["baseline"], "risk_study.policy_seeds": [seed]}
+                     "risk_study.policy_conditions": ["baseline"], "risk_study.policy_seeds": [seed],
+                     "run.common_random_numbers": False}
+    assert config.load("paper").run.common_random_numbers  # the study's own runs pair their streams
     study = config.load("paper", only_baseline)
     [spec] = records.recorded_specs(study, tuning.tuning_paths(False))  # raises unless its record is there
     assert spec.artifact.dir.name == mine[mine["seed"] == seed]["run"].iloc[0]

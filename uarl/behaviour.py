@@ -45,6 +45,8 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "algo.td3": (1, "uarl/rl/algos.py: stable-baselines3's TD3 as constructed there (noise, policy delay, target smoothing)"),
     "algo.sac": (1, "uarl/rl/algos.py: stable-baselines3's SAC as constructed there (entropy coefficient, policy)"),
     "observation.previous_action": (1, "uarl/rl/encoder.py PreviousAction: the agent's previous action in its observation"),
+    "common_random_numbers": (1, "uarl/rl/crn.py and its use in uarl/rl/train.py, algos.py: per-episode env seeds, "
+                                 "the exploration noise stream, the estimator's private torch stream, episode_seed logged"),
     "evaluation": (1, "uarl/rl/competence.py: the deterministic evaluation episodes of a final policy (seeds, maps, "
                       "what evaluation.csv holds)"),
     "training_loop": (1, "uarl/rl/train.py run() and RunLogger: seeding, env construction, callbacks, what a run logs"),
@@ -74,13 +76,15 @@ CALIBRATION = ("il_network", "mc_dropout", "calibration", "estimator.mc_dropout"
 
 
 def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, previous_action: bool = False,
-           evaluation: bool = False) -> tuple[str, ...]:
+           evaluation: bool = False, common_random_numbers: bool = False) -> tuple[str, ...]:
     """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
     encoder, the algorithm and the training loop (which also fixes what it logs); the previous
     action in the observation and the final policy's evaluation where the run has them."""
     out = ["scenario", "reward", f"encoder.{encoder}", f"algo.{algo}", "training_loop"]
     if previous_action:
         out.append("observation.previous_action")
+    if common_random_numbers:
+        out.append("common_random_numbers")
     if evaluation:
         out += ["evaluation", "expert"]
     if estimator_name is not None:

@@ -340,6 +340,11 @@ class RunConfig(Section):
     """``episode``: every k-th step of each episode (the first study's); ``aligned``: every k-th
     step of the vector env, all environments in one batched forward (first and last steps still
     always; ``uarl.rl.reward.RiskAwareVecReward``)."""
+    common_random_numbers: bool = neutral(False)
+    """Paired runs (one seed, different conditions) draw the same random numbers for the same things
+    (``uarl.rl.crn``): the k-th episode of environment i has the same seed, the t-th action the same
+    exploration noise, and an estimator's dropout masks a torch stream of their own; without it
+    (the first study's runs, the tuning's) the streams part as soon as two runs' episodes end apart."""
     diagnostics_every: PosInt = 500
     """Steps between two rows of ``diagnostics.csv`` (critic Q, actor pre-tanh, actions)."""
     eval_episodes_per_map: NonNegInt = neutral(0)

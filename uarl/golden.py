@@ -59,11 +59,13 @@ CASES = {
     "oracle": {"name": "oracle", "l_risk": 0.05, "risk": {"estimator": "oracle"}},
     "td3": {"name": "baseline"},
     "sac_aware": {"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4, "fold_bn": True}}},
+    "crn_aware": {"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}},
 }
 """Golden case -> its condition; together they exercise every component of an RL run."""
 CASE_STUDY = {
     "td3": {"algo": {"name": "td3", "previous_action": True}, "run": {"eval_episodes_per_map": 1}},
     "sac_aware": {"algo": {"name": "sac"}, "run": {"risk_schedule": "aligned"}},
+    "crn_aware": {"run": {"common_random_numbers": True}},
 }
 """Golden case -> what its study sets beside ``STUDY`` (the other algorithms and options)."""
 

@@ -160,7 +160,16 @@ def plan(runs, need_models=()) -> list:
     in ``need_models`` (a later notebook drives their final model) without a complete artifact."""
     needed = {r.artifact.dir.name for r in need_models}
     todo = [r for r in runs if not r.artifact.is_valid() and (r.artifact.dir.name in needed or not is_recorded(r))]
-    return sorted(todo, key=lambda r: r.seed)  # seed-major: a part of the study that finishes is paired across conditions
+    # the primary comparison and the positive control first (the pre-registration's order), then the rest;
+    # seed-major within each: a part of the study that finishes is paired across conditions
+    return sorted(todo, key=lambda r: (r.condition.name not in first_conditions(r.study), r.seed))
+
+
+def first_conditions(study) -> set[str]:
+    """The conditions trained first: the primary treatment, its controls and the positive controls."""
+    res = study.results
+    return ({res.primary_treatment} if res.primary_treatment else set()) | set(res.primary_controls) \
+        | {c.name for c in study.conditions if c.role == "positive_control"}
 
 
 class _Recorded:

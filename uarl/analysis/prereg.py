@@ -96,6 +96,10 @@ def render(study, profile: str) -> str:
               f"held-out {study.env.heldout_map}), risk scored every {run.risk_every} steps ({run.risk_schedule} schedule)",
               f"- deployment: each final policy drives {run.eval_episodes_per_map} fixed evaluation episodes per map "
               f"(training maps and the held-out map), deterministically",
+              "- common random numbers: paired runs (one seed) share the k-th episode's seed of every environment, the "
+              "exploration noise of the t-th action and the replay minibatches; an estimator draws from a stream of its "
+              "own (uarl.rl.crn)" if run.common_random_numbers else
+              "- no common random numbers: paired runs share their seed, their streams part as their episodes do",
               ]
     hours = planned_hours(study)
     if hours is not None:

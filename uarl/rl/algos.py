@@ -30,11 +30,15 @@ def _common(spec, venv, device) -> dict:
                 gradient_steps=a.gradient_steps, policy_kwargs=_policy_kwargs(a), seed=spec.seed, device=device, verbose=0)
 
 
-def _noise(a, venv):
+def _noise(spec, venv):
     import numpy as np
     from stable_baselines3.common.noise import NormalActionNoise
 
-    n_actions = venv.action_space.shape[0]
+    a, n_actions = spec.study.algo, venv.action_space.shape[0]
+    if spec.study.run.common_random_numbers:  # a stream of its own, seeded by the run's seed alone
+        from uarl.rl.crn import StreamNoise
+
+        return StreamNoise(spec.seed, a.action_noise * np.ones(n_actions))
     return NormalActionNoise(np.zeros(n_actions), a.action_noise * np.ones(n_actions))
 
 
@@ -42,7 +46,7 @@ def _ddpg(spec, venv, device):
     from uarl.rl.ddpg import DDPG
 
     a = spec.study.algo
-    return DDPG(**_common(spec, venv, device), action_noise=_noise(a, venv), actor_warmup=a.actor_warmup,
+    return DDPG(**_common(spec, venv, device), action_noise=_noise(spec, venv), actor_warmup=a.actor_warmup,
                 preact_l2=a.preact_l2)
 
 
@@ -50,7 +54,7 @@ def _td3(spec, venv, device):
     from stable_baselines3 import TD3
 
     a = spec.study.algo
-    return TD3(**_common(spec, venv, device), action_noise=_noise(a, venv), policy_delay=a.policy_delay,
+    return TD3(**_common(spec, venv, device), action_noise=_noise(spec, venv), policy_delay=a.policy_delay,
                target_policy_noise=a.target_policy_noise, target_noise_clip=a.target_noise_clip)
 
 

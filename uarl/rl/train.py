@@ -83,7 +83,7 @@ def make_encoder(spec: RunSpec):
     return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device)
 
 
-def make_vec_env(spec: RunSpec, encoder=None):
+def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None = None):
     """n_envs environments; env i drives ``train_maps[i % len(train_maps)]`` (every map equally).
 
     Reward: the risk-aware reward of the run's condition (its estimator reads the images);
@@ -96,12 +96,24 @@ def make_vec_env(spec: RunSpec, encoder=None):
 
     kwargs = spec.study.env.env_kwargs(spec.study.run.duration)
     size = spec.study.env.image_size
+    crn = spec.study.run.common_random_numbers
+    starts = episode_starts or [0] * len(spec.env_maps)
 
-    def factory(m: str):
+    def factory(m: str, i: int):
+        if crn:  # common random numbers: episode k of env i has the same seed in every run of this seed
+            from uarl.rl.crn import EpisodeSeeds
+
+            return lambda: EpisodeSeeds(make_env(m, size, **kwargs), spec.seed, i, starts[i])
         return lambda: make_env(m, size, **kwargs)
 
-    venv = DummyVecEnv([factory(m) for m in spec.env_maps])
-    venv = RiskAwareVecReward(venv, spec.coefficients(), make_estimator(spec), every=spec.study.run.risk_every,
+    venv = DummyVecEnv([factory(m, i) for i, m in enumerate(spec.env_maps)])
+    estimator = make_estimator(spec)
+    if crn:  # its dropout masks from a torch stream of its own: the algorithm's stream is the paired runs'
+        from uarl.imitation.model import device
+        from uarl.rl.crn import private
+
+        estimator = private(estimator, spec.seed, cuda=device(spec.study.run.device).type == "cuda")
+    venv = RiskAwareVecReward(venv, spec.coefficients(), estimator, every=spec.study.run.risk_every,
                               aligned=spec.study.run.risk_schedule == "aligned")
     if encoder is not None:
         from uarl.rl.encoder import FeatureObservation
@@ -196,6 +208,7 @@ class RunLogger:
                 "mean_speed": a["speed"] / a["length"], "mean_g": float(np.mean(a["g"])) if a["g"] else np.nan,
                 "mean_signal": float(np.mean(a["signal"])) if a["signal"] else np.nan,
                 "r_task": a["r_task"], "c_coll": a["c_coll"], "c_risk": a["c_risk"],
+                **({"episode_seed": info["episode_seed"]} if "episode_seed" in info else {}),
             })
             if collided:
                 self.collisions.append({"condition": self.condition, "seed": self.spec.seed, "step": step, "episode": ep, "env": i,
@@ -260,7 +273,8 @@ class RunLogger:
     def flush(self) -> None:
         write_steps(self.steps_table(), self.dir / STEPS)
         _write_csv(pd.DataFrame(self.diagnostics), self.dir / DIAGNOSTICS)
-        _write_csv(pd.DataFrame(self.episodes, columns=self.EPISODE_COLUMNS), self.dir / EPISODES)
+        columns = self.EPISODE_COLUMNS + (["episode_seed"] if self.spec.study.run.common_random_numbers else [])
+        _write_csv(pd.DataFrame(self.episodes, columns=columns), self.dir / EPISODES)
         _write_csv(pd.DataFrame(self.collisions, columns=self.COLLISION_COLUMNS), self.dir / COLLISIONS)
 
     def progress(self, step: int, total: int) -> dict:
@@ -324,6 +338,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
 
     from uarl.imitation.train import seed_everything
     from uarl.imitation.model import device
+    from uarl.rl import crn
 
     if threads:
         torch.set_num_threads(threads)
@@ -341,7 +356,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                     shutil.rmtree(f) if f.is_dir() else f.unlink()
             seed_everything(spec.seed)
             encoder = make_encoder(spec)
-            venv = make_vec_env(spec, encoder)
+            venv = make_vec_env(spec, encoder, (state or {}).get("episode_seeds"))
             ckpt = staging / CHECKPOINT_DIR
             if state is None:
                 model = _new_model(spec, venv)
@@ -379,6 +394,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                     "episodes": len(logger.episodes), "collisions": len(logger.collisions),
                     "diagnostics": len(logger.diagnostics), "next_episode": logger.next_episode, "recorded": logger.recorded,
                     "steps": len(logger.steps["step"]),
+                    **({"episode_seeds": crn.counters(venv)} if spec.study.run.common_random_numbers else {}),
                     "seconds": before + time.perf_counter() - t0,  # wall time of every segment up to here
                 })
                 for f in ckpt.iterdir():  # older checkpoints

@@ -10,3 +10,12 @@ note: >
 profile: paper
 seeds: [200, 201, 202]
 conditions: [uncertainty_aware, constant, oracle]
+# Pinned after the runs (2026-12-16), when params/paper.yaml took the pilot's doses and common random
+# numbers: the conditions and the run options exactly as these runs were made (their identities).
+overrides:
+  run.common_random_numbers: false
+  conditions:   # (the baseline only because the profile's results section names it; the pilot runs the three)
+    - {name: baseline, role: control}
+    - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout, params: {p: 0.3, N: 20}}, role: treatment}
+    - {name: constant, l_risk: 0.02, risk: {estimator: constant, params: {g: 0.0863}}, role: dose}
+    - {name: oracle, l_risk: 0.02, risk: {estimator: oracle, params: {gain: 3.75}}, role: positive_control}
