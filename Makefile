@@ -42,16 +42,17 @@ paper: $(foreach n,$(NOTEBOOKS),build/paper/notebooks/$(n).ipynb)
 v1: $(foreach n,$(NOTEBOOKS),build/v1/notebooks/$(n).ipynb)
 smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
 
-# The studies' results (07) from their committed records alone: minutes, no data, networks or
-# training. The first study (profile v1: results/v1/runs -> results/v1/figures), then the second
-# edition (profile paper: results/paper/runs -> figures/) once it has records; while it is
-# incomplete, SEEDS restricts it to the seeds recorded so far (an interim view, recorded in
-# figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
+# The studies' results (07) and competence tables (08) from their committed records alone: minutes,
+# no data, networks or training. The first study (profile v1: results/v1/runs -> results/v1/figures),
+# then the second edition (profile paper: results/paper/runs -> figures/) once it has records; while it
+# is in progress, 07 reads the runs recorded so far (an interim view: every verdict names the seeds it
+# has); SEEDS restricts it further (recorded in figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
 figures: | $(STAMP)
 	$(BIN)/python -m uarl.notebook 07_results --profile v1
 	@for p in paper paper_sac; do \
 	  if ls results/$$p/runs/*/manifest.json >/dev/null 2>&1; then \
 	    $(BIN)/python -m uarl.notebook 07_results --profile $$p $(if $(SEEDS),-p run.seeds "$(SEEDS)") || exit 1; \
+	    $(BIN)/python -m uarl.notebook 08_competence --profile $$p || exit 1; \
 	  else echo "the second edition (profile $$p) has no committed run yet: its figures were not rebuilt"; fi; \
 	done
 

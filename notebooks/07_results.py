@@ -50,7 +50,9 @@ from uarl.analysis import prereg
 S = stages.Stages(profile, overrides)  # the validated study
 study, P = S.study, S.P
 R = study.results
-runs = S.analysis_runs  # each run from its build folder or its committed record: verified
+# each run from its build folder or its committed record, verified; a second edition in progress: the
+# runs finished so far (an interim view: every verdict below says how many of its pre-registered seeds it has)
+runs = S.finished_runs if R.edition >= 2 else S.analysis_runs
 episodes, collisions = logs.load_logs(runs)
 run_manifests = [artifacts.read_json(records.source(r) / "manifest.json") for r in runs]
 steps = logs.load_steps(runs)

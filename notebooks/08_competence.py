@@ -34,27 +34,21 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, pipeline, records, stages
+from uarl import artifacts, records, stages
 from uarl.rl import competence
 from uarl.rl import tuning
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
-il = S.il
 maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
-ref = pipeline.competence_reference(study, P, il)
 
 # %% [markdown]
 # ## The reference policies (an artifact, reused while its parameters and the IL weights stay)
+# Built where the IL networks are, and committed beside a publishing profile's records
+# (`results/<profile>/competence/`), so that `make figures` rebuilds this table on a fresh clone.
 
 # %%
-def make(d):
-    episodes = competence.reference(study, il.dir)
-    with artifacts.atomic_path(d / "episodes.csv") as tmp:
-        episodes.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
-
-
-ref.ensure(make)
+ref = competence.reference_artifact(S)
 reference = pd.read_csv(ref.path("episodes.csv"))
 competence.summarise(reference)
 
@@ -65,7 +59,7 @@ competence.summarise(reference)
 
 # %%
 sources = []
-for r in S.analysis_runs:
+for r in S.recorded_runs:  # a study in progress: the runs recorded so far
     d = records.source(r)
     if d is not None and (d / "evaluation.csv").exists():
         sources.append((f"{r.condition.name} ({study.algo.name}, this study)", d))

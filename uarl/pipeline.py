@@ -104,11 +104,13 @@ def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: 
     return _artifact(P, P.risk_study, "policy_signals", "policy_signal_study", params, inputs, components, study.seed)
 
 
-def competence_reference(study: Study, P: Paths, il: Artifact) -> Artifact:
-    """The reference policies (expert, IL steering with a speed controller, random) on the fixed evaluation episodes."""
+def competence_reference(study: Study, P: Paths, il, root: Path | None = None) -> Artifact:
+    """The reference policies (expert, IL steering with a speed controller, random) on the fixed evaluation episodes.
+    ``il``: the IL artifact, or a record's input known by its identity (``uarl.records``); ``root``: where the
+    artifact lives (default the build's ``competence/``; its committed copy: ``uarl.records.reference_root``)."""
     params = {"env": identity(study.env), "duration": study.run.duration, **identity(study.competence)}
-    return _artifact(P, P.root / "competence", "reference", "competence_reference", params, {"imitation": input_identity(il)},
-                     ["scenario", "expert", "evaluation", "il_network"], study.seed)
+    return _artifact(P, root or P.root / "competence", "reference", "competence_reference", params,
+                     {"imitation": input_identity(il)}, ["scenario", "expert", "evaluation", "il_network"], study.seed)
 
 
 def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:

@@ -295,3 +295,56 @@ def committed_upstream(study, root, kind: str):
                    seed=man.get("seed"), profile=man.get("profile", ""))
     art.manifest()  # same key, every file as listed: else an error naming the file
     return art
+
+
+def reference_root(P) -> Path:
+    """Where a publishing profile commits its competence reference (``results/<profile>/competence/``)."""
+    return Path(P.records).parent / "competence"
+
+
+def competence_reference(study, P, il=None):
+    """The competence reference artifact (the expert's, the IL policy's and the random policy's episodes):
+    with ``il`` built here, the build's (committed beside the records by ``publish_reference``); without
+    (a fresh clone's ``make figures``), its committed copy, found by the IL identity ``inputs.json`` names.
+    Raises ``ArtifactError`` naming what is missing."""
+    from uarl import pipeline
+
+    if il is not None:
+        return pipeline.competence_reference(study, P, il)
+    named = locked_inputs(study, P.records) if getattr(P, "records", None) is not None else None
+    if not named or "imitation" not in named:
+        raise ArtifactError(f"no IL networks built here and {inputs_path(P.records) if getattr(P, 'records', None) else 'no records folder'} "
+                            "names none for this study: build them (make paper) to evaluate the reference policies")
+    ref = pipeline.competence_reference(study, P, _Recorded(named["imitation"]), root=reference_root(P))
+    if not ref.is_valid():
+        raise ArtifactError(f"{ref.dir}: the committed competence reference of these parameters and IL networks is not there "
+                            "(or not whole): run notebooks/08_competence where the IL networks are built")
+    return ref
+
+
+def publish_reference(ref, P) -> Path:
+    """Commit-ready copy of a built competence reference (every file its manifest lists, atomically)."""
+    ref.manifest()  # complete and verified
+    root = reference_root(P)
+    target = root / ref.dir.name
+    if not target.exists():
+        staging = root / f".{ref.dir.name}.partial"
+        shutil.rmtree(staging, ignore_errors=True)
+        shutil.copytree(ref.dir, staging, ignore=shutil.ignore_patterns(".*"))
+        staging.rename(target)
+    return target
+
+
+def some_recorded_specs(study, P) -> list:
+    """The runs of ``study`` that have a committed record, from the records alone; unlike
+    ``recorded_specs``, runs not recorded yet (a study in progress) are left out, not an error."""
+    out = []
+    for c in study.conditions:
+        for seed in study.seeds_of(c):
+            one = study.model_copy(update={"conditions": (c.model_copy(update={"seeds": None}),),
+                                           "run": study.run.model_copy(update={"seeds": (seed,)})})
+            try:
+                out += recorded_specs(one, P, say=lambda *_: None)
+            except (ArtifactError, ValueError):  # not recorded (yet), or no inputs recorded at all
+                pass
+    return out

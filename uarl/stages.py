@@ -72,6 +72,27 @@ class Stages:
         return self.runs if built else records.recorded_specs(self.study, self.P)
 
     @cached_property
+    def recorded_runs(self) -> list:
+        """Like ``analysis_runs``, for a study in progress: every run where the IL artifact is here; else
+        only the runs with a committed record (the others are left out, not an error)."""
+        from uarl import records
+        from uarl.artifacts import ArtifactError
+
+        try:
+            if self.il.is_valid():
+                return self.runs
+        except ArtifactError:
+            pass
+        return records.some_recorded_specs(self.study, self.P)
+
+    @cached_property
+    def finished_runs(self) -> list:
+        """The runs of a study in progress that are complete: built here or recorded (an interim view)."""
+        from uarl import records
+
+        return [r for r in self.recorded_runs if records.source(r) is not None]
+
+    @cached_property
     def policy_runs(self) -> list:
         """The runs 06_policy_signals drives (``risk_study.policy_conditions`` / ``policy_seeds``)."""
         rs = self.study.risk_study

@@ -207,6 +207,32 @@ def reference(study, il_dir, progress: bool = True) -> pd.DataFrame:
     return pd.concat(out, ignore_index=True)
 
 
+def reference_artifact(S, progress: bool = True):
+    """The reference policies' episodes of the study ``S`` (``uarl.stages.Stages``) as a valid artifact: built
+    here where the IL networks are (reused while their weights and the parameters stay) and, for a publishing
+    profile, committed beside its records (``results/<profile>/competence/``); without the IL networks (a
+    fresh clone's ``make figures``) that committed copy. ``ArtifactError`` says what is missing."""
+    from uarl import artifacts, records
+    from uarl.artifacts import ArtifactError
+
+    study, P = S.study, S.P
+    try:
+        il = S.il if S.il.is_valid() else None
+    except ArtifactError:  # not even the dataset is here
+        il = None
+    ref = records.competence_reference(study, P, il)
+    if il is not None:
+        def make(d):
+            episodes = reference(study, il.dir, progress=progress)
+            with artifacts.atomic_path(d / "episodes.csv") as tmp:
+                episodes.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
+
+        ref.ensure(make)
+        if P.publish:
+            records.publish_reference(ref, P)
+    return ref
+
+
 def run_evaluations(sources: list[tuple[str, object]]) -> pd.DataFrame | None:
     """The ``evaluation.csv`` of each (label, run folder), relabelled ``policy=label`` with the run's ``seed``
     (None: no source)."""

@@ -94,18 +94,8 @@ def _pilot_study(study, spec: dict):
 def recorded_specs(spec: dict) -> list:
     """The pilot's runs that have a committed record, from the records alone (no build folder)."""
     from uarl import records
-    from uarl.artifacts import ArtifactError
 
-    study = _pilot_study(study_of(spec), spec)
-    out = []
-    for c in study.conditions:
-        for seed in spec["seeds"]:
-            one = study.model_copy(update={"conditions": (c,), "run": study.run.model_copy(update={"seeds": (seed,)})})
-            try:
-                out += records.recorded_specs(one, _paths(False), say=lambda *_: None)
-            except ArtifactError:  # not recorded (yet)
-                pass
-    return out
+    return records.some_recorded_specs(_pilot_study(study_of(spec), spec), _paths(False))
 
 
 def run(name: str, workers: int = 0) -> None:

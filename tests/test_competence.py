@@ -1,0 +1,46 @@
+"""The competence reference (expert, IL and random policies on the fixed evaluation episodes): built where
+the IL networks are, committed beside a publishing profile's records, read back on a fresh clone."""
+
+import shutil
+from types import SimpleNamespace
+
+import pandas as pd
+import pytest
+from helpers import tiny_il
+
+from uarl import config, pipeline, records
+from uarl.artifacts import Artifact, ArtifactError
+from uarl.rl import competence
+
+
+def _study(**competence_params):
+    return config.validate({"run": {"duration": 2.0, "seeds": [0]}, "competence": {"episodes_per_map": 1, **competence_params},
+                            "conditions": [{"name": "baseline"}]})
+
+
+def test_the_reference_is_committed_and_read_back_without_the_il_networks(tmp_path):
+    il = Artifact(root=tmp_path / "build" / "il", name="il", kind="imitation", params={"seed": 0}, behaviour={"il_network": 1})
+    il.ensure(lambda d: tiny_il(d, members=1) and None)
+    P = SimpleNamespace(root=tmp_path / "build", records=tmp_path / "results" / "runs", profile="test",
+                        require_clean=False, publish=True)
+    study = _study()
+    built = competence.reference_artifact(SimpleNamespace(study=study, P=P, il=il), progress=False)
+    episodes = pd.read_csv(built.path("episodes.csv"))
+    assert set(episodes["policy"]) == {"expert", "il", "random"} and len(episodes) == 3 * 3  # 3 maps, 1 episode each
+    committed = records.reference_root(P) / built.dir.name
+    assert (committed / "episodes.csv").read_bytes() == built.path("episodes.csv").read_bytes()
+
+    fresh = SimpleNamespace(study=study, P=P, il=Artifact(root=tmp_path / "gone", name="il", kind="imitation",
+                                                          params={"seed": 0}, behaviour={"il_network": 1}))
+    with pytest.raises(ArtifactError, match="names none"):  # no run recorded: the IL identity is unknown
+        competence.reference_artifact(fresh)
+    records.lock_inputs(study, P.records, {"imitation": pipeline.input_identity(il)})  # what recording a run writes
+    shutil.rmtree(tmp_path / "build")  # a fresh clone: no build folder
+    read = competence.reference_artifact(fresh)
+    assert read.dir == committed and read.key == built.key
+    pd.testing.assert_frame_equal(pd.read_csv(read.path("episodes.csv")), episodes)
+    with pytest.raises(ArtifactError, match="not there"):  # other parameters: another reference, not committed
+        competence.reference_artifact(SimpleNamespace(study=_study(episodes_per_map=2), P=P, il=fresh.il))
+    (committed / "episodes.csv").write_text("policy\nforged\n")
+    with pytest.raises(ArtifactError, match="not there"):  # a changed file is not that artifact
+        competence.reference_artifact(fresh)
