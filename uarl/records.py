@@ -257,13 +257,7 @@ def publish_upstream(study, root, *arts) -> list[Path]:
     for a in arts:
         if a.kind not in UPSTREAM_KINDS:
             raise ValueError(f"{a.kind}: not an upstream artifact kind; allowed: {sorted(UPSTREAM_KINDS)}")
-        a.manifest()  # complete and verified
-        target = up / a.dir.name
-        if not target.exists():
-            staging = up / f".{a.dir.name}.partial"
-            shutil.rmtree(staging, ignore_errors=True)
-            shutil.copytree(a.dir, staging, ignore=shutil.ignore_patterns(".*"))
-            staging.rename(target)
+        target = _copy_artifact(a, up)
         entry.setdefault(a.kind, a.dir.name)
         out.append(target)
     artifacts.write_json(index_path, index)
@@ -324,13 +318,17 @@ def competence_reference(study, P, il=None):
 
 def publish_reference(ref, P) -> Path:
     """Commit-ready copy of a built competence reference (every file its manifest lists, atomically)."""
-    ref.manifest()  # complete and verified
-    root = reference_root(P)
-    target = root / ref.dir.name
+    return _copy_artifact(ref, reference_root(P))
+
+
+def _copy_artifact(a, root: Path) -> Path:
+    """A verified artifact copied (once, atomically: all or nothing) to ``root/<its folder name>``."""
+    a.manifest()  # complete and verified
+    target = root / a.dir.name
     if not target.exists():
-        staging = root / f".{ref.dir.name}.partial"
+        staging = root / f".{a.dir.name}.partial"
         shutil.rmtree(staging, ignore_errors=True)
-        shutil.copytree(ref.dir, staging, ignore=shutil.ignore_patterns(".*"))
+        shutil.copytree(a.dir, staging, ignore=shutil.ignore_patterns(".*"))
         staging.rename(target)
     return target
 
