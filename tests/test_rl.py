@@ -414,6 +414,13 @@ def test_runs_are_found_from_their_records_alone_by_their_identity(tmp_path):
     longer = _study(run={"total_steps": 120, "seeds": [3, 4]}, conditions=[{"name": "baseline"}])
     with pytest.raises(ArtifactError, match=r"no committed record .* \['baseline_seed3', 'baseline_seed4'\]"):
         records.recorded_specs(longer, P)
+    # a study in progress: the runs recorded so far; more seeds than recorded are left out, not an error ...
+    more = _study(run={"total_steps": 100, "seeds": [3, 4, 5]}, conditions=study.model_dump()["conditions"])
+    assert [(f.condition.name, f.seed) for f in records.some_recorded_specs(more, P)] == [(r.condition.name, r.seed) for r in runs]
+    assert records.some_recorded_specs(longer, P) == []
+    (records.record_dir(runs[1]) / rl.EPISODES).write_text("corrupt\n")  # ... but a record that does not verify is
+    with pytest.raises(ArtifactError, match="episodes.csv"):
+        records.some_recorded_specs(more, P)
 
 
 def test_train_and_record_records_every_finished_run_and_skips_recorded_ones(tmp_path):

@@ -179,19 +179,22 @@ class _Recorded:
         self.content_hash = content_hash
 
 
-def recorded_specs(study, P, say=print) -> list:
+def recorded_specs(study, P, say=print, partial: bool = False) -> list:
     """Every (condition, seed) run of ``study`` from its committed record alone (no build folder).
 
     The inputs are those ``inputs.json`` names for the study's upstream key; each run's key is
     computed from *this* study's parameters, the declared behaviour versions and those inputs,
     and its record must be there under that key with every file as its manifest lists it.
     Records of the same runs with other inputs are ignored (``say`` reports how many). A run
-    without a valid record is an error that names it."""
+    without a valid record is an error that names it; with ``partial`` (a study in progress) a run
+    with no record folder at all is left out, and one whose folder does not verify is still an error."""
     from uarl import pipeline
 
     root = Path(P.records)
     named = locked_inputs(study, root)
     if named is None and any(pipeline.input_names(c, study.algo.encoder) for c in study.conditions):
+        if partial:
+            return []
         raise ArtifactError(f"{inputs_path(root)} names no inputs for this study's data, IL and calibration parameters "
                             f"(upstream key {pipeline.upstream_key(study)}): its runs were never recorded; build them "
                             "(make paper), or use the parameters the records were made with")
@@ -202,10 +205,16 @@ def recorded_specs(study, P, say=print) -> list:
             try:
                 inputs = {k: _Recorded(named[k]) for k in needs}
             except (KeyError, TypeError):
-                missing.append(f"{c.name}_seed{seed}")
+                if not partial:
+                    missing.append(f"{c.name}_seed{seed}")
                 continue
             art = pipeline.rl_run(study, P, c, seed, inputs)
-            if is_valid_record(root / art.dir.name, art.key):
+            if partial and not (root / art.dir.name).exists():
+                pass  # not recorded yet
+            elif partial:
+                verify(root / art.dir.name, art.key)  # there but not whole: an error naming it
+                out.append(pipeline.RunSpec(study, c, int(seed), art, {}, root))
+            elif is_valid_record(root / art.dir.name, art.key):
                 out.append(pipeline.RunSpec(study, c, int(seed), art, {}, root))
             else:
                 missing.append(f"{c.name}_seed{seed}")
@@ -335,14 +344,6 @@ def _copy_artifact(a, root: Path) -> Path:
 
 def some_recorded_specs(study, P) -> list:
     """The runs of ``study`` that have a committed record, from the records alone; unlike
-    ``recorded_specs``, runs not recorded yet (a study in progress) are left out, not an error."""
-    out = []
-    for c in study.conditions:
-        for seed in study.seeds_of(c):
-            one = study.model_copy(update={"conditions": (c.model_copy(update={"seeds": None}),),
-                                           "run": study.run.model_copy(update={"seeds": (seed,)})})
-            try:
-                out += recorded_specs(one, P, say=lambda *_: None)
-            except (ArtifactError, ValueError):  # not recorded (yet), or no inputs recorded at all
-                pass
-    return out
+    ``recorded_specs``, runs not recorded yet (a study in progress) are left out, not an error;
+    a record that is there but does not verify still is one."""
+    return recorded_specs(study, P, say=lambda *_: None, partial=True)
