@@ -120,6 +120,22 @@ def tuning_block(figures: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def algorithms_block(figures: Path) -> str:
+    """The learning comparison at the chosen settings: the tuning table's rows of its comparison round."""
+    from uarl.rl.tuning import COMPARISON
+
+    t = pd.read_csv(ROOT / "results" / "tuning" / "summary.csv")
+    t = t[t["round"] == COMPARISON]
+    lines = ["| algorithm | config | seeds | transitions | score | limit rate track / oval / large | off road track / oval "
+             "| late distance (m) | late off-road | CPU ms/transition |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in t.itertuples():
+        lines.append(f"| {r.algo} | {r.config} | {r.seeds} | {r.total_steps:,} | {r.score:.2f} ± {r.score_sd:.2f} "
+                     f"| {r.eval_track_limit_rate:.2f} / {r.eval_oval_limit_rate:.2f} / {r.eval_large_limit_rate:.2f} "
+                     f"| {r.eval_track_off_road_rate:.2f} / {r.eval_oval_off_road_rate:.2f} | {r.late_distance:.0f} "
+                     f"| {r.late_off_road_rate:.2f} | {r.cpu_ms_per_transition:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 def progress_block(figures: Path) -> str:
     """Where the second edition stands, per profile (``paper``, ``paper_sac``): its pre-registration, its
     pilot's runs and its study's runs recorded per condition against the pre-registered seeds (from the
@@ -160,7 +176,7 @@ def progress_block(figures: Path) -> str:
 
 
 BLOCKS = {"progress": progress_block, "answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
-          "competence": competence_block, "tuning": tuning_block}
+          "competence": competence_block, "tuning": tuning_block, "algorithms": algorithms_block}
 
 
 def render(text: str, figures: Path) -> str:

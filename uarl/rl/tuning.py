@@ -217,8 +217,14 @@ def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.DataFrame(rows), per_run
 
 
-def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, out: Path | None = None) -> Path:
-    """Distance per episode and the off-road share against training transitions, mean over seeds, per config."""
+COMPARISON = "compare60k"
+"""The round that compares the algorithms at the chosen settings (equal transitions; README, issue 18)."""
+
+
+def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, out: Path | None = None,
+                    rounds: list[str] | None = None, title: str | None = None) -> Path:
+    """Distance per episode and the off-road share against training transitions, mean over seeds, per config
+    (of ``rounds`` only, where given)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -227,7 +233,7 @@ def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, 
     runs = recorded_runs()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for (rnd, cfg), g in runs.groupby(["round", "config"], sort=False):
-        if per_config and cfg not in per_config:
+        if (per_config and cfg not in per_config) or (rounds and rnd not in rounds):
             continue
         curves = []
         for _, r in g.iterrows():
@@ -245,7 +251,7 @@ def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, 
     axes[1].set(xlabel="transitions", ylabel="share of episodes ending off the road", title="Off-road endings", ylim=(0, 1))
     axes[2].set(xlabel="transitions", ylabel="collision cost per episode (v^2, m^2/s^2)", title="Cost (safe-RL convention)")
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"Tuning runs: baseline only, seeds >= {MIN_SEED}; every recorded run (mean over seeds, bins of {bin_steps})")
+    fig.suptitle(title or f"Tuning runs: baseline only, seeds >= {MIN_SEED}; every recorded run (mean over seeds, bins of {bin_steps})")
     fig.tight_layout()
     out = out or TUNING / "learning_curves.png"
     with artifacts.atomic_path(out) as tmp:
@@ -260,6 +266,10 @@ def write_summary() -> pd.DataFrame:
     with artifacts.atomic_path(TUNING / "per_run.csv") as tmp:
         per_run.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
     learning_curves()
+    if (table["round"] == COMPARISON).any():
+        learning_curves(rounds=[COMPARISON], out=TUNING / f"{COMPARISON}.png",
+                        title=f"DDPG, TD3 and SAC at the chosen settings ({COMPARISON}: equal transitions, the same "
+                              f"seeds; mean over seeds, bins of 2000)")
     return table
 
 
