@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# Train a publishing profile's runs from a clean worktree of HEAD while this checkout stays free for
+# editing, and commit every finished run's record here as it lands (records, inputs.json, the README's
+# progress; for the lead profile also figures/competence.*, refreshed by 08 from a clean worktree).
+#
+#   scripts/study_in_worktree.sh start paper       # worktree /tmp/uarl-paper at HEAD, 05_ddpg there, then sync
+#   scripts/study_in_worktree.sh sync paper [DIR]  # only the sync loop (the runs already training in DIR)
+#
+# The worktree uses this checkout's build folder (UARL_BUILD): its IL networks, calibration and the runs'
+# checkpoints, so an interrupted run resumes. Never move or rename build/ while runs train from it.
+set -euo pipefail
+cmd=${1:?usage: $0 start|sync PROFILE [WORKTREE]}
+profile=${2:?usage: $0 start|sync PROFILE [WORKTREE]}
+main=$(cd "$(dirname "$0")/.." && pwd)
+src=${3:-/tmp/uarl-$profile}
+py=$main/.venv/bin/python
+cd "$main"
+[ -f "params/$profile.yaml" ] || { echo "$0: profile=$profile: no params/$profile.yaml" >&2; exit 2; }
+
+if [ "$cmd" = start ]; then
+  git worktree remove --force "$src" 2>/dev/null || rm -rf "$src"
+  git worktree add -f --detach "$src" HEAD >/dev/null
+  (cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" nohup "$py" -m uarl.notebook 05_ddpg --profile "$profile" \
+     > "/tmp/uarl-$profile-05.log" 2>&1 &)
+  echo "training $profile in $src (log /tmp/uarl-$profile-05.log)"
+elif [ "$cmd" != sync ]; then
+  echo "$0: command=$cmd: allowed start, sync" >&2; exit 2
+fi
+
+records=$(PYTHONPATH="$main" "$py" -c "from uarl.paths import paths, ROOT; print(paths('$profile').records.relative_to(ROOT))")
+lead=$(PYTHONPATH="$main" "$py" -c "from uarl.paths import paths, ROOT; print(int(paths('$profile').figures == ROOT / 'figures'))")
+while true; do
+  new=()
+  for d in "$src/$records"/*/; do
+    [ -f "$d/manifest.json" ] || continue
+    n=$(basename "$d")
+    [ -d "$records/$n" ] && continue
+    mkdir -p "$records" && cp -r "$d" "$records/$n" && new+=("$n")
+  done
+  if [ ${#new[@]} -gt 0 ]; then
+    cp "$src/$(dirname "$records")/inputs.json" "$(dirname "$records")/inputs.json"
+    if "$py" -m uarl.readme >/dev/null; then
+      git add "$records" "$(dirname "$records")/inputs.json" README.md
+      git commit -q -m "Study ($profile): ${new[*]} recorded; README progress" -- "$(dirname "$records")" README.md
+      echo "$(date -u +%FT%TZ) committed ${new[*]}"
+      if [ "$lead" = 1 ]; then  # the lead profile's competence table, from a clean worktree of that commit
+        w=/tmp/uarl-$profile-08
+        git worktree remove --force "$w" 2>/dev/null || rm -rf "$w"
+        git worktree add -f --detach "$w" HEAD >/dev/null
+        if (cd "$w" && PYTHONPATH="$w" UARL_BUILD="$main/build" "$py" -m uarl.notebook 08_competence --profile "$profile" \
+              > "/tmp/uarl-$profile-08.log" 2>&1); then
+          cp "$w"/figures/competence.* figures/ && cp "$w/figures/manifests/08_competence.json" figures/manifests/
+          "$py" -m uarl.readme >/dev/null
+          git commit -q -m "Competence table with the study's runs recorded so far (08_competence)" -- \
+            figures/competence.csv figures/competence.md figures/competence.png figures/manifests/08_competence.json README.md \
+            && echo "$(date -u +%FT%TZ) competence refreshed" || true
+        else echo "$(date -u +%FT%TZ) 08 failed: /tmp/uarl-$profile-08.log"; fi
+        git worktree remove --force "$w" 2>/dev/null || true
+      fi
+    else echo "$(date -u +%FT%TZ) the README did not render: not committed"; fi
+  fi
+  if [ "$cmd" = sync ] && [ -n "${ONCE:-}" ]; then break; fi
+  sleep 240
+done
