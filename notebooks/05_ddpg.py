@@ -71,12 +71,13 @@ if calib.is_valid():
 
 # %%
 print(f"{len(todo)} of {len(runs)} runs to train")
-# every finished run's logs and manifest -> its record, as soon as the run is complete
-rl.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
-# the IL networks and the calibration the runs read, committed beside the records: a machine whose
-# simulator rebuilds other data and weights from the same parameters reads these and reuses the records
+# the IL networks and the calibration the runs read, committed beside the records before any run: a
+# machine whose simulator rebuilds other data and weights from the same parameters (another CPU kind),
+# or a later sitting without this build folder, reads these and reuses the records and goes on training
 needed = {n for c in study.conditions for n in pipeline.input_names(c, study.algo.encoder)}
 records.publish_upstream(study, P.records, *[a for n, a in (("imitation", S.il), ("calibration", calib)) if n in needed])
+# every finished run's logs and manifest -> its record, as soon as the run is complete
+rl.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 
 # %% [markdown]
 # ## What this call trained and what it reused
