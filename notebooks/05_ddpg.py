@@ -35,14 +35,14 @@ overrides = {}
 # %%
 import pandas as pd
 
-from uarl import artifacts, pipeline, records, stages
+from uarl import artifacts, records, stages
 from uarl.analysis import prereg
 from uarl.rl import train as rl
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
 prereg_commit = prereg.require(study, P, profile)  # a pre-registered study trains only after its committed protocol
-calib, runs = S.calib, S.runs  # fails now if an estimator's input artifact is missing or corrupt
+calib, runs = S.run_calib, S.runs  # fails now if an estimator's input artifact is missing or corrupt
 todo = records.plan(runs, S.policy_runs)  # what must be trained
 pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimator if r.condition.risk else "-",
                "l_risk": r.condition.l_risk, "env_maps": r.env_maps, "steps": study.run.total_steps,
@@ -54,7 +54,7 @@ pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimat
 # cost at a cruising speed compared with the task reward there:
 
 # %%
-if calib.is_valid():
+if calib is not None and calib.is_valid():
     from uarl.risk.estimators import CALIBRATION
 
     mean_g = artifacts.read_json(calib.path(CALIBRATION))["mean_g"]
@@ -74,8 +74,7 @@ print(f"{len(todo)} of {len(runs)} runs to train")
 # the IL networks and the calibration the runs read, committed beside the records before any run: a
 # machine whose simulator rebuilds other data and weights from the same parameters (another CPU kind),
 # or a later sitting without this build folder, reads these and reuses the records and goes on training
-needed = {n for c in study.conditions for n in pipeline.input_names(c, study.algo.encoder)}
-records.publish_upstream(study, P.records, *[a for n, a in (("imitation", S.il), ("calibration", calib)) if n in needed])
+records.publish_upstream(study, P.records, *[a for n, a in (("imitation", S.il), ("calibration", calib)) if n in S.needs])
 # every finished run's logs and manifest -> its record, as soon as the run is complete
 rl.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 

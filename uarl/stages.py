@@ -52,9 +52,20 @@ class Stages:
                                         lambda: pipeline.calibration(self.study, self.P, self.dataset, self.il))
 
     @cached_property
+    def needs(self) -> set[str]:
+        """The upstream artifacts the study's runs read ("imitation", "calibration")."""
+        return {n for c in self.study.conditions for n in pipeline.input_names(c, self.study.algo.encoder)}
+
+    @cached_property
+    def run_calib(self) -> Artifact | None:
+        """The calibration where a run reads it, else None (then the runs need neither it nor the dataset:
+        a later sitting trains on from the committed IL networks alone)."""
+        return self.calib if "calibration" in self.needs else None
+
+    @cached_property
     def runs(self) -> list:
         """Every (condition, seed) run; fails now if an estimator's input artifact is missing or corrupt."""
-        return pipeline.specs(self.study, self.P, self.il, self.calib)
+        return pipeline.specs(self.study, self.P, self.il, self.run_calib)
 
     @cached_property
     def analysis_runs(self) -> list:
@@ -64,9 +75,8 @@ class Stages:
         from uarl import records
         from uarl.artifacts import ArtifactError
 
-        needs = {n for c in self.study.conditions for n in pipeline.input_names(c, self.study.algo.encoder)}
         try:
-            built = self.il.is_valid() and ("calibration" not in needs or self.calib.is_valid())
+            built = self.il.is_valid() and ("calibration" not in self.needs or self.calib.is_valid())
         except ArtifactError:  # not even the dataset is here
             built = False
         return self.runs if built else records.recorded_specs(self.study, self.P)

@@ -77,7 +77,7 @@ def specs_of(spec: dict, require_clean: bool = True) -> list:
 
     stages = Stages(spec["profile"], dict(spec.get("overrides") or {}))
     study = _pilot_study(stages.study, spec)
-    needs_calib = any(c.risk is not None for c in study.conditions)
+    needs_calib = any("calibration" in pipeline.input_names(c, study.algo.encoder) for c in study.conditions)
     return pipeline.specs(study, _paths(require_clean), stages.il, stages.calib if needs_calib else None)
 
 
