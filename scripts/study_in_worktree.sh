@@ -19,7 +19,7 @@ cd "$main"
 
 if [ "$cmd" = start ]; then
   git worktree remove --force "$src" 2>/dev/null || rm -rf "$src"
-  git worktree add -f --detach "$src" HEAD >/dev/null
+  git worktree add -f --detach "$src" HEAD >/dev/null 2>&1
   (cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" nohup "$py" -m uarl.notebook 05_ddpg --profile "$profile" \
      > "/tmp/uarl-$profile-05.log" 2>&1 &)
   echo "training $profile in $src (log /tmp/uarl-$profile-05.log)"
@@ -46,7 +46,7 @@ while true; do
       if [ "$lead" = 1 ]; then  # the lead profile's competence table, from a clean worktree of that commit
         w=/tmp/uarl-$profile-08
         git worktree remove --force "$w" 2>/dev/null || rm -rf "$w"
-        git worktree add -f --detach "$w" HEAD >/dev/null
+        git worktree add -f --detach "$w" HEAD >/dev/null 2>&1
         if (cd "$w" && PYTHONPATH="$w" UARL_BUILD="$main/build" "$py" -m uarl.notebook 08_competence --profile "$profile" \
               > "/tmp/uarl-$profile-08.log" 2>&1); then
           cp "$w"/figures/competence.* figures/ && cp "$w/figures/manifests/08_competence.json" figures/manifests/
