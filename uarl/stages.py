@@ -97,10 +97,18 @@ class Stages:
 
     @cached_property
     def finished_runs(self) -> list:
-        """The runs of a study in progress that are complete: built here or recorded (an interim view)."""
+        """The runs of a study in progress that are complete: built here or recorded (an interim view). A run
+        not recorded yet is left out; a record that is there but does not verify is an error naming it."""
         from uarl import records
 
-        return [r for r in self.recorded_runs if records.source(r) is not None]
+        out = []
+        for r in self.recorded_runs:
+            if r.artifact.is_valid():
+                out.append(r)
+            elif (d := records.record_dir(r)) is not None and d.exists():
+                records.verify(d, r.artifact.key)  # raises: which file of which record
+                out.append(r)
+        return out
 
     @cached_property
     def policy_runs(self) -> list:
