@@ -55,7 +55,7 @@ def test_records_must_descend_from_the_protocol_commit():
 
 def test_the_protocol_states_its_wall_time_from_the_measured_costs():
     s = _study(ms_per_transition=10.0, ms_per_transition_il=30.0, parallel_runs=2)
-    il = sum(1 for c in s.conditions if c.risk is not None and c.risk.estimator in prereg.IL_ESTIMATORS)
+    il = sum(1 for c in s.conditions if c.risk is not None and c.risk.estimator in ("mc_dropout", "mc_dropout_last", "ensemble", "untrained"))
     n_seeds, steps = len(s.run.seeds), s.run.total_steps
     want = (il * 30.0 + (len(s.conditions) - il) * 10.0) * n_seeds * steps / 3.6e6 / 2
     assert il == 2 and prereg.planned_hours(s) == pytest.approx(want)  # uncertainty_aware and untrained run the IL

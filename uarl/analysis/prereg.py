@@ -46,7 +46,13 @@ def planned_seeds(study) -> dict:
 
 
 LONG_HOURS = 60
-IL_ESTIMATORS = ("mc_dropout", "mc_dropout_last", "ensemble", "untrained")
+
+
+def runs_network(condition) -> bool:
+    """The condition's estimator runs an image network on its states (the costlier transition)."""
+    from uarl.risk.estimators import REGISTRY
+
+    return condition.risk is not None and REGISTRY[condition.risk.estimator].runs_network
 
 
 def planned_hours(study) -> float | None:
@@ -55,7 +61,7 @@ def planned_hours(study) -> float | None:
     if p.ms_per_transition is None or p.ms_per_transition_il is None:
         return None
     ms = sum(len(study.seeds_of(c)) * study.run.total_steps
-             * (p.ms_per_transition_il if c.risk is not None and c.risk.estimator in IL_ESTIMATORS else p.ms_per_transition)
+             * (p.ms_per_transition_il if runs_network(c) else p.ms_per_transition)
              for c in study.conditions)
     return ms / 3.6e6 / p.parallel_runs
 

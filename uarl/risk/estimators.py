@@ -88,6 +88,9 @@ class Estimator:
         return cls.needs
     role: ClassVar[str] = "treatment"
     """A condition's role in the study when it uses this estimator and declares none (``Condition.role``)."""
+    runs_network: ClassVar[bool] = False
+    """It runs an image network on every scored state (the IL network or one of its architecture): its
+    transitions cost what ``prereg.ms_per_transition_il`` says, not ``ms_per_transition``."""
     Params: ClassVar[type[_Params]] = _Params
 
     def __init__(self, params: dict, ctx: RiskContext) -> None:
@@ -140,6 +143,7 @@ class _MC(_Params):
 @register
 class MCDropout(Estimator):
     name = "mc_dropout"
+    runs_network = True
     needs = ("imitation",)
     Params = _MC
     last_stage_only = False
@@ -176,6 +180,7 @@ class _Ensemble(_Params):
 @register
 class Ensemble(Estimator):
     name = "ensemble"
+    runs_network = True
     needs = ("imitation",)
     Params = _Ensemble
 
@@ -233,6 +238,7 @@ class Shuffled(Estimator):
 @register
 class Untrained(Estimator):
     name = "untrained"
+    runs_network = True
     role = "placebo"
     needs = ("calibration",)
 
