@@ -16,6 +16,8 @@ src=${3:-/tmp/uarl-$profile}
 py=$main/.venv/bin/python
 cd "$main"
 [ -f "params/$profile.yaml" ] || { echo "$0: profile=$profile: no params/$profile.yaml" >&2; exit 2; }
+publishing=$(PYTHONPATH="$main" "$py" -c "from uarl.paths import paths; print(int(paths('$profile').publish))")
+[ "$publishing" = 1 ] || { echo "$0: profile=$profile: not a publishing profile (its records stay in build/, nothing to commit); allowed: a profile with publish: true (paper, paper_sac)" >&2; exit 2; }
 
 if [ "$cmd" = start ]; then
   git worktree remove --force "$src" 2>/dev/null || rm -rf "$src"
