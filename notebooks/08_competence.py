@@ -59,7 +59,7 @@ competence.summarise(reference)
 
 # %%
 sources = []
-for r in S.recorded_runs:  # a study in progress: the runs recorded so far
+for r in S.finished_runs:  # a study in progress: the runs finished so far
     d = records.source(r)
     if d is not None and (d / "evaluation.csv").exists():
         sources.append((f"{r.condition.name} ({study.algo.name}, this study)", d))

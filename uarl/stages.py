@@ -73,42 +73,35 @@ class Stages:
         (each run from its folder or its record); else every run from its committed record
         (``make figures`` on a fresh clone: no build folder needed)."""
         from uarl import records
-        from uarl.artifacts import ArtifactError
 
-        try:
-            built = self.il.is_valid() and ("calibration" not in self.needs or self.calib.is_valid())
-        except ArtifactError:  # not even the dataset is here
-            built = False
-        return self.runs if built else records.recorded_specs(self.study, self.P)
-
-    @cached_property
-    def recorded_runs(self) -> list:
-        """Like ``analysis_runs``, for a study in progress: every run where the IL artifact is here; else
-        only the runs with a committed record (the others are left out, not an error)."""
-        from uarl import records
-        from uarl.artifacts import ArtifactError
-
-        try:
-            if self.il.is_valid():
-                return self.runs
-        except ArtifactError:
-            pass
-        return records.some_recorded_specs(self.study, self.P)
+        return self.runs if self._inputs_here() else records.recorded_specs(self.study, self.P)
 
     @cached_property
     def finished_runs(self) -> list:
-        """The runs of a study in progress that are complete: built here or recorded (an interim view). A run
-        not recorded yet is left out; a record that is there but does not verify is an error naming it."""
+        """Like ``analysis_runs``, for a study in progress: the runs that are complete, built here or
+        recorded (an interim view). A run not recorded yet is left out; a record that is there but does
+        not verify is an error naming it."""
         from uarl import records
 
+        if not self._inputs_here():
+            return records.some_recorded_specs(self.study, self.P)  # each one verified
         out = []
-        for r in self.recorded_runs:
+        for r in self.runs:
             if r.artifact.is_valid():
                 out.append(r)
             elif (d := records.record_dir(r)) is not None and d.exists():
                 records.verify(d, r.artifact.key)  # raises: which file of which record
                 out.append(r)
         return out
+
+    def _inputs_here(self) -> bool:
+        """The runs' upstream artifacts are here (built, or committed beside the records)."""
+        from uarl.artifacts import ArtifactError
+
+        try:
+            return self.il.is_valid() and ("calibration" not in self.needs or self.calib.is_valid())
+        except ArtifactError:  # not even the dataset is here
+            return False
 
     @cached_property
     def policy_runs(self) -> list:

@@ -123,24 +123,23 @@ class PrivateTorchStream:
         return False
 
 
+class Private:
+    """``estimator`` whose every call runs in a ``PrivateTorchStream`` of ``seed``."""
+
+    def __init__(self, estimator, seed: int, cuda: bool = False):
+        self.inner, self.stream = estimator, PrivateTorchStream(seed, cuda)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __call__(self, *args, **kwargs):
+        with self.stream:
+            return self.inner(*args, **kwargs)
+
+
 def private(estimator, seed: int, cuda: bool = False):
-    """``estimator`` whose every call runs in a ``PrivateTorchStream`` (None stays None)."""
-    if estimator is None:
-        return None
-    stream = PrivateTorchStream(seed, cuda)
-
-    class _Private:
-        def __init__(self, inner):
-            self.inner = inner
-
-        def __getattr__(self, name):
-            return getattr(self.inner, name)
-
-        def __call__(self, *args, **kwargs):
-            with stream:
-                return self.inner(*args, **kwargs)
-
-    return _Private(estimator)
+    """``estimator`` in a private torch stream (``Private``); None stays None."""
+    return None if estimator is None else Private(estimator, seed, cuda)
 
 
 def counters(venv) -> list[int] | None:
