@@ -72,3 +72,18 @@ def test_the_committed_readme_agrees_with_the_committed_figures():
     v1 = readme.ROOT / "results" / "v1" / "README.md"  # the first study's own table lives with its records
     assert {m.group("name") for m in readme.BLOCK.finditer(v1.read_text())} == {"headline"}
     assert readme.stale_blocks(v1, readme.ROOT / "results" / "v1" / "figures") == []
+
+
+def test_an_interim_second_edition_answer_does_not_take_the_lead(tmp_path):
+    """`make figures` while the second edition runs writes an interim figures/answer.md: the README keeps
+    leading with the first study until every condition has its pre-registered seeds."""
+    from uarl.analysis.edition import INTERIM
+
+    (tmp_path / "figures").mkdir()
+    first = tmp_path / "results" / "v1" / "figures"
+    assert readme.lead_figures(tmp_path) == first  # no second-edition answer
+    answer = tmp_path / "figures" / "answer.md"
+    answer.write_text(f"# answer\n\n- protocol: ok\n{INTERIM} fewer seeds than pre-registered (aware 3 of 40)\n")
+    assert readme.lead_figures(tmp_path) == first
+    answer.write_text("# answer\n\n- protocol: ok\n- primary: ...\n")
+    assert readme.lead_figures(tmp_path) == tmp_path / "figures"

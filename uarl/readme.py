@@ -196,10 +196,15 @@ def stale_blocks(readme: Path, figures: Path) -> list[str]:
     return [n for n in old_blocks if old_blocks[n] != new_blocks[n]]
 
 
-def lead_figures() -> Path:
-    """The figures the README leads with: the second edition's (``figures/``) once it has an answer,
-    until then the first study's (``results/v1/figures``)."""
-    return ROOT / "figures" if (ROOT / "figures" / "answer.md").exists() else ROOT / "results" / "v1" / "figures"
+def lead_figures(root: Path = ROOT) -> Path:
+    """The figures the README leads with: the second edition's (``figures/``) once it has a final answer
+    (every condition at its pre-registered seeds), until then the first study's (``results/v1/figures``);
+    an interim answer (``make figures`` while the study runs) leaves the lead where it is."""
+    from uarl.analysis.edition import INTERIM
+
+    answer = root / "figures" / "answer.md"
+    final = answer.exists() and not any(line.startswith(INTERIM) for line in answer.read_text().splitlines())
+    return root / "figures" if final else root / "results" / "v1" / "figures"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -428,6 +428,10 @@ def _pct(v) -> str:
     return f"{v:+.1%}" if v is not None and np.isfinite(v) else "n/a"
 
 
+INTERIM = "- INTERIM:"
+"""How ``answer.md`` opens its line while a condition has fewer seeds than pre-registered."""
+
+
 def answer(*, study, primaries: list[dict], model: pd.DataFrame, pc_lines: list[str], second: pd.DataFrame,
            doses: pd.DataFrame, deploy: pd.DataFrame | None, per_run_deploy: pd.DataFrame | None,
            mech: pd.DataFrame | None, prereg_state: str, interp_lines: list[str], planned: dict) -> str:
@@ -439,7 +443,7 @@ def answer(*, study, primaries: list[dict], model: pd.DataFrame, pc_lines: list[
     have = {c: int(doses.loc[doses["condition"] == c, "seed"].nunique()) for c in seeds} if len(doses) else {}
     short = [f"{c} {have.get(c, 0)} of {n}" for c, n in seeds.items() if have.get(c, 0) < n]
     if short:
-        lines.append(f"- INTERIM: fewer seeds than pre-registered ({', '.join(short)}); no verdict below is final")
+        lines.append(f"{INTERIM} fewer seeds than pre-registered ({', '.join(short)}); no verdict below is final")
     need = ", ".join(f"{k} {v}" for k, v in planned.items() if v)
     if need:
         lines.append(f"- seeds the primary comparison needs at the pilot's spread ({p.power:.0%} power): {need}")
