@@ -42,7 +42,7 @@ study, P = S.study, S.P
 dataset, il, calib = S.dataset, S.il, S.calib
 rs = study.risk_study
 art = pipeline.risk_study(study, P, dataset, il, calib)
-ctx = risk.RiskContext(il_dir=il.dir, calibration_dir=calib.dir, seed=study.seed, device=study.il.device)
+ctx = S.signal_context()
 estimators = {s.estimator: risk.build(s.estimator, s.params, ctx) for s in rs.signals}  # fails now if an input is missing
 config.describe(study, "risk_study")
 
@@ -99,11 +99,21 @@ artifacts.write_table(gain.set_index(["signal", "outcome", "k"]), P.figures, "ri
 gain.round(3)
 
 # %% [markdown]
+# ## Which signals order the states alike (Spearman's rank correlation, all maps pooled)
+# A single-pass signal (`mahalanobis`: one deterministic pass and a quadratic form) can stand in for
+# MC dropout only where it ranks the states alike *and* carries the outcome (the AUROC table above).
+
+# %%
+signals = {c[len("signal_"):]: rows[c].to_numpy() for c in rows.columns if c.startswith("signal_")}
+ranks = riskstudy.rank_correlations(rows, signals)
+artifacts.write_table(ranks, P.figures, "risk_signal_rank_correlation", floatfmt=".3f")
+ranks.round(3)
+
+# %% [markdown]
 # ## ROC curves (all maps; collision and leaving the road within the middle horizon)
 
 # %%
 k_mid = sorted(rs.horizons)[len(rs.horizons) // 2]
-signals = {c[len("signal_"):]: rows[c].to_numpy() for c in rows.columns if c.startswith("signal_")}
 score = riskstudy.scores(rows, signals)
 curves = {o: riskstudy.roc_curves(rows, score, o, k_mid) for o in ("collision", "off_road")}
 fig = plots.risk_signal_roc(curves, main, k_mid)

@@ -37,8 +37,8 @@ study, P = S.study, S.P
 il, calib, runs = S.il, S.calib, S.policy_runs
 records.require_built(runs)  # the final models must be here (a committed record has none): a clear error otherwise
 rs = study.risk_study
-art = pipeline.policy_signals(study, P, il, calib, runs)
-ctx = risk.RiskContext(il_dir=il.dir, calibration_dir=calib.dir, seed=study.seed, device=study.il.device)
+art = pipeline.policy_signals(study, P, il, calib, runs, S.signal_data)
+ctx = S.signal_context()
 estimators = {s.estimator: risk.build(s.estimator, s.params, ctx) for s in rs.signals}
 [r.artifact.dir.name for r in runs]
 

@@ -23,6 +23,13 @@ calibration:
 risk_study:
   episodes_per_map: 12
   n_boot: 500
+  # the image-based signals: the defaults and a single-pass density on the RL encoder's features (issue 18)
+  signals:
+    - {estimator: mc_dropout}
+    - {estimator: mc_dropout_last}
+    - {estimator: ensemble}
+    - {estimator: untrained}
+    - {estimator: mahalanobis}
   # 06 drives the final models of these runs only (their models must be built here)
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]

@@ -31,6 +31,7 @@ risk_study:
     - {estimator: mc_dropout_last}
     - {estimator: ensemble, params: {K: 2}}
     - {estimator: untrained}
+    - {estimator: mahalanobis, params: {max_states: 2000}}
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0]
 algo:

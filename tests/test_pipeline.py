@@ -70,3 +70,20 @@ def test_a_corrupt_manifest_or_changed_file_is_never_reused(tmp_path):
     made = []
     a.ensure(lambda d: made.append((d / "f.bin").write_bytes(b"xyz")))
     assert made and a.is_valid()  # rebuilt under the same identity
+
+
+def test_the_risk_study_names_the_dataset_exactly_where_a_signal_reads_it(tmp_path):
+    P = _P(tmp_path)
+    il, cal = _fake(tmp_path, "il", b"il"), _fake(tmp_path, "cal", b"cal")
+    d1, d2 = _fake(tmp_path, "d1", b"one"), _fake(tmp_path, "d2", b"two")
+    without = config.load("smoke", {"risk_study.signals": [{"estimator": "mc_dropout"}]})
+    assert pipeline.risk_study(without, P, d1, il, cal).key == pipeline.risk_study(without, P, d2, il, cal).key
+    assert "dataset" not in pipeline.risk_study(without, P, d1, il, cal).inputs
+    dens = config.load("smoke", {"risk_study.signals": [{"estimator": "mc_dropout"}, {"estimator": "mahalanobis"}]})
+    a, b = pipeline.risk_study(dens, P, d1, il, cal), pipeline.risk_study(dens, P, d2, il, cal)
+    assert a.key != b.key and a.inputs["dataset"] == d1.content_hash  # the density's fit reads the training images
+    assert "estimator.mahalanobis" in a.behaviour
+    runs = []
+    assert pipeline.policy_signals(dens, P, il, cal, runs, d1).key != pipeline.policy_signals(dens, P, il, cal, runs, d2).key
+    with pytest.raises(ValueError, match="reads the dataset"):
+        pipeline.policy_signals(dens, P, il, cal, runs)

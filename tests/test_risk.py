@@ -102,3 +102,48 @@ def test_a_constant_with_its_own_g_reads_no_calibration():
     assert pipeline.input_names(given, "cnn") == () and pipeline.input_names(calibrated, "cnn") == ("calibration",)
     out = risk.build("constant", {"g": 0.08}, risk.RiskContext())(np.zeros((2, 3, 64, 64), np.uint8), [{}, {}])
     assert np.allclose(out.g, 0.08)
+
+
+@pytest.fixture(scope="module")
+def density_ctx(tmp_path_factory):
+    """A tiny IL artifact with a training split, and a dataset of smooth gray scenes (the 'demonstrations')."""
+    from uarl import artifacts
+    from uarl.imitation.train import SPLITS
+    from uarl.scenario import data
+
+    root = tmp_path_factory.mktemp("density")
+    il = tiny_il(root / "il", members=1)
+    rng = np.random.default_rng(3)
+    base = rng.uniform(90, 160, size=(300, 3, 1, 1))
+    images = np.clip(base + rng.normal(0, 8, size=(300, 3, 64, 64)), 0, 255).astype(np.uint8)
+    (root / "data").mkdir()
+    artifacts.save_npz(root / "data" / data.DEMOS, images=images, steering=np.zeros(300, np.float32))
+    artifacts.save_npz(il / SPLITS, train=np.arange(250), val=np.arange(250, 300), eval=np.arange(0))
+    ctx = risk.RiskContext(il_dir=il, dataset_dir=root / "data", seed=0, device="cpu")
+    return ctx, images
+
+
+def test_mahalanobis_is_larger_off_the_demonstrations_and_deterministic(density_ctx):
+    ctx, images = density_ctx
+    est = risk.build("mahalanobis", {"max_states": 200}, ctx)
+    held_in = est(images[250:], [{}] * 50)
+    noise = (np.random.default_rng(4).random((50, 3, 64, 64)) * 255).astype(np.uint8)
+    off = est(noise, [{}] * 50)
+    assert np.median(off.signal) > 5 * np.median(held_in.signal)  # far from the training states' features
+    assert np.all(held_in.g >= 0) and np.all(off.g <= 1.0) and np.all(np.isfinite(off.g))
+    assert np.array_equal(est(images[250:], [{}] * 50).signal, held_in.signal)  # one deterministic pass
+    # the fit reads the IL training split only: the same states give the same fit
+    again = risk.build("mahalanobis", {"max_states": 200}, ctx)
+    assert np.allclose(again.precision, est.precision) and np.allclose(again.mean, est.mean)
+    sub = risk.build("mahalanobis", {"max_states": 100}, ctx)  # other states drawn: another fit
+    assert not np.allclose(sub.mean, est.mean)
+
+
+def test_mahalanobis_needs_the_dataset_and_is_not_an_rl_condition(density_ctx):
+    from uarl.config import Condition
+
+    ctx, _ = density_ctx
+    with pytest.raises(ValueError, match="needs the IL networks .* and their dataset"):
+        risk.build("mahalanobis", {}, risk.RiskContext(il_dir=ctx.il_dir))
+    with pytest.raises(ValueError, match=r"condition 'm': estimator 'mahalanobis' is a risk-study signal .*allowed: \["):
+        Condition(name="m", l_risk=0.02, risk={"estimator": "mahalanobis"})

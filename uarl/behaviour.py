@@ -39,6 +39,8 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "estimator.shuffled": (1, "uarl/risk/estimators.py Shuffled"),
     "estimator.untrained": (1, "uarl/risk/estimators.py Untrained (and untrained_network)"),
     "estimator.oracle": (1, "uarl/risk/estimators.py Oracle"),
+    "estimator.mahalanobis": (1, "uarl/risk/estimators.py Mahalanobis and fit_feature_gaussian (the training states drawn, "
+                                 "the Ledoit-Wolf fit, d2 -> g)"),
     "encoder.il_features": (1, "uarl/rl/encoder.py: frozen IL features and the MLP policy on them"),
     "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl/train.py"),
     "algo.ddpg": (1, "uarl/rl/ddpg.py and its construction in uarl/rl/algos.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
@@ -91,6 +93,8 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, prev
         out.append(estimator(estimator_name))
         if estimator_name.startswith("mc_dropout") or estimator_name in ("ensemble", "untrained"):
             out += ["il_network", "mc_dropout"]
+        elif estimator_name == "mahalanobis":
+            out.append("il_network")
     if encoder == "il_features":
         out.append("il_network")
     return tuple(sorted(set(out)))

@@ -234,6 +234,13 @@ class Condition(Section):
         if (self.risk is None) != (self.l_risk == 0):
             raise ValueError(f"condition {self.name!r}: l_risk={self.l_risk} with risk={self.risk and self.risk.estimator!r}; "
                              "give both (l_risk > 0 and an estimator) or neither")
+        if self.risk is not None:
+            from uarl.risk.estimators import REGISTRY
+
+            if not REGISTRY[self.risk.estimator].in_rl:
+                allowed = sorted(n for n, e in REGISTRY.items() if e.in_rl)
+                raise ValueError(f"condition {self.name!r}: estimator {self.risk.estimator!r} is a risk-study signal "
+                                 f"(risk_study.signals), not yet an RL condition's; allowed: {allowed}")
         return self
 
 

@@ -85,18 +85,36 @@ def calibration(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifac
                      {"dataset": data.content_hash, "imitation": il.content_hash}, B.CALIBRATION, study.seed)
 
 
+def signal_needs(signals) -> set[str]:
+    """The artifacts the risk study's signals read beyond the IL networks and the calibration ("dataset")."""
+    from uarl.risk.estimators import REGISTRY
+
+    return {n for s in signals for n in REGISTRY[s.estimator].needs_of(s.params)} - {"imitation", "calibration"}
+
+
+def _signal_inputs(signals, data: Artifact | None) -> dict:
+    if "dataset" not in signal_needs(signals):
+        return {}
+    if data is None:
+        raise ValueError("a risk-study signal reads the dataset (01_data): give its artifact")
+    return {"dataset": data.content_hash}
+
+
 def risk_study(study: Study, P: Paths, data: Artifact, il: Artifact, calib: Artifact) -> Artifact:
     params = {"seed": study.seed, "env": identity(study.env), **identity(study.risk_study)}
     components = ["scenario", "expert", "risk_study", *_signal_components(study.risk_study.signals)]
     return _artifact(P, P.risk_study, "signals", "risk_signal_study", params,
-                     {"imitation": il.content_hash, "calibration": calib.content_hash}, components, study.seed)
+                     {"imitation": il.content_hash, "calibration": calib.content_hash,
+                      **_signal_inputs(study.risk_study.signals, data)}, components, study.seed)
 
 
-def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: list) -> Artifact:
-    """The risk-signal study on the trained DDPG policies' own trajectories (after 05_ddpg)."""
+def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: list, data: Artifact | None = None) -> Artifact:
+    """The risk-signal study on the trained DDPG policies' own trajectories (after 05_ddpg); ``data``: the
+    dataset, where a signal reads it (``signal_needs``)."""
     params = {"seed": study.seed, "env": identity(study.env), "noise": study.algo.action_noise,
               **identity(study.risk_study, exclude={"policies", "episodes_per_map", "cost_calls"})}
     inputs = {"imitation": il.content_hash, "calibration": calib.content_hash,
+              **_signal_inputs(study.risk_study.signals, data),
               **{r.artifact.dir.name: r.artifact.content_hash for r in runs}}
     components = ["scenario", "risk_study", f"encoder.{study.algo.encoder}", f"algo.{study.algo.name}",
                   *_signal_components(study.risk_study.signals),

@@ -52,6 +52,19 @@ class Stages:
                                         lambda: pipeline.calibration(self.study, self.P, self.dataset, self.il))
 
     @cached_property
+    def signal_data(self) -> Artifact | None:
+        """The dataset where a risk-study signal reads it (``mahalanobis``: its training states), else None."""
+        return self.dataset if "dataset" in pipeline.signal_needs(self.study.risk_study.signals) else None
+
+    def signal_context(self):
+        """What the risk study's estimators read (04, 06): the IL networks, the calibration, the dataset where needed."""
+        from uarl.risk.estimators import RiskContext
+
+        data = self.signal_data
+        return RiskContext(il_dir=self.il.dir, calibration_dir=self.calib.dir, dataset_dir=data.dir if data else None,
+                           seed=self.study.seed, device=self.study.il.device)
+
+    @cached_property
     def needs(self) -> set[str]:
         """The upstream artifacts the study's runs read ("imitation", "calibration")."""
         return {n for c in self.study.conditions for n in pipeline.input_names(c, self.study.algo.encoder)}

@@ -17,6 +17,11 @@ shuffled       placebo: g drawn from a bank of mc_dropout g of other states     
 untrained      placebo: MC dropout of a randomly initialised network of the same    calib.
                architecture, rescaled to the calibrated mean g
 oracle         positive control (privileged): tanh(ttc_scale / time to collision)   -
+mahalanobis    single pass: the squared Mahalanobis distance d2 of the frozen IL    IL, data
+               network's pooled features (the RL encoder's 256 numbers) from their
+               Gaussian fit on the IL training states (Ledoit-Wolf covariance);
+               g = gain * tanh(sqrt(d2 / dim)). A risk-study signal (04, 06) only:
+               it joins the RL conditions once 04 shows it carries the signal
 ============== ==================================================================== =========
 
 Every estimator returns ``RiskOutput(g, signal)``: ``signal`` is the raw quantity
@@ -36,7 +41,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from uarl.behaviour import neutral
-from uarl.numbers import DropoutP, Int, PosReal
+from uarl.numbers import DropoutP, Int, PosInt, PosReal
 
 CALIBRATION, BANK = "calibration.json", "bank.npz"
 
@@ -58,6 +63,7 @@ class RiskContext:
 
     il_dir: Path | None = None
     calibration_dir: Path | None = None
+    dataset_dir: Path | None = None
     seed: int = 0
     device: str = "auto"
     _calibration: dict | None = field(default=None, repr=False)
@@ -92,6 +98,8 @@ class Estimator:
     """It runs an image network on every scored state (the IL network or one of its architecture): its
     transitions cost what ``prereg.ms_per_transition_il`` says, not ``ms_per_transition``."""
     Params: ClassVar[type[_Params]] = _Params
+    in_rl: ClassVar[bool] = True
+    """A condition of the RL study may use it (False: a risk-study signal only, ``RiskStudyConfig.signals``)."""
 
     def __init__(self, params: dict, ctx: RiskContext) -> None:
         self.params = self.Params(**params)
@@ -291,6 +299,63 @@ class Oracle(Estimator):
         if self.params.gain != 1.0:
             g = self.params.gain * g
         return RiskOutput(g, ttc)
+
+
+class _Mahalanobis(_Params):
+    max_states: PosInt = 20_000
+    """At most this many IL training states (drawn with the context's seed) fit the feature Gaussian."""
+    gain: PosReal = 1.0
+    """g is multiplied by this (a dose to be matched on-policy before any RL use)."""
+
+
+@register
+class Mahalanobis(Estimator):
+    """One deterministic pass of the IL network's prefix and a quadratic form: the density of a state's
+    features under a Gaussian fitted to the IL training states' features (``sklearn.covariance.LedoitWolf``:
+    256 dimensions from ~10^4 states need the shrinkage). Far from the demonstrations = uncertain."""
+
+    name = "mahalanobis"
+    runs_network = True
+    needs = ("imitation", "dataset")
+    in_rl = False
+    Params = _Mahalanobis
+
+    def __init__(self, params: dict, ctx: RiskContext) -> None:
+        super().__init__(params, ctx)
+        from uarl.rl.encoder import ILFeatures
+
+        if ctx.il_dir is None or ctx.dataset_dir is None:
+            raise ValueError("estimator 'mahalanobis' needs the IL networks (02_imitation) and their dataset (01_data)")
+        self.features = ILFeatures(ctx.il_dir, ctx.device)
+        self.mean, self.precision = fit_feature_gaussian(self.features, ctx.dataset_dir, ctx.il_dir,
+                                                         self.params.max_states, ctx.seed)
+
+    def distance2(self, features: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distance of each row of ``features`` (B, dim)."""
+        d = np.asarray(features, dtype=np.float64) - self.mean
+        return np.einsum("ij,jk,ik->i", d, self.precision, d)
+
+    def __call__(self, images, infos) -> RiskOutput:
+        d2 = self.distance2(self.features(images))
+        return RiskOutput(self.params.gain * np.tanh(np.sqrt(np.maximum(d2, 0.0) / len(self.mean))), d2)
+
+
+def fit_feature_gaussian(features, dataset_dir, il_dir, max_states: int, seed: int, chunk: int = 512) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and Ledoit-Wolf precision of ``features(images)`` over (at most ``max_states`` of) the IL
+    training split (``splits.npz`` of the IL artifact; images of its dataset)."""
+    from sklearn.covariance import LedoitWolf
+
+    from uarl.imitation.train import SPLITS
+    from uarl.scenario import data
+
+    with np.load(Path(il_dir) / SPLITS) as z:
+        train = np.asarray(z["train"])
+    if len(train) > max_states:
+        train = np.sort(np.random.default_rng([seed, 0x4D]).choice(train, size=max_states, replace=False))
+    images = data.load_images(dataset_dir)
+    f = np.concatenate([features(images[train[i : i + chunk]]) for i in range(0, len(train), chunk)]).astype(np.float64)
+    lw = LedoitWolf().fit(f)
+    return lw.location_, lw.precision_
 
 
 def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, batch_size: int = 256) -> tuple[dict, np.ndarray]:

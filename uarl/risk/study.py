@@ -333,6 +333,15 @@ def logistic_gain(rows: pd.DataFrame, signals: dict[str, np.ndarray], horizons, 
     return pd.DataFrame(out)
 
 
+def rank_correlations(rows: pd.DataFrame, signals: dict[str, np.ndarray]) -> pd.DataFrame:
+    """Spearman's rank correlation of every pair of signals on the same states (image signals as
+    computed; speed, gap and time to collision as scored, ``CLIP``-ed): which signals order the states
+    alike (e.g. a single-pass density against MC-dropout's variance). A signal constant on these states
+    has no rank: its row is NaN."""
+    score = scores(rows, signals)
+    return pd.DataFrame(score).corr(method="spearman")
+
+
 def roc_curves(rows: pd.DataFrame, score: dict[str, np.ndarray], outcome: str, k: int) -> dict[str, tuple]:
     from sklearn.metrics import roc_curve
 
