@@ -188,3 +188,49 @@ def test_the_scenario_has_one_source_of_defaults():
     env, cfg = EnvConfig(), TownEnv.default_config()
     for k in ("max_distance", "other_vehicles", "obstacles", "waypoint_tolerance"):
         assert getattr(env, k) == cfg[k] == SCENARIO[k]
+
+
+@pytest.mark.parametrize("map_name", sorted(MAPS))
+def test_the_pruned_lane_and_neighbour_searches_are_highway_envs_bit_for_bit(map_name):
+    """uarl.scenario.fastroad: the closest lane of random poses over the whole map (and far off it), the
+    neighbours of every vehicle on its own and the adjacent lanes, and whole expert episodes, the same as
+    highway-env's own searches give."""
+    from highway_env.road.road import Road, RoadNetwork
+
+    from uarl.scenario.expert import IDMExpert
+    from uarl.scenario.fastroad import FastRoad, FastRoadNetwork
+
+    fast, orig = make_env(map_name), make_env(map_name, exact_search_shortcuts=False)
+    fast.reset(seed=3)
+    orig.reset(seed=3)
+    road = fast.unwrapped.road
+    assert type(road) is FastRoad and type(road.network) is FastRoadNetwork and type(orig.unwrapped.road) is Road
+    net = road.network
+    pts = np.array([lane.position(s, 0) for lane in net.lanes_list() for s in np.linspace(0, lane.length, 5)])
+    lo, hi = pts.min(0) - 30, pts.max(0) + 30
+    rng = np.random.default_rng(0)
+    for _ in range(1500):
+        p = rng.uniform(lo, hi)
+        if rng.random() < 0.3:  # on or near a lane, where the candidates are close
+            lane = net.lanes_list()[rng.integers(len(net.lanes_list()))]
+            p = lane.position(rng.uniform(-3, lane.length + 3), rng.uniform(-3, 3))
+        h = None if rng.random() < 0.2 else rng.uniform(-4, 4)
+        assert net.get_closest_lane_index(p, h) == RoadNetwork.get_closest_lane_index(net, p, h)
+    expert, steps = IDMExpert(), 0
+    for env in (fast, orig):
+        env.reset(seed=5)
+    road, net = fast.unwrapped.road, fast.unwrapped.road.network  # reset builds a new road
+    assert type(road) is FastRoad
+    done = False
+    while not done and steps < 400:
+        for v in road.vehicles:
+            lanes = [v.lane_index, *net.side_lanes(v.lane_index)]
+            for li in lanes:
+                assert road.neighbour_vehicles(v, li) == Road.neighbour_vehicles(road, v, li)
+        action = expert(fast)
+        a, b = fast.step(action), orig.step(action)
+        assert np.array_equal(a[0]["image"], b[0]["image"]) and a[1:4] == b[1:4] and a[4].keys() == b[4].keys()
+        assert [(v.position.tolist(), v.heading, v.speed, v.lane_index) for v in road.vehicles] == \
+               [(v.position.tolist(), v.heading, v.speed, v.lane_index) for v in orig.unwrapped.road.vehicles]
+        done, steps = a[2] or a[3], steps + 1
+    assert steps > 100  # the expert drives: a long episode was compared

@@ -38,7 +38,38 @@ def bench_sim(steps: int = 1500) -> dict:
             rate = _rate(steps, time.perf_counter() - t)
             res[f"sim_{map_name}_{'expert' if label == 'IDM expert' else 'fixed'}_steps_per_s"] = rate
             print(f"  {map_name:6s} {label:12s} {rate:7.1f} steps/s (goal >= 200)")
+    res.update(bench_search_shortcuts())
     return res
+
+
+def bench_search_shortcuts(steps: int = 400, reps: int = 3) -> dict:
+    """CPU ms per simulator step (physics and camera, the IDM expert driving) with highway-env's own lane
+    and neighbour searches against the exact pruned ones (``uarl.scenario.fastroad``), interleaved, the
+    profile paper's traffic, every map."""
+    from uarl import config
+    from uarl.scenario.expert import IDMExpert
+    from uarl.scenario.sim import make_env
+
+    s = config.load("paper")
+    kw = s.env.env_kwargs(s.run.duration)
+    ms: dict[str, list[float]] = {"highway_env": [], "shortcuts": []}
+    for rep in range(reps):
+        for label, on in (("highway_env", False), ("shortcuts", True)):
+            total = 0.0
+            for map_name in ("track", "large", "oval"):
+                env, expert = make_env(map_name, s.env.image_size, exact_search_shortcuts=on, **kw), IDMExpert()
+                env.reset(seed=rep)
+                t = time.thread_time()
+                for _ in range(steps):
+                    _, _, term, trunc, _ = env.step(expert(env))
+                    if term or trunc:
+                        env.reset()
+                total += time.thread_time() - t
+            ms[label].append(1000 * total / (3 * steps))
+    ratio = float(np.median(np.array(ms["highway_env"]) / np.array(ms["shortcuts"])))
+    print(f"  simulator step (expert, 3 maps): highway-env's searches {np.median(ms['highway_env']):.2f} ms, "
+          f"pruned {np.median(ms['shortcuts']):.2f} ms: {ratio:.2f}x (bit-identical)")
+    return {"sim_ms_per_step": {k: [round(x, 3) for x in v] for k, v in ms.items()}, "sim_search_shortcuts_speedup": ratio}
 
 
 def bench_data(episodes_per_map: int = 4, profile: str = "paper") -> dict:

@@ -41,6 +41,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Obstacle
 
+from uarl.scenario import fastroad  # noqa: E402
 from uarl.scenario import ENV_ID, MAP_NAMES, MIN_IMAGE_SIZE, SCENARIO, register  # noqa: E402,F401
 
 # name -> (road builder, description). The builders are highway-env's own racetrack roads.
@@ -359,6 +360,9 @@ class TownEnv(AbstractEnv):
                 "block_lane": False,
                 "force_decision": False,
                 "neighbour_vehicles_connected_lanes": True,
+                # highway-env's closest-lane and neighbour searches, pruned exactly (uarl.scenario.fastroad):
+                # the same results bit for bit, ~1.5x faster physics; False: highway-env's own (for the tests)
+                "exact_search_shortcuts": True,
                 "screen_width": 256,
                 "screen_height": 256,
             }
@@ -390,6 +394,8 @@ class TownEnv(AbstractEnv):
     def _make_road(self) -> None:
         builder, _ = MAPS[check_map(self.config["map"])]
         builder(self)  # highway-env's racetrack builders set self.road
+        if self.config["exact_search_shortcuts"]:
+            fastroad.install(self.road)  # the same lanes and neighbours, found faster (uarl.scenario.fastroad)
         for lane in self.road.network.lanes_list():
             lane.speed_limit = self.config["speed_limit"]
 
