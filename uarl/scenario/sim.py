@@ -265,9 +265,13 @@ class EgoCamera:
         surf.fill(GRASS)
         near = np.flatnonzero(np.linalg.norm(geo.centres - origin, axis=1) < geo.radii + self._reach)
         if len(near):
-            pix = self._to_pixels(geo.points, origin, c, s).tolist()
+            # only the vertices of the shapes drawn are transformed (elementwise: the same pixels)
+            rows = np.concatenate([np.arange(*geo.bounds[i]) for i in near])
+            pix = self._to_pixels(geo.points[rows], origin, c, s).tolist()
+            start = 0
             for i in near:
                 a, b = geo.bounds[i]
+                a, b, start = start, start + (b - a), start + (b - a)
                 kind = geo.kinds[i]
                 if kind == "surface":
                     pygame.draw.polygon(surf, ASPHALT, pix[a:b])
