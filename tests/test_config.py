@@ -40,6 +40,10 @@ def test_profiles_validate_and_keep_the_heldout_map_out_of_training():
          r"estimator='crystal_ball'.*allowed.*mc_dropout"),
         ({"conditions": [{"name": "a", "l_risk": 0.1}]}, r"give both"),
         ({"results.compare_to": "nobody"}, r"compare_to='nobody': not a condition"),
+        ({"risk_study.signals": [{"estimator": "mc_dropout"}, {"estimator": "mc_dropout", "params": {"N": 5}}]},
+         r"smoke\.yaml.*signals: estimator\(s\) \['mc_dropout'\] listed twice"),
+        ({"conditions": [{"name": "m", "l_risk": 0.1, "risk": {"estimator": "mahalanobis"}}]},
+         r"estimator 'mahalanobis' is a risk-study signal.*allowed: \['constant'"),
     ],
 )
 def test_bad_overrides_fail_with_file_parameter_and_allowed_values(overrides, match):

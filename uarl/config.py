@@ -394,6 +394,15 @@ class RiskStudyConfig(Section):
     cost_calls: PosInt = 30
     """Timed calls (2 states each, as in a 2-env RL step) per estimator."""
 
+    @model_validator(mode="after")
+    def _one_signal_per_estimator(self) -> "RiskStudyConfig":
+        names = [s.estimator for s in self.signals]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ValueError(f"signals: estimator(s) {twice} listed twice; the tables name each signal by its estimator: "
+                             "list each estimator once")
+        return self
+
 
 class PreregConfig(Section):
     """The pre-registration of a study (``uarl.analysis.prereg``: ``figures/prereg.md``, generated from these
