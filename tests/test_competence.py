@@ -44,3 +44,23 @@ def test_the_reference_is_committed_and_read_back_without_the_il_networks(tmp_pa
     (committed / "episodes.csv").write_text("policy\nforged\n")
     with pytest.raises(ArtifactError, match="not there"):  # a changed file is not that artifact
         competence.reference_artifact(fresh)
+
+
+def test_a_build_with_the_il_networks_reads_the_committed_reference_of_the_same_identity(tmp_path, monkeypatch):
+    """A fresh clone has the committed IL networks (``results/<profile>/upstream``) but no build: 08 reads the
+    committed reference of the same identity instead of driving its episodes again; a changed one is rebuilt."""
+    il = Artifact(root=tmp_path / "build" / "il", name="il", kind="imitation", params={"seed": 0}, behaviour={"il_network": 1})
+    il.ensure(lambda d: tiny_il(d, members=1) and None)
+    P = SimpleNamespace(root=tmp_path / "build", records=tmp_path / "results" / "runs", profile="test",
+                        require_clean=False, publish=True)
+    S = SimpleNamespace(study=_study(), P=P, il=il)
+    built = competence.reference_artifact(S, progress=False)
+    shutil.rmtree(built.dir)  # the build's copy gone, the committed one and the IL networks there
+    calls = []
+    real = competence.reference
+    monkeypatch.setattr(competence, "reference", lambda *a, **k: calls.append(1) or real(*a, **k))
+    read = competence.reference_artifact(S, progress=False)
+    assert read.dir == records.reference_root(P) / built.dir.name and read.key == built.key and not calls
+    (read.dir / "episodes.csv").write_text("policy\nforged\n")
+    again = competence.reference_artifact(S, progress=False)  # not that artifact any more: driven again
+    assert calls == [1] and again.dir == built.dir and again.is_valid()

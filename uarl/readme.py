@@ -75,7 +75,7 @@ def scale_block(figures: Path) -> str:
     return (f"{man['scale']} (seeds {seeds[0]}-{seeds[-1]}); {int(a['runs'])} runs, {int(a['transitions']):,} transitions, "
             f"{a['wall_hours']:.1f} h of wall time (two runs at a time), CPU {a['cpu_ms_min']:.0f}-{a['cpu_ms_max']:.0f} ms "
             f"per transition (median {a['cpu_ms_per_transition']:.0f}); machine: {a['machines']}; runs from commit(s) "
-            f"{a['commits']}; figures from commit {man['git_commit'][:7]}, read from the {man['read_from']}."
+            f"{a['commits']}; figures read from the {man['read_from']} (their commit: the figures' manifest.json)."
             + learned_sentence(figures) + "\n")
 
 
