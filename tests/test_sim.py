@@ -234,3 +234,10 @@ def test_the_pruned_lane_and_neighbour_searches_are_highway_envs_bit_for_bit(map
                [(v.position.tolist(), v.heading, v.speed, v.lane_index) for v in orig.unwrapped.road.vehicles]
         done, steps = a[2] or a[3], steps + 1
     assert steps > 100  # the expert drives: a long episode was compared
+    from highway_env.road.lane import StraightLane
+
+    far = StraightLane([1000.0, 1000.0], [1100.0, 1000.0])
+    net.get_closest_lane_index(np.array([1050.0, 1001.0]), 0.0)  # bounds built without the new lane
+    net.add_lane("far_a", "far_b", far)  # a lane added later is searched too
+    assert net.get_closest_lane_index(np.array([1050.0, 1001.0]), 0.0) == ("far_a", "far_b", 0) == \
+        RoadNetwork.get_closest_lane_index(net, np.array([1050.0, 1001.0]), 0.0)

@@ -88,7 +88,12 @@ def _lanes_of(network: RoadNetwork) -> _Lanes:
 
 
 class FastRoadNetwork(RoadNetwork):
-    """highway-env's ``RoadNetwork`` with an exact, pruned ``get_closest_lane_index``."""
+    """highway-env's ``RoadNetwork`` with an exact, pruned ``get_closest_lane_index`` (the lanes' bounds are
+    built on first use and dropped by ``add_lane``; highway-env changes a network only through it)."""
+
+    def add_lane(self, _from: str, _to: str, lane) -> None:
+        self.__dict__.pop("_uarl_lanes", None)
+        RoadNetwork.add_lane(self, _from, _to, lane)
 
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None):
         L = _lanes_of(self)
