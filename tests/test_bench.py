@@ -25,5 +25,7 @@ def test_the_rl_section_times_the_reference_the_first_study_and_the_profile(tmp_
     monkeypatch.setattr(config, "PARAMS", tmp_path)
     res = bench.bench_rl(steps=20, warmup=40, reps=1, width=8, profile="second", first="first")
     assert res["rl_new_config"] == "profile second"
-    assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "new") for k in ("baseline", "aware")}
+    assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "new", "candidate")
+                                                    for k in ("baseline", "aware")}
+    assert res["rl_candidate"] == bench.CANDIDATE and res["rl_candidate_speedup_vs_reference"] > 0
     assert all(v[0] > 0 for v in res["rl_cpu_ms_per_transition"].values())

@@ -250,6 +250,24 @@ def test_il_features_runs_see_the_frozen_il_features_and_still_record_camera_fra
     assert rl.specs(study, _paths(tmp_path), il2, cal2)[0].artifact.key != base.artifact.key
 
 
+def test_the_compiled_encoder_gives_the_eager_features_and_is_another_run(tmp_path):
+    """``algo.encoder_compile`` (a make bench candidate): the same features up to float rounding, and, being
+    other numerics, another identity; off, the identity is the one runs had before the option existed."""
+    from uarl.rl.encoder import ILFeatures
+
+    il, cal = _il_artifacts(tmp_path)
+    imgs = (np.random.default_rng(0).random((2, 3, 64, 64)) * 255).astype(np.uint8)
+    eager, compiled = ILFeatures(il.dir, "cpu"), ILFeatures(il.dir, "cpu", compile=True)
+    a, b = eager(imgs), compiled(imgs)
+    assert a.shape == b.shape == (2, 64) and np.allclose(a, b, rtol=1e-4, atol=1e-5) and a.std() > 0
+    assert np.allclose(compiled(imgs[:1]), a[:1], rtol=1e-4, atol=1e-5)  # another batch size: compiled again
+    study = _study(algo={"encoder": "il_features"})
+    on = _study(algo={"encoder": "il_features", "encoder_compile": True})
+    s0, s1 = rl.specs(study, _paths(tmp_path), il, cal)[0], rl.specs(on, _paths(tmp_path), il, cal)[0]
+    assert s0.artifact.key != s1.artifact.key and "encoder_compile" not in json.dumps(s0.artifact.params)
+    assert rl.make_encoder(s1).compiled and not rl.make_encoder(s0).compiled
+
+
 def test_il_features_without_the_il_artifact_fails_naming_the_encoder(tmp_path):
     with pytest.raises(ValueError, match="algo.encoder='il_features' needs the imitation artifact"):
         rl.specs(_study(algo={"encoder": "il_features"}, conditions=[{"name": "baseline"}]), _paths(tmp_path))

@@ -303,6 +303,11 @@ class AlgoConfig(Section):
     previous_action: bool = neutral(False)
     """The agent also observes its own previous action (``prev_action``; zeros at an episode's
     start): what it did, not a privileged simulator quantity."""
+    encoder_compile: bool = neutral(False)
+    """``encoder: il_features``: the frozen IL encoder compiled by ``torch.compile`` (inductor, weights
+    frozen; a C compiler at run time, ~1 min per process and batch size). Measured (Intel Xeon, one
+    thread): ~2x per call; its features differ from eager's in the 7th digit, so another run (another
+    identity). A candidate of ``make bench``, not the second edition's setting."""
 
     @model_validator(mode="after")
     def _applies(self) -> "AlgoConfig":

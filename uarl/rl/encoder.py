@@ -29,7 +29,9 @@ FEATURES = "features"
 class ILFeatures:
     """uint8 images (B, C, H, W) -> float32 features (B, dim) of the frozen IL network."""
 
-    def __init__(self, il_dir: str | Path, device: str = "auto", member: int = 0) -> None:
+    def __init__(self, il_dir: str | Path, device: str = "auto", member: int = 0, compile: bool = False) -> None:
+        """``compile``: run the features through ``torch.compile`` (inductor with frozen weights;
+        ``algo.encoder_compile``): the same function up to float rounding, compiled on first use of a batch size."""
         import torch
 
         from uarl.imitation.train import load_member
@@ -41,15 +43,25 @@ class ILFeatures:
             p.requires_grad_(False)
         self.dim = int(self.model.head.in_features)
         self._torch = torch
+        self.compiled = bool(compile)
+        self._fn = torch.compile(self._features, dynamic=False) if compile else self._features
+
+    def _features(self, x):
+        m = self.model
+        h = m.body(m.stem(x))
+        return self._torch.flatten(self._torch.nn.functional.adaptive_avg_pool2d(h, 1), 1)
 
     def __call__(self, images: np.ndarray) -> np.ndarray:
         torch = self._torch
-        m = self.model
+        self.model.eval()  # dropout layers are identities in eval mode (mc is False)
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).float().div_(255.0)
-            m.eval()  # dropout layers are identities in eval mode (mc is False)
-            h = m.body(m.stem(x))
-            return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(h, 1), 1).float().cpu().numpy()
+            if not self.compiled:
+                return self._fn(x).float().cpu().numpy()
+            import torch._inductor.config as inductor
+
+            with inductor.patch(freezing=True):
+                return self._fn(x).float().cpu().numpy()
 
 
 def feature_space(dim: int) -> gym.spaces.Box:

@@ -80,7 +80,7 @@ def make_encoder(spec: RunSpec):
         return None
     from uarl.rl.encoder import ILFeatures
 
-    return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device)
+    return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device, compile=spec.study.algo.encoder_compile)
 
 
 def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None = None):
