@@ -199,12 +199,7 @@ def load(artifact: "artifacts.Artifact") -> Demonstrations:
 
 def load_images(directory: str | os.PathLike) -> np.ndarray:
     """The camera images of a dataset artifact's folder (uint8, N x C x H x W), read without its tables."""
-    path = Path(directory) / DEMOS
-    try:
-        with np.load(path) as z:
-            return z["images"]
-    except Exception as e:  # noqa: BLE001
-        raise artifacts.ArtifactError(f"{path}: cannot be read ({type(e).__name__}: {e}); delete its folder to rebuild") from None
+    return _load_npz(Path(directory) / DEMOS)["images"]
 
 
 def load_balanced(artifact: "artifacts.Artifact") -> np.ndarray:
