@@ -307,13 +307,19 @@ def reference_root(P) -> Path:
 
 def competence_reference(study, P, il=None):
     """The competence reference artifact (the expert's, the IL policy's and the random policy's episodes):
-    with ``il`` built here, the build's (committed beside the records by ``publish_reference``); without
+    with ``il`` built here, the build's (committed beside the records by ``publish_reference``), or that
+    committed copy where the build has none; without
     (a fresh clone's ``make figures``), its committed copy, found by the IL identity ``inputs.json`` names.
     Raises ``ArtifactError`` naming what is missing."""
     from uarl import pipeline
 
     if il is not None:
-        return pipeline.competence_reference(study, P, il)
+        built = pipeline.competence_reference(study, P, il)
+        if not built.is_valid() and getattr(P, "publish", False):  # its committed copy, verified, spares the episodes
+            committed = pipeline.competence_reference(study, P, il, root=reference_root(P))
+            if committed.is_valid():
+                return committed
+        return built
     named = locked_inputs(study, P.records) if getattr(P, "records", None) is not None else None
     if not named or "imitation" not in named:
         raise ArtifactError(f"no IL networks built here and {inputs_path(P.records) if getattr(P, 'records', None) else 'no records folder'} "

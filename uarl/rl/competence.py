@@ -222,13 +222,8 @@ def reference_artifact(S, progress: bool = True):
         il = None
     ref = records.competence_reference(study, P, il)
     if il is not None:
-        if P.publish and not ref.is_valid():  # the committed copy of this very identity (verified) spares the episodes
-            from uarl import pipeline
-
-            committed = pipeline.competence_reference(study, P, il, root=records.reference_root(P))
-            if committed.is_valid():
-                return committed
-
+        if ref.dir.parent == records.reference_root(P):  # the committed copy of this identity: nothing to drive
+            return ref
         def make(d):
             episodes = reference(study, il.dir, progress=progress)
             with artifacts.atomic_path(d / "episodes.csv") as tmp:
