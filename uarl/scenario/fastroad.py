@@ -80,9 +80,9 @@ class _Lanes:
 
 
 def _lanes_of(network: RoadNetwork) -> _Lanes:
+    """The network's lanes and bounds, built on first use (``FastRoadNetwork.add_lane`` drops them)."""
     cache = network.__dict__.get("_uarl_lanes")
-    n = sum(len(lanes) for to_dict in network.graph.values() for lanes in to_dict.values())
-    if cache is None or cache.size != n:
+    if cache is None:
         cache = network.__dict__["_uarl_lanes"] = _Lanes(network)
     return cache
 
