@@ -44,7 +44,9 @@ estimators = {s.estimator: risk.build(s.estimator, s.params, ctx) for s in rs.si
 
 # %%
 def make(d):
-    agent = () if study.algo.name == "ddpg" and not study.algo.previous_action else (study.algo.name, study.algo.previous_action)
+    a = study.algo
+    agent = (() if a.name == "ddpg" and not a.previous_action and a.encoder_dtype == "float32"
+             else (a.name, a.previous_action, a.encoder_dtype))
     policies = [(r.artifact.name, str(r.artifact.path("final_model.zip")), study.algo.action_noise,
                  r.input_dirs.get("imitation") if study.algo.encoder == "il_features" else None, *agent) for r in runs]
     rows, images = riskstudy.rollouts(policies, list(study.env.all_maps), rs.policy_episodes_per_map, study.seed,

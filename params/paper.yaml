@@ -23,9 +23,10 @@ calibration:
 risk_study:
   episodes_per_map: 12
   n_boot: 500
-  # the image-based signals: the defaults and a single-pass density on the RL encoder's features (issue 18)
+  # the image-based signals: the defaults, MC dropout in fewer operations and a single-pass density on the RL encoder's features (issue 18)
   signals:
     - {estimator: mc_dropout}
+    - {estimator: mc_dropout_fast, params: {compile: true}}   # MC dropout in fewer operations, bf16, compiled (issue 18; make bench's candidate)
     - {estimator: mc_dropout_last}
     - {estimator: ensemble}
     - {estimator: untrained}

@@ -28,6 +28,7 @@ risk_study:
   cost_calls: 3
   signals:
     - {estimator: mc_dropout}
+    - {estimator: mc_dropout_fast}
     - {estimator: mc_dropout_last}
     - {estimator: ensemble, params: {K: 2}}
     - {estimator: untrained}

@@ -27,5 +27,10 @@ def test_the_rl_section_times_the_reference_the_first_study_and_the_profile(tmp_
     assert res["rl_new_config"] == "profile second"
     assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "new", "candidate")
                                                     for k in ("baseline", "aware")}
-    assert res["rl_candidate"] == bench.CANDIDATE and res["rl_candidate_speedup_vs_reference"] > 0
+    assert {k: v for k, v in res["rl_candidate"].items() if k != "aware_risk"} == bench.CANDIDATE
+    aware = next(c for c in config.load("second").conditions if c.risk is not None and c.risk.estimator == "mc_dropout")
+    risk = res["rl_candidate"]["aware_risk"]  # the profile's MC dropout, p and N kept, in FastMC's operations
+    assert risk["estimator"] == "mc_dropout_fast" and risk["params"]["compile"] is True
+    assert (risk["params"]["p"], risk["params"]["N"]) == (aware.risk.params["p"], aware.risk.params["N"])
+    assert res["rl_candidate_speedup_vs_reference"] > 0
     assert all(v[0] > 0 for v in res["rl_cpu_ms_per_transition"].values())

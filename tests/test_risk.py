@@ -20,7 +20,7 @@ def images():
 INFOS = [{"ttc": t, "gap": 5.0} for t in (np.inf, 4.0, 1.0, 0.5, 0.1)]
 
 
-@pytest.mark.parametrize("name, params", [("mc_dropout", {"N": 6}), ("mc_dropout_last", {"N": 6}), ("ensemble", {"K": 2}),
+@pytest.mark.parametrize("name, params", [("mc_dropout", {"N": 6}), ("mc_dropout_last", {"N": 6}), ("mc_dropout_fast", {"N": 6}), ("ensemble", {"K": 2}),
                                           ("constant", {}), ("shuffled", {}), ("untrained", {}), ("oracle", {})])
 def test_every_estimator_gives_a_finite_nonnegative_g_per_state(ctx, images, name, params):
     out = risk.build(name, RiskSpec(estimator=name, params=params).params, ctx)(images, INFOS)

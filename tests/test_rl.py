@@ -268,6 +268,29 @@ def test_the_compiled_encoder_gives_the_eager_features_and_is_another_run(tmp_pa
     assert rl.make_encoder(s1).compiled and not rl.make_encoder(s0).compiled
 
 
+def test_the_bf16_encoder_is_close_to_float32_and_is_another_run(tmp_path):
+    """``algo.encoder_dtype: bfloat16`` (a make bench candidate): BatchNorm folded, bf16 convolutions; float32
+    features within bf16's rounding of float32's, another identity; float32 leaves the identity as it was.
+    Refused beside the CNN encoder (nothing to run in bf16 there)."""
+    from uarl.rl.encoder import ILFeatures
+
+    il, cal = _il_artifacts(tmp_path)
+    imgs = (np.random.default_rng(0).random((2, 3, 64, 64)) * 255).astype(np.uint8)
+    a, b = ILFeatures(il.dir, "cpu")(imgs), ILFeatures(il.dir, "cpu", dtype="bfloat16")(imgs)
+    assert b.dtype == np.float32 and b.shape == a.shape and not np.array_equal(a, b)
+    assert np.linalg.norm(b - a) / np.linalg.norm(a) < 0.03
+    study = _study(algo={"encoder": "il_features"})
+    s0 = rl.specs(study, _paths(tmp_path), il, cal)[0]
+    s1 = rl.specs(_study(algo={"encoder": "il_features", "encoder_dtype": "bfloat16"}), _paths(tmp_path), il, cal)[0]
+    s2 = rl.specs(_study(algo={"encoder": "il_features", "encoder_dtype": "float32"}), _paths(tmp_path), il, cal)[0]
+    assert s0.artifact.key != s1.artifact.key and s2.artifact.key == s0.artifact.key
+    assert "encoder_dtype" not in json.dumps(s0.artifact.params) and str(rl.make_encoder(s1).dtype) == "torch.bfloat16"
+    with pytest.raises(Exception, match="encoder_dtype='bfloat16' is an option of encoder 'il_features' only"):
+        _study(algo={"encoder": "cnn", "encoder_dtype": "bfloat16"})
+    with pytest.raises(Exception, match="encoder_dtype"):
+        _study(algo={"encoder": "il_features", "encoder_dtype": "float16"})
+
+
 def test_il_features_without_the_il_artifact_fails_naming_the_encoder(tmp_path):
     with pytest.raises(ValueError, match="algo.encoder='il_features' needs the imitation artifact"):
         rl.specs(_study(algo={"encoder": "il_features"}, conditions=[{"name": "baseline"}]), _paths(tmp_path))

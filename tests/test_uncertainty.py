@@ -141,3 +141,88 @@ def test_last_stage_estimator_has_a_deterministic_prefix(net):
     with torch.no_grad():
         net.eval()
         assert torch.allclose(net.from_prefix(net.features_prefix(x)), net(x), atol=1e-5)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_fast_mc_without_dropout_is_the_network(net, dtype):
+    """Folding, the shared prefix and the layout change only rounding: at p = 0 every pass is the network
+    (float32: its output to 1e-5; bfloat16: its pooled features to bf16's rounding, 8 bits)."""
+    torch.manual_seed(5)
+    x = torch.rand(3, 3, 32, 32)
+    fast = uncertainty.FastMC(net, 0.0, 4, dtype)
+    s = fast.samples(x)
+    with torch.no_grad():
+        det = net.eval()(x)[:, 0]
+        ref = torch.flatten(torch.nn.functional.adaptive_avg_pool2d(net.body(net.stem(x)), 1), 1)
+        h = fast.first(fast.stem(x.to(fast.dtype).contiguous(memory_format=torch.channels_last)))
+        feats = fast._passes(h, [torch.ones(1, dtype=fast.dtype)] * 8, 1.0)
+    assert s.dtype == torch.float32 and s.shape == (4, 3) and torch.equal(s[0], s[1])
+    assert float((feats - ref).norm() / ref.norm()) < (1e-5 if dtype == "float32" else 0.02)
+    if dtype == "float32":
+        assert torch.allclose(s, det.expand(4, 3), atol=1e-5)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_fast_mc_estimates_the_same_distribution_as_mc_dropout(net, dtype):
+    """Other masks and numerics, the same estimator: over many draws the MC means and variances agree
+    (tolerances as in the batched-vs-loop test above; bf16 rounding adds < 1% here)."""
+    x = torch.rand(6, 3, 32, 32)
+    cfg = MCConfig(0.3, 10)
+    torch.manual_seed(1)
+    ref = [uncertainty.mc_predict(net, x, cfg) for _ in range(100)]
+    fast = uncertainty.FastMC(net, cfg.p, cfg.N, dtype)
+    torch.manual_seed(2)
+    new = [fast.predict(x) for _ in range(100)]
+    rm, rv = (np.stack([r[i] for r in ref]) for i in (0, 1))
+    fm, fv = (np.stack([r[i] for r in new]) for i in (0, 1))
+    tol = 5 * np.sqrt(2 * rv.mean(0) / cfg.N / 100) + (0.01 * np.abs(rm.mean(0)) if dtype == "bfloat16" else 0)
+    assert np.all(np.abs(fm.mean(0) - rm.mean(0)) < tol)
+    assert np.allclose(fv.mean(0), rv.mean(0), rtol=0.25) and np.all(fv.mean(0) > 0)
+
+
+def test_fast_mc_masks_follow_torchs_stream(net):
+    """Seeded by torch's generator: the same seed gives the same draws, another seed others; and one
+    call takes exactly one number from the stream (so a private stream governs it as it does mc_dropout)."""
+    x = torch.rand(2, 3, 32, 32)
+    fast = uncertainty.FastMC(net, 0.3, 6, "float32")
+    torch.manual_seed(7)
+    a = fast.samples(x)
+    after = torch.rand(1)
+    torch.manual_seed(7)
+    b = fast.samples(x)
+    assert torch.equal(a, b) and torch.equal(torch.rand(1), after)
+    torch.manual_seed(8)
+    assert not torch.equal(fast.samples(x), a)
+
+
+def test_compiled_fast_mc_is_the_eager_one_up_to_rounding(net):
+    """``compile``: the same masks (torch's stream as before) through the compiled passes: equal up to rounding."""
+    x = torch.rand(2, 3, 32, 32)
+    eager, compiled = uncertainty.FastMC(net, 0.3, 4, "float32"), uncertainty.FastMC(net, 0.3, 4, "float32", compile=True)
+    torch.manual_seed(3)
+    a = eager.samples(x)
+    torch.manual_seed(3)
+    b = compiled.samples(x)
+    assert torch.allclose(a, b, rtol=1e-4, atol=1e-5) and a.std() > 0
+
+
+def test_compile_inference_gives_every_caller_its_own_code_object():
+    """Compiled entries live on a code object: one per caller, so networks of earlier runs of a process never
+    push a later one past dynamo's recompile limit (and past it, dynamo raises rather than running eager)."""
+    import torch._dynamo.config as dynamo
+
+    from uarl.imitation.model import compile_inference
+
+    def f(x):
+        return x + 1
+
+    a, b = compile_inference(f, backend="eager"), compile_inference(f, backend="eager")
+    assert a._torchdynamo_orig_callable.__code__ is not b._torchdynamo_orig_callable.__code__
+    assert a._torchdynamo_orig_callable.__code__ is not f.__code__ and dynamo.fail_on_recompile_limit_hit
+    assert torch.equal(a(torch.ones(2)), torch.full((2,), 2.0))
+
+
+@pytest.mark.parametrize("kwargs, match", [({"p": 1.0}, "p=1.0"), ({"N": 1}, "N=1"), ({"dtype": "float16"}, "dtype='float16'.*allowed")])
+def test_fast_mc_bad_parameters(net, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        uncertainty.FastMC(net, **{"p": 0.3, "N": 5, "dtype": "float32", **kwargs})

@@ -125,8 +125,12 @@ def bench_mc(states: int = 64, width: int = 32) -> None:
 
 REFERENCE = {"algo": {"encoder": "cnn", "actor_warmup": 0, "preact_l2": 0.0}, "run": {"risk_every": 1}}
 """The configuration the project had before issue 8 (end-to-end CNN, plain SB3 update, Var every step)."""
-CANDIDATE = {"algo": {"encoder_compile": True}}
-"""Speed options measured beside the profile's configuration (other numerics, so not the second edition's)."""
+CANDIDATE = {"algo": {"encoder_compile": True, "encoder_dtype": "bfloat16"}, "run": {"risk_schedule": "aligned"}}
+"""Speed options measured beside the profile's configuration (other numerics, so not the second edition's):
+the frozen encoder compiled and in bf16, the environments' risk forwards batched, and (``CANDIDATE_ESTIMATOR``) the
+aware condition's MC dropout in ``FastMC``'s operations."""
+CANDIDATE_ESTIMATOR = {"mc_dropout": ("mc_dropout_fast", {"compile": True})}
+"""The candidate's estimator for the profile's: the same p and N, with these options (bf16 by default)."""
 REFERENCE_AWARE = {"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"p": 0.3, "N": 20}}}
 
 
@@ -174,8 +178,14 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
 
     base = base_of(study_p)  # a dump holds the options other algorithms have at their defaults: valid
     new = base_of(study_new)
+    candidate = {**_merge(new, CANDIDATE), "conditions": list(new["conditions"])}  # its own list: new's stays new's
+    risk = candidate["conditions"][1]["risk"]
+    if risk["estimator"] in CANDIDATE_ESTIMATOR:
+        name, options = CANDIDATE_ESTIMATOR[risk["estimator"]]
+        candidate["conditions"][1] = {**candidate["conditions"][1], "risk": {
+            "estimator": name, "params": {**{k: risk["params"][k] for k in ("p", "N")}, **options}}}
     configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base), "new": config.validate(new),
-               "candidate": config.validate(_merge(new, CANDIDATE))}
+               "candidate": config.validate(candidate)}
     print(f"== RL CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread; "
           f"v1 = profile {first}, new = profile {profile}: {study_new.algo.name}, {study_new.algo.encoder}, "
           f"risk_every {study_new.run.risk_every} {study_new.run.risk_schedule}, estimator {new['conditions'][1]['risk']}) ==")
@@ -206,7 +216,7 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
         "rl_aware_speedup_vs_reference": float(np.median(np.array(ms["reference_aware"]) / np.array(ms["new_aware"]))),
         "rl_aware_over_baseline": float(np.median(np.array(ms["new_aware"]) / np.array(ms["new_baseline"]))),
         "rl_cpu_ms_per_transition": {k: [round(x, 2) for x in v] for k, v in ms.items()},
-        "rl_candidate": CANDIDATE,
+        "rl_candidate": {**CANDIDATE, "aware_risk": configs["candidate"].conditions[1].risk.model_dump(mode="json")},
         "rl_candidate_speedup_vs_reference": float(np.median(np.array(ms["reference_baseline"]) / np.array(ms["candidate_baseline"]))),
         "rl_candidate_aware_over_baseline": float(np.median(np.array(ms["candidate_aware"]) / np.array(ms["candidate_baseline"]))),
     }
@@ -215,7 +225,7 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     print(f"  new / reference speed-up: baseline {res['rl_speedup_vs_reference']:.2f}x (goal >= 7), "
           f"aware {res['rl_aware_speedup_vs_reference']:.2f}x; aware / baseline cost {res['rl_aware_over_baseline']:.2f} "
           f"(goal <= 1.6; the first study's configuration: {res['rl_v1_aware_over_baseline']:.2f})")
-    print(f"  candidate {CANDIDATE}: baseline {res['rl_candidate_speedup_vs_reference']:.2f}x the reference, aware / baseline "
+    print(f"  candidate {res['rl_candidate']}: baseline {res['rl_candidate_speedup_vs_reference']:.2f}x the reference, aware / baseline "
           f"{res['rl_candidate_aware_over_baseline']:.2f}")
     # the profile's RL work at the new configuration's costs
     n_runs = {c.name: len(study_new.seeds_of(c)) for c in study_new.conditions}

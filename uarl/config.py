@@ -308,6 +308,10 @@ class AlgoConfig(Section):
     frozen; a C compiler at run time, ~1 min per process and batch size). Measured (Intel Xeon, one
     thread): ~2x per call; its features differ from eager's in the 7th digit, so another run (another
     identity). A candidate of ``make bench``, not the second edition's setting."""
+    encoder_dtype: Literal["float32", "bfloat16"] = neutral("float32")
+    """``encoder: il_features``: the frozen IL encoder's precision. ``bfloat16``: BatchNorm folded, bf16
+    convolutions in channels-last (AMX / AVX512-bf16 CPUs, CUDA); measured (Intel Xeon, one thread,
+    batch 2) ~1.9x per call, features within ~0.5% of float32's: another run. A candidate of ``make bench``."""
 
     @model_validator(mode="after")
     def _applies(self) -> "AlgoConfig":
@@ -315,6 +319,11 @@ class AlgoConfig(Section):
             if f in self.model_fields_set and self.name not in algos and getattr(self, f) != type(self).model_fields[f].default:
                 raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "
                                  f"(name={self.name!r}); allowed algorithms: ddpg, td3, sac")
+        if self.encoder != "il_features":
+            for f in ("encoder_compile", "encoder_dtype"):
+                if getattr(self, f) != type(self).model_fields[f].default:
+                    raise ValueError(f"{f}={getattr(self, f)!r} is an option of encoder 'il_features' only "
+                                     f"(encoder={self.encoder!r}); allowed encoders: il_features, cnn")
         return self
 
     def __identity__(self) -> dict:

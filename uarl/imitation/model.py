@@ -163,6 +163,25 @@ def fold_batchnorm(model: "ResNet18Dropout") -> "ResNet18Dropout":
     return out
 
 
+def compile_inference(fn, backend: str = "inductor"):
+    """``torch.compile(fn)`` for inference, compiled afresh for its caller and never silently eager.
+
+    dynamo keeps its compiled entries on the function's code object and guards each on the weights it
+    read: every run of a worker process builds its own networks, so with one shared code object the
+    9th network of a process would pass dynamo's recompile limit and run eager -- other numerics,
+    without an error. Each call here compiles a copy of ``fn`` with a code object of its own, and
+    hitting the limit anyway (a ninth input shape) raises instead of falling back."""
+    import types
+
+    import torch._dynamo.config as dynamo
+
+    dynamo.fail_on_recompile_limit_hit = True
+    bound = getattr(fn, "__self__", None)
+    f = getattr(fn, "__func__", fn)
+    fresh = types.FunctionType(f.__code__.replace(), f.__globals__, f.__name__, f.__defaults__, f.__closure__)
+    return torch.compile(types.MethodType(fresh, bound) if bound is not None else fresh, dynamic=False, backend=backend)
+
+
 def check_dropout(p: float, name: str = "p") -> float:
     if not (0.0 <= float(p) < 1.0):
         raise ValueError(f"{name}={p!r}: dropout probability must be in [0, 1)")

@@ -127,3 +127,105 @@ def metrics(y: np.ndarray, mean: np.ndarray, var: np.ndarray) -> dict[str, float
         "mean_variance": float(np.mean(var)),
         "corr_variance_sq_error": float(np.corrcoef(var, err**2)[0, 1]) if np.std(var) > 0 else float("nan"),
     }
+
+
+class FastMC:
+    """MC dropout of a network, the same estimator in fewer operations and other numerics (issue 18).
+
+    What differs from ``mc_samples`` (same architecture, same dropout layers, same p and N):
+
+    * every BatchNorm folded into the convolution before it (``fold_batchnorm``);
+    * everything before the first dropout layer -- the stem *and the first block* -- runs once per
+      image (``mc_samples`` repeats the first block N times: the same numbers up to float rounding);
+    * the dropout masks come from numpy, all drawn before the passes (0/1 masks times 1 / (1 - p) in the pass) (``Generator.random`` < p drops; torch's ``bernoulli_`` was a
+      quarter of the MC forward here), from a generator seeded on every call by one draw from torch's
+      current CPU stream -- so ``torch.manual_seed`` and a private stream (``uarl.rl.crn``) govern it
+      exactly as they govern ``mc_samples``;
+    * the convolutions in ``dtype`` (``bfloat16``: AMX / AVX512-bf16 on CPU, tensor cores on CUDA;
+      ``float32`` keeps full precision) in channels-last layout; the pooled features, the head's
+      dropout and the head in float32.
+
+    Other numerics and other random numbers than ``mc_samples``: its g is another estimator's
+    (``mc_dropout_fast``), validated beside ``mc_dropout`` in the risk-signal study, never swapped in.
+    """
+
+    DTYPES = ("bfloat16", "float32")
+
+    def __init__(self, model: ResNet18Dropout, p: float, N: int, dtype: str = "bfloat16", compile: bool = False) -> None:
+        """``compile``: the N passes after the shared prefix through ``torch.compile`` (inductor, weights frozen;
+        ``compile_inference``): the same function up to rounding, compiled per input shape on first use."""
+        import copy
+
+        from uarl.imitation.model import BasicBlock, compile_inference, fold_batchnorm
+
+        check_dropout(p, "p")
+        if not isinstance(N, (int, np.integer)) or N < 2:
+            raise ValueError(f"N={N!r}: an unbiased variance needs at least 2 MC samples (N >= 2)")
+        if dtype not in self.DTYPES:
+            raise ValueError(f"dtype={dtype!r}: allowed {list(self.DTYPES)}")
+        self.p, self.N, self.dtype, self.compiled = float(p), int(N), getattr(torch, dtype), bool(compile)
+        self.device = next(model.parameters()).device
+        net = fold_batchnorm(model).to(self.dtype).to(memory_format=torch.channels_last)
+        for q in net.parameters():
+            q.requires_grad_(False)
+        blocks = [m for m in net.body if isinstance(m, BasicBlock)]
+        self.stem, self.first, self.blocks = net.stem, blocks[0], blocks[1:]
+        self.head = copy.deepcopy(model.head).float().eval()
+        self._shapes: dict[tuple, list[tuple[int, ...]]] = {}
+        self._chain = compile_inference(self._passes) if compile else self._passes
+
+    def _passes(self, h: torch.Tensor, masks: list[torch.Tensor], scale: float) -> torch.Tensor:
+        """The N x B stack after the prefix: dropout (masks of 0/1, times ``scale``) after every block; pooled, float32."""
+        h = h * masks[0] * scale
+        for block, mask in zip(self.blocks, masks[1:]):
+            h = block(h) * mask * scale
+        return torch.flatten(torch.nn.functional.adaptive_avg_pool2d(h, 1), 1).float()
+
+    def _mask_shapes(self, h: torch.Tensor) -> list[tuple[int, ...]]:
+        """(n, C, H, W) of every dropout layer's input after the prefix, for a stack of n = N x B."""
+        key = tuple(h.shape)
+        if key not in self._shapes:
+            z, shapes = h[:1], [tuple(h.shape[1:])]
+            for block in self.blocks:
+                z = block(z)
+                shapes.append(tuple(z.shape[1:]))
+            self._shapes[key] = [(self.N * h.shape[0], *c) for c in shapes]
+        return self._shapes[key]
+
+    def _keep(self, rng: np.random.Generator, shape: tuple[int, ...]) -> torch.Tensor:
+        """0/1 keep mask in ``shape``; drawn in (N, H, W, C) order for a 4-d shape (channels-last memory)."""
+        if len(shape) == 4:
+            n, c, h, w = shape
+            keep = torch.from_numpy(rng.random((n, h, w, c), dtype=np.float32) >= self.p).permute(0, 3, 1, 2)
+            return keep.to(self.device, self.dtype)
+        return torch.from_numpy(rng.random(shape, dtype=np.float32) >= self.p).to(self.device, torch.float32)
+
+    @torch.inference_mode()
+    def samples(self, images) -> torch.Tensor:
+        """(N, B) float32 stochastic outputs."""
+        x = _as_tensor(images, self.device).to(self.dtype).contiguous(memory_format=torch.channels_last)
+        B = x.shape[0]
+        h = self.first(self.stem(x))  # deterministic: once per image
+        stack = h.unsqueeze(0).expand(self.N, *h.shape).reshape(self.N * B, *h.shape[1:])
+        stack = stack.contiguous(memory_format=torch.channels_last)
+        rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,)).item()))
+        scale = 1.0 / (1.0 - self.p)
+        if self.p == 0.0:
+            masks = [torch.ones(1, dtype=self.dtype, device=self.device)] * (1 + len(self.blocks))
+            head_keep = torch.ones(1, device=self.device)
+        else:
+            masks = [self._keep(rng, shape) for shape in self._mask_shapes(h)]
+            head_keep = self._keep(rng, (self.N * B, self.head.in_features))
+        if self.compiled:
+            import torch._inductor.config as inductor
+
+            with inductor.patch(freezing=True):
+                f = self._chain(stack, masks, scale)
+        else:
+            f = self._chain(stack, masks, scale)
+        return self.head(f * head_keep * scale).reshape(self.N, B)
+
+    def predict(self, images) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and unbiased variance of the N outputs for every image."""
+        s = self.samples(images)
+        return s.mean(0).cpu().numpy(), s.var(0, correction=1).cpu().numpy()

@@ -11,6 +11,10 @@ mc_dropout     tanh(sqrt(Var)), Var of N MC-dropout passes (every dropout layer)
 mc_dropout_last tanh(sqrt(Var)), dropout only in the last stage and the head; the   IL
                deterministic prefix runs once for all N passes (cheaper; validated
                by the risk-signal study, not assumed equivalent)
+mc_dropout_fast tanh(sqrt(Var)), the same MC dropout in fewer operations and other      IL
+               numerics (BatchNorm folded, the part before the first dropout once,
+               numpy masks, bf16 convolutions; ``FastMC``): ~2.7x cheaper here, its
+               own signal in 04 beside mc_dropout
 ensemble       tanh(sqrt(Var)), Var of the K ensemble members' predictions           IL
 constant       placebo: the calibrated mean g of mc_dropout (no information)        calib.
 shuffled       placebo: g drawn from a bank of mc_dropout g of other states         calib.
@@ -35,7 +39,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, ClassVar, NamedTuple
+from typing import Annotated, ClassVar, Literal, NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -173,6 +177,40 @@ class MCDropout(Estimator):
     def __call__(self, images, infos) -> RiskOutput:
         var = self.variance(images)
         return RiskOutput(g_of_variance(var), var)
+
+
+class _MCFast(_Params):
+    p: DropoutP = 0.3
+    N: Annotated[Int, Field(ge=2)] = 20
+    dtype: Literal["bfloat16", "float32"] = "bfloat16"
+    """The convolutions' precision (``bfloat16``: AMX / AVX512-bf16 CPUs and CUDA; ``float32``: any machine)."""
+    compile: bool = neutral(False)
+    """The N passes compiled by ``torch.compile`` (inductor, weights frozen; a C compiler at run time, ~10 s
+    per input shape): the same function up to rounding, ~1.5x faster here. Other numerics: other g values."""
+
+
+@register
+class MCDropoutFast(Estimator):
+    """``mc_dropout`` in fewer operations (``uarl.imitation.uncertainty.FastMC``): BatchNorm folded, the
+    stem and first block once per image, numpy dropout masks seeded from torch's stream, bf16
+    convolutions. Other numerics and masks: a signal of its own, validated beside mc_dropout in 04."""
+
+    name = "mc_dropout_fast"
+    runs_network = True
+    needs = ("imitation",)
+    Params = _MCFast
+
+    def __init__(self, params: dict, ctx: RiskContext) -> None:
+        from uarl.imitation.uncertainty import FastMC
+
+        super().__init__(params, ctx)
+        self.mc = FastMC(_load_il(ctx), self.params.p, self.params.N, self.params.dtype, self.params.compile)
+
+    def variance(self, images: np.ndarray) -> np.ndarray:
+        return self.mc.predict(images)[1]
+
+    def __call__(self, images, infos) -> RiskOutput:
+        return RiskOutput(g_of_variance(v := self.variance(images)), v)
 
 
 @register

@@ -68,10 +68,11 @@ class TrainedPolicy:
     seeded per episode by the caller)."""
 
     def __init__(self, model_path: str, noise: float, rng: np.random.Generator, il_dir: str | None = None,
-                 algo: str = "ddpg", previous_action: bool = False) -> None:
+                 algo: str = "ddpg", previous_action: bool = False, encoder_dtype: str = "float32") -> None:
         """``il_dir``: the run saw the frozen IL features of that IL artifact (``algo.encoder: il_features``);
-        ``previous_action``: it also saw its previous action (``algo.previous_action``)."""
-        key = (model_path, il_dir, algo)
+        ``previous_action``: it also saw its previous action (``algo.previous_action``); ``encoder_dtype``:
+        the precision of those features (``algo.encoder_dtype``)."""
+        key = (model_path, il_dir, algo, encoder_dtype)
         if key not in _POLICIES:
             import torch
 
@@ -79,7 +80,8 @@ class TrainedPolicy:
             from uarl.rl.encoder import ILFeatures
 
             torch.set_num_threads(1)
-            _POLICIES[key] = (algos.get(algo).load(model_path, device="cpu"), ILFeatures(il_dir, "cpu") if il_dir else None)
+            _POLICIES[key] = (algos.get(algo).load(model_path, device="cpu"), ILFeatures(il_dir, "cpu", dtype=encoder_dtype)
+                                if il_dir else None)
         (self.model, self.encoder), self.noise, self.rng = _POLICIES[key], float(noise), rng
         from uarl.rl import algos
 
@@ -118,13 +120,13 @@ def _episode(job: tuple) -> dict:
     env.action_space.seed(s)
     actor, label = None, policy
     if isinstance(policy, tuple):
-        label, path, noise, il_dir, *agent = policy  # agent: (algorithm, previous_action), DDPG without
-        algo, previous_action = agent if agent else ("ddpg", False)
+        label, path, noise, il_dir, *agent = policy  # agent: (algorithm, previous_action[, encoder_dtype]), DDPG without
+        algo, previous_action, encoder_dtype = (*agent, "float32")[:3] if agent else ("ddpg", False, "float32")
         if algo != "ddpg":
             import torch
 
             torch.manual_seed(s)  # SAC samples its actions from torch's generator
-        actor = TrainedPolicy(path, noise, rng, il_dir, algo, previous_action)
+        actor = TrainedPolicy(path, noise, rng, il_dir, algo, previous_action, encoder_dtype)
     elif policy == "perturbed_expert":
         actor = PerturbedExpert(rng)
     rows, images, done = [], [], False

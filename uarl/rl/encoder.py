@@ -29,22 +29,34 @@ FEATURES = "features"
 class ILFeatures:
     """uint8 images (B, C, H, W) -> float32 features (B, dim) of the frozen IL network."""
 
-    def __init__(self, il_dir: str | Path, device: str = "auto", member: int = 0, compile: bool = False) -> None:
+    DTYPES = ("float32", "bfloat16")
+
+    def __init__(self, il_dir: str | Path, device: str = "auto", member: int = 0, compile: bool = False,
+                 dtype: str = "float32") -> None:
         """``compile``: run the features through ``torch.compile`` (inductor with frozen weights;
-        ``algo.encoder_compile``): the same function up to float rounding, compiled on first use of a batch size."""
+        ``algo.encoder_compile``): the same function up to float rounding, compiled on first use of a batch size.
+        ``dtype`` (``algo.encoder_dtype``): ``bfloat16`` runs the network with every BatchNorm folded into its
+        convolution, in bf16 and channels-last (other numerics: features within ~0.5% of float32's)."""
         import torch
 
         from uarl.imitation.train import load_member
-        from uarl.imitation.model import device as pick
+        from uarl.imitation.model import device as pick, fold_batchnorm
 
+        if dtype not in self.DTYPES:
+            raise ValueError(f"dtype={dtype!r}: allowed {list(self.DTYPES)} (algo.encoder_dtype)")
         self.device = pick(device)
         self.model = load_member(il_dir, member, device=self.device)[0].eval()
+        self.dtype = getattr(torch, dtype)
+        if dtype != "float32":
+            self.model = fold_batchnorm(self.model).to(self.dtype).to(memory_format=torch.channels_last)
         for p in self.model.parameters():
             p.requires_grad_(False)
         self.dim = int(self.model.head.in_features)
         self._torch = torch
         self.compiled = bool(compile)
-        self._fn = torch.compile(self._features, dynamic=False) if compile else self._features
+        from uarl.imitation.model import compile_inference
+
+        self._fn = compile_inference(self._features) if compile else self._features
 
     def _features(self, x):
         m = self.model
@@ -56,6 +68,8 @@ class ILFeatures:
         self.model.eval()  # dropout layers are identities in eval mode (mc is False)
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).float().div_(255.0)
+            if self.dtype != torch.float32:
+                x = x.to(self.dtype).contiguous(memory_format=torch.channels_last)
             if not self.compiled:
                 return self._fn(x).float().cpu().numpy()
             import torch._inductor.config as inductor

@@ -80,7 +80,8 @@ def make_encoder(spec: RunSpec):
         return None
     from uarl.rl.encoder import ILFeatures
 
-    return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device, compile=spec.study.algo.encoder_compile)
+    return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device, compile=spec.study.algo.encoder_compile,
+                      dtype=spec.study.algo.encoder_dtype)
 
 
 def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None = None):
