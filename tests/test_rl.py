@@ -291,6 +291,29 @@ def test_the_bf16_encoder_is_close_to_float32_and_is_another_run(tmp_path):
         _study(algo={"encoder": "il_features", "encoder_dtype": "float16"})
 
 
+def test_the_bench_candidate_trains_evaluates_and_logs_its_risk_end_to_end(tmp_path):
+    """make bench's candidate agent (bf16 encoder, aligned schedule, mc_dropout_fast; compile is tested
+    above) through a whole run: training, the risk term on the scored steps, the final policy's evaluation."""
+    study = _study(run={"total_steps": 160, "risk_schedule": "aligned", "common_random_numbers": True,
+                        "eval_episodes_per_map": 1},
+                   algo={"encoder": "il_features", "encoder_dtype": "bfloat16"},
+                   conditions=[{"name": "baseline"},
+                               {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout_fast", "params": {"N": 4}}}])
+    il, cal = _il_artifacts(tmp_path)
+    _, aware = rl.specs(study, _paths(tmp_path), il, cal)
+    rl.run(aware, threads=1)
+    ep, _ = _check_logs(aware.artifact.dir, 160)
+    steps = _check_steps(aware.artifact.dir, ep)
+    assert (steps["signal"] > 0).all() and (steps["g"] > 0).all()
+    np.testing.assert_allclose(steps["c_risk"], steps["speed"] ** 2 * steps["g"], rtol=1e-3, atol=1e-4)
+    marked = logs.load_steps([aware])
+    assert marked["scored"].any() and not marked["scored"].all()  # every 2nd vector step, both envs together
+    ev = pd.read_csv(aware.artifact.path(rl.EVALUATION))
+    assert len(ev) == len({*study.env.train_maps, study.env.heldout_map}) and (ev["distance"] > 0).all()
+    params = aware.artifact.params
+    assert params["ddpg"]["encoder_dtype"] == "bfloat16" and params["condition"]["risk"]["estimator"] == "mc_dropout_fast"
+
+
 def test_il_features_without_the_il_artifact_fails_naming_the_encoder(tmp_path):
     with pytest.raises(ValueError, match="algo.encoder='il_features' needs the imitation artifact"):
         rl.specs(_study(algo={"encoder": "il_features"}, conditions=[{"name": "baseline"}]), _paths(tmp_path))
@@ -742,21 +765,22 @@ def test_stream_noise_depends_on_the_seed_alone_and_survives_a_checkpoint():
     assert np.array_equal(restored(), a()) and np.std(first) > 0.05
 
 
-def test_an_estimator_in_a_private_torch_stream_leaves_the_global_stream_alone(tmp_path):
+@pytest.mark.parametrize("estimator", ["mc_dropout", "mc_dropout_fast"])
+def test_an_estimator_in_a_private_torch_stream_leaves_the_global_stream_alone(tmp_path, estimator):
     import torch
 
     from uarl.risk.estimators import RiskContext, build
     from uarl.rl import crn
 
     il, _ = _il_artifacts(tmp_path)
-    est = crn.private(build("mc_dropout", {"p": 0.3, "N": 4}, RiskContext(il_dir=il.dir, seed=0)), seed=5)
+    est = crn.private(build(estimator, {"p": 0.3, "N": 4}, RiskContext(il_dir=il.dir, seed=0)), seed=5)
     images = np.random.default_rng(0).integers(0, 255, (2, 3, 64, 64), dtype=np.uint8)
     torch.manual_seed(11)
     before = torch.get_rng_state().clone()
     v1, v2 = est(images, [{}, {}]).signal, est(images, [{}, {}]).signal
     assert torch.equal(torch.get_rng_state(), before)  # the algorithm's stream: untouched
     assert not np.allclose(v1, v2)  # its own stream advances: new masks each call
-    again = crn.private(build("mc_dropout", {"p": 0.3, "N": 4}, RiskContext(il_dir=il.dir, seed=0)), seed=5)
+    again = crn.private(build(estimator, {"p": 0.3, "N": 4}, RiskContext(il_dir=il.dir, seed=0)), seed=5)
     torch.manual_seed(99)  # whatever the global state, the private stream is the seed's
     np.testing.assert_allclose(again(images, [{}, {}]).signal, v1)
 
