@@ -195,6 +195,16 @@ def test_fast_mc_masks_follow_torchs_stream(net):
     assert not torch.equal(fast.samples(x), a)
 
 
+def test_fast_mc_masks_drop_at_p_rounded_to_16_bits_and_rescale_by_it(net):
+    fast = uncertainty.FastMC(net, 0.3, 4, "float32")
+    assert fast.p_eff == round(0.3 * 65536) / 65536 and abs(fast.p_eff - 0.3) < 8e-6
+    keep = fast._keep(np.random.default_rng(0), (400, 8, 5, 5))  # NCHW view of an NHWC draw
+    assert keep.dtype == torch.bool and keep.shape == (400, 8, 5, 5) and keep.permute(0, 2, 3, 1).is_contiguous()
+    rate = keep.float().mean().item()  # 80,000 decisions: sd 0.0016
+    assert abs(rate - (1 - fast.p_eff)) < 0.006
+    assert uncertainty.FastMC(net, 0.9999999, 4, "float32").p_eff < 1  # never a mask that drops everything
+
+
 def test_compiled_fast_mc_is_the_eager_one_up_to_rounding(net):
     """``compile``: the same masks (torch's stream as before) through the compiled passes: equal up to rounding."""
     x = torch.rand(2, 3, 32, 32)

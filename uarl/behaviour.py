@@ -33,8 +33,8 @@ COMPONENTS: dict[str, tuple[int, str]] = {
                        "the placebos' reference g and bank"),
     "reward": (1, "uarl/rl/reward.py: R = l_task R_task - l_coll v^2 1[coll] - l_risk v^2 g, the risk schedule (risk_every)"),
     "estimator.mc_dropout": (1, "uarl/risk/estimators.py MCDropout"),
-    "estimator.mc_dropout_fast": (1, "uarl/risk/estimators.py MCDropoutFast and uarl/imitation/uncertainty.py FastMC (folding, "
-                                     "the shared prefix, numpy masks seeded from torch's stream, dtype)"),
+    "estimator.mc_dropout_fast": (2, "uarl/risk/estimators.py MCDropoutFast and uarl/imitation/uncertainty.py FastMC (folding, "
+                                     "the shared prefix, numpy masks seeded from torch's stream, dtype); 2: 16-bit masks"),
     "estimator.mc_dropout_last": (1, "uarl/risk/estimators.py MCDropoutLast"),
     "estimator.ensemble": (1, "uarl/risk/estimators.py Ensemble"),
     "estimator.constant": (1, "uarl/risk/estimators.py Constant"),

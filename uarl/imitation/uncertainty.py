@@ -137,9 +137,10 @@ class FastMC:
     * every BatchNorm folded into the convolution before it (``fold_batchnorm``);
     * everything before the first dropout layer -- the stem *and the first block* -- runs once per
       image (``mc_samples`` repeats the first block N times: the same numbers up to float rounding);
-    * the dropout masks come from numpy, all drawn before the passes (0/1 masks times 1 / (1 - p) in the pass) (``Generator.random`` < p drops; torch's ``bernoulli_`` was a
-      quarter of the MC forward here), from a generator seeded on every call by one draw from torch's
-      current CPU stream -- so ``torch.manual_seed`` and a private stream (``uarl.rl.crn``) govern it
+    * the dropout masks come from numpy's raw bits, all drawn before the passes (16 bits per decision:
+      p rounded to a multiple of 2^-16, ``p_eff``; kept values times 1 / (1 - p_eff); torch's
+      ``bernoulli_`` was a quarter of the MC forward here), from a generator seeded on every call by one
+      draw from torch's current CPU stream -- so ``torch.manual_seed`` and a private stream (``uarl.rl.crn``) govern it
       exactly as they govern ``mc_samples``;
     * the convolutions in ``dtype`` (``bfloat16``: AMX / AVX512-bf16 on CPU, tensor cores on CUDA;
       ``float32`` keeps full precision) in channels-last layout; the pooled features, the head's
@@ -164,6 +165,9 @@ class FastMC:
         if dtype not in self.DTYPES:
             raise ValueError(f"dtype={dtype!r}: allowed {list(self.DTYPES)}")
         self.p, self.N, self.dtype, self.compiled = float(p), int(N), getattr(torch, dtype), bool(compile)
+        self._threshold = np.uint16(min(round(self.p * 2**self.MASK_BITS), 2**self.MASK_BITS - 1))
+        self.p_eff = float(self._threshold) / 2**self.MASK_BITS
+        """The drop probability the masks realise: p rounded to a multiple of 2^-16 (|p_eff - p| <= 7.7e-6)."""
         self.device = next(model.parameters()).device
         net = fold_batchnorm(model).to(self.dtype).to(memory_format=torch.channels_last)
         for q in net.parameters():
@@ -175,7 +179,7 @@ class FastMC:
         self._chain = compile_inference(self._passes) if compile else self._passes
 
     def _passes(self, h: torch.Tensor, masks: list[torch.Tensor], scale: float) -> torch.Tensor:
-        """The N x B stack after the prefix: dropout (masks of 0/1, times ``scale``) after every block; pooled, float32."""
+        """The N x B stack after the prefix: dropout (bool keep masks, times ``scale``) after every block; pooled, float32."""
         h = h * masks[0] * scale
         for block, mask in zip(self.blocks, masks[1:]):
             h = block(h) * mask * scale
@@ -192,13 +196,21 @@ class FastMC:
             self._shapes[key] = [(self.N * h.shape[0], *c) for c in shapes]
         return self._shapes[key]
 
+    MASK_BITS = 16
+    """Random bits per dropout decision: the drop probability is p rounded to a multiple of 2^-16 (``p_eff``)."""
+
     def _keep(self, rng: np.random.Generator, shape: tuple[int, ...]) -> torch.Tensor:
-        """0/1 keep mask in ``shape``; drawn in (N, H, W, C) order for a 4-d shape (channels-last memory)."""
+        """A Bernoulli(1 - p_eff) keep mask (bool) in ``shape``: 16 bits of numpy's raw generator output per
+        element (four per 64-bit draw), kept where they are >= round(p * 2^16); drawn in (N, H, W, C) order
+        for a 4-d shape (channels-last memory). Cheaper than ``Generator.random`` (0.75 against 2.4 ms for
+        a 2-image call's 1.24 M decisions here), and a bool mask multiplies without a conversion pass."""
+        n = int(np.prod(shape))
+        bits = rng.bit_generator.random_raw((n + 3) // 4).view(np.uint16)[:n]
+        keep = bits >= self._threshold
         if len(shape) == 4:
-            n, c, h, w = shape
-            keep = torch.from_numpy(rng.random((n, h, w, c), dtype=np.float32) >= self.p).permute(0, 3, 1, 2)
-            return keep.to(self.device, self.dtype)
-        return torch.from_numpy(rng.random(shape, dtype=np.float32) >= self.p).to(self.device, torch.float32)
+            b, c, h, w = shape
+            return torch.from_numpy(keep.reshape(b, h, w, c)).permute(0, 3, 1, 2).to(self.device)
+        return torch.from_numpy(keep.reshape(shape)).to(self.device)
 
     @torch.inference_mode()
     def samples(self, images) -> torch.Tensor:
@@ -209,10 +221,10 @@ class FastMC:
         stack = h.unsqueeze(0).expand(self.N, *h.shape).reshape(self.N * B, *h.shape[1:])
         stack = stack.contiguous(memory_format=torch.channels_last)
         rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,)).item()))
-        scale = 1.0 / (1.0 - self.p)
+        scale = 1.0 / (1.0 - self.p_eff)
         if self.p == 0.0:
-            masks = [torch.ones(1, dtype=self.dtype, device=self.device)] * (1 + len(self.blocks))
-            head_keep = torch.ones(1, device=self.device)
+            masks = [torch.ones(1, dtype=torch.bool, device=self.device)] * (1 + len(self.blocks))
+            head_keep = torch.ones(1, dtype=torch.bool, device=self.device)
         else:
             masks = [self._keep(rng, shape) for shape in self._mask_shapes(h)]
             head_keep = self._keep(rng, (self.N * B, self.head.in_features))
