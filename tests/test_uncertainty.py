@@ -227,9 +227,26 @@ def test_compile_inference_gives_every_caller_its_own_code_object():
         return x + 1
 
     a, b = compile_inference(f, backend="eager"), compile_inference(f, backend="eager")
-    assert a._torchdynamo_orig_callable.__code__ is not b._torchdynamo_orig_callable.__code__
-    assert a._torchdynamo_orig_callable.__code__ is not f.__code__ and dynamo.fail_on_recompile_limit_hit
+    code = [g.compiled._torchdynamo_orig_callable.__code__ for g in (a, b)]
+    assert code[0] is not code[1] and code[0] is not f.__code__ and dynamo.fail_on_recompile_limit_hit
     assert torch.equal(a(torch.ones(2)), torch.full((2,), 2.0))
+
+
+def test_compile_inference_compiles_with_frozen_weights(monkeypatch):
+    """Every call of the compiled function runs under inductor's ``freezing`` (so its compilation does), and
+    leaves the global setting as it was."""
+    import torch._inductor.config as inductor
+
+    from uarl.imitation.model import compile_inference
+
+    seen = []
+
+    def backend(gm, inputs):
+        seen.append(inductor.freezing)
+        return gm.forward
+
+    f = compile_inference(lambda x: x * 2, backend=backend)
+    assert torch.equal(f(torch.ones(3)), torch.full((3,), 2.0)) and seen == [True] and not inductor.freezing
 
 
 @pytest.mark.parametrize("kwargs, match", [({"p": 1.0}, "p=1.0"), ({"N": 1}, "N=1"), ({"dtype": "float16"}, "dtype='float16'.*allowed")])

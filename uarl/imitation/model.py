@@ -163,23 +163,54 @@ def fold_batchnorm(model: "ResNet18Dropout") -> "ResNet18Dropout":
     return out
 
 
+def inference_copy(model: nn.Module, dtype: "torch.dtype | None" = None) -> nn.Module:
+    """``model`` ready for inference: eval mode, no gradients. With ``dtype``: a copy with every BatchNorm
+    folded into its convolution (``fold_batchnorm``), cast to ``dtype`` and channels-last -- other numerics,
+    the form ``ILFeatures`` (``algo.encoder_dtype``) and ``FastMC`` run; feed it ``as_input(x, dtype)``.
+    Without: the same module, frozen in place (its numerics unchanged)."""
+    if dtype is not None:
+        model = fold_batchnorm(model).to(dtype).to(memory_format=torch.channels_last)
+    model.eval()
+    for q in model.parameters():
+        q.requires_grad_(False)
+    return model
+
+
+def as_input(x: torch.Tensor, dtype: "torch.dtype | None" = None) -> torch.Tensor:
+    """A batch for an ``inference_copy(model, dtype)``: cast to ``dtype`` and channels-last (unchanged without)."""
+    return x if dtype is None else x.to(dtype).contiguous(memory_format=torch.channels_last)
+
+
 def compile_inference(fn, backend: str = "inductor"):
-    """``torch.compile(fn)`` for inference, compiled afresh for its caller and never silently eager.
+    """``torch.compile(fn)`` for inference (inductor with frozen weights), compiled afresh for its caller and
+    never silently eager.
 
     dynamo keeps its compiled entries on the function's code object and guards each on the weights it
     read: every run of a worker process builds its own networks, so with one shared code object the
     9th network of a process would pass dynamo's recompile limit and run eager -- other numerics,
     without an error. Each call here compiles a copy of ``fn`` with a code object of its own, and
-    hitting the limit anyway (a ninth input shape) raises instead of falling back."""
+    hitting the limit anyway (a ninth input shape) raises instead of falling back. The callable returned
+    runs it under inductor's ``freezing`` (weights as constants: compiled on first use, so every
+    compilation sees it); ``.compiled`` is the ``torch.compile`` object."""
+    import functools
     import types
 
     import torch._dynamo.config as dynamo
+    import torch._inductor.config as inductor
 
     dynamo.fail_on_recompile_limit_hit = True
     bound = getattr(fn, "__self__", None)
     f = getattr(fn, "__func__", fn)
     fresh = types.FunctionType(f.__code__.replace(), f.__globals__, f.__name__, f.__defaults__, f.__closure__)
-    return torch.compile(types.MethodType(fresh, bound) if bound is not None else fresh, dynamic=False, backend=backend)
+    compiled = torch.compile(types.MethodType(fresh, bound) if bound is not None else fresh, dynamic=False, backend=backend)
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        with inductor.patch(freezing=True):
+            return compiled(*args, **kwargs)
+
+    run.compiled = compiled
+    return run
 
 
 def check_dropout(p: float, name: str = "p") -> float:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from uarl.imitation.model import ResNet18Dropout, check_dropout, dropout_rate, mc_dropout
+from uarl.imitation.model import ResNet18Dropout, as_input, check_dropout, dropout_rate, mc_dropout
 
 VARIANCE_FLOOR = 1e-6
 """Variances are clamped to at least this before the log in the NLLs (a zero variance,
@@ -157,7 +157,7 @@ class FastMC:
         ``compile_inference``): the same function up to rounding, compiled per input shape on first use."""
         import copy
 
-        from uarl.imitation.model import BasicBlock, compile_inference, fold_batchnorm
+        from uarl.imitation.model import BasicBlock, compile_inference, inference_copy
 
         check_dropout(p, "p")
         if not isinstance(N, (int, np.integer)) or N < 2:
@@ -169,9 +169,7 @@ class FastMC:
         self.p_eff = float(self._threshold) / 2**self.MASK_BITS
         """The drop probability the masks realise: p rounded to a multiple of 2^-16 (|p_eff - p| <= 7.7e-6)."""
         self.device = next(model.parameters()).device
-        net = fold_batchnorm(model).to(self.dtype).to(memory_format=torch.channels_last)
-        for q in net.parameters():
-            q.requires_grad_(False)
+        net = inference_copy(model, self.dtype)
         blocks = [m for m in net.body if isinstance(m, BasicBlock)]
         self.stem, self.first, self.blocks = net.stem, blocks[0], blocks[1:]
         self.head = copy.deepcopy(model.head).float().eval()
@@ -215,7 +213,7 @@ class FastMC:
     @torch.inference_mode()
     def samples(self, images) -> torch.Tensor:
         """(N, B) float32 stochastic outputs."""
-        x = _as_tensor(images, self.device).to(self.dtype).contiguous(memory_format=torch.channels_last)
+        x = as_input(_as_tensor(images, self.device), self.dtype)
         B = x.shape[0]
         h = self.first(self.stem(x))  # deterministic: once per image
         stack = h.unsqueeze(0).expand(self.N, *h.shape).reshape(self.N * B, *h.shape[1:])
@@ -228,13 +226,7 @@ class FastMC:
         else:
             masks = [self._keep(rng, shape) for shape in self._mask_shapes(h)]
             head_keep = self._keep(rng, (self.N * B, self.head.in_features))
-        if self.compiled:
-            import torch._inductor.config as inductor
-
-            with inductor.patch(freezing=True):
-                f = self._chain(stack, masks, scale)
-        else:
-            f = self._chain(stack, masks, scale)
+        f = self._chain(stack, masks, scale)
         return self.head(f * head_keep * scale).reshape(self.N, B)
 
     def predict(self, images) -> tuple[np.ndarray, np.ndarray]:

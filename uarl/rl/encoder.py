@@ -40,22 +40,17 @@ class ILFeatures:
         import torch
 
         from uarl.imitation.train import load_member
-        from uarl.imitation.model import device as pick, fold_batchnorm
+        from uarl.imitation.model import compile_inference, device as pick, inference_copy
 
         if dtype not in self.DTYPES:
             raise ValueError(f"dtype={dtype!r}: allowed {list(self.DTYPES)} (algo.encoder_dtype)")
         self.device = pick(device)
-        self.model = load_member(il_dir, member, device=self.device)[0].eval()
         self.dtype = getattr(torch, dtype)
-        if dtype != "float32":
-            self.model = fold_batchnorm(self.model).to(self.dtype).to(memory_format=torch.channels_last)
-        for p in self.model.parameters():
-            p.requires_grad_(False)
+        self._cast = None if dtype == "float32" else self.dtype  # float32: the network as trained, unfolded
+        self.model = inference_copy(load_member(il_dir, member, device=self.device)[0], self._cast)
         self.dim = int(self.model.head.in_features)
         self._torch = torch
         self.compiled = bool(compile)
-        from uarl.imitation.model import compile_inference
-
         self._fn = compile_inference(self._features) if compile else self._features
 
     def _features(self, x):
@@ -64,18 +59,13 @@ class ILFeatures:
         return self._torch.flatten(self._torch.nn.functional.adaptive_avg_pool2d(h, 1), 1)
 
     def __call__(self, images: np.ndarray) -> np.ndarray:
+        from uarl.imitation.model import as_input
+
         torch = self._torch
         self.model.eval()  # dropout layers are identities in eval mode (mc is False)
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).float().div_(255.0)
-            if self.dtype != torch.float32:
-                x = x.to(self.dtype).contiguous(memory_format=torch.channels_last)
-            if not self.compiled:
-                return self._fn(x).float().cpu().numpy()
-            import torch._inductor.config as inductor
-
-            with inductor.patch(freezing=True):
-                return self._fn(x).float().cpu().numpy()
+            return self._fn(as_input(x, self._cast)).float().cpu().numpy()
 
 
 def feature_space(dim: int) -> gym.spaces.Box:
