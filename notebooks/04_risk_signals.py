@@ -31,6 +31,7 @@ overrides = {}
 import numpy as np
 import pandas as pd
 import torch
+from IPython.display import display
 
 from uarl import artifacts, config, pipeline, stages
 from uarl.analysis import plots
@@ -66,6 +67,12 @@ def make(d):
     subsets = {"all": np.ones(len(rows), bool), "train_maps": ~held, "heldout_map": held}
     table = riskstudy.auroc_table(rows, score, rs.horizons, rs.n_boot, study.seed, cost, subsets)
     gain = riskstudy.logistic_gain(rows, signals, rs.horizons, rs.cv_folds, rs.n_boot, study.seed)
+    if rs.signal_draws > 1:  # the stochastic signals drawn again on the same states (risk_study.signal_draws)
+        draws = riskstudy.compute_signal_draws(estimators, images, infos, study.seed, rs.signal_draws, first=signals)
+        riskstudy.save_draws(d / "signal_draws.csv.gz", draws)
+        riskstudy.draw_table(rows, draws, rs.horizons).to_csv(d / "risk_signal_draws.csv", index=False)
+        riskstudy.draw_difference(rows, draws, rs.horizons, rs.n_boot, study.seed).to_csv(
+            d / "risk_signal_draws_difference.csv", index=False)
     with artifacts.atomic_path(d / "states.csv.gz") as tmp:
         rows.to_csv(tmp, index=False, float_format="%.6g", compression={"method": "gzip", "mtime": 0})
     table.to_csv(d / "risk_signal.csv", index=False)
@@ -108,6 +115,24 @@ signals = {c[len("signal_"):]: rows[c].to_numpy() for c in rows.columns if c.sta
 ranks = riskstudy.rank_correlations(rows, signals)
 artifacts.write_table(ranks, P.figures, "risk_signal_rank_correlation", floatfmt=".3f")
 ranks.round(3)
+
+# %% [markdown]
+# ## Draw to draw: how much of an MC signal's AUROC is its masks
+# Every stochastic signal (MC dropout's masks) drawn `risk_study.signal_draws` times on the same states (torch
+# seeded per draw, `riskstudy.draw_seed`): its AUROC's spread between draws, and how alike two draws order the
+# states. Then each one's draw-averaged AUROC minus the first one's (the paper's `mc_dropout`), with a 95%
+# interval over episodes *and* draws: two implementations of one estimator are told apart only outside it.
+
+# %%
+if rs.signal_draws > 1:
+    draw_tab = pd.read_csv(art.path("risk_signal_draws.csv"))
+    draw_diff = pd.read_csv(art.path("risk_signal_draws_difference.csv"))
+    artifacts.write_table(draw_tab.set_index(["signal", "outcome", "k"]), P.figures, "risk_signal_draws", floatfmt=".3g")
+    artifacts.write_table(draw_diff.set_index(["signal", "vs", "outcome", "k"]), P.figures, "risk_signal_draws_difference",
+                          floatfmt=".3g")
+    display(draw_tab.round(3), draw_diff.round(3))
+else:
+    print("risk_study.signal_draws = 1: one draw per signal (no draw-to-draw tables)")
 
 # %% [markdown]
 # ## ROC curves (all maps; collision and leaving the road within the middle horizon)

@@ -31,6 +31,7 @@ risk_study:
     - {estimator: ensemble}
     - {estimator: untrained}
     - {estimator: mahalanobis}
+  signal_draws: 5             # every MC signal drawn 5 times: the AUROC's draw-to-draw spread, and fast vs the paper's MC over draws (issue 18)
   # 06 drives the final models of these runs only (their models must be built here)
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]

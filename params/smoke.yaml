@@ -26,6 +26,7 @@ risk_study:
   n_boot: 30
   cv_folds: 2
   cost_calls: 3
+  signal_draws: 2
   signals:
     - {estimator: mc_dropout}
     - {estimator: mc_dropout_fast}

@@ -1,3 +1,4 @@
+import pytest
 import numpy as np
 import pandas as pd
 
@@ -84,3 +85,88 @@ def test_cost_is_cpu_time_with_one_thread_not_wall_time():
     assert cost["sleeper"] < 1.0  # 5 ms of sleep per state (wall time) are not counted
     assert cost["worker"] > cost["sleeper"]
     assert torch.get_num_threads() == threads  # restored
+
+
+def _many_rows(episodes=40, seed=0):
+    """Episodes of 20 states, a third ending in a collision: enough positives for a bootstrap."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for e in range(episodes):
+        end = "collision" if e % 3 == 0 else "time"
+        for t in range(20):
+            rows.append({"episode_id": e, "t": t, "termination": end, "steps_to_end": 20 - t, "speed": rng.random(),
+                         "gap": np.inf, "ttc": np.inf, "lateral_offset": 0.0, "map": "track"})
+    return riskstudy.add_labels(pd.DataFrame(rows), [5])
+
+
+def test_auroc_from_ranks_is_sklearns_with_ties():
+    from sklearn.metrics import roc_auc_score
+
+    rng = np.random.default_rng(3)
+    y, s = rng.integers(0, 2, 500), rng.integers(0, 7, 500).astype(float)  # many ties
+    assert abs(riskstudy.auroc_ranks(y, s) - roc_auc_score(y, s)) < 1e-12
+    assert np.isnan(riskstudy.auroc_ranks(np.zeros(5), s[:5]))
+
+
+class _Noisy:
+    """A stochastic 'estimator': the label's signal plus noise from torch's stream (as MC dropout's masks)."""
+
+    stochastic = True
+
+    def __init__(self, y, strength):
+        self.y, self.strength = y, strength
+
+    def __call__(self, images, infos):
+        import torch
+
+        from uarl.risk.estimators import RiskOutput
+
+        idx = np.asarray(images, dtype=int)
+        s = self.strength * self.y[idx] + torch.randn(len(idx), dtype=torch.float64).numpy()
+        return RiskOutput(s, s)
+
+
+class _Fixed(_Noisy):
+    stochastic = False
+
+
+def test_signal_draws_are_independent_seeded_draws_of_the_stochastic_signals_only():
+    rows = _many_rows()
+    y = rows["collision_5"].to_numpy()
+    est = {"mc": _Noisy(y, 1.0), "det": _Fixed(y, 1.0)}
+    idx, infos = np.arange(len(rows)), [{}] * len(rows)
+    first = riskstudy.compute_signals(est, idx, infos, seed=7, progress=False)
+    draws = riskstudy.compute_signal_draws(est, idx, infos, seed=7, draws=3, first=first, progress=False)
+    assert set(draws) == {"mc"} and draws["mc"].shape == (3, len(rows))
+    assert np.array_equal(draws["mc"][0], first["mc"])  # draw 0 is the tables' draw
+    assert not np.allclose(draws["mc"][1], draws["mc"][2])  # other seeds, other draws
+    again = riskstudy.compute_signal_draws(est, idx, infos, seed=7, draws=3, progress=False)  # draw 0 recomputed
+    assert np.array_equal(again["mc"], draws["mc"])  # the same seeds, the same draws
+
+
+def test_draw_tables_see_the_draw_noise_and_tell_a_stronger_signal_apart(tmp_path):
+    rows = _many_rows()
+    y = rows["collision_5"].to_numpy()
+    idx, infos = np.arange(len(rows)), [{}] * len(rows)
+    est = {"paper": _Noisy(y, 1.0), "same": _Noisy(y, 1.0), "strong": _Noisy(y, 3.0)}
+    draws = riskstudy.compute_signal_draws(est, idx, infos, seed=0, draws=4, progress=False)
+    riskstudy.save_draws(tmp_path / "d.csv.gz", draws)
+    back = riskstudy.load_draws(tmp_path / "d.csv.gz")
+    assert set(back) == set(draws) and all(np.allclose(back[n], draws[n], rtol=1e-5) for n in draws)
+
+    tab = riskstudy.draw_table(rows, draws, [5]).set_index(["signal", "outcome"])
+    paper = tab.loc[("paper", "collision")]
+    assert paper["draws"] == 4 and paper["auroc_sd"] > 0 and paper["auroc_min"] < paper["auroc_mean"] < paper["auroc_max"]
+    assert 0 < paper["spearman_between_draws"] < 1  # two draws order the states alike, not identically
+
+    diff = riskstudy.draw_difference(rows, draws, [5], n_boot=200, seed=0).set_index(["signal", "outcome"])
+    assert set(diff.index.get_level_values("signal")) == {"same", "strong"} and (diff["vs"] == "paper").all()
+    same, strong = diff.loc[("same", "collision")], diff.loc[("strong", "collision")]
+    assert same["diff_lo"] < 0 < same["diff_hi"]  # the same estimator: no difference
+    assert strong["diff_lo"] > 0 and abs(strong["diff"] - (strong["auroc"] - strong["auroc_vs"])) < 1e-12
+    # the interval holds the draws' noise: wider than one with the draws held fixed
+    fixed = riskstudy.draw_difference(rows, {n: d[:1] for n, d in draws.items()}, [5], n_boot=200, seed=0)
+    fixed = fixed.set_index(["signal", "outcome"]).loc[("same", "collision")]
+    assert same["diff_hi"] - same["diff_lo"] > fixed["diff_hi"] - fixed["diff_lo"]
+    with pytest.raises(ValueError, match="reference='nope'.*allowed"):
+        riskstudy.draw_difference(rows, draws, [5], n_boot=10, seed=0, reference="nope")

@@ -407,6 +407,11 @@ class RiskStudyConfig(Section):
     cv_folds: Annotated[Int, Field(ge=2)] = 5
     cost_calls: PosInt = 30
     """Timed calls (2 states each, as in a 2-env RL step) per estimator."""
+    signal_draws: PosInt = neutral(1)
+    """Independent draws of every stochastic signal (MC dropout's masks; ``Estimator.stochastic``) on the same
+    states: 04 reports each one's AUROC spread between draws (the noise floor of a comparison of two MC
+    estimators) and each one's draw-averaged AUROC difference from the first stochastic signal listed, with an
+    interval over episodes and draws. 1: the single draw of every other table only."""
 
     @model_validator(mode="after")
     def _one_signal_per_estimator(self) -> "RiskStudyConfig":

@@ -104,6 +104,9 @@ class Estimator:
     Params: ClassVar[type[_Params]] = _Params
     in_rl: ClassVar[bool] = True
     """A condition of the RL study may use it (False: a risk-study signal only, ``RiskStudyConfig.signals``)."""
+    stochastic: ClassVar[bool] = False
+    """Its signal is a random draw from torch's current stream (MC dropout's masks): seeded again, it gives
+    another draw of the same estimator (04's ``risk_study.signal_draws``)."""
 
     def __init__(self, params: dict, ctx: RiskContext) -> None:
         self.params = self.Params(**params)
@@ -156,6 +159,7 @@ class _MC(_Params):
 class MCDropout(Estimator):
     name = "mc_dropout"
     runs_network = True
+    stochastic = True
     needs = ("imitation",)
     Params = _MC
     last_stage_only = False
@@ -197,6 +201,7 @@ class MCDropoutFast(Estimator):
 
     name = "mc_dropout_fast"
     runs_network = True
+    stochastic = True
     needs = ("imitation",)
     Params = _MCFast
 
@@ -285,6 +290,7 @@ class Shuffled(Estimator):
 class Untrained(Estimator):
     name = "untrained"
     runs_network = True
+    stochastic = True
     role = "placebo"
     needs = ("calibration",)
 

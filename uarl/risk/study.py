@@ -177,19 +177,123 @@ def add_labels(rows: pd.DataFrame, horizons) -> pd.DataFrame:
     return rows
 
 
-def compute_signals(estimators: dict, images: np.ndarray, infos: list[dict], seed: int, chunk: int = 128,
-                    progress: bool = True) -> dict[str, np.ndarray]:
-    """Every estimator's raw signal on every state (seeded per estimator)."""
+def _signal(est, images: np.ndarray, infos: list[dict], seed: int, chunk: int, desc: str, progress: bool) -> np.ndarray:
     import torch
 
+    torch.manual_seed(seed)
+    parts = []
+    for i in tqdm(range(0, len(images), chunk), desc=desc, disable=not progress, leave=False):
+        parts.append(np.asarray(est(images[i : i + chunk], infos[i : i + chunk]).signal, dtype=np.float64))
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def compute_signals(estimators: dict, images: np.ndarray, infos: list[dict], seed: int, chunk: int = 128,
+                    progress: bool = True) -> dict[str, np.ndarray]:
+    """Every estimator's raw signal on every state (torch seeded with ``seed`` before each estimator)."""
+    return {name: _signal(est, images, infos, seed, chunk, name, progress) for name, est in estimators.items()}
+
+
+def draw_seed(seed: int, draw: int) -> int:
+    """torch's seed for draw ``draw`` of a stochastic signal: draw 0 is ``compute_signals``' (``seed``), every
+    other draw a seed of its own derived from (seed, draw)."""
+    return int(seed) if draw == 0 else int(np.random.SeedSequence([int(seed), int(draw)]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def compute_signal_draws(estimators: dict, images: np.ndarray, infos: list[dict], seed: int, draws: int,
+                         first: dict[str, np.ndarray] | None = None, chunk: int = 128,
+                         progress: bool = True) -> dict[str, np.ndarray]:
+    """(draws, states) of every stochastic estimator (``Estimator.stochastic``): draw d with torch seeded by
+    ``draw_seed(seed, d)``; draw 0 is taken from ``first`` (``compute_signals``' output) where given."""
     out = {}
     for name, est in estimators.items():
-        torch.manual_seed(seed)
-        parts = []
-        for i in tqdm(range(0, len(images), chunk), desc=name, disable=not progress, leave=False):
-            parts.append(np.asarray(est(images[i : i + chunk], infos[i : i + chunk]).signal, dtype=np.float64))
-        out[name] = np.concatenate(parts) if parts else np.zeros(0)
+        if not getattr(est, "stochastic", False):
+            continue
+        rows = [first[name] if (d == 0 and first is not None) else
+                _signal(est, images, infos, draw_seed(seed, d), chunk, f"{name} draw {d}", progress) for d in range(draws)]
+        out[name] = np.stack(rows) if rows else np.zeros((0, len(images)))
     return out
+
+
+def save_draws(path, draws: dict[str, np.ndarray]) -> None:
+    """The draws as a gzipped CSV, one column ``<signal>__<draw>`` per draw (byte-stable: no mtime)."""
+    from uarl import artifacts
+
+    frame = pd.DataFrame({f"{name}__{d}": v[d] for name, v in draws.items() for d in range(len(v))})
+    with artifacts.atomic_path(path) as tmp:
+        frame.to_csv(tmp, index=False, float_format="%.6g", compression={"method": "gzip", "mtime": 0})
+
+
+def load_draws(path) -> dict[str, np.ndarray]:
+    frame = pd.read_csv(path)
+    names = list(dict.fromkeys(c.rsplit("__", 1)[0] for c in frame.columns))
+    return {n: np.stack([frame[c].to_numpy(float) for c in frame.columns if c.rsplit("__", 1)[0] == n]) for n in names}
+
+
+def auroc_ranks(y: np.ndarray, s: np.ndarray) -> float:
+    """AUROC as the Mann-Whitney statistic on mid-ranks (``roc_auc_score``'s value, ties counting one half),
+    without sklearn's per-call checks: the draw bootstrap computes tens of thousands."""
+    from scipy.stats import rankdata
+
+    y = np.asarray(y).astype(bool)
+    n1 = int(y.sum())
+    n0 = len(y) - n1
+    if n1 == 0 or n0 == 0:
+        return float("nan")
+    r = rankdata(s)
+    return float((r[y].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def draw_table(rows: pd.DataFrame, draws: dict[str, np.ndarray], horizons) -> pd.DataFrame:
+    """One row per stochastic signal x outcome x k (all states): its AUROC over the draws (mean, sd, range) and
+    the mean Spearman correlation between two draws on the same states (how alike two draws order them)."""
+    from scipy.stats import spearmanr
+
+    out = []
+    for name, D in draws.items():
+        K = len(D)
+        rho = [spearmanr(D[i], D[j]).statistic for i in range(K) for j in range(i + 1, K)]
+        for outcome in ("collision", "off_road"):
+            for k in horizons:
+                y = rows[f"{outcome}_{k}"].to_numpy()
+                a = np.array([auroc_ranks(y, D[d]) for d in range(K)])
+                out.append({"signal": name, "outcome": outcome, "k": k, "draws": K, "auroc_mean": float(np.mean(a)),
+                            "auroc_sd": float(np.std(a, ddof=1)) if K > 1 else float("nan"),
+                            "auroc_min": float(np.min(a)), "auroc_max": float(np.max(a)),
+                            "spearman_between_draws": float(np.mean(rho)) if rho else float("nan"),
+                            "positives": int(y.sum()), "states": int(len(y))})
+    return pd.DataFrame(out)
+
+
+def draw_difference(rows: pd.DataFrame, draws: dict[str, np.ndarray], horizons, n_boot: int, seed: int,
+                    reference: str | None = None) -> pd.DataFrame:
+    """Each stochastic signal's draw-averaged AUROC minus ``reference``'s (default: the first one), with a 95%
+    interval from a two-level bootstrap: whole episodes resampled, and each signal's draws resampled with
+    replacement (so the masks' noise is in the interval, not only the states'). Percentile interval of
+    ``n_boot`` replicates; NaN where a resample has no positive."""
+    if not draws:
+        return pd.DataFrame()
+    reference = reference if reference is not None else next(iter(draws))
+    if reference not in draws:
+        raise ValueError(f"reference={reference!r}: not a stochastic signal with draws; allowed {sorted(draws)}")
+    clusters = _Clusters.of(rows["episode_id"].to_numpy())
+    out = []
+    for outcome in ("collision", "off_road"):
+        for k in horizons:
+            y = rows[f"{outcome}_{k}"].to_numpy()
+            rng = np.random.default_rng([seed, k, outcome == "collision", 0xD4])
+            boots = [clusters.resample(rng) for _ in range(n_boot)]
+            auc = {n: np.array([[auroc_ranks(y[b], D[d][b]) for d in range(len(D))] for b in boots]) for n, D in draws.items()}
+            point = {n: float(np.mean([auroc_ranks(y, d) for d in D])) for n, D in draws.items()}
+            pick = {n: rng.integers(len(D), size=(n_boot, len(D))) for n, D in draws.items()}
+            mean_rep = {n: np.take_along_axis(auc[n], pick[n], axis=1).mean(1) for n in draws}
+            for name in draws:
+                if name == reference:
+                    continue
+                lo, hi = _ci(list(mean_rep[name] - mean_rep[reference]))
+                out.append({"signal": name, "vs": reference, "outcome": outcome, "k": k, "draws": len(draws[name]),
+                            "draws_vs": len(draws[reference]), "auroc": point[name], "auroc_vs": point[reference],
+                            "diff": point[name] - point[reference], "diff_lo": lo, "diff_hi": hi})
+    return pd.DataFrame(out)
 
 
 def cost_ms_per_state(estimators: dict, images: np.ndarray, infos: list[dict], calls: int, batch: int = 2) -> dict[str, float]:
