@@ -70,7 +70,7 @@ def make(d):
     if rs.signal_draws > 1:  # the stochastic signals drawn again on the same states (risk_study.signal_draws)
         draws = riskstudy.compute_signal_draws(estimators, images, infos, study.seed, rs.signal_draws, first=signals)
         riskstudy.save_draws(d / "signal_draws.csv.gz", draws)
-        riskstudy.draw_table(rows, draws, rs.horizons).to_csv(d / "risk_signal_draws.csv", index=False)
+        riskstudy.draw_table(rows, draws, rs.horizons, rs.cv_folds).to_csv(d / "risk_signal_draws.csv", index=False)
         riskstudy.draw_difference(rows, draws, rs.horizons, rs.n_boot, study.seed).to_csv(
             d / "risk_signal_draws_difference.csv", index=False)
     with artifacts.atomic_path(d / "states.csv.gz") as tmp:
@@ -120,7 +120,7 @@ ranks.round(3)
 # ## Draw to draw: how much of an MC signal's AUROC is its masks
 # Every stochastic signal (MC dropout's masks) drawn `risk_study.signal_draws` times on the same states (torch
 # seeded per draw, `riskstudy.draw_seed`): its AUROC's spread between draws, and how alike two draws order the
-# states. Then each one's draw-averaged AUROC minus the first one's (the paper's `mc_dropout`), with a 95%
+# states, and its AUROC gain over speed + gap + lateral offset per draw. Then each one's draw-averaged AUROC minus the first one's (the paper's `mc_dropout`), with a 95%
 # interval over episodes *and* draws: two implementations of one estimator are told apart only outside it.
 
 # %%

@@ -154,10 +154,13 @@ def test_draw_tables_see_the_draw_noise_and_tell_a_stronger_signal_apart(tmp_pat
     back = riskstudy.load_draws(tmp_path / "d.csv.gz")
     assert set(back) == set(draws) and all(np.allclose(back[n], draws[n], rtol=1e-5) for n in draws)
 
-    tab = riskstudy.draw_table(rows, draws, [5]).set_index(["signal", "outcome"])
+    tab = riskstudy.draw_table(rows, draws, [5], folds=4).set_index(["signal", "outcome"])
     paper = tab.loc[("paper", "collision")]
     assert paper["draws"] == 4 and paper["auroc_sd"] > 0 and paper["auroc_min"] < paper["auroc_mean"] < paper["auroc_max"]
     assert 0 < paper["spearman_between_draws"] < 1  # two draws order the states alike, not identically
+    assert paper["positives"] == y.sum() and paper["states"] == len(rows)
+    # speed here is noise: the label's signal adds to it, the stronger one more, each draw a little differently
+    assert 0 < paper["gain_mean"] < tab.loc[("strong", "collision"), "gain_mean"] and paper["gain_sd"] > 0
 
     diff = riskstudy.draw_difference(rows, draws, [5], n_boot=200, seed=0).set_index(["signal", "outcome"])
     assert set(diff.index.get_level_values("signal")) == {"same", "strong"} and (diff["vs"] == "paper").all()

@@ -243,25 +243,44 @@ def auroc_ranks(y: np.ndarray, s: np.ndarray) -> float:
     return float((r[y].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
-def draw_table(rows: pd.DataFrame, draws: dict[str, np.ndarray], horizons) -> pd.DataFrame:
-    """One row per stochastic signal x outcome x k (all states): its AUROC over the draws (mean, sd, range) and
-    the mean Spearman correlation between two draws on the same states (how alike two draws order them)."""
+def draw_table(rows: pd.DataFrame, draws: dict[str, np.ndarray], horizons, folds: int | None = None) -> pd.DataFrame:
+    """One row per stochastic signal x outcome x k (all states): its AUROC over the draws (mean, sd, range), the
+    mean Spearman correlation between two draws on the same states (how alike two draws order them), and with
+    ``folds``, its AUROC gain over speed + gap + lateral offset (``logistic_gain``'s point estimate) per draw
+    (mean, sd)."""
     from scipy.stats import spearmanr
 
+    groups = rows["episode_id"].to_numpy()
+    folds = min(folds, len(np.unique(groups))) if folds else None
+    base = _features(rows)
     out = []
-    for name, D in draws.items():
-        K = len(D)
-        rho = [spearmanr(D[i], D[j]).statistic for i in range(K) for j in range(i + 1, K)]
-        for outcome in ("collision", "off_road"):
-            for k in horizons:
-                y = rows[f"{outcome}_{k}"].to_numpy()
+    for outcome in ("collision", "off_road"):
+        for k in horizons:
+            y = rows[f"{outcome}_{k}"].to_numpy()
+            fit = folds is not None and folds >= 2 and 0 < y.sum() < len(y)
+            p0 = _oof(base, y, groups, folds) if fit else None
+            for name, D in draws.items():
+                K = len(D)
                 a = np.array([auroc_ranks(y, D[d]) for d in range(K)])
-                out.append({"signal": name, "outcome": outcome, "k": k, "draws": K, "auroc_mean": float(np.mean(a)),
-                            "auroc_sd": float(np.std(a, ddof=1)) if K > 1 else float("nan"),
-                            "auroc_min": float(np.min(a)), "auroc_max": float(np.max(a)),
-                            "spearman_between_draws": float(np.mean(rho)) if rho else float("nan"),
-                            "positives": int(y.sum()), "states": int(len(y))})
-    return pd.DataFrame(out)
+                row = {"signal": name, "outcome": outcome, "k": k, "draws": K, "auroc_mean": float(np.mean(a)),
+                       "auroc_sd": float(np.std(a, ddof=1)) if K > 1 else float("nan"),
+                       "auroc_min": float(np.min(a)), "auroc_max": float(np.max(a))}
+                if folds is not None:
+                    gains = []
+                    for d in range(K) if fit else ():
+                        p1 = _oof(np.column_stack([base, D[d]]), y, groups, folds)
+                        ok = np.isfinite(p0) & np.isfinite(p1)
+                        gains.append(_auc(y[ok], p1[ok]) - _auc(y[ok], p0[ok]))
+                    row["gain_mean"] = float(np.mean(gains)) if gains else float("nan")
+                    row["gain_sd"] = float(np.std(gains, ddof=1)) if len(gains) > 1 else float("nan")
+                out.append(row)
+    rho = {n: [spearmanr(D[i], D[j]).statistic for i in range(len(D)) for j in range(i + 1, len(D))] for n, D in draws.items()}
+    frame = pd.DataFrame(out)
+    if len(frame):
+        frame["spearman_between_draws"] = [float(np.mean(rho[n])) if rho[n] else float("nan") for n in frame["signal"]]
+        frame["positives"] = [int(rows[f"{o}_{k}"].sum()) for o, k in zip(frame["outcome"], frame["k"])]
+        frame["states"] = len(rows)
+    return frame.sort_values(["signal", "outcome", "k"], kind="stable").reset_index(drop=True)
 
 
 def draw_difference(rows: pd.DataFrame, draws: dict[str, np.ndarray], horizons, n_boot: int, seed: int,
