@@ -28,6 +28,24 @@ def test_every_estimator_gives_a_finite_nonnegative_g_per_state(ctx, images, nam
     assert np.all(np.isfinite(out.g)) and np.all(out.g >= 0)
 
 
+@pytest.mark.parametrize("name, params", [("mc_dropout", {"N": 6}), ("mc_dropout_last", {"N": 6}), ("mc_dropout_fast", {"N": 6}),
+                                          ("ensemble", {"K": 2}), ("constant", {}), ("untrained", {}), ("oracle", {})])
+def test_stochastic_says_whether_the_signal_is_a_draw_from_torchs_stream(ctx, images, name, params):
+    """04 draws a signal again (``risk_study.signal_draws``) exactly where ``stochastic`` says it is torch's draw:
+    the same seed gives the same signal, another seed another one; a deterministic estimator ignores the seed.
+    (``shuffled`` draws from a generator of its own, seeded by the context: neither.)"""
+    import torch
+
+    est = risk.build(name, RiskSpec(estimator=name, params=params).params, ctx)
+
+    def at(seed):
+        torch.manual_seed(seed)
+        return est(images, INFOS).signal
+
+    assert np.array_equal(at(3), at(3))
+    assert (not np.array_equal(at(3), at(4))) == est.stochastic
+
+
 def test_placebos_are_calibrated_on_mc_dropout(ctx, images):
     cal = ctx.calibration()
     const = risk.build("constant", {}, ctx)(images, INFOS).g
