@@ -268,8 +268,7 @@ def draw_table(rows: pd.DataFrame, draws: dict[str, np.ndarray], horizons, folds
                 if folds is not None:
                     gains = []
                     for d in range(K) if fit else ():
-                        p1 = _oof(np.column_stack([base, D[d]]), y, groups, folds)
-                        ok = np.isfinite(p0) & np.isfinite(p1)
+                        p1, ok = _oof_with(base, D[d], y, groups, folds, p0)
                         gains.append(_auc(y[ok], p1[ok]) - _auc(y[ok], p0[ok]))
                     row["gain_mean"] = float(np.mean(gains)) if gains else float("nan")
                     row["gain_sd"] = float(np.std(gains, ddof=1)) if len(gains) > 1 else float("nan")
@@ -426,6 +425,12 @@ def _oof(X: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int) -> np.nda
     return p
 
 
+def _oof_with(base: np.ndarray, sig, y: np.ndarray, groups: np.ndarray, folds: int, p0: np.ndarray):
+    """Out-of-fold predictions with ``sig`` added to the base features, and the states both models predict."""
+    p1 = _oof(np.column_stack([base, np.asarray(sig, float)]), y, groups, folds)
+    return p1, np.isfinite(p0) & np.isfinite(p1)
+
+
 def logistic_gain(rows: pd.DataFrame, signals: dict[str, np.ndarray], horizons, folds: int, n_boot: int, seed: int) -> pd.DataFrame:
     """AUROC of speed + gap + |lateral offset| with and without each uncertainty signal (out of fold by episode)."""
     base = _features(rows)
@@ -445,8 +450,7 @@ def logistic_gain(rows: pd.DataFrame, signals: dict[str, np.ndarray], horizons, 
             rng = np.random.default_rng([seed, k, 7])
             boots = [clusters.resample(rng) for _ in range(n_boot)]
             for name, sig in signals.items():
-                p1 = _oof(np.column_stack([base, np.asarray(sig, float)]), y, groups, folds)
-                ok = np.isfinite(p0) & np.isfinite(p1)
+                p1, ok = _oof_with(base, sig, y, groups, folds, p0)
                 a0, a1 = _auc(y[ok], p0[ok]), _auc(y[ok], p1[ok])
                 reps = []
                 for b in boots:

@@ -40,7 +40,7 @@ class ILFeatures:
         import torch
 
         from uarl.imitation.train import load_member
-        from uarl.imitation.model import compile_inference, device as pick, inference_copy
+        from uarl.imitation.model import as_input, compile_inference, device as pick, inference_copy
 
         if dtype not in self.DTYPES:
             raise ValueError(f"dtype={dtype!r}: allowed {list(self.DTYPES)} (algo.encoder_dtype)")
@@ -49,7 +49,7 @@ class ILFeatures:
         self._cast = None if dtype == "float32" else self.dtype  # float32: the network as trained, unfolded
         self.model = inference_copy(load_member(il_dir, member, device=self.device)[0], self._cast)
         self.dim = int(self.model.head.in_features)
-        self._torch = torch
+        self._torch, self._as_input = torch, as_input
         self.compiled = bool(compile)
         self._fn = compile_inference(self._features) if compile else self._features
 
@@ -59,13 +59,11 @@ class ILFeatures:
         return self._torch.flatten(self._torch.nn.functional.adaptive_avg_pool2d(h, 1), 1)
 
     def __call__(self, images: np.ndarray) -> np.ndarray:
-        from uarl.imitation.model import as_input
-
         torch = self._torch
         self.model.eval()  # dropout layers are identities in eval mode (mc is False)
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).float().div_(255.0)
-            return self._fn(as_input(x, self._cast)).float().cpu().numpy()
+            return self._fn(self._as_input(x, self._cast)).float().cpu().numpy()
 
 
 def feature_space(dim: int) -> gym.spaces.Box:
