@@ -140,7 +140,8 @@ plots.save(fig, P.figures, "fig3_uncertainty_demo", close=False)
 
 # %% [markdown]
 # ## Risk calibration (for the placebo estimators)
-# mc_dropout's g on `calibration.max_states` validation states (drawn with the seed):
+# The MC estimator's g (`calibration.estimator`: `mc_dropout_fast` by default, the default aware
+# condition's forward; `mc_dropout` in every profile up to the second edition) on `calibration.max_states` validation states (drawn with the seed):
 # the `constant` placebo's g is their mean, the `shuffled` placebo draws from them, and
 # the `untrained` placebo (a randomly initialised network) is rescaled to the same mean.
 
@@ -152,7 +153,8 @@ cal_cfg = study.calibration
 def make_calibration(d):
     idx = np.sort(np.random.default_rng([study.seed, 1]).choice(splits["val"], size=min(cal_cfg.max_states, len(splits["val"])), replace=False))
     torch.manual_seed(study.seed)
-    info, bank = risk.calibrate(model, demos.images[idx], cal_cfg.p, cal_cfg.N, untrained_seed=study.seed + 10_000)
+    info, bank = risk.calibrate(model, demos.images[idx], cal_cfg.p, cal_cfg.N, untrained_seed=study.seed + 10_000,
+                                estimator=cal_cfg.estimator)
     artifacts.write_json(d / risk.CALIBRATION, info)
     artifacts.save_npz(d / risk.BANK, g=bank)
 

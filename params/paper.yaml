@@ -19,6 +19,7 @@ table1:
   max_eval_samples: 2000
   max_val_samples: 1000
 calibration:
+  estimator: mc_dropout        # EDITION2_NUMERICS: the placebos' bank from the paper's MC forward
   max_states: 1000
 risk_study:
   episodes_per_map: 12
@@ -36,11 +37,14 @@ risk_study:
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]
 algo:
+  encoder_compile: false       # EDITION2_NUMERICS (uarl.config): this profile's numerics, not the
+  encoder_dtype: float32       # defaults' fast path (bf16, compiled; issue 18)
   # AGENT: the tuning's choice (results/tuning/chosen.yaml: round3/ddpg_v1_60k by RULE.md), the first
   # study's DDPG at 3x its transitions; it does not meet the competence goal (README, issue 18)
   buffer_size: 60000          # = total_steps: the buffer keeps all of training
   learning_starts: 3000
 run:
+  risk_schedule: episode       # EDITION2_NUMERICS
   total_steps: 60000
   checkpoint_every: 10000
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]      # every condition; the primary pair and the positive control more (below)

@@ -21,6 +21,7 @@ table1:
   max_eval_samples: 2000
   max_val_samples: 1000
 calibration:
+  estimator: mc_dropout        # EDITION2_NUMERICS: the placebos' bank from the paper's MC forward
   max_states: 1000
 risk_study:
   episodes_per_map: 12
@@ -29,6 +30,8 @@ risk_study:
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]
 algo:
+  encoder_compile: false       # EDITION2_NUMERICS (uarl.config): this profile's numerics, not the
+  encoder_dtype: float32       # defaults' fast path (bf16, compiled; issue 18)
   # AGENT: round 2's sac_60k (results/tuning/rounds/round2.yaml), the same scenario, reward and length
   name: sac
   learning_rate: 3.0e-4
@@ -36,6 +39,7 @@ algo:
   buffer_size: 60000          # = total_steps: the buffer keeps all of training
   learning_starts: 3000
 run:
+  risk_schedule: episode       # EDITION2_NUMERICS
   total_steps: 60000
   checkpoint_every: 10000
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]      # every condition (>= 10 paired seeds)

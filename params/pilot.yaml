@@ -14,6 +14,7 @@ table1:
   max_eval_samples: 500
   max_val_samples: 300
 calibration:
+  estimator: mc_dropout        # EDITION2_NUMERICS: the placebos' bank from the paper's MC forward
   max_states: 300
 risk_study:
   episodes_per_map: 6
@@ -25,6 +26,15 @@ risk_study:
     - {estimator: mc_dropout_last}
     - {estimator: ensemble, params: {K: 3}}
     - {estimator: untrained}
+algo:
+  encoder_compile: false       # EDITION2_NUMERICS (uarl.config): this profile's numerics, not the
+  encoder_dtype: float32       # defaults' fast path (bf16, compiled; issue 18)
 run:
+  risk_schedule: episode       # EDITION2_NUMERICS
   total_steps: 2000
   seeds: [0]
+# the defaults' two conditions at the second edition's estimator (the default aware condition runs
+# mc_dropout_fast since issue 18)
+conditions:
+  - {name: baseline}
+  - {name: uncertainty_aware, l_risk: 0.02, risk: {estimator: mc_dropout}}

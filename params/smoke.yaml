@@ -18,6 +18,7 @@ table1:
   max_eval_samples: 200
   max_val_samples: 100
 calibration:
+  estimator: mc_dropout        # EDITION2_NUMERICS: the placebos' bank from the paper's MC forward
   max_states: 100
 risk_study:
   episodes_per_map: 1
@@ -37,9 +38,12 @@ risk_study:
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0]
 algo:
+  encoder_compile: false       # EDITION2_NUMERICS (uarl.config): this profile's numerics, not the
+  encoder_dtype: float32       # defaults' fast path (bf16, compiled; issue 18)
   buffer_size: 2000
   learning_starts: 200         # random warm-up episodes collide with the close parked cars: Fig. 5 and the animations run
 run:
+  risk_schedule: episode       # EDITION2_NUMERICS
   total_steps: 300
   seeds: [0, 1]
   checkpoint_every: 1000

@@ -19,6 +19,7 @@ table1:
   max_eval_samples: 2000
   max_val_samples: 1000
 calibration:
+  estimator: mc_dropout        # EDITION2_NUMERICS: the placebos' bank from the paper's MC forward
   max_states: 1000
 risk_study:
   episodes_per_map: 12
@@ -27,9 +28,12 @@ risk_study:
   policy_conditions: [baseline, uncertainty_aware]
   policy_seeds: [0, 1, 2]
 algo:
+  encoder_compile: false       # EDITION2_NUMERICS (uarl.config): this profile's numerics, not the
+  encoder_dtype: float32       # defaults' fast path (bf16, compiled; issue 18)
   buffer_size: 20000          # = total_steps: the buffer keeps all of training
   learning_starts: 3000
 run:
+  risk_schedule: episode       # EDITION2_NUMERICS
   # Training length: the pilot (results/paper/pilot/README.md) found the baseline's distance per
   # episode flat over the last 20% at 20,000 transitions (fitted change +3.1% of its mean, mean
   # of 2 seeds; criterion |change| <= results.flat_tolerance); 07 re-checks it on every seed.

@@ -20,17 +20,22 @@ def test_the_rl_section_times_the_reference_the_first_study_and_the_profile(tmp_
 
     shutil.copy(config.PARAMS / "smoke.yaml", tmp_path / "first.yaml")
     new = (config.PARAMS / "smoke.yaml").read_text().replace("algo:\n", "algo:\n  name: td3\n  previous_action: true\n", 1)
-    new = new.replace("run:\n", "run:\n  risk_schedule: aligned\n", 1)
+    assert "  risk_schedule: episode " in new  # smoke pins the second edition's numerics; "second" changes one
+    new = new.replace("  risk_schedule: episode ", "  risk_schedule: aligned ", 1)
     (tmp_path / "second.yaml").write_text(new)
     monkeypatch.setattr(config, "PARAMS", tmp_path)
     res = bench.bench_rl(steps=20, warmup=40, reps=1, width=8, profile="second", first="first")
-    assert res["rl_new_config"] == "profile second"
-    assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "new", "candidate")
+    assert res["rl_new_config"] == "profile second's agent at the defaults' numerics"
+    assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "edition2", "new")
                                                     for k in ("baseline", "aware")}
-    assert {k: v for k, v in res["rl_candidate"].items() if k != "aware_risk"} == bench.CANDIDATE
+    # "new" is the defaults' numerics, read from uarl.config (the fast path since issue 18), not a copy of them
+    numerics = {k: v for k, v in res["rl_new_numerics"].items() if k != "aware_risk"}
+    assert numerics == {"algo": {"encoder_compile": True, "encoder_dtype": "bfloat16"}, "run": {"risk_schedule": "aligned"}}
+    d = config.Study()
+    assert numerics == {s: {f: getattr(getattr(d, s), f) for f in v} for s, v in numerics.items()}
     aware = next(c for c in config.load("second").conditions if c.risk is not None and c.risk.estimator == "mc_dropout")
-    risk = res["rl_candidate"]["aware_risk"]  # the profile's MC dropout, p and N kept, in FastMC's operations
-    assert risk["estimator"] == "mc_dropout_fast" and risk["params"]["compile"] is True
+    risk = res["rl_new_numerics"]["aware_risk"]  # the profile's MC dropout, p and N kept, as the default aware condition runs it
+    assert risk["estimator"] == "mc_dropout_fast" and risk["params"]["compile"] is True and risk["params"]["dtype"] == "bfloat16"
     assert (risk["params"]["p"], risk["params"]["N"]) == (aware.risk.params["p"], aware.risk.params["N"])
-    assert res["rl_candidate_speedup_vs_reference"] > 0
+    assert res["rl_edition2_config"] == "profile second" and res["rl_edition2_speedup_vs_reference"] > 0
     assert all(v[0] > 0 for v in res["rl_cpu_ms_per_transition"].values())

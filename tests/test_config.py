@@ -170,3 +170,70 @@ def test_publishing_is_a_declared_property_of_the_profile(tmp_path, monkeypatch)
     assert not paths.paths("smoke").publish and paths.paths("smoke").figures.is_relative_to(paths.BUILD)
     with pytest.raises(ConfigError, match="'publish' cannot be overridden"):
         config.load("smoke", {"publish": True})
+
+
+def test_the_defaults_are_the_fast_path_and_every_committed_profile_pins_the_second_editions_numerics():
+    """Issue 18 made the bench's fast path the defaults (bf16 compiled encoder, batched risk forwards, MC dropout in
+    FastMC's operations, placebos calibrated with it). Every committed profile writes the second edition's numerics
+    out in its params file, so its runs keep their behaviour and their keys (the committed records' keys:
+    test_replay, and test_the_second_editions_records_keep_their_keys)."""
+    import yaml
+
+    d = config.Study()
+    assert (d.algo.encoder_compile, d.algo.encoder_dtype, d.run.risk_schedule, d.calibration.estimator) == (
+        True, "bfloat16", "aligned", "mc_dropout_fast")
+    aware = [c.risk for c in d.conditions if c.risk is not None]
+    assert [(r.estimator, r.params["compile"], r.params["dtype"]) for r in aware] == [("mc_dropout_fast", True, "bfloat16")]
+    profiles = sorted(p.stem for p in config.PARAMS.glob("*.yaml"))
+    assert {"v1", "paper", "paper_sac", "smoke", "pilot"} <= set(profiles)
+    for name in profiles:
+        raw, study = yaml.safe_load((config.PARAMS / f"{name}.yaml").read_text()), config.load(name)
+        for section, values in config.EDITION2_NUMERICS.items():
+            assert {k: raw.get(section, {}).get(k) for k in values} == values, (name, section)  # written out, not inherited
+            assert {k: getattr(getattr(study, section), k) for k in values} == values, (name, section)
+        assert "conditions" in raw and all(c.risk is None or c.risk.estimator != "mc_dropout_fast" for c in study.conditions), name
+
+
+def test_the_second_editions_records_keep_their_keys():
+    """Changing the defaults left every committed second-edition record under the key its profile computes."""
+    from pathlib import Path
+
+    from uarl import records
+    from uarl.paths import paths
+
+    P = paths("paper")
+    recorded = {p.name for p in Path(P.records).iterdir() if (p / "manifest.json").exists()}
+    specs = records.recorded_specs(config.load("paper"), P, partial=True)
+    assert recorded and {s.artifact.dir.name for s in specs} == recorded
+
+
+def test_il_feature_options_beside_the_cnn_encoder():
+    """Unset (the defaults) or at the value the profiles pin they do not apply and leave the identity alone; set to
+    anything else beside ``encoder: cnn`` they are refused."""
+    from uarl.behaviour import identity
+
+    plain = config.validate({"algo": {"encoder": "cnn"}})
+    pinned = config.validate({"algo": {"encoder": "cnn", **config.EDITION2_NUMERICS["algo"]}})
+    assert identity(plain.algo) == identity(pinned.algo) and "encoder_dtype" not in identity(plain.algo)
+    with pytest.raises(ConfigError, match="encoder_compile=True is an option of encoder 'il_features' only"):
+        config.validate({"algo": {"encoder": "cnn", "encoder_compile": True}})
+
+
+def test_a_record_that_leaves_out_a_moved_default_means_its_old_value():
+    """Records (manifests, run identities) leave out an option at its old value; read back (``recorded=True``) it
+    keeps that value, not the default it has since: the committed 04 manifest of the second edition still
+    matches the paper profile (07 reads its tables), and the goldens replay."""
+    import json
+
+    from uarl.behaviour import identity
+    from uarl.paths import ROOT
+
+    old = config.validate({"ddpg": {"gamma": 0.9}}, "a record", recorded=True)  # the first study's section name too
+    assert (old.algo.gamma, old.algo.encoder_compile, old.algo.encoder_dtype, old.run.risk_schedule,
+            old.calibration.estimator) == (0.9, False, "float32", "episode", "mc_dropout")
+    assert config.validate({"algo": {"gamma": 0.9}}).algo.encoder_dtype == "bfloat16"  # parameters: the default
+    assert config.validate({"algo": {"encoder_dtype": "bfloat16"}}, recorded=True).algo.encoder_dtype == "bfloat16"
+    man = json.loads((ROOT / "figures" / "manifests" / "04_risk_signals.json").read_text())
+    assert "estimator" not in man["params"]["calibration"]  # written before the option existed
+    made, paper = config.validate(man["params"], "04's manifest", recorded=True), config.load("paper")
+    assert identity(made.calibration) == identity(paper.calibration) and identity(made.algo) == identity(paper.algo)

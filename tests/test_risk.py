@@ -57,6 +57,31 @@ def test_placebos_are_calibrated_on_mc_dropout(ctx, images):
     assert cal["untrained_scale"] > 0 and np.isfinite(cal["untrained_scale"])
 
 
+def test_the_calibration_uses_the_forward_it_names_and_keeps_the_papers_content(ctx):
+    """``calibration.estimator``: ``mc_dropout`` (every committed profile) writes exactly the info every committed run
+    read; ``mc_dropout_fast`` (the default) computes the bank with ``FastMC``'s forward (other numerics: other g, of
+    the same size) and says so."""
+    import torch
+
+    from uarl.imitation.train import load_member
+
+    model = load_member(ctx.il_dir, 0)[0]
+    imgs = (np.random.default_rng(2).random((40, 3, 64, 64)) * 255).astype(np.uint8)
+    torch.manual_seed(0)
+    paper, bank_p = risk.calibrate(model, imgs, 0.3, 6, untrained_seed=1)
+    torch.manual_seed(0)
+    fast, bank_f = risk.calibrate(model, imgs, 0.3, 6, untrained_seed=1, estimator="mc_dropout_fast")
+    assert set(paper) == {"p", "N", "n_states", "mean_g", "sd_g", "architecture", "untrained_seed", "untrained_mean_g_raw",
+                          "untrained_scale"}
+    assert set(fast) == set(paper) | {"estimator"} and fast["estimator"] == "mc_dropout_fast"
+    assert bank_p.shape == bank_f.shape == (40,) and not np.array_equal(bank_p, bank_f)
+    assert fast["mean_g"] == pytest.approx(paper["mean_g"], rel=0.5) and fast["untrained_scale"] > 0
+    torch.manual_seed(0)
+    assert np.array_equal(risk.calibrate(model, imgs, 0.3, 6, untrained_seed=1, estimator="mc_dropout_fast")[1], bank_f)
+    with pytest.raises(ValueError, match=r"calibration.estimator='ensemble': allowed \['mc_dropout', 'mc_dropout_fast'\]"):
+        risk.calibrate(model, imgs, 0.3, 6, untrained_seed=1, estimator="ensemble")
+
+
 def test_untrained_network_is_the_same_for_the_same_seed_and_not_the_il_network(ctx):
     import torch
 

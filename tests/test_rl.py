@@ -19,9 +19,9 @@ from uarl.rl import train as rl
 from uarl.artifacts import Artifact, ArtifactError
 
 TINY = {"run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 100, "record_every": 3,
-                "max_recorded": 5, "seeds": [3]},
+                "max_recorded": 5, "seeds": [3], **config.EDITION2_NUMERICS["run"]},
         "algo": {"buffer_size": 1000, "learning_starts": 60, "batch_size": 16, "net_arch": [16], "cnn_features": 16,
-                 "encoder": "cnn", "actor_warmup": 0},
+                 "encoder": "cnn", "actor_warmup": 0, **config.EDITION2_NUMERICS["algo"]},
         "conditions": [{"name": "baseline"},
                        {"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}}]}
 
@@ -291,9 +291,10 @@ def test_the_bf16_encoder_is_close_to_float32_and_is_another_run(tmp_path):
         _study(algo={"encoder": "il_features", "encoder_dtype": "float16"})
 
 
-def test_the_bench_candidate_trains_evaluates_and_logs_its_risk_end_to_end(tmp_path):
-    """make bench's candidate agent (bf16 encoder, aligned schedule, mc_dropout_fast; compile is tested
-    above) through a whole run: training, the risk term on the scored steps, the final policy's evaluation."""
+def test_the_default_numerics_train_evaluate_and_log_their_risk_end_to_end(tmp_path):
+    """The defaults' agent since issue 18 (bf16 encoder, aligned schedule, mc_dropout_fast; compile is tested
+    above and in test_bench) through a whole run: training, the risk term on the scored steps, the final policy's
+    evaluation."""
     study = _study(run={"total_steps": 160, "risk_schedule": "aligned", "common_random_numbers": True,
                         "eval_episodes_per_map": 1},
                    algo={"encoder": "il_features", "encoder_dtype": "bfloat16"},
@@ -827,3 +828,23 @@ def test_the_primary_pair_and_the_positive_control_are_trained_first(tmp_path):
     plain = _study(conditions=conditions[:2], run={"seeds": [0, 1]})  # no primary comparison: seed-major
     assert [(r.condition.name, r.seed) for r in records.plan(rl.specs(plain, _paths(tmp_path)))] == \
         [("baseline", 0), ("half", 0), ("baseline", 1), ("half", 1)]
+
+
+def test_compiled_code_without_a_compiler_is_refused_before_any_run_starts(tmp_path, monkeypatch):
+    """The defaults compile (``algo.encoder_compile``, ``mc_dropout_fast``'s ``compile``); on a CPU machine without a
+    C++ compiler every run would fail a few seconds in: ``run_all`` refuses first, in one line naming the
+    parameters and the way out, with nothing written."""
+    from uarl.imitation import model
+
+    il, cal = _il_artifacts(tmp_path)
+    study = _study(algo={"encoder": "il_features", "encoder_compile": True},
+                   conditions=[{"name": "baseline"}, {"name": "aware", "l_risk": 0.05,
+                                                      "risk": {"estimator": "mc_dropout_fast", "params": {"N": 4, "compile": True}}}])
+    runs = rl.specs(study, _paths(tmp_path), il, cal)
+    assert [rl.compiles(r) for r in runs] == [["algo.encoder_compile"], ["algo.encoder_compile", "conditions.aware.risk.params.compile"]]
+    assert rl.compiles(rl.specs(_study(algo={"encoder": "il_features"}), _paths(tmp_path), il, cal)[0]) == []
+    monkeypatch.setattr(model, "cpp_compiler", lambda: None)
+    with pytest.raises(RuntimeError, match=r"^algo.encoder_compile, conditions.aware.risk.params.compile = true: torch.compile "
+                                           r"\(inductor\) needs a C\+\+ compiler .* allowed: install one, or run eager"):
+        rl.run_all(runs, progress=False)
+    assert not (tmp_path / "rl").exists()

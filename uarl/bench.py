@@ -125,12 +125,26 @@ def bench_mc(states: int = 64, width: int = 32) -> None:
 
 REFERENCE = {"algo": {"encoder": "cnn", "actor_warmup": 0, "preact_l2": 0.0}, "run": {"risk_every": 1}}
 """The configuration the project had before issue 8 (end-to-end CNN, plain SB3 update, Var every step)."""
-CANDIDATE = {"algo": {"encoder_compile": True, "encoder_dtype": "bfloat16"}, "run": {"risk_schedule": "aligned"}}
-"""Speed options measured beside the profile's configuration (other numerics, so not the second edition's):
-the frozen encoder compiled and in bf16, the environments' risk forwards batched, and (``CANDIDATE_ESTIMATOR``) the
-aware condition's MC dropout in ``FastMC``'s operations."""
-CANDIDATE_ESTIMATOR = {"mc_dropout": ("mc_dropout_fast", {"compile": True})}
-"""The candidate's estimator for the profile's: the same p and N, with these options (bf16 by default)."""
+
+
+def default_numerics() -> dict:
+    """The defaults of ``uarl.config`` for every option the second edition pins (``EDITION2_NUMERICS``):
+    since issue 18 the frozen encoder compiled and in bf16, the environments' risk forwards batched."""
+    from uarl import config
+
+    d = config.Study()
+    return {sec: {f: getattr(getattr(d, sec), f) for f in fields} for sec, fields in config.EDITION2_NUMERICS.items()
+            if sec in ("algo", "run")}
+
+
+def default_estimator(p: float, N: int) -> dict:
+    """The default aware condition's estimator (``config.Study().conditions``) at the profile's p and N."""
+    from uarl import config
+
+    risk = next(c.risk for c in config.Study().conditions if c.risk is not None)
+    return {"estimator": risk.estimator, "params": {**risk.params, "p": p, "N": N}}
+
+
 REFERENCE_AWARE = {"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"p": 0.3, "N": 20}}}
 
 
@@ -143,12 +157,15 @@ def _merge(a: dict, b: dict) -> dict:
 
 def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32, profile: str = "paper",
              first: str = "v1") -> dict:
-    """CPU ms per transition once updates run: today's configuration against the reference, interleaved.
+    """CPU ms per transition once updates run: the defaults against the reference, interleaved.
 
-    Four configurations (reference / new default x baseline / uncertainty-aware, the aware
-    condition the profile's first risk condition) are run ``reps`` times in turn in this one
-    process (one torch thread), each ``warmup`` transitions of random actions then ``steps``
-    transitions with updates; the figure is the median CPU time per transition after the warm-up.
+    Four configurations x (baseline, uncertainty-aware; the aware condition the profile's first MC
+    condition) are run ``reps`` times in turn in this one process (one torch thread), each ``warmup``
+    transitions of random actions then ``steps`` transitions with updates; the figure is the median CPU
+    time per transition after the warm-up. ``reference``: the end-to-end CNN before issue 8;
+    ``v1``: profile ``first``; ``edition2``: profile ``profile`` as it runs (its pinned numerics);
+    ``new``: the same agent at the defaults' numerics (``default_numerics``, ``default_estimator``), whose
+    ratios are the goals' ``rl_speedup_vs_reference`` and ``rl_aware_over_baseline``.
     """
     import shutil
     import tempfile
@@ -177,18 +194,19 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
                         "seeds": [0], "max_recorded": 0, "eval_episodes_per_map": 0}, "conditions": [{"name": "baseline"}, aware]}
 
     base = base_of(study_p)  # a dump holds the options other algorithms have at their defaults: valid
-    new = base_of(study_new)
-    candidate = {**_merge(new, CANDIDATE), "conditions": list(new["conditions"])}  # its own list: new's stays new's
-    risk = candidate["conditions"][1]["risk"]
-    if risk["estimator"] in CANDIDATE_ESTIMATOR:
-        name, options = CANDIDATE_ESTIMATOR[risk["estimator"]]
-        candidate["conditions"][1] = {**candidate["conditions"][1], "risk": {
-            "estimator": name, "params": {**{k: risk["params"][k] for k in ("p", "N")}, **options}}}
-    configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base), "new": config.validate(new),
-               "candidate": config.validate(candidate)}
+    edition2 = base_of(study_new)
+    numerics = default_numerics()
+    new = {**_merge(edition2, numerics), "conditions": list(edition2["conditions"])}  # its own list: the profile's stays
+    risk = new["conditions"][1]["risk"]
+    if risk["estimator"].startswith("mc_dropout") and risk["estimator"] != "mc_dropout_last":
+        new["conditions"][1] = {**new["conditions"][1], "risk": default_estimator(risk["params"]["p"], risk["params"]["N"])}
+    configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base),
+               "edition2": config.validate(edition2), "new": config.validate(new)}
     print(f"== RL CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread; "
-          f"v1 = profile {first}, new = profile {profile}: {study_new.algo.name}, {study_new.algo.encoder}, "
-          f"risk_every {study_new.run.risk_every} {study_new.run.risk_schedule}, estimator {new['conditions'][1]['risk']}) ==")
+          f"v1 = profile {first}; edition2 = profile {profile}: {study_new.algo.name}, {study_new.algo.encoder}, "
+          f"{study_new.algo.encoder_dtype}{' compiled' if study_new.algo.encoder_compile else ''}, risk_every "
+          f"{study_new.run.risk_every} {study_new.run.risk_schedule}, estimator {edition2['conditions'][1]['risk']}; "
+          f"new = that agent at the defaults' numerics {numerics}, estimator {new['conditions'][1]['risk']}) ==")
     ms: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory() as d:
         il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})
@@ -203,33 +221,37 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
                     shutil.rmtree(out)
             print("  rep", rep + 1, {k: round(v[-1], 1) for k, v in ms.items()})
     med = {k: float(np.median(v)) for k, v in ms.items()}
+    def ratio(a: str, b: str) -> float:
+        return float(np.median(np.array(ms[a]) / np.array(ms[b])))
+
     res = {
-        "rl_new_config": f"profile {profile}",
+        "rl_new_config": f"profile {profile}'s agent at the defaults' numerics",
+        "rl_new_numerics": {**numerics, "aware_risk": configs["new"].conditions[1].risk.model_dump(mode="json")},
         "rl_v1_baseline_transitions_per_cpu_s": 1000 / med["v1_baseline"],
-        "rl_v1_aware_over_baseline": float(np.median(np.array(ms["v1_aware"]) / np.array(ms["v1_baseline"]))),
-        "rl_v1_speedup_vs_reference": float(np.median(np.array(ms["reference_baseline"]) / np.array(ms["v1_baseline"]))),
+        "rl_v1_aware_over_baseline": ratio("v1_aware", "v1_baseline"),
+        "rl_v1_speedup_vs_reference": ratio("reference_baseline", "v1_baseline"),
         "rl_reference_transitions_per_cpu_s": 1000 / med["reference_baseline"],
         "rl_baseline_transitions_per_cpu_s": 1000 / med["new_baseline"],
         "rl_reference_aware_transitions_per_cpu_s": 1000 / med["reference_aware"],
         "rl_aware_transitions_per_cpu_s": 1000 / med["new_aware"],
-        "rl_speedup_vs_reference": float(np.median(np.array(ms["reference_baseline"]) / np.array(ms["new_baseline"]))),
-        "rl_aware_speedup_vs_reference": float(np.median(np.array(ms["reference_aware"]) / np.array(ms["new_aware"]))),
-        "rl_aware_over_baseline": float(np.median(np.array(ms["new_aware"]) / np.array(ms["new_baseline"]))),
+        "rl_speedup_vs_reference": ratio("reference_baseline", "new_baseline"),
+        "rl_aware_speedup_vs_reference": ratio("reference_aware", "new_aware"),
+        "rl_aware_over_baseline": ratio("new_aware", "new_baseline"),
+        "rl_edition2_config": f"profile {profile}",
+        "rl_edition2_speedup_vs_reference": ratio("reference_baseline", "edition2_baseline"),
+        "rl_edition2_aware_over_baseline": ratio("edition2_aware", "edition2_baseline"),
         "rl_cpu_ms_per_transition": {k: [round(x, 2) for x in v] for k, v in ms.items()},
-        "rl_candidate": {**CANDIDATE, "aware_risk": configs["candidate"].conditions[1].risk.model_dump(mode="json")},
-        "rl_candidate_speedup_vs_reference": float(np.median(np.array(ms["reference_baseline"]) / np.array(ms["candidate_baseline"]))),
-        "rl_candidate_aware_over_baseline": float(np.median(np.array(ms["candidate_aware"]) / np.array(ms["candidate_baseline"]))),
     }
     for k, v in med.items():
         print(f"  {k:20s} {v:6.1f} ms/transition  ({1000 / v:5.1f} transitions per CPU-s)")
-    print(f"  new / reference speed-up: baseline {res['rl_speedup_vs_reference']:.2f}x (goal >= 7), "
+    print(f"  new (the defaults) / reference speed-up: baseline {res['rl_speedup_vs_reference']:.2f}x (goal >= 7), "
           f"aware {res['rl_aware_speedup_vs_reference']:.2f}x; aware / baseline cost {res['rl_aware_over_baseline']:.2f} "
           f"(goal <= 1.6; the first study's configuration: {res['rl_v1_aware_over_baseline']:.2f})")
-    print(f"  candidate {res['rl_candidate']}: baseline {res['rl_candidate_speedup_vs_reference']:.2f}x the reference, aware / baseline "
-          f"{res['rl_candidate_aware_over_baseline']:.2f}")
-    # the profile's RL work at the new configuration's costs
+    print(f"  edition2 (profile {profile}, its pinned numerics): baseline {res['rl_edition2_speedup_vs_reference']:.2f}x the "
+          f"reference, aware / baseline {res['rl_edition2_aware_over_baseline']:.2f}")
+    # the profile's RL work at its own configuration's costs
     n_runs = {c.name: len(study_new.seeds_of(c)) for c in study_new.conditions}
-    cost = {c.name: med["new_aware"] if (c.risk is not None and c.risk.estimator.startswith("mc_dropout")) else med["new_baseline"]
+    cost = {c.name: med["edition2_aware"] if (c.risk is not None and c.risk.estimator.startswith("mc_dropout")) else med["edition2_baseline"]
             for c in study_new.conditions}
     core_h = sum(n_runs[c] * study_new.run.total_steps * cost[c] for c in n_runs) / 1000 / 3600
     cores = os.cpu_count() or 1

@@ -41,6 +41,12 @@ from uarl.scenario import MAP_NAMES, MIN_IMAGE_SIZE, SCENARIO
 
 PARAMS = ROOT / "params"
 
+EDITION2_NUMERICS = {"algo": {"encoder_compile": False, "encoder_dtype": "float32"}, "run": {"risk_schedule": "episode"},
+                     "calibration": {"estimator": "mc_dropout"}}
+"""The numerics of every profile up to the second edition (the defaults before issue 18 made the fast
+path the default): each committed profile pins them in its params file (a test checks it), so their
+runs keep their behaviour and their keys. Aware conditions name their estimator themselves."""
+
 
 class ConfigError(ValueError):
     """A bad parameter: the message names the file, the parameter and the allowed values."""
@@ -157,8 +163,12 @@ class Table1Config(Section):
 
 
 class CalibrationConfig(Section):
-    """The reference g of the placebos: mc_dropout's g on the IL validation states."""
+    """The reference g of the placebos: the MC estimator's g on the IL validation states."""
 
+    estimator: Literal["mc_dropout", "mc_dropout_fast"] = neutral("mc_dropout_fast", old="mc_dropout")
+    """Which forward computes the bank: the default aware condition's (``mc_dropout_fast``, bf16, so that
+    the placebos are calibrated with the same forward), or the paper's ``mc_dropout`` (every profile up to
+    the second edition pins it: ``EDITION2_NUMERICS``)."""
     p: DropoutP = 0.3
     N: Annotated[Int, Field(ge=2)] = 20
     max_states: PosInt = 1000
@@ -303,15 +313,18 @@ class AlgoConfig(Section):
     previous_action: bool = neutral(False)
     """The agent also observes its own previous action (``prev_action``; zeros at an episode's
     start): what it did, not a privileged simulator quantity."""
-    encoder_compile: bool = neutral(False)
+    encoder_compile: bool = neutral(True, old=False)
     """``encoder: il_features``: the frozen IL encoder compiled by ``torch.compile`` (inductor, weights
-    frozen; a C compiler at run time, ~1 min per process and batch size). Measured (Intel Xeon, one
+    frozen; a C++ compiler at run time, ~1 min per process and batch size). Measured (Intel Xeon, one
     thread): ~2x per call; its features differ from eager's in the 7th digit, so another run (another
-    identity). A candidate of ``make bench``, not the second edition's setting."""
-    encoder_dtype: Literal["float32", "bfloat16"] = neutral("float32")
+    identity). The default since issue 18 (``make bench``); ``false``: eager, and no compiler needed
+    (every profile up to the second edition pins it: ``EDITION2_NUMERICS``)."""
+    encoder_dtype: Literal["float32", "bfloat16"] = neutral("bfloat16", old="float32")
     """``encoder: il_features``: the frozen IL encoder's precision. ``bfloat16``: BatchNorm folded, bf16
     convolutions in channels-last (AMX / AVX512-bf16 CPUs, CUDA); measured (Intel Xeon, one thread,
-    batch 2) ~1.9x per call, features within ~0.5% of float32's: another run. A candidate of ``make bench``."""
+    batch 2) ~1.9x per call, features within ~0.5% of float32's: another run. The default since issue 18;
+    ``float32`` is the full-precision path (CPUs without bf16 units; every profile up to the second
+    edition pins it)."""
 
     @model_validator(mode="after")
     def _applies(self) -> "AlgoConfig":
@@ -320,8 +333,8 @@ class AlgoConfig(Section):
                 raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "
                                  f"(name={self.name!r}); allowed algorithms: ddpg, td3, sac")
         if self.encoder != "il_features":
-            for f in ("encoder_compile", "encoder_dtype"):
-                if getattr(self, f) != type(self).model_fields[f].default:
+            for f in IL_FEATURES_ONLY:  # unset, or set to the value a profile pins (the old default): not applicable
+                if f in self.model_fields_set and getattr(self, f) != _old_value(type(self).model_fields[f]):
                     raise ValueError(f"{f}={getattr(self, f)!r} is an option of encoder 'il_features' only "
                                      f"(encoder={self.encoder!r}); allowed encoders: il_features, cnn")
         return self
@@ -329,7 +342,20 @@ class AlgoConfig(Section):
     def __identity__(self) -> dict:
         from uarl.behaviour import fields_identity
 
-        return fields_identity(self, exclude={f for f, a in ALGO_ONLY.items() if self.name not in a})
+        return fields_identity(self, exclude={f for f, a in ALGO_ONLY.items() if self.name not in a}
+                               | (set(IL_FEATURES_ONLY) if self.encoder != "il_features" else set()))
+
+
+IL_FEATURES_ONLY = ("encoder_compile", "encoder_dtype")
+"""Options of ``encoder: il_features`` only: not part of another encoder's runs' identity."""
+
+
+def _old_value(field):
+    """An option's value from before it existed (``neutral``'s ``old``), else its default."""
+    from uarl.behaviour import NEUTRAL
+
+    extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
+    return extra.get(NEUTRAL, field.default)
 
 
 class RunConfig(Section):
@@ -357,10 +383,10 @@ class RunConfig(Section):
     risk_every: PosInt = 2
     """The risk estimator runs on an environment's state every k-th step of its episode (first
     and last step always) and holds its value in between (k times fewer risk forwards)."""
-    risk_schedule: Literal["episode", "aligned"] = neutral("episode")
-    """``episode``: every k-th step of each episode (the first study's); ``aligned``: every k-th
-    step of the vector env, all environments in one batched forward (first and last steps still
-    always; ``uarl.rl.reward.RiskAwareVecReward``)."""
+    risk_schedule: Literal["episode", "aligned"] = neutral("aligned", old="episode")
+    """``episode``: every k-th step of each episode (the first study's and the second edition's, pinned
+    in their profiles); ``aligned`` (the default since issue 18): every k-th step of the vector env, all
+    environments in one batched forward (first and last steps still always; ``uarl.rl.reward.RiskAwareVecReward``)."""
     common_random_numbers: bool = neutral(False)
     """Paired runs (one seed, different conditions) draw the same random numbers for the same things
     (``uarl.rl.crn``): the k-th episode of environment i has the same seed, the t-th action the same
@@ -509,8 +535,10 @@ class Study(Section):
     prereg: PreregConfig = PreregConfig()
     conditions: tuple[Condition, ...] = (
         Condition(name="baseline"),
-        Condition(name="uncertainty_aware", l_risk=0.02, risk=RiskSpec(estimator="mc_dropout")),
+        Condition(name="uncertainty_aware", l_risk=0.02, risk=RiskSpec(estimator="mc_dropout_fast", params={"compile": True})),
     )
+    """Without a ``conditions`` list: the baseline and the aware agent at the default numerics (MC dropout
+    p 0.3, N 20 in ``FastMC``'s operations, bf16, compiled; issue 18). Every committed profile lists its own."""
     results: ResultsConfig = ResultsConfig()
 
     @model_validator(mode="after")
@@ -642,7 +670,35 @@ LEGACY_SECTIONS = {"ddpg": "algo"}
 """Old section name -> new: manifests written before the rename stay readable."""
 
 
-def validate(spec: dict, source: str = "<parameters>") -> Study:
+def _changed_defaults() -> dict[str, dict[str, Any]]:
+    """Section -> {option: old value} for every option whose default moved away from the value that reproduces the
+    behaviour from before (``neutral(new, old=...)``): what a record written before the move means by leaving it out."""
+    from uarl.artifacts import canonical
+    from uarl.behaviour import NEUTRAL
+
+    out: dict[str, dict[str, Any]] = {}
+    for section, f in Study.model_fields.items():
+        model = f.annotation
+        if not (isinstance(model, type) and issubclass(model, Section)):
+            continue
+        for name, g in model.model_fields.items():
+            extra = g.json_schema_extra if isinstance(g.json_schema_extra, dict) else {}
+            if NEUTRAL in extra and canonical(g.default) != extra[NEUTRAL]:
+                out.setdefault(section, {})[name] = extra[NEUTRAL]
+    return out
+
+
+def validate(spec: dict, source: str = "<parameters>", recorded: bool = False) -> Study:
+    """A study from a mapping of sections. ``recorded``: the mapping is a record's (a manifest's parameters or a
+    run's identity), written when an option left out meant its old value: an option whose default has changed
+    since (``_changed_defaults``) takes its old value where the record leaves it out."""
+    if isinstance(spec, dict) and recorded:
+        spec = dict(spec)
+        for section, olds in _changed_defaults().items():
+            names = [section, *[k for k, v in LEGACY_SECTIONS.items() if v == section]]
+            key = next((n for n in names if n in spec), section)
+            if spec.get(key) is None or isinstance(spec.get(key), dict):
+                spec[key] = {**olds, **(spec.get(key) or {})}
     if isinstance(spec, dict):
         for old, new in LEGACY_SECTIONS.items():
             if old in spec:

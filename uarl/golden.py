@@ -36,6 +36,7 @@ import numpy as np
 import pandas as pd
 
 from uarl import artifacts, behaviour
+from uarl.config import EDITION2_NUMERICS
 from uarl.paths import ROOT
 
 GOLDEN = ROOT / "tests" / "golden"
@@ -46,11 +47,13 @@ SEED = 5
 
 STUDY = {
     "env": {"obstacles": 12, "obstacle_min_gap": 8.0},  # close parked cars: collisions in a few hundred steps
-    "algo": {"buffer_size": 1000, "learning_starts": 100, "batch_size": 16, "net_arch": [16], "encoder": "il_features"},
+    "algo": {"buffer_size": 1000, "learning_starts": 100, "batch_size": 16, "net_arch": [16], "encoder": "il_features",
+             **EDITION2_NUMERICS["algo"]},
     "run": {"total_steps": 400, "n_envs": 2, "duration": 8.0, "checkpoint_every": 10_000, "record_every": 1_000,
-            "max_recorded": 0, "diagnostics_every": 100, "seeds": [SEED]},
+            "max_recorded": 0, "diagnostics_every": 100, "seeds": [SEED], **EDITION2_NUMERICS["run"]},
 }
-"""The goldens' study (on top of the defaults of ``uarl.config``)."""
+"""The goldens' study (on top of the defaults of ``uarl.config``, at the second edition's numerics: eager
+float32 features, the episode schedule; bf16 and compiled code are not bit-reproducible across CPUs)."""
 
 CASES = {
     "baseline": {"name": "baseline"},
@@ -140,7 +143,7 @@ def study_of(params: dict):
 
     return config.validate({"env": params["env"], "reward": params["reward"], "algo": params["ddpg"],
                             "run": {**params["run"], "seeds": [params["seed"]]}, "conditions": [params["condition"]],
-                            "results": {"compare_to": params["condition"]["name"]}}, "golden run parameters")
+                            "results": {"compare_to": params["condition"]["name"]}}, "golden run parameters", recorded=True)
 
 
 def train(case: str, work: Path, params: dict | None = None) -> tuple[Path, dict]:

@@ -54,6 +54,11 @@ def calibration_params(study: Study) -> dict:
     return {"seed": study.seed, **identity(study.calibration)}
 
 
+def calibration_components(study: Study) -> tuple[str, ...]:
+    """The behaviour components of the calibration: ``FastMC``'s too where it computes the bank."""
+    return (*B.CALIBRATION, *(("estimator.mc_dropout_fast",) if study.calibration.estimator == "mc_dropout_fast" else ()))
+
+
 def upstream_key(study: Study) -> str:
     """What the study's parameters say of the artifacts its runs read (data, IL networks,
     calibration): their parameters and behaviour versions, not their content, so the same on
@@ -62,7 +67,7 @@ def upstream_key(study: Study) -> str:
 
     return digest({"dataset": [dataset_params(study), B.versions(B.DATASET)],
                    "imitation": [imitation_params(study), B.versions(B.IMITATION)],
-                   "calibration": [calibration_params(study), B.versions(B.CALIBRATION)]})[:12]
+                   "calibration": [calibration_params(study), B.versions(calibration_components(study))]})[:12]
 
 
 def dataset(study: Study, P: Paths) -> Artifact:
@@ -82,7 +87,7 @@ def mc_evaluation(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artif
 
 def calibration(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifact:
     return _artifact(P, P.calibration, "calibration", "risk_calibration", calibration_params(study),
-                     {"dataset": data.content_hash, "imitation": il.content_hash}, B.CALIBRATION, study.seed)
+                     {"dataset": data.content_hash, "imitation": il.content_hash}, calibration_components(study), study.seed)
 
 
 def signal_needs(signals) -> set[str]:

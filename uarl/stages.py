@@ -154,7 +154,7 @@ def published_table(study, P, notebook: str, filename: str):
         raise ArtifactError(f"{path}: not the file {man_path.name} lists (written by another run): run notebooks/{notebook} again")
     if man.get("overrides"):
         raise ArtifactError(f"{path}: made with overrides {man['overrides']}: run notebooks/{notebook} with this study's parameters")
-    made = config.validate(man["params"], str(man_path))
+    made = config.validate(man["params"], str(man_path), recorded=True)
     differ = [s for s in SECTIONS[notebook] if identity(getattr(made, s)) != identity(getattr(study, s))]
     if differ:
         raise ArtifactError(f"{path}: made with other {differ} parameters: run notebooks/{notebook} with this study's")

@@ -181,6 +181,27 @@ def as_input(x: torch.Tensor, dtype: "torch.dtype | None" = None) -> torch.Tenso
     return x if dtype is None else x.to(dtype).contiguous(memory_format=torch.channels_last)
 
 
+COMPILE_OFF = "algo.encoder_compile: false for the RL encoder, compile: false in an estimator's params"
+
+
+def cpp_compiler() -> str | None:
+    """The C++ compiler inductor would use on CPU (``$CXX``, else g++, c++ or clang++ on the PATH), or None."""
+    import os
+    import shutil
+
+    for name in filter(None, (os.environ.get("CXX"), "g++", "c++", "clang++")):
+        if shutil.which(name):
+            return name
+    return None
+
+
+def require_compiler(what: str) -> None:
+    """Fail in one line, before any work, where ``what`` asks for compiled CPU code and no C++ compiler is here."""
+    if cpp_compiler() is None:
+        raise RuntimeError(f"{what}: torch.compile (inductor) needs a C++ compiler on CPU and none was found ($CXX, g++, "
+                           f"c++, clang++); allowed: install one, or run eager ({COMPILE_OFF})")
+
+
 def compile_inference(fn, backend: str = "inductor"):
     """``torch.compile(fn)`` for inference (inductor with frozen weights), compiled afresh for its caller and
     never silently eager.
@@ -198,6 +219,8 @@ def compile_inference(fn, backend: str = "inductor"):
     import torch._dynamo.config as dynamo
     import torch._inductor.config as inductor
 
+    if backend == "inductor" and not torch.cuda.is_available():
+        require_compiler("compiled inference")
     dynamo.fail_on_recompile_limit_hit = True
     bound = getattr(fn, "__self__", None)
     f = getattr(fn, "__func__", fn)

@@ -402,17 +402,35 @@ def fit_feature_gaussian(features, dataset_dir, il_dir, max_states: int, seed: i
     return lw.location_, lw.precision_
 
 
-def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, batch_size: int = 256) -> tuple[dict, np.ndarray]:
-    """mc_dropout's g on ``images`` (the bank), its mean, and the untrained placebo's rescaling."""
-    from uarl.imitation.uncertainty import MCConfig, mc_predict
+CALIBRATION_ESTIMATORS = ("mc_dropout", "mc_dropout_fast")
 
-    cfg = MCConfig(p, N)
-    g = g_of_variance(mc_predict(model, images, cfg, batch_size=batch_size)[1])
+
+def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, batch_size: int = 256,
+              estimator: str = "mc_dropout") -> tuple[dict, np.ndarray]:
+    """The MC estimator's g on ``images`` (the bank), its mean, and the untrained placebo's rescaling.
+
+    ``estimator`` (``calibration.estimator``): ``mc_dropout`` (``mc_predict``, float32) or ``mc_dropout_fast``
+    (``FastMC`` in bf16, batches of 16 images: the default aware condition's forward, so that the placebos
+    are calibrated with the forward they stand in for). Only the latter writes ``estimator`` into the info,
+    so a ``mc_dropout`` calibration's content is the one every committed run read."""
+    from uarl.imitation.uncertainty import FastMC, MCConfig, mc_predict
+
+    if estimator not in CALIBRATION_ESTIMATORS:
+        raise ValueError(f"calibration.estimator={estimator!r}: allowed {list(CALIBRATION_ESTIMATORS)}")
+
+    def variance(net) -> np.ndarray:
+        if estimator == "mc_dropout":
+            return mc_predict(net, images, MCConfig(p, N), batch_size=batch_size)[1]
+        mc = FastMC(net, p, N, "bfloat16")
+        return np.concatenate([mc.predict(images[i:i + 16])[1] for i in range(0, len(images), 16)])
+
+    g = g_of_variance(variance(model))
     arch = {"in_channels": model.in_channels, "image_size": model.image_size, "width": model.width, "dropout": model.dropout}
     raw = untrained_network(arch, untrained_seed, str(next(model.parameters()).device))
-    g_u = g_of_variance(mc_predict(raw, images, cfg, batch_size=batch_size)[1])
+    g_u = g_of_variance(variance(raw))
     mean_g, mean_u = float(g.mean()), float(g_u.mean())
     info = {"p": p, "N": N, "n_states": int(len(images)), "mean_g": mean_g, "sd_g": float(g.std()),
             "architecture": arch, "untrained_seed": int(untrained_seed), "untrained_mean_g_raw": mean_u,
-            "untrained_scale": mean_g / mean_u if mean_u > 0 else math.nan}
+            "untrained_scale": mean_g / mean_u if mean_u > 0 else math.nan,
+            **({"estimator": estimator} if estimator != "mc_dropout" else {})}
     return info, g.astype(np.float32)

@@ -467,6 +467,25 @@ def _poll_bars(bars, runs, total: int) -> None:
             bar.refresh()
 
 
+def compiles(spec: RunSpec) -> list[str]:
+    """The parameters of a run that ask for compiled code (``algo.encoder_compile``, an estimator's ``compile``)."""
+    out = ["algo.encoder_compile"] if spec.study.algo.encoder == "il_features" and spec.study.algo.encoder_compile else []
+    if spec.condition.risk is not None and spec.condition.risk.params.get("compile"):
+        out.append(f"conditions.{spec.condition.name}.risk.params.compile")
+    return out
+
+
+def preflight(runs: list[RunSpec]) -> None:
+    """What would fail every run a few seconds in, refused before any starts (one line naming the parameter)."""
+    import torch
+
+    from uarl.imitation.model import require_compiler
+
+    asked = sorted({p for r in runs for p in compiles(r)})
+    if asked and not (torch.cuda.is_available() and runs[0].study.run.device != "cpu"):
+        require_compiler(", ".join(asked) + " = true")
+
+
 def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backend: str = "local",
             address: str | None = None, max_retries: int = 3) -> list[Path]:
     """Every run as an independent task, with a progress bar each; returns the run folders.
@@ -488,6 +507,7 @@ def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backen
         raise ValueError(f"backend={backend!r}: allowed 'local' or 'ray'")
     if not runs:
         return []
+    preflight(runs)
     total = runs[0].study.run.total_steps
     bars = [tqdm(total=total, desc=r.name, position=i, unit="step", disable=not progress, leave=True) for i, r in enumerate(runs)]
     try:
