@@ -54,8 +54,21 @@ def test_the_probe_drives_the_simulator_and_writes_its_table_and_manifest(tmp_pa
 
     il, _ = _il_artifacts(tmp_path)
     t = probe.run("smoke", episodes_per_map=2, folds=2, workers=1, out=tmp_path / "out", require_clean=False, il=il)
-    assert {"il_features", "pixels"} <= set(t.columns) and t["states"].iloc[0] > 20
-    assert np.isfinite(t.loc["expert_steering", ["il_features", "pixels"]].astype(float)).all()
+    assert {"il_features", "il_features_2x2", "pixels"} <= set(t.columns) and t["states"].iloc[0] > 20
+    assert np.isfinite(t.loc["expert_steering", ["il_features", "il_features_2x2", "pixels"]].astype(float)).all()
     man = json.loads((tmp_path / "out" / "feature_probe.json").read_text())
     assert set(man["files"]) == {"feature_probe.csv", "feature_probe.md"} and man["imitation"] == il.content_hash
     assert man["states"] == t["states"].iloc[0] and man["episodes"] == 4
+
+
+def test_grid_one_is_exactly_what_the_agents_see_and_grid_two_keeps_the_quarters(tmp_path):
+    from test_rl import _il_artifacts
+
+    from uarl.rl.encoder import ILFeatures
+
+    il, _ = _il_artifacts(tmp_path)
+    imgs = (np.random.default_rng(0).random((5, 3, 64, 64)) * 255).astype(np.uint8)
+    one, two = probe.features_of(imgs, il.dir, chunk=2), probe.features_of(imgs, il.dir, grid=2, chunk=2)
+    assert np.array_equal(one, ILFeatures(il.dir, "cpu")(imgs))
+    assert two.shape == (5, 4 * one.shape[1])
+    np.testing.assert_allclose(two.reshape(5, -1, 4).mean(axis=2), one, rtol=1e-4, atol=1e-6)  # the quarters' mean

@@ -58,12 +58,24 @@ class ILFeatures:
         h = m.body(m.stem(x))
         return self._torch.flatten(self._torch.nn.functional.adaptive_avg_pool2d(h, 1), 1)
 
+    def _input(self, images: np.ndarray):
+        x = self._torch.from_numpy(np.ascontiguousarray(images)).to(self.device).float().div_(255.0)
+        return self._as_input(x, self._cast)
+
     def __call__(self, images: np.ndarray) -> np.ndarray:
         torch = self._torch
         self.model.eval()  # dropout layers are identities in eval mode (mc is False)
         with torch.inference_mode():
-            x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device).float().div_(255.0)
-            return self._fn(self._as_input(x, self._cast)).float().cpu().numpy()
+            return self._fn(self._input(images)).float().cpu().numpy()
+
+    def pooled(self, images: np.ndarray, grid: int) -> np.ndarray:
+        """The last-stage activations average-pooled to ``grid`` x ``grid`` (eager; ``grid`` 1: the features
+        up to rounding), flattened channel-major: (B, dim * grid * grid). For probes (``uarl.rl.probe``)."""
+        torch, m = self._torch, self.model
+        m.eval()
+        with torch.inference_mode():
+            h = torch.nn.functional.adaptive_avg_pool2d(m.body(m.stem(self._input(images))), grid)
+            return torch.flatten(h, 1).float().cpu().numpy()
 
 
 def feature_space(dim: int) -> gym.spaces.Box:

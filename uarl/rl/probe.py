@@ -8,6 +8,8 @@ quantity, logistic for an event; folds by whole episodes) predicts each scene qu
 
 * ``il_features``: the frozen IL network's pooled features, what actor and critic see
   (``uarl.rl.encoder.ILFeatures``, float32, eager);
+* ``il_features_2x2``: the same last-stage activations pooled to 2 x 2 instead of 1 x 1 (where in the
+  picture they come from kept; 4x the numbers);
 * ``pixels``: the camera image itself, average-pooled to 16 x 16 x 3 (the same read-out on the raw
   picture: what a linear model can find in the image at all).
 
@@ -103,12 +105,15 @@ def probe(rows: pd.DataFrame, inputs: dict[str, np.ndarray], folds: int = 5) -> 
     return pd.DataFrame(out).set_index("target")
 
 
-def features_of(images: np.ndarray, il_dir: Path, chunk: int = 64) -> np.ndarray:
-    """The frozen IL features of every image, as the RL agents of every committed profile see them (float32, eager)."""
+def features_of(images: np.ndarray, il_dir: Path, grid: int = 1, chunk: int = 64) -> np.ndarray:
+    """The frozen IL network's last-stage activations of every image average-pooled to ``grid`` x ``grid`` (float32,
+    eager). ``grid`` 1: exactly the features the RL agents of every committed profile see (``ILFeatures``); 2: the
+    same activations keeping which quarter of the picture they come from (4x the numbers)."""
     from uarl.rl.encoder import ILFeatures
 
     enc = ILFeatures(il_dir, "cpu")
-    return np.concatenate([enc(images[i:i + chunk]) for i in range(0, len(images), chunk)])
+    fn = enc if grid == 1 else (lambda x: enc.pooled(x, grid))
+    return np.concatenate([fn(images[i:i + chunk]) for i in range(0, len(images), chunk)])
 
 
 def run(profile: str, episodes_per_map: int, folds: int = 5, workers: int = 0, out: Path = OUT,
@@ -135,7 +140,8 @@ def run(profile: str, episodes_per_map: int, folds: int = 5, workers: int = 0, o
                                       study.env.image_size, study.env.env_kwargs(study.run.duration), workers=workers)
     if images.reshape(len(images), -1).std(axis=1).min() == 0:
         raise ValueError("a blank camera image in the probe's rollouts: the camera did not draw")
-    table = probe(rows, {"il_features": features_of(images, il.dir), "pixels": pooled_pixels(images)}, folds)
+    table = probe(rows, {"il_features": features_of(images, il.dir), "il_features_2x2": features_of(images, il.dir, grid=2),
+                         "pixels": pooled_pixels(images)}, folds)
     out.mkdir(parents=True, exist_ok=True)
     files = artifacts.write_table(table, out, NAME, floatfmt=".3f")
     manifest = {"what": "linear read-outs of the scene from the frozen IL features and from the pooled pixels (uarl.rl.probe)",
