@@ -58,9 +58,10 @@ def pooled_pixels(images: np.ndarray, size: int = 16) -> np.ndarray:
 
 
 def readout(X: np.ndarray, y: np.ndarray, kind: str, groups: np.ndarray, folds: int) -> float:
-    """Out-of-fold R^2 (``quantity``: ridge, its penalty chosen inside each training fold) or AUROC (``event``:
-    logistic); NaN where an event never or always happens."""
-    from sklearn.linear_model import LogisticRegression, RidgeCV
+    """Out-of-fold R^2 (``quantity``: ridge) or AUROC (``event``: L2 logistic regression); NaN where an event never
+    or always happens. Outer folds by whole episodes; the penalty is chosen inside each training fold by a
+    second split by episodes (states of one episode are alike: a per-state choice would overfit)."""
+    from sklearn.linear_model import LogisticRegressionCV, RidgeCV
     from sklearn.metrics import r2_score, roc_auc_score
     from sklearn.model_selection import GroupKFold
     from sklearn.pipeline import make_pipeline
@@ -72,13 +73,15 @@ def readout(X: np.ndarray, y: np.ndarray, kind: str, groups: np.ndarray, folds: 
         return float("nan")
     pred = np.full(len(y), np.nan)
     for train, test in GroupKFold(n_splits=folds).split(X, y, groups):
+        inner = list(GroupKFold(n_splits=min(3, len(np.unique(groups[train])))).split(X[train], y[train], groups[train]))
         if kind == "event":
-            if len(np.unique(y[train])) < 2:
+            if any(len(np.unique(y[train][i])) < 2 for i, _ in inner):
                 continue
-            model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000, C=0.1))
+            model = make_pipeline(StandardScaler(), LogisticRegressionCV(Cs=np.logspace(-4, 1, 6), cv=inner, max_iter=2000, l1_ratios=(0.0,),
+                                                                         use_legacy_attributes=False, scoring="neg_log_loss"))
             pred[test] = model.fit(X[train], y[train]).predict_proba(X[test])[:, 1]
         else:
-            model = make_pipeline(StandardScaler(), RidgeCV(alphas=np.logspace(-2, 4, 13)))
+            model = make_pipeline(StandardScaler(), RidgeCV(alphas=np.logspace(-1, 5, 13), cv=inner))
             pred[test] = model.fit(X[train], y[train]).predict(X[test])
     ok = np.isfinite(pred)
     if kind == "event":
