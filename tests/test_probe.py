@@ -42,7 +42,7 @@ def test_pixels_pool_to_the_mean_of_each_block_and_bad_input_is_refused():
         probe.probe(_rows(n_episodes=3), {"x": np.zeros((120, 2))}, folds=5)
     with pytest.raises(ValueError, match="input 'x': 3 rows for 400 states"):
         probe.probe(_rows(), {"x": np.zeros((3, 2))})
-    with pytest.raises(ValueError, match="kind='class': allowed 'quantity', 'event'"):
+    with pytest.raises(ValueError, match="target 'target': kind='class': allowed 'quantity', 'event'"):
         probe.readout(np.zeros((4, 1)), np.zeros(4), "class", np.arange(4), 2)
 
 
@@ -72,3 +72,15 @@ def test_grid_one_is_exactly_what_the_agents_see_and_grid_two_keeps_the_quarters
     assert np.array_equal(one, ILFeatures(il.dir, "cpu")(imgs))
     assert two.shape == (5, 4 * one.shape[1])
     np.testing.assert_allclose(two.reshape(5, -1, 4).mean(axis=2), one, rtol=1e-4, atol=1e-6)  # the quarters' mean
+
+
+def test_the_one_svd_ridge_path_is_sklearns_ridge_at_every_penalty():
+    from sklearn.linear_model import Ridge
+    from sklearn.preprocessing import StandardScaler
+
+    rng = np.random.default_rng(3)
+    X, Y, Xte = rng.normal(size=(80, 12)) * rng.uniform(0.1, 5, 12), rng.normal(size=(80, 2)), rng.normal(size=(7, 12))
+    path = probe._ridge_path(X, Y, Xte)
+    sc = StandardScaler().fit(X)
+    for i, a in enumerate(probe.ALPHAS):
+        np.testing.assert_allclose(path[i], Ridge(alpha=a).fit(sc.transform(X), Y).predict(sc.transform(Xte)), rtol=1e-6, atol=1e-8)

@@ -1,10 +1,10 @@
 """What the agent's observation says about the scene: linear read-outs of the frozen IL features (issue 18).
 
-The tuned agents collide in 35-52% of their late-training episodes (``results/tuning/summary.csv``) and
-do not brake for what is ahead. Is what they would need to see in what they see? On states the
+The tuned agents end 35-52% of their late-training episodes in a collision and 24-43% off the road
+(``results/tuning/summary.csv``). Is what they would need to see in what they see? On states the
 perturbed expert drives (``uarl.risk.study.rollouts``: held steering drifts and disabled braking, so
 that gaps close and the car leaves the lane centre), a cross-validated linear read-out (ridge for a
-quantity, logistic for an event; folds by whole episodes) predicts each scene quantity from
+quantity, a linear probability model for an event; folds by whole episodes) predicts each scene quantity from
 
 * ``il_features``: the frozen IL network's pooled features, what actor and critic see
   (``uarl.rl.encoder.ILFeatures``, float32, eager);
@@ -57,36 +57,59 @@ def pooled_pixels(images: np.ndarray, size: int = 16) -> np.ndarray:
     return x.reshape(n, -1)
 
 
-def readout(X: np.ndarray, y: np.ndarray, kind: str, groups: np.ndarray, folds: int) -> float:
-    """Out-of-fold R^2 (``quantity``: ridge) or AUROC (``event``: L2 logistic regression); NaN where an event never
-    or always happens. Outer folds by whole episodes; the penalty is chosen inside each training fold by a
+ALPHAS = np.logspace(-1, 5, 13)
+"""The ridge penalties tried (on standardised inputs)."""
+
+
+def _ridge_path(Xtr: np.ndarray, Ytr: np.ndarray, Xte: np.ndarray) -> np.ndarray:
+    """Ridge predictions for ``Xte`` at every penalty in ``ALPHAS``, every target column at once: (alphas, m, T).
+    One SVD of the standardised training inputs serves every penalty and target (sklearn's ``RidgeCV`` with
+    grouped folds refits per penalty: at 1,024 inputs the probe took > 20 min beside the study's runs)."""
+    mu, sd = Xtr.mean(0), Xtr.std(0)
+    sd[sd == 0] = 1.0
+    U, sv, Vt = np.linalg.svd((Xtr - mu) / sd, full_matrices=False)
+    ym = Ytr.mean(0)
+    UtY, BV = U.T @ (Ytr - ym), ((Xte - mu) / sd) @ Vt.T
+    return np.stack([BV @ ((sv / (sv**2 + a))[:, None] * UtY) + ym for a in ALPHAS])
+
+
+def readouts(X: np.ndarray, targets: dict[str, tuple[str, np.ndarray]], groups: np.ndarray, folds: int) -> dict[str, float]:
+    """Out-of-fold scores of a linear read-out of every target from ``X``: R^2 for a ``quantity``, AUROC for an
+    ``event`` (a linear probability model: ridge on the 0/1 label, its ranking scored); NaN where an event never or
+    always happens. Outer folds by whole episodes; each target's penalty is chosen inside each training fold by a
     second split by episodes (states of one episode are alike: a per-state choice would overfit)."""
-    from sklearn.linear_model import LogisticRegressionCV, RidgeCV
     from sklearn.metrics import r2_score, roc_auc_score
     from sklearn.model_selection import GroupKFold
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
 
-    if kind not in ("quantity", "event"):
-        raise ValueError(f"kind={kind!r}: allowed 'quantity', 'event'")
-    if kind == "event" and len(np.unique(y)) < 2:
-        return float("nan")
-    pred = np.full(len(y), np.nan)
-    for train, test in GroupKFold(n_splits=folds).split(X, y, groups):
-        inner = list(GroupKFold(n_splits=min(3, len(np.unique(groups[train])))).split(X[train], y[train], groups[train]))
+    for name, (kind, _) in targets.items():
+        if kind not in ("quantity", "event"):
+            raise ValueError(f"target {name!r}: kind={kind!r}: allowed 'quantity', 'event'")
+    names = list(targets)
+    Y = np.column_stack([np.asarray(targets[n][1], float) for n in names])
+    X = np.asarray(X, float)
+    pred = np.full(Y.shape, np.nan)
+    for train, test in GroupKFold(n_splits=folds).split(X, Y, groups):
+        inner = GroupKFold(n_splits=min(3, len(np.unique(groups[train])))).split(X[train], Y[train], groups[train])
+        err = np.zeros((len(ALPHAS), Y.shape[1]))
+        for a, b in inner:
+            path = _ridge_path(X[train][a], Y[train][a], X[train][b])
+            err += ((path - Y[train][b][None]) ** 2).sum(axis=1)
+        best = err.argmin(axis=0)
+        path = _ridge_path(X[train], Y[train], X[test])
+        pred[test] = path[best, :, np.arange(Y.shape[1])].T
+    out = {}
+    for j, n in enumerate(names):
+        y, kind = Y[:, j], targets[n][0]
         if kind == "event":
-            if any(len(np.unique(y[train][i])) < 2 for i, _ in inner):
-                continue
-            model = make_pipeline(StandardScaler(), LogisticRegressionCV(Cs=np.logspace(-4, 1, 6), cv=inner, max_iter=2000, l1_ratios=(0.0,),
-                                                                         use_legacy_attributes=False, scoring="neg_log_loss"))
-            pred[test] = model.fit(X[train], y[train]).predict_proba(X[test])[:, 1]
+            out[n] = float(roc_auc_score(y, pred[:, j])) if len(np.unique(y)) == 2 else float("nan")
         else:
-            model = make_pipeline(StandardScaler(), RidgeCV(alphas=np.logspace(-1, 5, 13), cv=inner))
-            pred[test] = model.fit(X[train], y[train]).predict(X[test])
-    ok = np.isfinite(pred)
-    if kind == "event":
-        return float(roc_auc_score(y[ok], pred[ok])) if len(np.unique(y[ok])) == 2 else float("nan")
-    return float(r2_score(y[ok], pred[ok]))
+            out[n] = float(r2_score(y, pred[:, j]))
+    return out
+
+
+def readout(X: np.ndarray, y: np.ndarray, kind: str, groups: np.ndarray, folds: int) -> float:
+    """``readouts`` of one target."""
+    return readouts(X, {"target": (kind, y)}, groups, folds)["target"]
 
 
 def probe(rows: pd.DataFrame, inputs: dict[str, np.ndarray], folds: int = 5) -> pd.DataFrame:
@@ -95,16 +118,15 @@ def probe(rows: pd.DataFrame, inputs: dict[str, np.ndarray], folds: int = 5) -> 
     groups = rows["episode_id"].to_numpy()
     if len(np.unique(groups)) < folds:
         raise ValueError(f"{len(np.unique(groups))} episodes: the read-out needs at least folds={folds}")
-    out = []
-    for name, (kind, target) in TARGETS.items():
-        y = target(rows)
-        row = {"target": name, "kind": kind, "metric": "AUROC" if kind == "event" else "R2",
-               "base_rate_or_sd": float(y.mean()) if kind == "event" else float(y.std()), "states": len(y)}
-        for label, X in inputs.items():
-            if len(X) != len(y):
-                raise ValueError(f"input {label!r}: {len(X)} rows for {len(y)} states")
-            row[label] = readout(X, y, kind, groups, folds)
-        out.append(row)
+    targets = {name: (kind, target(rows)) for name, (kind, target) in TARGETS.items()}
+    scores = {}
+    for label, X in inputs.items():
+        if len(X) != len(rows):
+            raise ValueError(f"input {label!r}: {len(X)} rows for {len(rows)} states")
+        scores[label] = readouts(X, targets, groups, folds)
+    out = [{"target": name, "kind": kind, "metric": "AUROC" if kind == "event" else "R2",
+            "base_rate_or_sd": float(y.mean()) if kind == "event" else float(y.std()), "states": len(y),
+            **{label: scores[label][name] for label in inputs}} for name, (kind, y) in targets.items()]
     return pd.DataFrame(out).set_index("target")
 
 
