@@ -119,6 +119,13 @@ def neutral(default, *, old=None, **field_kwargs):
     return Field(default, json_schema_extra={NEUTRAL: canonical(default if old is None else old)}, **field_kwargs)
 
 
+def neutral_old(field) -> tuple[bool, object]:
+    """(True, the canonical value that reproduces the behaviour from before) for an option declared with
+    ``neutral``; (False, None) for any other field."""
+    extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
+    return NEUTRAL in extra, extra.get(NEUTRAL)
+
+
 def identity(obj, exclude: frozenset | set = frozenset()):
     """``obj`` (a pydantic model, or a structure of them) as its identity sees it: its JSON
     dump without the fields that hold their neutral value (``neutral``). A model may define
@@ -147,8 +154,8 @@ def fields_identity(obj, exclude: frozenset | set = frozenset()) -> dict:
         if name in exclude:
             continue
         value = getattr(obj, name)
-        extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
-        if NEUTRAL in extra and canonical(obj.model_dump(mode="json", include={name})[name]) == extra[NEUTRAL]:
+        declared, old = neutral_old(f)
+        if declared and canonical(obj.model_dump(mode="json", include={name})[name]) == old:
             continue
         out[name] = identity(value)
     return out

@@ -198,7 +198,7 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     numerics = default_numerics()
     new = {**_merge(edition2, numerics), "conditions": list(edition2["conditions"])}  # its own list: the profile's stays
     risk = new["conditions"][1]["risk"]
-    if risk["estimator"].startswith("mc_dropout") and risk["estimator"] != "mc_dropout_last":
+    if risk["estimator"] in ("mc_dropout", "mc_dropout_fast"):  # the profile's MC dropout, as the defaults run it
         new["conditions"][1] = {**new["conditions"][1], "risk": default_estimator(risk["params"]["p"], risk["params"]["N"])}
     configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base),
                "edition2": config.validate(edition2), "new": config.validate(new)}

@@ -352,10 +352,10 @@ IL_FEATURES_ONLY = ("encoder_compile", "encoder_dtype")
 
 def _old_value(field):
     """An option's value from before it existed (``neutral``'s ``old``), else its default."""
-    from uarl.behaviour import NEUTRAL
+    from uarl.behaviour import neutral_old
 
-    extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
-    return extra.get(NEUTRAL, field.default)
+    declared, old = neutral_old(field)
+    return old if declared else field.default
 
 
 class RunConfig(Section):
@@ -674,7 +674,7 @@ def _changed_defaults() -> dict[str, dict[str, Any]]:
     """Section -> {option: old value} for every option whose default moved away from the value that reproduces the
     behaviour from before (``neutral(new, old=...)``): what a record written before the move means by leaving it out."""
     from uarl.artifacts import canonical
-    from uarl.behaviour import NEUTRAL
+    from uarl.behaviour import neutral_old
 
     out: dict[str, dict[str, Any]] = {}
     for section, f in Study.model_fields.items():
@@ -682,9 +682,9 @@ def _changed_defaults() -> dict[str, dict[str, Any]]:
         if not (isinstance(model, type) and issubclass(model, Section)):
             continue
         for name, g in model.model_fields.items():
-            extra = g.json_schema_extra if isinstance(g.json_schema_extra, dict) else {}
-            if NEUTRAL in extra and canonical(g.default) != extra[NEUTRAL]:
-                out.setdefault(section, {})[name] = extra[NEUTRAL]
+            declared, old = neutral_old(g)
+            if declared and canonical(g.default) != old:
+                out.setdefault(section, {})[name] = old
     return out
 
 

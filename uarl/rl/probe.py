@@ -146,8 +146,6 @@ def run(profile: str, episodes_per_map: int, folds: int = 5, workers: int = 0, o
     """Drive the perturbed expert on the profile's training maps, read the scene out of features and pixels, write
     (from a committed work tree only where ``require_clean``: the manifest names the commit). ``il``: the IL
     artifact whose features are read (default: the profile's, built)."""
-    import torch
-
     from uarl.risk import study as riskstudy
     from uarl.stages import Stages
 
@@ -160,7 +158,6 @@ def run(profile: str, episodes_per_map: int, folds: int = 5, workers: int = 0, o
     stages = Stages(profile)
     study = stages.study
     il = il or stages.il
-    torch.manual_seed(study.seed)
     rows, images = riskstudy.rollouts(["perturbed_expert"], list(study.env.train_maps), episodes_per_map, study.seed + 7,
                                       study.env.image_size, study.env.env_kwargs(study.run.duration), workers=workers)
     if images.reshape(len(images), -1).std(axis=1).min() == 0:
