@@ -154,7 +154,7 @@ def make_calibration(d):
     idx = np.sort(np.random.default_rng([study.seed, 1]).choice(splits["val"], size=min(cal_cfg.max_states, len(splits["val"])), replace=False))
     torch.manual_seed(study.seed)
     info, bank = risk.calibrate(model, demos.images[idx], cal_cfg.p, cal_cfg.N, untrained_seed=study.seed + 10_000,
-                                estimator=cal_cfg.estimator)
+                                estimator=cal_cfg.estimator, dtype=cal_cfg.dtype)
     artifacts.write_json(d / risk.CALIBRATION, info)
     artifacts.save_npz(d / risk.BANK, g=bank)
 

@@ -27,7 +27,7 @@ risk_study:
   # the image-based signals: the defaults, MC dropout in fewer operations and a single-pass density on the RL encoder's features (issue 18)
   signals:
     - {estimator: mc_dropout}
-    - {estimator: mc_dropout_fast, params: {compile: true}}   # MC dropout in fewer operations, bf16, compiled (issue 18; make bench's candidate)
+    - {estimator: mc_dropout_fast, params: {compile: true, dtype: bfloat16}}   # MC dropout in fewer operations, bf16 (as 04 measured it, on any machine), compiled (issue 18)
     - {estimator: mc_dropout_last}
     - {estimator: ensemble}
     - {estimator: untrained}

@@ -1,6 +1,7 @@
 """The benchmark sections run (their numbers are printed and written, never asserted: shared machines)."""
 
 from uarl import bench
+from uarl.precision import resolve_dtype
 
 
 def test_the_data_section_builds_its_scenario_from_the_profile():
@@ -30,12 +31,13 @@ def test_the_rl_section_times_the_reference_the_first_study_and_the_profile(tmp_
                                                     for k in ("baseline", "aware")}
     # "new" is the defaults' numerics, read from uarl.config (the fast path since issue 18), not a copy of them
     numerics = {k: v for k, v in res["rl_new_numerics"].items() if k != "aware_risk"}
-    assert numerics == {"algo": {"encoder_compile": True, "encoder_dtype": "bfloat16"}, "run": {"risk_schedule": "aligned"}}
+    here = resolve_dtype("auto")  # this machine's precision: bf16 where it has bf16 units
+    assert numerics == {"algo": {"encoder_compile": True, "encoder_dtype": here}, "run": {"risk_schedule": "aligned"}}
     d = config.Study()
     assert numerics == {s: {f: getattr(getattr(d, s), f) for f in v} for s, v in numerics.items()}
     aware = next(c for c in config.load("second").conditions if c.risk is not None and c.risk.estimator == "mc_dropout")
     risk = res["rl_new_numerics"]["aware_risk"]  # the profile's MC dropout, p and N kept, as the default aware condition runs it
-    assert risk["estimator"] == "mc_dropout_fast" and risk["params"]["compile"] is True and risk["params"]["dtype"] == "bfloat16"
+    assert risk["estimator"] == "mc_dropout_fast" and risk["params"]["compile"] is True and risk["params"]["dtype"] == here
     assert (risk["params"]["p"], risk["params"]["N"]) == (aware.risk.params["p"], aware.risk.params["N"])
     assert res["rl_edition2_config"] == "profile second" and res["rl_edition2_speedup_vs_reference"] > 0
     assert all(v[0] > 0 for v in res["rl_cpu_ms_per_transition"].values())

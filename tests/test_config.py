@@ -179,11 +179,14 @@ def test_the_defaults_are_the_fast_path_and_every_committed_profile_pins_the_sec
     test_replay, and test_the_second_editions_records_keep_their_keys)."""
     import yaml
 
+    from uarl.precision import resolve_dtype
+
     d = config.Study()
-    assert (d.algo.encoder_compile, d.algo.encoder_dtype, d.run.risk_schedule, d.calibration.estimator) == (
-        True, "bfloat16", "aligned", "mc_dropout_fast")
+    here = resolve_dtype("auto")  # bf16 where this machine has bf16 units (test_the_default_precision_is_the_machines)
+    assert (d.algo.encoder_compile, d.algo.encoder_dtype, d.run.risk_schedule, d.calibration.estimator, d.calibration.dtype) == (
+        True, here, "aligned", "mc_dropout_fast", here)
     aware = [c.risk for c in d.conditions if c.risk is not None]
-    assert [(r.estimator, r.params["compile"], r.params["dtype"]) for r in aware] == [("mc_dropout_fast", True, "bfloat16")]
+    assert [(r.estimator, r.params["compile"], r.params["dtype"]) for r in aware] == [("mc_dropout_fast", True, here)]
     profiles = sorted(p.stem for p in config.PARAMS.glob("*.yaml"))
     assert {"v1", "paper", "paper_sac", "smoke", "pilot"} <= set(profiles)
     for name in profiles:
@@ -192,6 +195,51 @@ def test_the_defaults_are_the_fast_path_and_every_committed_profile_pins_the_sec
             assert {k: raw.get(section, {}).get(k) for k in values} == values, (name, section)  # written out, not inherited
             assert {k: getattr(getattr(study, section), k) for k in values} == values, (name, section)
         assert "conditions" in raw and all(c.risk is None or c.risk.estimator != "mc_dropout_fast" for c in study.conditions), name
+
+
+@pytest.mark.parametrize("bf16_units", [True, False])
+def test_the_default_precision_is_the_machines_and_its_identity_names_it(monkeypatch, bf16_units):
+    """``auto`` (the default of ``algo.encoder_dtype``, ``mc_dropout_fast``'s ``dtype`` and ``calibration.dtype``) is
+    resolved when the parameters are validated: bf16 where the machine has bf16 units (Intel Xeon with AMX), float32
+    where it has none (an AMD EPYC with AVX2 only, where bf16 ran 6x slower). The resolved precision is what a run's
+    identity names, so the two machines' default runs are other runs with other keys; the committed profiles pin
+    theirs and keep one identity on both."""
+    from uarl import precision
+    from uarl.behaviour import identity
+
+    monkeypatch.setattr(precision, "native_bf16", lambda prefer="auto": bf16_units)
+    want = "bfloat16" if bf16_units else "float32"
+    default_aware = next(c for c in config.Study().conditions if c.risk is not None).model_dump(mode="json")
+    default_aware["risk"]["params"] = {k: v for k, v in default_aware["risk"]["params"].items() if k != "dtype"}
+    d = config.validate({"algo": {}, "calibration": {}, "conditions": [{"name": "baseline"}, default_aware]})  # validated here
+    aware = d.conditions[1].risk
+    assert (d.algo.encoder_dtype, aware.params["dtype"], d.calibration.dtype) == (want, want, want)
+    assert ("encoder_dtype" in identity(d.algo)) is bf16_units  # float32 is the old value: out of the identity
+    assert identity(aware)["params"]["dtype"] == want and identity(d.calibration)["dtype"] == want
+    explicit = config.validate({"algo": {"encoder_dtype": "float32"}, "calibration": {"dtype": "bfloat16"}})
+    assert (explicit.algo.encoder_dtype, explicit.calibration.dtype) == ("float32", "bfloat16")  # given: as given
+    assert config.validate({"algo": {"encoder": "cnn"}}).algo.encoder_dtype == "float32"  # not used: the old value
+    # the paper's calibration (mc_dropout, float32) leaves the option out of its identity on either machine
+    paper = config.load("paper")
+    assert paper.calibration.dtype == "float32" and "dtype" not in identity(paper.calibration)
+    assert [s.params["dtype"] for s in paper.risk_study.signals if s.estimator == "mc_dropout_fast"] == ["bfloat16"]
+    with pytest.raises(ConfigError, match=r"calibration=.*dtype='bfloat16' is an option of estimator 'mc_dropout_fast' only"):
+        config.validate({"calibration": {"estimator": "mc_dropout", "dtype": "bfloat16"}})
+    with pytest.raises(ConfigError, match=r"encoder_dtype.*'auto', 'float32' or 'bfloat16'"):
+        config.validate({"algo": {"encoder_dtype": "fp16"}})
+
+
+def test_resolve_dtype_follows_the_device():
+    """``auto`` is bf16 exactly where torch's oneDNN has bf16 kernels (read from /proc/cpuinfo without torch)."""
+    from uarl import precision
+
+    assert precision.resolve_dtype("float32") == "float32" and precision.resolve_dtype("bfloat16") == "bfloat16"
+    assert precision.resolve_dtype("auto") == ("bfloat16" if precision.native_bf16() else "float32")
+    import torch
+
+    assert precision.native_bf16("cpu") == precision.cpu_bf16() == bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    with pytest.raises(ValueError, match=r"dtype='half': allowed \['auto', 'bfloat16', 'float32'\]"):
+        precision.resolve_dtype("half")
 
 
 def test_the_second_editions_records_keep_their_keys():
@@ -231,7 +279,7 @@ def test_a_record_that_leaves_out_a_moved_default_means_its_old_value():
     old = config.validate({"ddpg": {"gamma": 0.9}}, "a record", recorded=True)  # the first study's section name too
     assert (old.algo.gamma, old.algo.encoder_compile, old.algo.encoder_dtype, old.run.risk_schedule,
             old.calibration.estimator) == (0.9, False, "float32", "episode", "mc_dropout")
-    assert config.validate({"algo": {"gamma": 0.9}}).algo.encoder_dtype == "bfloat16"  # parameters: the default
+    assert config.validate({"algo": {"gamma": 0.9}}).algo.encoder_compile is True  # parameters: the default
     assert config.validate({"algo": {"encoder_dtype": "bfloat16"}}, recorded=True).algo.encoder_dtype == "bfloat16"
     man = json.loads((ROOT / "figures" / "manifests" / "04_risk_signals.json").read_text())
     assert "estimator" not in man["params"]["calibration"]  # written before the option existed

@@ -69,7 +69,9 @@ def test_grid_one_is_exactly_what_the_agents_see_and_grid_two_keeps_the_quarters
     il, _ = _il_artifacts(tmp_path)
     imgs = (np.random.default_rng(0).random((5, 3, 64, 64)) * 255).astype(np.uint8)
     one, two = probe.features_of(imgs, il.dir, chunk=2), probe.features_of(imgs, il.dir, grid=2, chunk=2)
-    assert np.array_equal(one, ILFeatures(il.dir, "cpu")(imgs))
+    enc = ILFeatures(il.dir, "cpu")
+    assert np.array_equal(one, np.concatenate([enc(imgs[i:i + 2]) for i in range(0, 5, 2)]))  # the same batches: exact
+    np.testing.assert_allclose(one, enc(imgs), rtol=1e-5, atol=1e-7)  # one batch of 5: oneDNN may round otherwise (AMD)
     assert two.shape == (5, 4 * one.shape[1])
     np.testing.assert_allclose(two.reshape(5, -1, 4).mean(axis=2), one, rtol=1e-4, atol=1e-6)  # the quarters' mean
 

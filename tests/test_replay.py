@@ -69,13 +69,16 @@ def test_golden_runs_replay(replayed):
 
 
 def test_every_component_of_a_run_is_exercised_by_a_golden():
+    kinds = {golden.golden_kind(case) for case in golden.CASES}  # the goldens this machine replays
+    assert len(kinds) == 1, kinds  # every case from one kind's set
+    kind = kinds.pop()
     used = set()
-    for d in golden.GOLDEN.glob(f"{golden.machine_kind()}/*/golden.json"):
+    for d in golden.GOLDEN.glob(f"{kind}/*/golden.json"):
         used |= set(json.loads(d.read_text())["behaviour"])
     assert {"scenario", "reward", "algo.ddpg", "algo.td3", "algo.sac", "training_loop", "encoder.il_features",
             "estimator.mc_dropout", "estimator.constant", "estimator.oracle", "observation.previous_action",
             "evaluation"} <= used
-    assert set(golden.CASES) == {d.parent.name for d in golden.GOLDEN.glob(f"{golden.machine_kind()}/*/golden.json")}
+    assert set(golden.CASES) == {d.parent.name for d in golden.GOLDEN.glob(f"{kind}/*/golden.json")}
 
 
 def test_an_undeclared_change_of_the_observation_fails_the_replay_and_is_named(tmp_path):

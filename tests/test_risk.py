@@ -78,6 +78,10 @@ def test_the_calibration_uses_the_forward_it_names_and_keeps_the_papers_content(
     assert fast["mean_g"] == pytest.approx(paper["mean_g"], rel=0.5) and fast["untrained_scale"] > 0
     torch.manual_seed(0)
     assert np.array_equal(risk.calibrate(model, imgs, 0.3, 6, untrained_seed=1, estimator="mc_dropout_fast")[1], bank_f)
+    # the fast forward in float32 (calibration.dtype on a machine without bf16 units) is another bank, and says so
+    f32, bank_32 = risk.calibrate(model, imgs, 0.3, 6, untrained_seed=1, estimator="mc_dropout_fast", dtype="float32")
+    assert set(f32) == set(fast) | {"dtype"} and f32["dtype"] == "float32" and not np.array_equal(bank_32, bank_f)
+    assert f32["mean_g"] == pytest.approx(fast["mean_g"], rel=0.05)
     with pytest.raises(ValueError, match=r"calibration.estimator='ensemble': allowed \['mc_dropout', 'mc_dropout_fast'\]"):
         risk.calibrate(model, imgs, 0.3, 6, untrained_seed=1, estimator="ensemble")
 

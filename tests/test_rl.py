@@ -437,6 +437,8 @@ def test_a_committed_record_stands_in_for_its_run_and_only_for_it(tmp_path):
     ep_built, _ = logs.load_logs([spec])
     d = records.export(spec)
     assert sorted(f.name for f in d.iterdir()) == sorted(records.RECORD_FILES)  # no model, checkpoint or frames
+    # built and recorded: the logs read are the record's (a run retrained elsewhere only for its model keeps them)
+    assert spec.artifact.is_valid() and records.source(spec) == d
     import shutil
 
     shutil.rmtree(spec.artifact.dir)  # a fresh machine: only the committed record is there
@@ -500,6 +502,9 @@ def test_train_and_record_records_every_finished_run_and_skips_recorded_ones(tmp
     shutil.rmtree(runs[0].artifact.dir)
     assert records.plan(runs) == []  # recorded: nothing to train
     assert records.plan(runs, need_models=runs[:1]) == runs[:1]  # unless a later notebook drives its model
+    # a run with no record goes before one retrained only for its model, whatever their seeds
+    later = rl.specs(_study(conditions=[{"name": "baseline"}], run={"total_steps": 80, "seeds": [5]}), P)
+    assert records.plan(runs + later, need_models=runs[:1]) == later + runs[:1]
 
 
 def test_a_run_identifies_the_il_networks_by_their_weights_not_their_file_bytes(tmp_path):
@@ -848,3 +853,25 @@ def test_compiled_code_without_a_compiler_is_refused_before_any_run_starts(tmp_p
                                            r"\(inductor\) needs a C\+\+ compiler .* allowed: install one, or run eager"):
         rl.run_all(runs, progress=False)
     assert not (tmp_path / "rl").exists()
+
+
+def test_bf16_asked_for_on_a_device_without_bf16_units_is_said_before_the_runs(tmp_path, monkeypatch):
+    """Pinned bf16 (the second edition's 04 signal, a user's choice) runs anywhere, but emulated on a CPU without bf16
+    units (6x slower on an AMD EPYC with AVX2 only): one warning naming the parameters before any run starts."""
+    import warnings
+
+    from uarl import precision
+
+    il, cal = _il_artifacts(tmp_path)
+    study = _study(algo={"encoder": "il_features", "encoder_dtype": "bfloat16"},
+                   conditions=[{"name": "baseline"}, {"name": "aware", "l_risk": 0.05,
+                                                      "risk": {"estimator": "mc_dropout_fast", "params": {"N": 4, "dtype": "float32"}}}])
+    runs = rl.specs(study, _paths(tmp_path), il, cal)
+    assert [rl.bf16_params(r) for r in runs] == [["algo.encoder_dtype"], ["algo.encoder_dtype"]]
+    monkeypatch.setattr(precision, "native_bf16", lambda prefer="auto": False)
+    with pytest.warns(UserWarning, match=r"^algo.encoder_dtype = bfloat16 on a device without bf16 units .* 'auto' picks float32"):
+        rl.preflight(runs)
+    monkeypatch.setattr(precision, "native_bf16", lambda prefer="auto": True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rl.preflight(runs)

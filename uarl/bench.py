@@ -277,6 +277,7 @@ def main(argv: list[str]) -> int:
 
     from uarl import artifacts
     from uarl.imitation.model import device
+    from uarl.precision import native_bf16
     from uarl.paths import ROOT
 
     names = argv or list(SECTIONS)
@@ -287,7 +288,7 @@ def main(argv: list[str]) -> int:
     torch.set_num_threads(1)  # one thread per process: 2 threads per run were 5-20x slower here
     dev = device("auto")
     out: dict = {"sections": names, "device": str(dev), "device_name": torch.cuda.get_device_name(0) if dev.type == "cuda" else artifacts.machine()["cpu"] or platform.machine(),
-                 "machine": artifacts.machine(),
+                 "machine": artifacts.machine(), "native_bf16": native_bf16(),
                  "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(), "git_commit": artifacts.git_commit(),
                  "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     for n in names:

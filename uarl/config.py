@@ -166,13 +166,35 @@ class CalibrationConfig(Section):
     """The reference g of the placebos: the MC estimator's g on the IL validation states."""
 
     estimator: Literal["mc_dropout", "mc_dropout_fast"] = neutral("mc_dropout_fast", old="mc_dropout")
-    """Which forward computes the bank: the default aware condition's (``mc_dropout_fast``, bf16, so that
-    the placebos are calibrated with the same forward), or the paper's ``mc_dropout`` (every profile up to
-    the second edition pins it: ``EDITION2_NUMERICS``)."""
+    """Which forward computes the bank: the default aware condition's (``mc_dropout_fast``, so that the
+    placebos are calibrated with the same forward), or the paper's ``mc_dropout`` (every profile up to the
+    second edition pins it: ``EDITION2_NUMERICS``)."""
+    dtype: Literal["auto", "bfloat16", "float32"] = "auto"
+    """``estimator: mc_dropout_fast``: its convolutions' precision, as the default aware condition's
+    (``auto``: bf16 where this machine has bf16 units, else float32; ``uarl.precision.resolve_dtype``,
+    resolved here). ``mc_dropout`` computes in float32 and leaves this out of its identity."""
     p: DropoutP = 0.3
     N: Annotated[Int, Field(ge=2)] = 20
     max_states: PosInt = 1000
     """Validation states (drawn with the study seed) whose g form the bank."""
+
+    @model_validator(mode="after")
+    def _precision(self) -> "CalibrationConfig":
+        from uarl.precision import resolve_dtype
+
+        if self.estimator == "mc_dropout":
+            if self.dtype == "bfloat16":
+                raise ValueError("dtype='bfloat16' is an option of estimator 'mc_dropout_fast' only (mc_dropout computes "
+                                 "in float32); allowed with mc_dropout: auto, float32")
+            object.__setattr__(self, "dtype", "float32")
+        else:
+            object.__setattr__(self, "dtype", resolve_dtype(self.dtype))
+        return self
+
+    def __identity__(self) -> dict:
+        from uarl.behaviour import fields_identity
+
+        return fields_identity(self, exclude={"dtype"} if self.estimator == "mc_dropout" else set())
 
 
 class RiskSpec(Section):
@@ -319,15 +341,22 @@ class AlgoConfig(Section):
     thread): ~2x per call; its features differ from eager's in the 7th digit, so another run (another
     identity). The default since issue 18 (``make bench``); ``false``: eager, and no compiler needed
     (every profile up to the second edition pins it: ``EDITION2_NUMERICS``)."""
-    encoder_dtype: Literal["float32", "bfloat16"] = neutral("bfloat16", old="float32")
+    encoder_dtype: Literal["auto", "float32", "bfloat16"] = neutral("auto", old="float32")
     """``encoder: il_features``: the frozen IL encoder's precision. ``bfloat16``: BatchNorm folded, bf16
     convolutions in channels-last (AMX / AVX512-bf16 CPUs, CUDA); measured (Intel Xeon, one thread,
-    batch 2) ~1.9x per call, features within ~0.5% of float32's: another run. The default since issue 18;
-    ``float32`` is the full-precision path (CPUs without bf16 units; every profile up to the second
-    edition pins it)."""
+    batch 2) ~1.9x per call, features within ~0.5% of float32's: another run. ``float32``: the
+    full-precision path (every profile up to the second edition pins it). The default since issue 18,
+    ``auto``: bfloat16 where this machine has bf16 units, else float32 (on an AMD EPYC with AVX2 only, bf16
+    ran 6x slower), resolved when the parameters are validated (``uarl.precision.resolve_dtype``), so a
+    run's identity names the precision it computes in."""
 
     @model_validator(mode="after")
     def _applies(self) -> "AlgoConfig":
+        from uarl.precision import resolve_dtype
+
+        if self.encoder_dtype == "auto":  # this machine's precision (CNN encoders: not used, the old value)
+            object.__setattr__(self, "encoder_dtype", resolve_dtype("auto") if self.encoder == "il_features" else _old_value(
+                type(self).model_fields["encoder_dtype"]))
         for f, algos in ALGO_ONLY.items():
             if f in self.model_fields_set and self.name not in algos and getattr(self, f) != type(self).model_fields[f].default:
                 raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "

@@ -230,6 +230,16 @@ def _close_warmup(a: pd.DataFrame, b: pd.DataFrame, learning_starts: int, rtol: 
     return None
 
 
+def golden_kind(case: str, here: str | None = None) -> str:
+    """The machine kind whose golden ``case`` a machine of kind ``here`` (this one's by default) replays: its
+    own where it has one (compared bit for bit), else the first kind written (compared within a tolerance)."""
+    here = here or machine_kind()
+    kinds = sorted(p.name for p in GOLDEN.iterdir() if (p / case / "golden.json").exists()) if GOLDEN.exists() else []
+    if not kinds:
+        raise FileNotFoundError(f"no golden run {case!r} under {GOLDEN}: write them with python -m uarl.golden write")
+    return here if here in kinds else kinds[0]
+
+
 def replay(case: str, work: Path, kind: str | None = None) -> dict:
     """Re-train one golden case with its recorded parameters and compare it with the golden.
 
@@ -238,10 +248,7 @@ def replay(case: str, work: Path, kind: str | None = None) -> dict:
     tolerance on another kind), else where the logs first differ; ``declared`` lists the
     components whose version changed since the golden was written."""
     here = kind or machine_kind()
-    kinds = sorted(p.name for p in GOLDEN.iterdir() if (p / case / "golden.json").exists()) if GOLDEN.exists() else []
-    if not kinds:
-        raise FileNotFoundError(f"no golden run {case!r} under {GOLDEN}: write them with python -m uarl.golden write")
-    gkind = here if here in kinds else kinds[0]
+    gkind = golden_kind(case, here)
     gdir = GOLDEN / gkind / case
     meta = artifacts.read_json(gdir / "golden.json")
     out, ident = train(case, work, meta["params"])

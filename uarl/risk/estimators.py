@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Annotated, ClassVar, Literal, NamedTuple
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from uarl.behaviour import neutral
 from uarl.numbers import DropoutP, Int, PosInt, PosReal
@@ -186,11 +186,20 @@ class MCDropout(Estimator):
 class _MCFast(_Params):
     p: DropoutP = 0.3
     N: Annotated[Int, Field(ge=2)] = 20
-    dtype: Literal["bfloat16", "float32"] = "bfloat16"
-    """The convolutions' precision (``bfloat16``: AMX / AVX512-bf16 CPUs and CUDA; ``float32``: any machine)."""
+    dtype: Literal["auto", "bfloat16", "float32"] = "auto"
+    """The convolutions' precision (``bfloat16``: AVX512 / AMX CPUs and CUDA; ``float32``: any machine; ``auto``:
+    bfloat16 where this machine has bf16 units, else float32, resolved when the parameters are validated, so
+    the identity names the precision computed in: ``uarl.precision.resolve_dtype``)."""
     compile: bool = neutral(False)
     """The N passes compiled by ``torch.compile`` (inductor, weights frozen; a C compiler at run time, ~10 s
     per input shape): the same function up to rounding, ~1.5x faster here. Other numerics: other g values."""
+
+    @model_validator(mode="after")
+    def _resolved(self) -> "_MCFast":
+        from uarl.precision import resolve_dtype
+
+        object.__setattr__(self, "dtype", resolve_dtype(self.dtype))
+        return self
 
 
 @register
@@ -406,13 +415,14 @@ CALIBRATION_ESTIMATORS = ("mc_dropout", "mc_dropout_fast")
 
 
 def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, batch_size: int = 256,
-              estimator: str = "mc_dropout") -> tuple[dict, np.ndarray]:
+              estimator: str = "mc_dropout", dtype: str = "bfloat16") -> tuple[dict, np.ndarray]:
     """The MC estimator's g on ``images`` (the bank), its mean, and the untrained placebo's rescaling.
 
     ``estimator`` (``calibration.estimator``): ``mc_dropout`` (``mc_predict``, float32) or ``mc_dropout_fast``
-    (``FastMC`` in bf16, batches of 16 images: the default aware condition's forward, so that the placebos
-    are calibrated with the forward they stand in for). Only the latter writes ``estimator`` into the info,
-    so a ``mc_dropout`` calibration's content is the one every committed run read."""
+    (``FastMC`` in ``dtype``, batches of 16 images: the default aware condition's forward, so that the
+    placebos are calibrated with the forward they stand in for). Only the latter writes ``estimator`` (and a
+    ``dtype`` other than bfloat16) into the info, so a ``mc_dropout`` calibration's content is the one every
+    committed run read."""
     from uarl.imitation.uncertainty import FastMC, MCConfig, mc_predict
 
     if estimator not in CALIBRATION_ESTIMATORS:
@@ -421,7 +431,7 @@ def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, 
     def variance(net) -> np.ndarray:
         if estimator == "mc_dropout":
             return mc_predict(net, images, MCConfig(p, N), batch_size=batch_size)[1]
-        mc = FastMC(net, p, N, "bfloat16")
+        mc = FastMC(net, p, N, dtype)
         return np.concatenate([mc.predict(images[i:i + 16])[1] for i in range(0, len(images), 16)])
 
     g = g_of_variance(variance(model))
@@ -432,5 +442,6 @@ def calibrate(model, images: np.ndarray, p: float, N: int, untrained_seed: int, 
     info = {"p": p, "N": N, "n_states": int(len(images)), "mean_g": mean_g, "sd_g": float(g.std()),
             "architecture": arch, "untrained_seed": int(untrained_seed), "untrained_mean_g_raw": mean_u,
             "untrained_scale": mean_g / mean_u if mean_u > 0 else math.nan,
-            **({"estimator": estimator} if estimator != "mc_dropout" else {})}
+            **({"estimator": estimator} if estimator != "mc_dropout" else {}),
+            **({"dtype": dtype} if estimator != "mc_dropout" and dtype != "bfloat16" else {})}
     return info, g.astype(np.float32)

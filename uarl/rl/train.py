@@ -475,15 +475,33 @@ def compiles(spec: RunSpec) -> list[str]:
     return out
 
 
+def bf16_params(spec: RunSpec) -> list[str]:
+    """The parameters of a run that ask for bf16 convolutions (``algo.encoder_dtype``, an estimator's ``dtype``)."""
+    out = ["algo.encoder_dtype"] if spec.study.algo.encoder == "il_features" and spec.study.algo.encoder_dtype == "bfloat16" else []
+    if spec.condition.risk is not None and spec.condition.risk.params.get("dtype") == "bfloat16":
+        out.append(f"conditions.{spec.condition.name}.risk.params.dtype")
+    return out
+
+
 def preflight(runs: list[RunSpec]) -> None:
-    """What would fail every run a few seconds in, refused before any starts (one line naming the parameter)."""
+    """What would fail every run a few seconds in, refused before any starts (one line naming the parameter);
+    what would only make them slow (bf16 asked for on a device without bf16 units), said in one warning."""
+    import warnings
+
     import torch
 
+    from uarl import artifacts
     from uarl.imitation.model import require_compiler
+    from uarl.precision import native_bf16
 
     asked = sorted({p for r in runs for p in compiles(r)})
     if asked and not (torch.cuda.is_available() and runs[0].study.run.device != "cpu"):
         require_compiler(", ".join(asked) + " = true")
+    slow = sorted({p for r in runs for p in bf16_params(r)})
+    if slow and not native_bf16(runs[0].study.run.device):
+        warnings.warn(f"{', '.join(slow)} = bfloat16 on a device without bf16 units ({artifacts.machine()['cpu'] or 'this CPU'}): "
+                      "emulated, ~6x slower than float32 (measured on an AMD EPYC with AVX2 only); 'auto' picks float32 "
+                      "here (another precision: other runs, other keys)", stacklevel=2)
 
 
 def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backend: str = "local",
