@@ -119,10 +119,13 @@ def is_recorded(spec) -> bool:
 
 
 def source(spec) -> Path | None:
-    """The run's artifact folder if valid, else its valid record, else None."""
-    if spec.artifact.is_valid():
-        return spec.artifact.dir
-    return record_dir(spec) if is_recorded(spec) else None
+    """The run's valid record if it has one, else its artifact folder if valid, else None. The record
+    first: a run retrained here only for its final model (a sitting without the build folder, on another
+    CPU kind whose simulator differs in the last digits) keeps the committed logs as the study's, so every
+    machine's analysis reads the same logs as a fresh clone's ``make figures``."""
+    if is_recorded(spec):
+        return record_dir(spec)
+    return spec.artifact.dir if spec.artifact.is_valid() else None
 
 
 def export(spec) -> Path:
@@ -159,10 +162,13 @@ def plan(runs, need_models=()) -> list:
     """The runs to train: those with neither a complete artifact nor a valid record, and those
     in ``need_models`` (a later notebook drives their final model) without a complete artifact."""
     needed = {r.artifact.dir.name for r in need_models}
-    todo = [r for r in runs if not r.artifact.is_valid() and (r.artifact.dir.name in needed or not is_recorded(r))]
-    # the primary comparison and the positive control first (the pre-registration's order), then the rest;
-    # seed-major within each: a part of the study that finishes is paired across conditions
-    return sorted(todo, key=lambda r: (r.condition.name not in first_conditions(r.study), r.seed))
+    todo = [(is_recorded(r), r) for r in runs if not r.artifact.is_valid()]
+    todo = [(rec, r) for rec, r in todo if not rec or r.artifact.dir.name in needed]
+    # runs the study has no record of first, then those retrained only for their final model (a sitting
+    # without the build folder: the study's answer needs the records, a later notebook the models); within
+    # each, the primary comparison and the positive control first (the pre-registration's order), then the
+    # rest, seed-major: a part of the study that finishes is paired across conditions
+    return [r for rec, r in sorted(todo, key=lambda t: (t[0], t[1].condition.name not in first_conditions(t[1].study), t[1].seed))]
 
 
 def first_conditions(study) -> set[str]:

@@ -105,7 +105,7 @@ def load_evaluations(runs: list) -> pd.DataFrame | None:
 
 
 def log_dirs(runs: list) -> list[Path]:
-    """Where each run's verified logs are: its artifact folder, else its committed record."""
+    """Where each run's verified logs are: its committed record, else its artifact folder (``records.source``)."""
     from uarl import records
 
     if not runs:
