@@ -4,6 +4,8 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# pytest-xdist processes for make test: a file's tests stay in one process, in their order (--dist loadfile)
+TEST_WORKERS ?= 2
 STAMP := $(VENV)/.uarl-installed
 NOTEBOOKS := $(sort $(basename $(notdir $(wildcard notebooks/[0-9][0-9]_*.py))))
 
@@ -57,7 +59,7 @@ figures: | $(STAMP)
 	done
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
 
 bench: $(STAMP)
 	$(BIN)/python -m uarl.bench

@@ -22,6 +22,7 @@ dependencies:
       - nbformat==5.11.1
       - nbconvert==7.18.0
       - pytest==9.2.0
+      - pytest-xdist==3.8.0
       - pydantic==2.14.3
       - scikit-learn==1.9.1
       - scipy==1.17.1
