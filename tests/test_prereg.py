@@ -51,6 +51,10 @@ def test_records_must_descend_from_the_protocol_commit():
     assert prereg.check_records(first, [{"git_commit": head, "seed": 0, "params": {"condition": {"name": "a"}}}]) == []
     assert prereg.check_records(head, [{"git_commit": first, "seed": 1, "params": {"condition": {"name": "b"}}}]) == \
         [f"b_seed1 ({first[:8]})"]
+    lost = "0123456789abcdef" * 2 + "01234567"  # a commit of a sitting whose commits never landed
+    assert prereg.check_records(first, [{"git_commit": lost, "seed": 2, "params": {"condition": {"name": "c"}}},
+                                        {"seed": 3, "params": {"condition": {"name": "d"}}}]) == \
+        ["c_seed2 (01234567: not in this history)", "d_seed3 (no commit: not in this history)"]
 
 
 def test_the_protocol_states_its_wall_time_from_the_measured_costs():

@@ -196,13 +196,18 @@ def require(study, P, profile: str) -> str | None:
 
 
 def check_records(prereg_commit: str, manifests: list[dict]) -> list[str]:
-    """Runs whose recorded commit does not descend from the pre-registration's (an empty list: none)."""
+    """Runs whose recorded commit does not descend from the pre-registration's (an empty list: none). A commit
+    this repository does not hold (a sitting whose commits never landed) is named as such: such a record
+    cannot be traced to its code, so it is set aside and re-trained (its run key names what determines it)."""
     bad = []
     for m in manifests:
         c = str(m.get("git_commit", "")).replace("-dirty", "")
-        ok = subprocess.run(["git", "merge-base", "--is-ancestor", prereg_commit, c], cwd=ROOT, capture_output=True).returncode == 0
+        known = bool(c) and subprocess.run(["git", "cat-file", "-e", f"{c}^{{commit}}"], cwd=ROOT, capture_output=True).returncode == 0
+        ok = known and subprocess.run(["git", "merge-base", "--is-ancestor", prereg_commit, c], cwd=ROOT,
+                                      capture_output=True).returncode == 0
         if not ok:
-            bad.append(f"{m.get('params', {}).get('condition', {}).get('name', '?')}_seed{m.get('seed')} ({c[:8]})")
+            bad.append(f"{m.get('params', {}).get('condition', {}).get('name', '?')}_seed{m.get('seed')} "
+                       f"({c[:8] or 'no commit'}{'' if known else ': not in this history'})")
     return bad
 
 
