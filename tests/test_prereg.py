@@ -57,6 +57,30 @@ def test_records_must_descend_from_the_protocol_commit():
         ["c_seed2 (01234567: not in this history)", "d_seed3 (no commit: not in this history)"]
 
 
+def test_what_remains_is_costed_at_the_recorded_runs_own_costs_on_the_latest_machine():
+    s = _study(parallel_runs=2)
+
+    def rec(name, seed, cpu, ms, day):
+        return {"params": {"condition": {"name": name}}, "seed": seed, "machine": {"cpu": cpu},
+                "cpu_ms_per_transition": ms, "created": f"2026-01-0{day}T00:00:00+00:00"}
+
+    net = {c.name for c in s.conditions if prereg.runs_network(c)}
+    assert net == {"uncertainty_aware", "untrained"}
+    recs = [rec("baseline", 0, "Intel", 10.0, 1), rec("uncertainty_aware", 0, "Intel", 30.0, 2),
+            rec("constant", 0, "AMD", 14.0, 3), rec("constant", 1, "AMD", 16.0, 4)]
+    left = prereg.remaining_hours(s, recs)
+    # the latest record is on AMD: plain runs at its median (15 ms); no network run there, so every machine's (30 ms)
+    assert (left["machine"], left["ms_plain"], left["ms_network"], left["cores"]) == ("AMD", 15.0, 30.0, 2)
+    n_net = sum(len(s.seeds_of(c)) for c in s.conditions if c.name in net) - 1
+    n_plain = sum(len(s.seeds_of(c)) for c in s.conditions if c.name not in net) - 3
+    assert left["runs"] == n_net + n_plain
+    assert left["hours"] == pytest.approx((n_net * 30.0 + n_plain * 15.0) * s.run.total_steps / 3.6e6 / 2)
+    assert prereg.remaining_hours(s, []) is None  # nothing recorded: no cost measured
+    assert prereg.remaining_hours(s, recs[1:2]) is None  # plain runs remain, none has a recorded cost
+    every = [rec(c.name, k, "AMD", 10.0, 5) for c in s.conditions for k in s.seeds_of(c)]
+    assert prereg.remaining_hours(s, every) is None  # nothing remains
+
+
 def test_the_protocol_states_its_wall_time_from_the_measured_costs():
     s = _study(ms_per_transition=10.0, ms_per_transition_il=30.0, parallel_runs=2)
     il = sum(1 for c in s.conditions if c.risk is not None and c.risk.estimator in ("mc_dropout", "mc_dropout_last", "ensemble", "untrained"))

@@ -163,15 +163,21 @@ def progress_block(figures: Path) -> str:
         state = (f"committed in {commit[:8]}" if commit else "written, not committed" if pre.exists() else
                  "not yet written (the pilot comes first)")
         counts: dict[str, int] = {}
-        for m in sorted((ROOT / "results" / profile / "runs").glob("*/manifest.json")):
-            name = json.loads(m.read_text())["params"]["condition"]["name"]
+        manifests = [json.loads(m.read_text()) for m in sorted((ROOT / "results" / profile / "runs").glob("*/manifest.json"))]
+        for m in manifests:
+            name = m["params"]["condition"]["name"]
             counts[name] = counts.get(name, 0) + 1
+        left = prereg.remaining_hours(study, manifests)
+        ms = ", ".join(f"{v:.1f} ms {k}" for k, v in (("with the IL network", left and left["ms_network"]),
+                                                      ("without", left and left["ms_plain"])) if v is not None)
+        rest = (f"; {left['runs']} runs remain, about {left['hours']:.0f} h on {left['cores']} cores at the recorded runs' "
+                f"CPU time per transition on the {left['machine']} (median {ms})" if left else "")
         cells = [f"{c.name} {counts.get(c.name, 0)}/{len(study.seeds_of(c))}" for c in study.conditions]
         total = sum(len(study.seeds_of(c)) for c in study.conditions)
         pilot, planned = pilots.get(profile, ("-", 0))
         lines += [f"- `{profile}` ({study.algo.name}): pre-registration `{pre.relative_to(ROOT)}` {state}; pilot `{pilot}` "
                   f"{algo_of_record.get(study.algo.name, 0)}/{planned} runs recorded; study runs recorded "
-                  f"{sum(counts.values())}/{total} ({', '.join(cells)})"]
+                  f"{sum(counts.values())}/{total} ({', '.join(cells)}){rest}"]
     return "\n".join(lines) + "\n"
 
 

@@ -66,6 +66,37 @@ def planned_hours(study) -> float | None:
     return ms / 3.6e6 / p.parallel_runs
 
 
+def remaining_hours(study, manifests: list[dict]) -> dict | None:
+    """What is left of the plan, at the recorded runs' own costs: the runs not yet recorded and their wall
+    time on ``prereg.parallel_runs`` cores, each at the median ``cpu_ms_per_transition`` of the recorded runs of
+    its kind (with or without an image network, ``runs_network``) on the machine of the latest record (all
+    machines where that one has no run of the kind). None when nothing is recorded or nothing remains."""
+    import numpy as np
+
+    by_name = {c.name: c for c in study.conditions}
+    recs = [m for m in manifests if m.get("params", {}).get("condition", {}).get("name") in by_name
+            and m.get("cpu_ms_per_transition") is not None]
+    counts: dict[str, int] = {}
+    for m in recs:
+        counts[m["params"]["condition"]["name"]] = counts.get(m["params"]["condition"]["name"], 0) + 1
+    left = {c.name: max(0, len(study.seeds_of(c)) - counts.get(c.name, 0)) for c in study.conditions}
+    if not recs or not sum(left.values()):
+        return None
+    machine = max(recs, key=lambda m: str(m.get("created", "")))["machine"]["cpu"]
+    ms: dict[bool, float] = {}
+    for net in (True, False):
+        kind = [m for m in recs if runs_network(by_name[m["params"]["condition"]["name"]]) == net]
+        here = [m for m in kind if m["machine"]["cpu"] == machine] or kind
+        if here:
+            ms[net] = float(np.median([m["cpu_ms_per_transition"] for m in here]))
+    needed = {runs_network(by_name[n]) for n, k in left.items() if k}
+    if not needed <= set(ms):
+        return None  # a kind of run with no recorded cost yet
+    hours = sum(k * study.run.total_steps * ms[runs_network(by_name[n])] for n, k in left.items()) / 3.6e6
+    return {"runs": sum(left.values()), "hours": hours / study.prereg.parallel_runs, "cores": study.prereg.parallel_runs,
+            "machine": machine, "ms_network": ms.get(True), "ms_plain": ms.get(False)}
+
+
 def _estimator(c) -> str:
     if c.risk is None:
         return "-"
