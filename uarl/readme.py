@@ -167,11 +167,12 @@ def progress_block(figures: Path) -> str:
         for m in manifests:
             name = m["params"]["condition"]["name"]
             counts[name] = counts.get(name, 0) + 1
-        left = prereg.remaining_hours(study, manifests)
-        ms = ", ".join(f"{v:.1f} ms {k}" for k, v in (("with the IL network", left and left["ms_network"]),
-                                                      ("without", left and left["ms_plain"])) if v is not None)
-        rest = (f"; {left['runs']} runs remain, about {left['hours']:.0f} h on {left['cores']} cores at the recorded runs' "
-                f"CPU time per transition on the {left['machine']} (median {ms})" if left else "")
+        rest = ""
+        if left := prereg.remaining_hours(study, manifests):
+            ms = ", ".join(f"{left[k]:.1f} ms {what}" for k, what in (("ms_network", "with the IL network"), ("ms_plain", "without"))
+                           if left[k] is not None)
+            rest = (f"; {left['runs']} runs remain, about {left['hours']:.0f} h on {left['cores']} cores at the recorded "
+                    f"runs' CPU time per transition on the {left['machine']} (median {ms})")
         cells = [f"{c.name} {counts.get(c.name, 0)}/{len(study.seeds_of(c))}" for c in study.conditions]
         total = sum(len(study.seeds_of(c)) for c in study.conditions)
         pilot, planned = pilots.get(profile, ("-", 0))

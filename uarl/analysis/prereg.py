@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import subprocess
+from collections import Counter
 import sys
 from pathlib import Path
 
@@ -76,10 +77,8 @@ def remaining_hours(study, manifests: list[dict]) -> dict | None:
     by_name = {c.name: c for c in study.conditions}
     recs = [m for m in manifests if m.get("params", {}).get("condition", {}).get("name") in by_name
             and m.get("cpu_ms_per_transition") is not None]
-    counts: dict[str, int] = {}
-    for m in recs:
-        counts[m["params"]["condition"]["name"]] = counts.get(m["params"]["condition"]["name"], 0) + 1
-    left = {c.name: max(0, len(study.seeds_of(c)) - counts.get(c.name, 0)) for c in study.conditions}
+    counts = Counter(m["params"]["condition"]["name"] for m in recs)
+    left = {c.name: max(0, len(study.seeds_of(c)) - counts[c.name]) for c in study.conditions}
     if not recs or not sum(left.values()):
         return None
     machine = max(recs, key=lambda m: str(m.get("created", "")))["machine"]["cpu"]
@@ -233,10 +232,11 @@ def check_records(prereg_commit: str, manifests: list[dict]) -> list[str]:
     bad = []
     for m in manifests:
         c = str(m.get("git_commit", "")).replace("-dirty", "")
-        known = bool(c) and subprocess.run(["git", "cat-file", "-e", f"{c}^{{commit}}"], cwd=ROOT, capture_output=True).returncode == 0
-        ok = known and subprocess.run(["git", "merge-base", "--is-ancestor", prereg_commit, c], cwd=ROOT,
-                                      capture_output=True).returncode == 0
-        if not ok:
+        # merge-base --is-ancestor: 0 a descendant, 1 not one, anything else a commit git does not hold
+        rc = subprocess.run(["git", "merge-base", "--is-ancestor", prereg_commit, c], cwd=ROOT,
+                            capture_output=True).returncode if c else 128
+        known = rc in (0, 1)
+        if rc != 0:
             bad.append(f"{m.get('params', {}).get('condition', {}).get('name', '?')}_seed{m.get('seed')} "
                        f"({c[:8] or 'no commit'}{'' if known else ': not in this history'})")
     return bad
