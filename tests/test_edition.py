@@ -214,3 +214,34 @@ def test_changed_verdicts_are_listed_against_the_first_study():
                          {"claim": "Fig. 6: low variance", "verdict": "reproduced", "why": "w"}])
     out = claims.changes(ours, first)
     assert list(out["claim"]) == ["Fig. 5: the variance rises"] and out.iloc[0]["first_study"] == "reproduced"
+
+
+def test_the_readme_leads_with_the_primary_verdicts_and_the_positive_control(tmp_path):
+    """The issue's 'done when': the superiority, TOST and positive-control verdicts are in the README, i.e. in
+    the answer block rendered from the answer ``ed.answer`` writes (not only in answer.md)."""
+    from uarl import readme
+
+    study = config.load("paper")
+    data = _dose_data({"oracle": 0.7})
+    model = ed.dose_model(data, ["oracle"], ["baseline", "c1", "c2", "c3"], n_boot=200)
+    conds = [SimpleNamespace(name="oracle", kind="positive_control")]
+    _, pc_lines = ed.positive_control(data, conds, model, pd.DataFrame(columns=["treatment", "x", "y", "window", "curve"]),
+                                      {}, PRE, n_boot=200)
+    pairs = _pairs(-0.15)
+    base = pairs[pairs["condition"] == "control"].assign(condition="baseline_like")
+    base["mean_collision_speed"] *= 1.6
+    pairs = pd.concat([pairs, base])
+    primaries = [ed.primary(pairs, "treat", c, PRE, n_boot=200) for c in ("control", "baseline_like")]
+    second = ed.secondary(_pairs(-0.3, seed=1), [("treat", "control")], n_boot=200)
+    text = ed.answer(study=study, primaries=primaries, model=model, pc_lines=pc_lines, second=second,
+                     doses=pd.DataFrame(), deploy=None, per_run_deploy=None, mech=None, prereg_state="prereg.md committed",
+                     interp_lines=[], planned={"superiority": 33, "tost": 39})
+    (tmp_path / "answer.md").write_text(text)
+    block = readme.answer_block(tmp_path)
+    shown = block.splitlines()
+    assert shown[0] == "- protocol: prereg.md committed" and shown[1].startswith(ed.INTERIM)
+    assert sum("SUPERIOR" in s for s in shown) == 2 and sum("TOST at" in s for s in shown) == 2
+    assert any("positive control oracle" in s and "DETECTS" in s for s in shown)
+    assert not any("Holm" in s for s in shown)  # the secondary family stays in answer.md, counted
+    n_rest = sum(1 for s in text.splitlines() if s.startswith("- ")) - (len(shown) - 1)
+    assert shown[-1].startswith(f"- ... {n_rest} more (the secondary tests") and n_rest > 0

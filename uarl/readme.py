@@ -59,12 +59,30 @@ def claims_block(figures: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+LEAD_SECTIONS = ("Primary comparison", "Positive control")
+"""The sections of a second-edition ``answer.md`` the README shows whole (the verdicts the issue names)."""
+
+
 def answer_block(figures: Path, primary: int = 4) -> str:
-    """The answer's first ``primary`` lines (the primary comparisons and their resolution); the rest in answer.md."""
-    lines = [line for line in (figures / "answer.md").read_text().splitlines() if line.startswith("- ")]
-    rest = len(lines) - primary
-    more = [f"- ... {rest} more (the frontier tests) in `{figures.relative_to(ROOT) if figures.is_relative_to(ROOT) else figures}/answer.md`"] if rest > 0 else []
-    return "\n".join(lines[:primary] + more) + "\n"
+    """The answer's lead lines; the rest counted, in answer.md. A second-edition answer (``## `` sections,
+    ``uarl.analysis.edition.answer``): its opening lines (the protocol's state, an interim warning, the seeds
+    needed) and every line of the primary comparison (superiority, TOST, resolution) and of the positive
+    control. The first study's (no sections): its first ``primary`` lines."""
+    section, lines, rest = None, [], 0
+    sectioned = any(line.startswith("## ") for line in (figures / "answer.md").read_text().splitlines())
+    for line in (figures / "answer.md").read_text().splitlines():
+        if line.startswith("## "):
+            section = line[3:].strip()
+        elif line.startswith("- "):
+            lead = (section is None or section.startswith(LEAD_SECTIONS)) if sectioned else len(lines) < primary
+            if lead:
+                lines.append(line)
+            else:
+                rest += 1
+    where = figures.relative_to(ROOT) if figures.is_relative_to(ROOT) else figures
+    what = "the secondary tests, doses, deployment and mechanism" if sectioned else "the frontier tests"
+    more = [f"- ... {rest} more ({what}) in `{where}/answer.md`"] if rest > 0 else []
+    return "\n".join(lines + more) + "\n"
 
 
 def scale_block(figures: Path) -> str:
