@@ -17,6 +17,7 @@ import argparse
 import json
 import re
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -68,9 +69,10 @@ def answer_block(figures: Path, primary: int = 4) -> str:
     ``uarl.analysis.edition.answer``): its opening lines (the protocol's state, an interim warning, the seeds
     needed) and every line of the primary comparison (superiority, TOST, resolution) and of the positive
     control. The first study's (no sections): its first ``primary`` lines."""
+    text = (figures / "answer.md").read_text().splitlines()
     section, lines, rest = None, [], 0
-    sectioned = any(line.startswith("## ") for line in (figures / "answer.md").read_text().splitlines())
-    for line in (figures / "answer.md").read_text().splitlines():
+    sectioned = any(line.startswith("## ") for line in text)
+    for line in text:
         if line.startswith("## "):
             section = line[3:].strip()
         elif line.startswith("- "):
@@ -180,11 +182,8 @@ def progress_block(figures: Path) -> str:
         commit = prereg.committed_commit(pre) if pre.exists() else None
         state = (f"committed in {commit[:8]}" if commit else "written, not committed" if pre.exists() else
                  "not yet written (the pilot comes first)")
-        counts: dict[str, int] = {}
         manifests = [json.loads(m.read_text()) for m in sorted((ROOT / "results" / profile / "runs").glob("*/manifest.json"))]
-        for m in manifests:
-            name = m["params"]["condition"]["name"]
-            counts[name] = counts.get(name, 0) + 1
+        counts = Counter(m["params"]["condition"]["name"] for m in manifests)
         rest = ""
         if left := prereg.remaining_hours(study, manifests):
             ms = ", ".join(f"{left[k]:.1f} ms {what}" for k, what in (("ms_network", "with the IL network"), ("ms_plain", "without"))
