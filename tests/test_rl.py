@@ -340,7 +340,7 @@ def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
 
     study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 400, "checkpoint_every": 100})
     [spec] = rl.specs(study, _paths(tmp_path))
-    staging, killed, config = spec.artifact.staging, [], {}
+    staging, killed, config, seen = spec.artifact.staging, [], {}, []
 
     def killer():
         import ray
@@ -357,6 +357,8 @@ def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
                     killed.append(prog["pid"])
             except (FileNotFoundError, json.JSONDecodeError, ProcessLookupError):
                 pass
+            except Exception as e:  # noqa: BLE001 -- a dead killer thread must say why in the assertion below
+                seen.append(repr(e))
             time.sleep(0.1)
 
     t = threading.Thread(target=killer)
@@ -367,7 +369,8 @@ def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
         killed.append(None)
         t.join()
     man = spec.artifact.manifest()
-    assert killed[0] is not None and man["resumed_from"] is not None and man["resumed_from"] > 0
+    assert killed[0] is not None, f"the run was never killed (killer errors: {seen[-3:]})"
+    assert man["resumed_from"] is not None and man["resumed_from"] > 0
     _check_logs(out, man["steps"])
     # its node health check relaxed: a busy machine must not declare its own raylet dead
     assert {k: config.get(k) for k in rl.LOCAL_RAY_SYSTEM_CONFIG} == rl.LOCAL_RAY_SYSTEM_CONFIG
