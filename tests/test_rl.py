@@ -647,6 +647,10 @@ def test_committed_upstream_artifacts_stand_in_for_another_machines_rebuild(tmp_
     runs_b = pipeline.specs(study, P, S.il, S.calib)
     assert [r.artifact.key for r in runs_b] == [r.artifact.key for r in runs_a]  # machine A's records are this machine's
     assert records.committed_upstream(_study(algo={"encoder": "il_features"}, il={"dropout": 0.25}), P.records, "imitation") is None
+    # another profile with the same upstream key (its own records folder, no upstream of its own) reads these
+    other = tmp_path / "sac" / "runs"
+    assert records.committed_upstream(study, other, "imitation").dir == S.il.dir
+    assert records.committed_upstream(_study(algo={"encoder": "il_features"}, il={"dropout": 0.25}), other, "imitation") is None
     member = next(records.upstream_root(P.records).glob("il-*/member_0.pt"))
     member.write_bytes(member.read_bytes()[:-10] + b"0123456789")
     with pytest.raises(ArtifactError, match=r"member_0\.pt: content differs"):

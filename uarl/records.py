@@ -279,19 +279,36 @@ def publish_upstream(study, root, *arts) -> list[Path]:
     return out
 
 
+def _upstream_holding(study, root, kind: str):
+    """(upstream folder, artifact name) of the committed ``kind`` for this study's upstream key: beside
+    ``root``'s records first, else beside another profile's (``results/*/upstream``: the key names every
+    parameter and behaviour version that determines the artifact, so a profile that shares the key, such
+    as paper_sac with paper, reads the same networks instead of rebuilding other weights), else None."""
+    from uarl import pipeline
+
+    key = pipeline.upstream_key(study)
+    own = upstream_root(root)
+    for up in [own, *sorted(p for p in Path(root).parent.parent.glob(f"*/{UPSTREAM}") if p != own)]:
+        try:
+            name = artifacts.read_json(up / "index.json").get(key, {}).get(kind)
+        except FileNotFoundError:
+            continue
+        if name is not None:
+            return up, name
+    return None
+
+
 def committed_upstream(study, root, kind: str):
-    """The committed upstream artifact of ``kind`` for this study's upstream key, verified (same
-    parameters and behaviour versions as this study's, every file as its manifest lists), or None."""
+    """The committed upstream artifact of ``kind`` for this study's upstream key (``_upstream_holding``),
+    verified (same parameters and behaviour versions as this study's, every file as its manifest lists),
+    or None."""
     from uarl import behaviour, pipeline
     from uarl.artifacts import Artifact
 
-    up = upstream_root(root)
-    try:
-        name = artifacts.read_json(up / "index.json").get(pipeline.upstream_key(study), {}).get(kind)
-    except FileNotFoundError:
+    found = _upstream_holding(study, root, kind)
+    if found is None:
         return None
-    if name is None:
-        return None
+    up, name = found
     man_path = up / name / MANIFEST
     try:
         man = artifacts.read_json(man_path)
