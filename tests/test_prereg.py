@@ -8,6 +8,14 @@ from uarl.artifacts import ArtifactError
 from uarl.paths import ROOT
 
 
+def stats_power(n, decrease, sd):
+    import math
+
+    from uarl.analysis import stats
+
+    return stats.power_paired_t(n, -math.log1p(-decrease), sd)
+
+
 def _study(**prereg_options):
     return config.load("smoke", {**{f"prereg.{k}": v for k, v in prereg_options.items()}})
 
@@ -23,6 +31,15 @@ def test_the_protocol_is_generated_from_the_parameters():
     assert "- uncertainty_aware against baseline" in text and "- doses from the pilot" in text
     assert prereg.render(_study(pilot_sd_log_ratio=0.3), "smoke") != text  # other parameters, other protocol
     assert "FEWER than the" in text  # smoke's 2 seeds are not the >10 the tests need
+    assert "2 seeds are too few for a paired t-test's power" in text
+    from uarl.analysis.edition import detectable
+
+    five = config.load("smoke", {"prereg.pilot_sd_log_ratio": 0.15, "run.seeds": list(range(5)),
+                                 "risk_study.policy_seeds": [0]})
+    res = detectable(5, 0.15)
+    assert f"at 5 seeds the paired t-test detects a change beyond about -{res:.1%} with 80% power" in \
+        prereg.render(five, "smoke")
+    assert stats_power(5, res, 0.15) >= 0.8 > stats_power(5, res * 0.9, 0.15)  # the stated change is the 80% one
     enough = config.load("smoke", {"prereg.pilot_sd_log_ratio": 0.01, "run.seeds": list(range(8)),
                                    "risk_study.policy_seeds": [0]})
     assert "runs 8 paired seeds: enough for both" in prereg.render(enough, "smoke")

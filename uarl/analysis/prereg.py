@@ -160,8 +160,16 @@ def render(study, profile: str) -> str:
         if need["superiority"] and need["tost"] and r.primary_treatment in by:
             have = min(len(study.seeds_of(by[n])) for n in [r.primary_treatment, *r.primary_controls[:1]] if n in by)
             want = max(need["superiority"], need["tost"])
-            lines.append(f"- the primary pair runs {have} paired seeds: " + ("enough for both" if have >= want else
-                         f"FEWER than the {want} both tests need: the protocol's resolution is stated, not its power"))
+            if have >= want:
+                lines.append(f"- the primary pair runs {have} paired seeds: enough for both")
+            else:
+                from uarl.analysis.edition import detectable
+
+                res = detectable(have, float(p.pilot_sd_log_ratio), power=p.power, alpha=p.alpha)
+                stated = (f"at {have} seeds the paired t-test detects a change beyond about -{res:.1%} with {p.power:.0%} "
+                          "power" if res == res else f"{have} seeds are too few for a paired t-test's power")
+                lines.append(f"- the primary pair runs {have} paired seeds: FEWER than the {want} both tests need: the "
+                             f"protocol's resolution is stated, not its power: {stated}")
     else:
         lines.append("- none declared")
     lines += ["", "## Secondary family (Holm)", ""]
