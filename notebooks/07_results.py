@@ -156,6 +156,16 @@ if R.edition >= 2:  # the speed penalty's dose-response as a fitted model too (u
     model = pd.concat([ed.dose_model(per_seed, signals, dose, x, "damage_per_km", n_boot=min(R.n_boot, 2000), seed=study.seed)
                        for x in ("mean_speed", "distance_per_episode")], ignore_index=True)
     artifacts.write_table(model.set_index(["treatment", "x", "y"]), P.figures, "dose_model")
+    # Post hoc (added after the second edition's results, not pre-registered): does the power law fit its own
+    # dose runs, and each signal against the constant of its l_risk moved along the fitted slope only
+    fit_check = ed.dose_fit_check(per_seed, dose)
+    artifacts.write_table(fit_check.set_index("condition"), P.figures, "dose_model_fit")
+    slope = pd.to_numeric(model.loc[model["x"] == "mean_speed", "b"], errors="coerce").dropna() if "b" in model else []
+    adjusted = [ed.speed_adjusted(per_seed, t, st.matched_constant(study.conditions, t), float(slope.iloc[0]))
+                for t in signals if len(slope) and st.matched_constant(study.conditions, t)]
+    artifacts.write_table(pd.DataFrame(adjusted, columns=["treatment", "control", "x", "y", "window", "b", "pairs", "speed_ratio",
+                                                          "change", "t_low", "t_high"]).set_index("treatment"),
+                          P.figures, "dose_model_adjusted")
 fig = plots.tradeoff(per_seed[per_seed["window"] == "all"], summary, dose, conditions,
                      model=None if model is None else model[model["x"] == "mean_speed"])
 plots.save(fig, P.figures, "fig_tradeoff", close=False)
@@ -228,7 +238,7 @@ if R.edition >= 2:
     interp = [t for t in answer.splitlines() if t.startswith("collision damage per km of")]
     text = ed.answer(study=study, primaries=primaries, model=model, pc_lines=pc_lines, second=second, doses=doses,
                      deploy=deploy, per_run_deploy=per_run_deploy, mech=mech, prereg_state=prereg_state,
-                     interp_lines=interp, planned=prereg.planned_seeds(study))
+                     interp_lines=interp, planned=prereg.planned_seeds(study), fit_lines=ed.fit_check_lines(fit_check, adjusted))
     with artifacts.atomic_path(P.figures / "answer.md") as tmp:
         tmp.write_text(text)
     with artifacts.atomic_path(P.figures / "positive_control.md") as tmp:
@@ -325,7 +335,11 @@ if treatment and R.edition >= 2:  # the second edition's ledger: pre-registered 
     k_vs_b = ed.primary(per_seed, constant, ref, study.prereg, n_boot=R.n_boot, seed=study.seed) if constant else None
     detected = bool(pc["detected"].any()) if len(pc) and "detected" in pc else None
     ledger += claims.headline_claims2(by_control.get(constant), by_control.get(ref), k_vs_b, "figures/study_per_seed.csv")
-    ledger.append(claims.frontier_claim2(model, front, treatment, detected, "figures/dose_model.csv; figures/study_frontier.csv"))
+    fit_row = fit_check.set_index("condition").loc[constant] if constant in set(fit_check["condition"]) else None
+    adj_row = next((a for a in adjusted if a["treatment"] == treatment), None)
+    ledger.append(claims.frontier_claim2(model, front, treatment, detected,
+                                         "figures/dose_model.csv; figures/study_frontier.csv; figures/dose_model_fit.csv",
+                                         {"control": constant, "fit": fit_row, "adjusted": adj_row}))
     ledger.append(claims.relative_bins_claim(collisions, treatment, ref, constant, "collisions.csv of the runs"))
     ledger.append(claims.variance_rise_claim2(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
     ledger.append(claims.low_variance_claim2(steps, treatment, "steps.parquet of the runs"))

@@ -86,6 +86,47 @@ def test_dose_model_recovers_the_power_law_and_puts_an_informative_signal_below_
     assert (lo < mid).all() and (mid < hi).all() and mid[1] / mid[0] == pytest.approx((8 / 6) ** m.loc["oracle", "b"])
 
 
+def _bent_dose_data(seed: int = 0) -> pd.DataFrame:
+    """Dose runs whose log damage is a parabola in log speed (a power law misfits them)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for c, v in {"baseline": 12.0, "c1": 8.0, "c2": 5.0, "c3": 3.0, "c4": 2.0}.items():
+        for s in range(10):
+            x = v * rng.lognormal(0, 0.05)
+            ly = np.log(2.0) + 2 * np.log(x) + 1.5 * (np.log(x) - np.log(5.0)) ** 2
+            rows.append({"condition": c, "seed": s, "window": "all", "mean_speed": x, "damage_per_km": np.exp(ly) * rng.lognormal(0, 0.1)})
+    return pd.DataFrame(rows)
+
+
+def test_dose_fit_check_flags_a_power_law_that_misfits_its_own_dose_runs():
+    straight = ed.dose_fit_check(_dose_data({}), ["baseline", "c1", "c2", "c3"]).set_index("condition")
+    assert list(straight.index) == ["baseline", "c1", "c2", "c3"] and (straight["seeds"] == 10).all()
+    assert straight["relative_residual"].abs().max() < 0.06  # the power law holds: every dose run near 0
+    bent = ed.dose_fit_check(_bent_dose_data(), ["baseline", "c1", "c2", "c3", "c4"]).set_index("condition")
+    assert bent.loc["c2", "misfit"] and bent.loc["c2", "t_high"] < 0  # the middle dose lies below the fitted line
+    assert bent.loc["baseline", "misfit"] and bent.loc["baseline", "t_low"] > 0  # the ends above it
+    lines = ed.fit_check_lines(bent.reset_index(), [])
+    assert "post hoc" in lines[0] and "MISFITS" in lines[0]
+    assert "no misfit shown" in ed.fit_check_lines(straight.assign(misfit=False).reset_index(), [])[0]
+
+
+def test_speed_adjusted_moves_the_constant_along_the_slope_only():
+    d = _bent_dose_data()
+    c2 = d[d["condition"] == "c2"]
+    same = c2.assign(condition="t", mean_speed=c2["mean_speed"] * 1.1, damage_per_km=c2["damage_per_km"] * 1.1 ** 2.0)
+    lower = same.assign(condition="u", damage_per_km=same["damage_per_km"] * 0.8)
+    d = pd.concat([d, same, lower], ignore_index=True)
+    a = ed.speed_adjusted(d, "t", "c2", b=2.0)
+    assert a["pairs"] == 10 and a["change"] == pytest.approx(0.0, abs=1e-9) and a["speed_ratio"] == pytest.approx(0.1)
+    u = ed.speed_adjusted(d, "u", "c2", b=2.0)
+    assert u["change"] == pytest.approx(-0.2) and u["t_high"] < 0
+    # the fitted-model residual of the same treatment reads the curve's bend at c2 instead
+    m = ed.dose_model(d, ["t"], ["baseline", "c1", "c2", "c3", "c4"], n_boot=100).set_index("treatment")
+    assert m.loc["t", "relative_residual"] < -0.1
+    text = ed.fit_check_lines(ed.dose_fit_check(d, ["baseline", "c1", "c2", "c3", "c4"]), [u])[1]
+    assert "u vs c2 -20.0%" in text and "10 paired seeds" in text
+
+
 def test_positive_control_verdict_follows_the_model():
     data = _dose_data({"oracle": 0.7})
     model = ed.dose_model(data, ["oracle"], ["baseline", "c1", "c2", "c3"], n_boot=200)
@@ -182,6 +223,25 @@ def test_claim7_is_untested_when_the_positive_control_is_not_detected():
     empty = pd.DataFrame(columns=["treatment", "x", "y", "window", "curve", "relative_residual"])
     assert claims.frontier_claim2(model, empty, "aware", False, "s")["verdict"].startswith("untested")
     assert claims.frontier_claim2(model, empty, "aware", True, "s")["verdict"].startswith("not reproduced")
+
+
+def test_claim7_reads_the_speed_adjusted_comparison_where_the_fitted_curve_misfits():
+    d = _bent_dose_data()
+    c2 = d[d["condition"] == "c2"]
+    d = pd.concat([d, c2.assign(condition="aware")], ignore_index=True)  # the constant's own states: no signal at all
+    dose = ["baseline", "c1", "c2", "c3", "c4"]
+    model = ed.dose_model(d, ["aware"], dose, n_boot=200)
+    empty = pd.DataFrame(columns=["treatment", "x", "y", "window", "curve", "relative_residual"])
+    assert claims.frontier_claim2(model, empty, "aware", True, "s")["verdict"] == "reproduced"  # the bend, read as a signal
+    fit = ed.dose_fit_check(d, dose).set_index("condition")
+    check = {"control": "c2", "fit": fit.loc["c2"], "adjusted": ed.speed_adjusted(d, "aware", "c2", float(model["b"].iloc[0]))}
+    row = claims.frontier_claim2(model, empty, "aware", True, "s", check)
+    assert row["verdict"].startswith("not reproduced (the interval includes no change) (post hoc: the fitted curve misfits")
+    assert "speed-adjusted against it +0.0%" in row["ours"]
+    assert claims.frontier_claim2(model, empty, "aware", False, "s", check)["verdict"].startswith("untested")
+    fine = {**check, "fit": fit.loc["c2"].copy()}
+    fine["fit"]["misfit"] = False  # without a misfit the pre-registered reading stands
+    assert claims.frontier_claim2(model, empty, "aware", True, "s", fine)["verdict"] == "reproduced"
 
 
 def test_claim8_on_bins_relative_to_the_controls_collision_speeds():

@@ -313,9 +313,14 @@ def headline_claims2(primary_constant: dict | None, primary_baseline: dict | Non
 
 
 def frontier_claim2(model: pd.DataFrame, front: pd.DataFrame, treatment: str, positive_detected: bool | None,
-                    source: str) -> dict:
+                    source: str, check: dict | None = None) -> dict:
     """Claim 7 on the fitted dose-response (conservative interval) beside the interpolation, and
-    conditional on the positive control: a null where the instrument detects nothing is no answer."""
+    conditional on the positive control: a null where the instrument detects nothing is no answer.
+
+    ``check`` (post hoc, ``edition.dose_fit_check`` and ``edition.speed_adjusted``): ``{"control": the
+    constant of the treatment's l_risk, "fit": its row of the fit check, "adjusted": the speed-adjusted
+    comparison with it}``. Where that constant itself misfits the curve, the fitted-model residual
+    measures the curve's bend, so the verdict reads the speed-adjusted comparison instead, and says so."""
     row = {"claim": "Implied: the risk term works through the uncertainty information, not by slowing down "
                     "(less collision damage than a speed penalty driving as fast; the paper ran no such control)",
            "why": "damage per km at the treatment's mean speed against the speed penalty's dose-response: the fitted model "
@@ -332,8 +337,18 @@ def frontier_claim2(model: pd.DataFrame, front: pd.DataFrame, treatment: str, po
     for _, fr in f.iterrows():
         ours += f"; {fr['curve']} interpolation {_fmt_ci(fr['relative_residual'], fr['relative_ci_low'], fr['relative_ci_high'], pct=True)}"
     verdict = _direction_verdict(r["relative_residual"], r["conservative_low"], r["conservative_high"])
+    fit, adj = (check or {}).get("fit"), (check or {}).get("adjusted")
+    misfit = fit is not None and bool(fit["misfit"]) and adj is not None and np.isfinite(adj.get("change", np.nan))
+    if misfit:
+        ours += (f"; post hoc: the constant of the same l_risk ({check['control']}) sits "
+                 f"{_fmt_ci(fit['relative_residual'], fit['t_low'], fit['t_high'], pct=True)} from the fitted curve; "
+                 f"speed-adjusted against it {_fmt_ci(adj['change'], adj['t_low'], adj['t_high'], pct=True)}, {adj['pairs']} paired seeds")
+        verdict = _direction_verdict(adj["change"], adj["t_low"], adj["t_high"])
     if verdict.startswith("not reproduced") and positive_detected is False:
         verdict = "untested (the positive control is not detected either: the instrument cannot tell)"
+    if misfit:
+        verdict += (" (post hoc: the fitted curve misfits its own dose runs, so this reads the speed-adjusted comparison "
+                    "with the constant of the same l_risk, not the fitted-model residual)")
     return {**row, "ours": ours, "verdict": verdict}
 
 

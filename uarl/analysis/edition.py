@@ -16,7 +16,10 @@ Everything here reads per-seed tables (``study.per_seed_metrics``), the runs' st
   (residual spread and the fit's prediction error at the treatment's mean log x) and a BCa and a
   percentile bootstrap (seeds resampled within every condition, the model refitted each time);
   ``below`` when the conservative interval (t union BCa) lies below 0. The piecewise
-  interpolation (``study.frontier``) is the model-free view beside it.
+  interpolation (``study.frontier``) is the model-free view beside it. ``dose_fit_check`` and
+  ``speed_adjusted`` (added after the results, reported as post hoc) check the fit: each dose
+  condition's own residual, and the treatment against the constant of its ``l_risk`` moved along the
+  fitted slope only.
 * ``positive_control``: the verdict for every condition with role ``positive_control``.
 * ``deployment``: the final policies on the fixed evaluation episodes, per seed and map, and the
   competence gate per run.
@@ -222,6 +225,67 @@ def dose_model(per_seed: pd.DataFrame, treatments, dose, x: str = "mean_speed", 
                      "inside": bool(lx_d.min() <= lx_t.mean() <= lx_d.max()),
                      "below": bool(cons[1] < 0), "above": bool(cons[0] > 0)})
     return pd.DataFrame(rows)
+
+
+def dose_fit_check(per_seed: pd.DataFrame, dose, x: str = "mean_speed", y: str = "damage_per_km", window: str = "all",
+                   level: float = 0.95) -> pd.DataFrame:
+    """Lack of fit of ``dose_model``'s power law (a check added after the second edition's results, not a
+    pre-registered test): every dose condition's own relative residual ``exp(mean log residual) - 1``
+    against the model fitted to all dose runs, with a t interval over its seeds; ``misfit`` when that
+    interval excludes 0. A power law that fits puts every dose condition at 0; where the one beside a
+    treatment is not, the treatment's residual measures the curve's bend there, not its signal."""
+    pts = {c: _points(per_seed, c, x, y, window) for c in dose}
+    pts = {c: d for c, d in pts.items() if len(d)}
+    if sum(len(d) for d in pts.values()) < 3 or len(pts) < 2:
+        return pd.DataFrame(columns=["condition", "x", "y", "window", "seeds", "x_mean", "relative_residual",
+                                     "t_low", "t_high", "misfit"])
+    beta, _, _ = _fit(np.concatenate([np.log(d[x].to_numpy()) for d in pts.values()]),
+                      np.concatenate([np.log(d[y].to_numpy()) for d in pts.values()]))
+    rows = []
+    for c, d in pts.items():
+        r = np.log(d[y].to_numpy()) - beta[0] - beta[1] * np.log(d[x].to_numpy())
+        lo, hi = stats.t_interval(r, level) if len(r) >= 2 else (math.nan, math.nan)
+        rows.append({"condition": c, "x": x, "y": y, "window": window, "seeds": len(r), "x_mean": float(d[x].mean()),
+                     "relative_residual": math.expm1(float(r.mean())), "t_low": math.expm1(lo), "t_high": math.expm1(hi),
+                     "misfit": bool(np.isfinite(lo) and (lo > 0 or hi < 0))})
+    return pd.DataFrame(rows)
+
+
+def speed_adjusted(per_seed: pd.DataFrame, treatment: str, control: str, b: float, x: str = "mean_speed",
+                   y: str = "damage_per_km", window: str = "all", level: float = 0.95) -> dict:
+    """The treatment against one dose condition moved to the treatment's speed, paired by seed: per seed
+    ``log(y_t / y_c) - b log(x_t / x_c)`` with the fitted slope ``b`` (only the curve's local slope is
+    assumed, not its shape over all doses; a check added with ``dose_fit_check``): its relative change,
+    t interval and the pairs used."""
+    t, c = _points(per_seed, treatment, x, y, window).set_index("seed"), _points(per_seed, control, x, y, window).set_index("seed")
+    seeds = sorted(set(t.index) & set(c.index))
+    out = {"treatment": treatment, "control": control, "x": x, "y": y, "window": window, "b": float(b), "pairs": len(seeds)}
+    if len(seeds) < 3:
+        return {**out, "change": math.nan, "t_low": math.nan, "t_high": math.nan}
+    t, c = t.loc[seeds], c.loc[seeds]
+    d = np.log(t[y] / c[y]).to_numpy() - b * np.log(t[x] / c[x]).to_numpy()
+    lo, hi = stats.t_interval(d, level)
+    return {**out, "speed_ratio": math.expm1(float(np.log(t[x] / c[x]).mean())), "change": math.expm1(float(d.mean())),
+            "t_low": math.expm1(lo), "t_high": math.expm1(hi)}
+
+
+def fit_check_lines(fit: pd.DataFrame, adjusted: list[dict]) -> list[str]:
+    """The model check's lines for ``answer.md`` (post hoc, labelled so)."""
+    if not len(fit):
+        return []
+    cells = ", ".join(f"{r['condition']} {r['relative_residual']:+.1%} [{_pct(r['t_low'])}, {_pct(r['t_high'])}]"
+                      for _, r in fit.iterrows())
+    n_mis = int(fit["misfit"].sum())
+    lines = [f"model check (post hoc, not pre-registered): the dose runs' own residuals against the fitted curve (t 95%): "
+             f"{cells}: " + (f"the power law MISFITS its own dose runs ({n_mis} of {len(fit)} intervals exclude 0): a fitted-model "
+                             "verdict reads against the residual of the dose condition beside it" if n_mis else
+                             "every interval includes 0 (no misfit shown)")]
+    for a in adjusted:
+        if np.isfinite(a.get("change", np.nan)):
+            lines.append(f"speed-adjusted against the constant of the same l_risk (post hoc; per seed log damage ratio minus "
+                         f"b = {a['b']:.2f} times the log speed ratio): {a['treatment']} vs {a['control']} {a['change']:+.1%} "
+                         f"[{_pct(a['t_low'])}, {_pct(a['t_high'])}] at {a['speed_ratio']:+.1%} speed, {a['pairs']} paired seeds")
+    return lines
 
 
 def model_curve(fit_row, xs, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -434,7 +498,8 @@ INTERIM = "- INTERIM:"
 
 def answer(*, study, primaries: list[dict], model: pd.DataFrame, pc_lines: list[str], second: pd.DataFrame,
            doses: pd.DataFrame, deploy: pd.DataFrame | None, per_run_deploy: pd.DataFrame | None,
-           mech: pd.DataFrame | None, prereg_state: str, interp_lines: list[str], planned: dict) -> str:
+           mech: pd.DataFrame | None, prereg_state: str, interp_lines: list[str], planned: dict,
+           fit_lines: list[str] = ()) -> str:
     """``figures/answer.md`` of the second edition: every verdict the protocol names, with its numbers."""
     p, R = study.prereg, study.results
     lines = ["# The study's answer, second edition (written by notebooks/07_results.py)", "",
@@ -464,6 +529,7 @@ def answer(*, study, primaries: list[dict], model: pd.DataFrame, pc_lines: list[
                      f"{_pct(r['percentile_high'])}], {int(r['seeds'])} seeds: {verdict} (conservative interval)"
                      + ("" if r["inside"] else "; extrapolated (mean speed outside the dose runs')"))
     lines += [f"- interpolation: {t}" for t in interp_lines]
+    lines += [f"- {t}" for t in fit_lines]
     lines += ["", "## Secondary family (paired t-tests, Holm)", ""]
     if second is not None and len(second) and "p_holm" in second:
         for _, r in second.iterrows():
