@@ -387,5 +387,6 @@ inputs = {r.artifact.dir.name: records.verify(records.source(r), r.artifact.key)
 artifacts.write_json(P.figures / "manifest.json", artifacts.manifest(
     "figures", study.model_dump(mode="json"), study.seed, profile=profile, inputs=inputs, read_from="build" if built else "records",
     tables_read=tables_read,
-    scale=(f"{profile} profile: {len(study.run.seeds)} seeds x {study.run.total_steps:,} DDPG steps per condition"
+    scale=(f"{profile} profile: {st.seeds_phrase([len(study.seeds_of(c)) for c in study.conditions])} x "
+           f"{study.run.total_steps:,} {study.algo.name.upper()} steps per condition"
            if P.publish else f"{profile} profile (tiny scale, not for conclusions)")))

@@ -87,3 +87,13 @@ def test_an_interim_second_edition_answer_does_not_take_the_lead(tmp_path):
     assert readme.lead_figures(tmp_path) == first
     answer.write_text("# answer\n\n- protocol: ok\n- primary: ...\n")
     assert readme.lead_figures(tmp_path) == tmp_path / "figures"
+
+
+def test_the_scale_line_names_the_seeds_of_every_condition(tmp_path):
+    figs = _figures(tmp_path / "figures")
+    assert st.seeds_phrase([10, 10]) == "10 seeds" and st.seeds_phrase([10, 40, 10]) == "10-40 seeds"
+    assert "(seeds 0-9)" in readme.scale_block(figs)
+    man = artifacts.read_json(figs / "manifest.json")
+    man["params"]["conditions"] = [{"name": "aware", "seeds": list(range(40))}, {"name": "baseline", "seeds": None}]
+    artifacts.write_json(figs / "manifest.json", man)
+    assert "(seeds 0-39)" in readme.scale_block(figs)  # a condition with more seeds than run.seeds

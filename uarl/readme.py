@@ -91,7 +91,8 @@ def scale_block(figures: Path) -> str:
     man = json.loads((figures / "manifest.json").read_text())
     cost = pd.read_csv(figures / "study_cost.csv").set_index("condition")
     a = cost.loc["all"]
-    seeds = man["params"]["run"]["seeds"]
+    seeds = sorted(set(man["params"]["run"]["seeds"]).union(
+        *(c.get("seeds") or [] for c in man["params"].get("conditions", []))))
     return (f"{man['scale']} (seeds {seeds[0]}-{seeds[-1]}); {int(a['runs'])} runs, {int(a['transitions']):,} transitions, "
             f"{a['wall_hours']:.1f} h of wall time (two runs at a time), CPU {a['cpu_ms_min']:.0f}-{a['cpu_ms_max']:.0f} ms "
             f"per transition (median {a['cpu_ms_per_transition']:.0f}); machine: {a['machines']}; runs from commit(s) "

@@ -269,6 +269,12 @@ def comparisons(metrics: pd.DataFrame, pairs: list[tuple[str, str]], window: str
     return pd.DataFrame(rows)
 
 
+def seeds_phrase(counts) -> str:
+    """How many seeds the conditions run: ``10 seeds`` when all run as many, else ``10-40 seeds``."""
+    counts = sorted(set(int(n) for n in counts))
+    return f"{counts[0]} seeds" if len(counts) == 1 else f"{counts[0]}-{counts[-1]} seeds"
+
+
 def matched_constant(conditions, name: str) -> str | None:
     """The ``dose`` condition (an information-free speed penalty) with the same ``l_risk`` as ``name``."""
     by = {c.name: c for c in conditions}
