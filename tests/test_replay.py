@@ -82,10 +82,16 @@ def test_every_component_of_a_run_is_exercised_by_a_golden():
 
 
 def test_an_undeclared_change_of_the_observation_fails_the_replay_and_is_named(tmp_path):
+    """The policy's input changes only after the warm-up, which a machine of another kind does not compare
+    (``golden._close_warmup``): the two cases' goldens are written here first, under a kind of this machine's
+    own, so that the replay compares bit for bit on whatever CPU the test runs."""
     root = _copy(tmp_path)
+    kind = "Here-" + golden.machine_kind()
+    w = _run(root, "from uarl import golden; golden.write(cases=['baseline', 'td3'])", kind)
+    assert w.returncode == 0 and (root / "tests" / "golden" / kind / "td3" / "golden.json").exists(), w.stdout + w.stderr
     _edit(root, "rl/encoder", "self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, self._last)",
           "self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, 0.9 * self._last)")
-    out = _run(root, "import sys; from uarl import golden; sys.exit(golden.main(['check', 'baseline', 'td3']))")
+    out = _run(root, "import sys; from uarl import golden; sys.exit(golden.main(['check', 'baseline', 'td3']))", kind)
     assert out.returncode == 1 and "golden run 'td3'" in out.stdout and "'observation.previous_action'" in out.stdout, \
         out.stdout + out.stderr
     assert "golden run 'baseline'" not in out.stdout

@@ -177,15 +177,15 @@ def read_logs(d: Path) -> dict[str, pd.DataFrame]:
             for n in names}
 
 
-def write(kind: str | None = None) -> Path:
-    """(Re)write every golden case of this machine's kind."""
+def write(kind: str | None = None, cases=None) -> Path:
+    """(Re)write every golden case (or only ``cases``) of this machine's kind."""
     from tqdm import tqdm
 
     target = GOLDEN / (kind or machine_kind())
     staging = target.parent / f".{target.name}.partial"
     shutil.rmtree(staging, ignore_errors=True)
     with tempfile.TemporaryDirectory() as tmp:
-        for case in tqdm(CASES, desc="golden runs"):
+        for case in tqdm(list(cases or CASES), desc="golden runs"):
             out, ident = train(case, Path(tmp) / case)
             (staging / case).mkdir(parents=True)
             for n in [*LOGS, *[n for n in OPTIONAL_LOGS if (out / n).exists()]]:
