@@ -163,11 +163,13 @@ def render(study, profile: str) -> str:
             if have >= want:
                 lines.append(f"- the primary pair runs {have} paired seeds: enough for both")
             else:
+                import math
+
                 from uarl.analysis.edition import detectable
 
-                res = detectable(have, float(p.pilot_sd_log_ratio), power=p.power, alpha=p.alpha)
+                res = detectable(have, float(p.pilot_sd_log_ratio), power=p.power, alpha=p.alpha)  # nan below 3 seeds
                 stated = (f"at {have} seeds the paired t-test detects a change beyond about -{res:.1%} with {p.power:.0%} "
-                          "power" if res == res else f"{have} seeds are too few for a paired t-test's power")
+                          "power" if math.isfinite(res) else f"{have} seeds are too few for a paired t-test's power")
                 lines.append(f"- the primary pair runs {have} paired seeds: FEWER than the {want} both tests need: the "
                              f"protocol's resolution is stated, not its power: {stated}")
     else:
