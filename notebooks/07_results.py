@@ -110,13 +110,13 @@ summary = st.summary(per_seed, "all", R.n_boot, study.seed)
 # ## Comparisons: every condition against the baseline and against its information-free control
 
 # %%
+matched = {c.name: st.matched_constant(study.conditions, c.name) for c in study.conditions}  # the constant of each l_risk
 pairs = []
 for c in study.conditions:
     if c.name != ref:
         pairs.append((c.name, ref))
-    matched = st.matched_constant(study.conditions, c.name)
-    if matched and c.risk is not None and c.risk.estimator != "constant":
-        pairs.append((c.name, matched))
+    if matched[c.name] and c.risk is not None and c.risk.estimator != "constant":
+        pairs.append((c.name, matched[c.name]))
 comp = pd.concat([st.comparisons(per_seed, pairs, w, R.n_boot, study.seed) for w in st.WINDOWS], ignore_index=True)
 artifacts.write_table(comp.set_index(["treatment", "control", "window", "metric"]), P.figures, "study_comparisons")
 key_metrics = ["mean_collision_speed", "damage_per_km", "collisions_per_km", "distance_per_episode", "mean_speed"]
@@ -161,8 +161,7 @@ if R.edition >= 2:  # the speed penalty's dose-response as a fitted model too (u
     fit_check = ed.dose_fit_check(per_seed, dose)
     artifacts.write_table(fit_check.set_index("condition"), P.figures, "dose_model_fit")
     slope = pd.to_numeric(model.loc[model["x"] == "mean_speed", "b"], errors="coerce").dropna() if "b" in model else []
-    adjusted = [ed.speed_adjusted(per_seed, t, st.matched_constant(study.conditions, t), float(slope.iloc[0]))
-                for t in signals if len(slope) and st.matched_constant(study.conditions, t)]
+    adjusted = [ed.speed_adjusted(per_seed, t, matched[t], float(slope.iloc[0])) for t in signals if len(slope) and matched[t]]
     artifacts.write_table(pd.DataFrame(adjusted, columns=["treatment", "control", "x", "y", "window", "b", "pairs", "speed_ratio",
                                                           "change", "t_low", "t_high"]).set_index("treatment"),
                           P.figures, "dose_model_adjusted")
@@ -218,7 +217,6 @@ if R.edition >= 2:
     second = ed.secondary(per_seed, study.prereg.secondary, alpha=study.prereg.alpha, n_boot=R.n_boot, seed=study.seed)
     artifacts.write_table(second.set_index("pair") if len(second) else pd.DataFrame({"pair": []}).set_index("pair"),
                           P.figures, "secondary")
-    matched = {c.name: st.matched_constant(study.conditions, c.name) for c in study.conditions}
     pc, pc_lines = ed.positive_control(per_seed, study.conditions, model, front, matched, study.prereg, R.n_boot, study.seed)
     artifacts.write_table(pc.set_index("condition") if len(pc) else pd.DataFrame({"condition": []}).set_index("condition"),
                           P.figures, "positive_control")

@@ -162,6 +162,19 @@ def _points(per_seed, condition: str, x: str, y: str, window: str) -> pd.DataFra
     return d[np.isfinite(d[x]) & np.isfinite(d[y]) & (d[x] > 0) & (d[y] > 0)]
 
 
+def _dose_fit(per_seed, dose, x: str, y: str, window: str):
+    """The dose runs with positive x and y, by condition, and the power law fitted to all of them:
+    ``(points, log x, log y, beta, cov)``; ``None`` where fewer than 3 runs or 2 conditions remain."""
+    pts = {c: _points(per_seed, c, x, y, window) for c in dose}
+    pts = {c: d for c, d in pts.items() if len(d)}
+    if sum(len(d) for d in pts.values()) < 3 or len(pts) < 2:
+        return None
+    lx = np.concatenate([np.log(d[x].to_numpy()) for d in pts.values()])
+    ly = np.concatenate([np.log(d[y].to_numpy()) for d in pts.values()])
+    beta, cov, _ = _fit(lx, ly)
+    return pts, lx, ly, beta, cov
+
+
 def dose_model(per_seed: pd.DataFrame, treatments, dose, x: str = "mean_speed", y: str = "damage_per_km",
                window: str = "all", level: float = 0.95, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
     """Every treatment against the fitted dose-response ``log y = a + b log x`` (module docstring).
@@ -170,15 +183,13 @@ def dose_model(per_seed: pd.DataFrame, treatments, dose, x: str = "mean_speed", 
     y, ``relative_residual`` with ``t_*``, ``bca_*``, ``percentile_*`` and ``conservative_*``
     intervals, ``inside`` (its mean x within the dose runs' x range: no extrapolation) and ``below``
     / ``above`` (the conservative interval excludes 0)."""
-    dose_pts = [_points(per_seed, c, x, y, window) for c in dose]
-    dose_pts = [d for d in dose_pts if len(d)]
-    rows = []
-    if sum(len(d) for d in dose_pts) < 3 or len(dose_pts) < 2:
+    fitted = _dose_fit(per_seed, dose, x, y, window)
+    if fitted is None:
         return pd.DataFrame([{"treatment": t, "x": x, "y": y, "window": window, "error": "fewer than 3 dose runs"}
                              for t in treatments])
-    lx_d = np.concatenate([np.log(d[x].to_numpy()) for d in dose_pts])
-    ly_d = np.concatenate([np.log(d[y].to_numpy()) for d in dose_pts])
-    beta, cov, _ = _fit(lx_d, ly_d)
+    pts, lx_d, _, beta, cov = fitted
+    dose_pts = list(pts.values())
+    rows = []
     a = (1 - level) / 2
     for treat in treatments:
         tp = _points(per_seed, treat, x, y, window)
@@ -234,13 +245,11 @@ def dose_fit_check(per_seed: pd.DataFrame, dose, x: str = "mean_speed", y: str =
     against the model fitted to all dose runs, with a t interval over its seeds; ``misfit`` when that
     interval excludes 0. A power law that fits puts every dose condition at 0; where the one beside a
     treatment is not, the treatment's residual measures the curve's bend there, not its signal."""
-    pts = {c: _points(per_seed, c, x, y, window) for c in dose}
-    pts = {c: d for c, d in pts.items() if len(d)}
-    if sum(len(d) for d in pts.values()) < 3 or len(pts) < 2:
+    fitted = _dose_fit(per_seed, dose, x, y, window)
+    if fitted is None:
         return pd.DataFrame(columns=["condition", "x", "y", "window", "seeds", "x_mean", "relative_residual",
                                      "t_low", "t_high", "misfit"])
-    beta, _, _ = _fit(np.concatenate([np.log(d[x].to_numpy()) for d in pts.values()]),
-                      np.concatenate([np.log(d[y].to_numpy()) for d in pts.values()]))
+    pts, _, _, beta, _ = fitted
     rows = []
     for c, d in pts.items():
         r = np.log(d[y].to_numpy()) - beta[0] - beta[1] * np.log(d[x].to_numpy())
