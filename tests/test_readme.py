@@ -97,3 +97,27 @@ def test_the_scale_line_names_the_seeds_of_every_condition(tmp_path):
     man["params"]["conditions"] = [{"name": "aware", "seeds": list(range(40))}, {"name": "baseline", "seeds": None}]
     artifacts.write_json(figs / "manifest.json", man)
     assert "(seeds 0-39)" in readme.scale_block(figs)  # a condition with more seeds than run.seeds
+
+
+def test_the_second_algorithm_answer_shows_only_once_final(tmp_path):
+    """The SAC block: where it stands while its runs train (an interim answer from `make figures` changes
+    nothing), its primary comparison and positive control once every condition has its seeds."""
+    from uarl import config
+    from uarl.analysis.edition import INTERIM
+
+    study = config.load(readme.SECOND_ALGORITHM)
+    total = sum(len(study.seeds_of(c)) for c in study.conditions)
+    waiting = readme.second_answer_block(tmp_path, root=tmp_path)
+    assert waiting.startswith(f"- not final: 0 of the {total} pre-registered SAC runs")
+    for name in ("baseline_seed0-aa", "constant_seed0-bb"):
+        (tmp_path / "results" / readme.SECOND_ALGORITHM / "runs" / name).mkdir(parents=True)
+        (tmp_path / "results" / readme.SECOND_ALGORITHM / "runs" / name / "manifest.json").write_text("{}")
+    figs = tmp_path / study.figures_dir
+    figs.mkdir(parents=True)
+    answer = figs / "answer.md"
+    answer.write_text(f"# answer\n\n- protocol: ok\n{INTERIM} fewer seeds than pre-registered\n\n## Primary comparison\n\n- +3% interim\n")
+    block = readme.second_answer_block(tmp_path, root=tmp_path)
+    assert block.startswith(f"- not final: 2 of the {total}") and "+3% interim" not in block
+    answer.write_text("# answer\n\n- protocol: ok\n\n## Primary comparison\n\n- +3% final\n\n## Secondary tests\n\n- x\n- y\n")
+    block = readme.second_answer_block(tmp_path, root=tmp_path)
+    assert "- +3% final" in block and "- protocol: ok" in block and "2 more" in block and "not final" not in block

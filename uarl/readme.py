@@ -87,6 +87,36 @@ def answer_block(figures: Path, primary: int = 4) -> str:
     return "\n".join(lines + more) + "\n"
 
 
+def final_answer(figures: Path) -> bool:
+    """A second-edition answer that is final: ``answer.md`` exists without the interim line (every
+    condition at its pre-registered seeds); an interim one (``make figures`` while the study runs) is not."""
+    from uarl.analysis.edition import INTERIM
+
+    answer = figures / "answer.md"
+    return answer.exists() and not any(line.startswith(INTERIM) for line in answer.read_text().splitlines())
+
+
+SECOND_ALGORITHM = "paper_sac"
+"""The profile of the issue's second algorithm, whose answer the README shows beside the lead one."""
+
+
+def second_answer_block(figures: Path, profile: str = SECOND_ALGORITHM, root: Path = ROOT) -> str:
+    """The second algorithm's answer (``answer_block`` of its profile's figures) once it is final; until
+    then where it stands, from the committed records alone, so that the interim answer ``make figures``
+    writes meanwhile leaves the README as it is."""
+    from uarl import config
+
+    study = config.load(profile)
+    figs = root / study.figures_dir
+    if final_answer(figs):
+        return answer_block(figs)
+    runs = sorted((root / "results" / profile / "runs").glob("*/manifest.json"))
+    total = sum(len(study.seeds_of(c)) for c in study.conditions)
+    return (f"- not final: {len(runs)} of the {total} pre-registered {study.algo.name.upper()} runs are recorded; "
+            f"its answer appears here once every condition has its seeds (an interim one from `make figures` "
+            f"stays in `{figs.relative_to(root)}/answer.md`)\n")
+
+
 def scale_block(figures: Path) -> str:
     man = json.loads((figures / "manifest.json").read_text())
     cost = pd.read_csv(figures / "study_cost.csv").set_index("condition")
@@ -200,7 +230,7 @@ def progress_block(figures: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-BLOCKS = {"progress": progress_block, "answer": answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
+BLOCKS = {"progress": progress_block, "answer": answer_block, "answer_sac": second_answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
           "competence": competence_block, "tuning": tuning_block, "algorithms": algorithms_block}
 
 
@@ -225,11 +255,7 @@ def lead_figures(root: Path = ROOT) -> Path:
     """The figures the README leads with: the second edition's (``figures/``) once it has a final answer
     (every condition at its pre-registered seeds), until then the first study's (``results/v1/figures``);
     an interim answer (``make figures`` while the study runs) leaves the lead where it is."""
-    from uarl.analysis.edition import INTERIM
-
-    answer = root / "figures" / "answer.md"
-    final = answer.exists() and not any(line.startswith(INTERIM) for line in answer.read_text().splitlines())
-    return root / "figures" if final else root / "results" / "v1" / "figures"
+    return root / "figures" if final_answer(root / "figures") else root / "results" / "v1" / "figures"
 
 
 def main(argv: list[str] | None = None) -> int:
