@@ -96,6 +96,16 @@ def final_answer(figures: Path) -> bool:
     return answer.exists() and not any(line.startswith(INTERIM) for line in answer.read_text().splitlines())
 
 
+def recorded_manifests(profile: str, root: Path = ROOT) -> list[dict]:
+    """The manifests of a study's committed records (``results/<profile>/runs/*/manifest.json``), by name."""
+    return [json.loads(m.read_text()) for m in sorted((root / "results" / profile / "runs").glob("*/manifest.json"))]
+
+
+def planned_runs(study) -> int:
+    """The study's pre-registered runs: every condition's seeds."""
+    return sum(len(study.seeds_of(c)) for c in study.conditions)
+
+
 SECOND_ALGORITHM = "paper_sac"
 """The profile of the issue's second algorithm, whose answer the README shows beside the lead one."""
 
@@ -110,8 +120,8 @@ def second_answer_block(figures: Path, profile: str = SECOND_ALGORITHM, root: Pa
     figs = root / study.figures_dir
     if final_answer(figs):
         return answer_block(figs)
-    runs = sorted((root / "results" / profile / "runs").glob("*/manifest.json"))
-    total = sum(len(study.seeds_of(c)) for c in study.conditions)
+    runs = recorded_manifests(profile, root)
+    total = planned_runs(study)
     return (f"- not final: {len(runs)} of the {total} pre-registered {study.algo.name.upper()} runs are recorded; "
             f"its answer appears here once every condition has its seeds (an interim one from `make figures` "
             f"stays in `{figs.relative_to(root)}/answer.md`)\n")
@@ -191,8 +201,6 @@ def progress_block(figures: Path) -> str:
     """Where the second edition stands, per profile (``paper``, ``paper_sac``): its pre-registration, its
     pilot's runs and its study's runs recorded per condition against the pre-registered seeds (from the
     committed files alone)."""
-    import json
-
     import yaml
 
     from uarl import config
@@ -213,7 +221,7 @@ def progress_block(figures: Path) -> str:
         commit = prereg.committed_commit(pre) if pre.exists() else None
         state = (f"committed in {commit[:8]}" if commit else "written, not committed" if pre.exists() else
                  "not yet written (the pilot comes first)")
-        manifests = [json.loads(m.read_text()) for m in sorted((ROOT / "results" / profile / "runs").glob("*/manifest.json"))]
+        manifests = recorded_manifests(profile)
         counts = Counter(m["params"]["condition"]["name"] for m in manifests)
         rest = ""
         if left := prereg.remaining_hours(study, manifests):
@@ -222,7 +230,7 @@ def progress_block(figures: Path) -> str:
             rest = (f"; {left['runs']} runs remain, about {left['hours']:.0f} h on {left['cores']} cores at the recorded "
                     f"runs' CPU time per transition on the {left['machine']} (median {ms})")
         cells = [f"{c.name} {counts.get(c.name, 0)}/{len(study.seeds_of(c))}" for c in study.conditions]
-        total = sum(len(study.seeds_of(c)) for c in study.conditions)
+        total = planned_runs(study)
         pilot, planned = pilots.get(profile, ("-", 0))
         lines += [f"- `{profile}` ({study.algo.name}): pre-registration `{pre.relative_to(ROOT)}` {state}; pilot `{pilot}` "
                   f"{algo_of_record.get(study.algo.name, 0)}/{planned} runs recorded; study runs recorded "

@@ -18,6 +18,7 @@ descends from it (``git merge-base --is-ancestor``): no run predates its protoco
 from __future__ import annotations
 
 import argparse
+import math
 import subprocess
 import sys
 from collections import Counter
@@ -33,8 +34,6 @@ FILE = "prereg.md"
 def planned_seeds(study) -> dict:
     """Seeds the primary comparison needs at the pilot's spread: superiority at the paper's effect and
     TOST at the margin, both at the declared power (None without a pilot spread)."""
-    import math
-
     from uarl.analysis import stats
 
     p = study.prereg
@@ -163,8 +162,6 @@ def render(study, profile: str) -> str:
             if have >= want:
                 lines.append(f"- the primary pair runs {have} paired seeds: enough for both")
             else:
-                import math
-
                 from uarl.analysis.edition import detectable
 
                 res = detectable(have, float(p.pilot_sd_log_ratio), power=p.power, alpha=p.alpha)  # nan below 3 seeds
