@@ -58,8 +58,9 @@ figures: | $(STAMP)
 	  else echo "the second edition (profile $$p) has no committed run yet: its figures were not rebuilt"; fi; \
 	done
 
+# --durations: the slowest tests in every log (CI's included), so the suite's cost stays in sight (limit 15 min)
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15 tests
 
 bench: $(STAMP)
 	$(BIN)/python -m uarl.bench
