@@ -121,3 +121,10 @@ def test_the_second_algorithm_answer_shows_only_once_final(tmp_path):
     answer.write_text("# answer\n\n- protocol: ok\n\n## Primary comparison\n\n- +3% final\n\n## Secondary tests\n\n- x\n- y\n")
     block = readme.second_answer_block(tmp_path, root=tmp_path)
     assert "- +3% final" in block and "- protocol: ok" in block and "2 more" in block and "not final" not in block
+
+
+def test_the_remaining_time_reads_in_minutes_under_an_hour():
+    assert readme.about(0.27) == "about 16 min"
+    assert readme.about(0.001) == "about 1 min"  # something remains: never "about 0"
+    assert readme.about(2.345) == "about 2.3 h"
+    assert readme.about(41.6) == "about 42 h"

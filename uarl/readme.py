@@ -227,7 +227,7 @@ def progress_block(figures: Path) -> str:
         if left := prereg.remaining_hours(study, manifests):
             ms = ", ".join(f"{left[k]:.1f} ms {what}" for k, what in (("ms_network", "with the IL network"), ("ms_plain", "without"))
                            if left[k] is not None)
-            rest = (f"; {left['runs']} runs remain, about {left['hours']:.0f} h on {left['cores']} cores at the recorded "
+            rest = (f"; {left['runs']} runs remain, {about(left['hours'])} on {left['cores']} cores at the recorded "
                     f"runs' CPU time per transition on the {left['machine']} (median {ms})")
         cells = [f"{c.name} {counts.get(c.name, 0)}/{len(study.seeds_of(c))}" for c in study.conditions]
         total = planned_runs(study)
@@ -236,6 +236,13 @@ def progress_block(figures: Path) -> str:
                   f"{algo_of_record.get(study.algo.name, 0)}/{planned} runs recorded; study runs recorded "
                   f"{sum(counts.values())}/{total} ({', '.join(cells)}){rest}"]
     return "\n".join(lines) + "\n"
+
+
+def about(hours: float) -> str:
+    """A remaining wall time as a reader wants it: minutes under an hour (never "about 0 h"), else hours."""
+    if hours < 1:
+        return f"about {max(1, round(hours * 60))} min"
+    return f"about {hours:.0f} h" if hours >= 10 else f"about {hours:.1f} h"
 
 
 BLOCKS = {"progress": progress_block, "answer": answer_block, "answer_sac": second_answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
