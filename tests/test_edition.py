@@ -300,6 +300,8 @@ def test_the_readme_leads_with_the_primary_verdicts_and_the_positive_control(tmp
     block = readme.answer_block(tmp_path)
     shown = block.splitlines()
     assert shown[0] == "- protocol: prereg.md committed" and shown[1].startswith(ed.INTERIM)
+    assert shown[2] == "- seeds the primary comparison needs at the pre-registered paired spread (sd of the log ratio " \
+        f"{study.prereg.pilot_sd_log_ratio:.3g}, 80% power): superiority 33, tost 39"
     assert sum("SUPERIOR" in s for s in shown) == 2 and sum("TOST at" in s for s in shown) == 2
     assert any("positive control oracle" in s and "DETECTS" in s for s in shown)
     assert not any("Holm" in s for s in shown)  # the secondary family stays in answer.md, counted

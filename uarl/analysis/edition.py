@@ -520,7 +520,10 @@ def answer(*, study, primaries: list[dict], model: pd.DataFrame, pc_lines: list[
         lines.append(f"{INTERIM} fewer seeds than pre-registered ({', '.join(short)}); no verdict below is final")
     need = ", ".join(f"{k} {v}" for k, v in planned.items() if v)
     if need:
-        lines.append(f"- seeds the primary comparison needs at the pilot's spread ({p.power:.0%} power): {need}")
+        # the spread the protocol declares (prereg.pilot_sd_log_ratio): a replication (paper_sac) declares another
+        # study's pilot, so the line names the number, not only "the pilot's"
+        lines.append(f"- seeds the primary comparison needs at the pre-registered paired spread (sd of the log ratio "
+                     f"{p.pilot_sd_log_ratio:.3g}, {p.power:.0%} power): {need}")
     lines += ["", "## Primary comparison (mean collision speed, all of training)", ""]
     for pr in primaries:
         lines += [f"- {t}" for t in primary_text(pr, p)]
