@@ -67,3 +67,8 @@ competence:
   episodes_per_map: 1
 prereg:
   secondary: [[oracle, constant], [uncertainty_aware, baseline]]   # the second edition's family, at smoke scale
+perception:                      # the perception network (uarl.perception) at tiny scale
+  episodes_per_map: 2
+  heldout_episodes: 1
+  duration: 12.0
+  epochs: 2

@@ -43,6 +43,10 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "estimator.oracle": (1, "uarl/risk/estimators.py Oracle"),
     "estimator.mahalanobis": (1, "uarl/risk/estimators.py Mahalanobis and fit_feature_gaussian (the training states drawn, "
                                  "the Ledoit-Wolf fit, d2 -> g)"),
+    "affordances": (1, "uarl/scenario/affordances.py: the road and object quantities the simulator labels (names, scales, clips)"),
+    "perception": (1, "uarl/perception/: the noise-injected expert rollouts, the CNN, its training, split and metrics"),
+    "encoder.perception": (1, "uarl/rl/encoder.py PerceptionObservation: the perception network's predictions + speed"),
+    "encoder.privileged": (1, "uarl/rl/encoder.py AffordanceObservation: the simulator's affordances + speed (reference)"),
     "encoder.il_features": (1, "uarl/rl/encoder.py: frozen IL features and the MLP policy on them"),
     "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl/train.py"),
     "algo.ddpg": (1, "uarl/rl/ddpg.py and its construction in uarl/rl/algos.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
@@ -77,6 +81,7 @@ DATASET = ("scenario", "expert", "demonstrations")
 IMITATION = ("il_network", "il_training")
 MC_EVALUATION = ("il_network", "mc_dropout", "table1")
 CALIBRATION = ("il_network", "mc_dropout", "calibration", "estimator.mc_dropout", "estimator.untrained")
+PERCEPTION = ("scenario", "expert", "affordances", "perception")
 
 
 def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, previous_action: bool = False,
@@ -99,6 +104,8 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, prev
             out.append("il_network")
     if encoder == "il_features":
         out.append("il_network")
+    if encoder in ("perception", "privileged"):
+        out.append("affordances")
     return tuple(sorted(set(out)))
 
 

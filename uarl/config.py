@@ -147,6 +147,40 @@ class ILConfig(Section):
     device: Device = "auto"
 
 
+class PerceptionConfig(Section):
+    """The perception network (``uarl.perception``): noise-injected expert rollouts, labelled by the
+    simulator, and a small CNN trained on them; the agent with ``algo.encoder: perception`` observes its
+    predictions and its speed."""
+
+    episodes_per_map: PosInt = 40
+    """Noisy expert episodes on every training map (train and validation episodes)."""
+    heldout_episodes: PosInt = 10
+    """Episodes on the held-out map: scored, never trained on."""
+    duration: PosReal = SCENARIO["duration"]
+    noise: tuple[NonNegReal, ...] = (0.0, 0.1, 0.2, 0.3)
+    """Stationary sd of the AR(1) noise added to the expert's throttle and steering (action units);
+    episode e drives with ``noise[e % len(noise)]`` (DART)."""
+    rho: Annotated[Real, Field(ge=0, lt=1)] = 0.9
+    """Step-to-step correlation of that noise (0.9 at 5 Hz: drifts that last ~2 s)."""
+    width: PosInt = 32
+    """Channels of the first convolution (then 2x, 2x, 4x)."""
+    epochs: PosInt = 15
+    batch_size: PosInt = 128
+    learning_rate: PosReal = 1e-3
+    val_fraction: Annotated[Real, Field(gt=0, lt=1)] = 0.2
+    workers: NonNegInt = 0
+    """Processes collecting the rollouts (0: one per core); does not change the data."""
+    threads: NonNegInt = 0
+    """Torch threads while training (0: torch's default); does not change what is computed beyond rounding."""
+    device: Device = "auto"
+
+    @model_validator(mode="after")
+    def _noise(self) -> "PerceptionConfig":
+        if not self.noise:
+            raise ValueError("noise: give at least one noise level")
+        return self
+
+
 class MCPair(Section):
     p: DropoutP
     N: Annotated[Int, Field(ge=2)]
@@ -323,10 +357,13 @@ class AlgoConfig(Section):
     """td3: clip of that noise."""
     ent_coef: Literal["auto"] | PosReal = "auto"
     """sac: the entropy coefficient ("auto": learned, stable-baselines3's default)."""
-    encoder: Literal["il_features", "cnn"] = "il_features"
+    encoder: Literal["il_features", "cnn", "perception", "privileged"] = "il_features"
     """How actor and critic see the camera. ``il_features``: the frozen IL network's pooled
     features (computed once per step; MLPs on features + speed; ``uarl.rl.encoder``).
-    ``cnn``: the reference, an SB3 CNN on the image trained end to end by the RL losses."""
+    ``cnn``: the reference, an SB3 CNN on the image trained end to end by the RL losses.
+    ``perception``: the perception network's affordances read from the frame (``uarl.perception``;
+    MLPs on them + speed). ``privileged``: the same affordances read from the simulator: the upper
+    bound of what perception can give, a reference that no study condition may use."""
     net_arch: tuple[PosInt, ...] = (64, 64)
     cnn_features: PosInt = 64
     """Output size of the CNN (``encoder: cnn`` only)."""
@@ -365,7 +402,7 @@ class AlgoConfig(Section):
             for f in IL_FEATURES_ONLY:  # unset, or set to the value a profile pins (the old default): not applicable
                 if f in self.model_fields_set and getattr(self, f) != _old_value(type(self).model_fields[f]):
                     raise ValueError(f"{f}={getattr(self, f)!r} is an option of encoder 'il_features' only "
-                                     f"(encoder={self.encoder!r}); allowed encoders: il_features, cnn")
+                                     f"(encoder={self.encoder!r}); allowed encoders: il_features, cnn, perception, privileged")
         return self
 
     def __identity__(self) -> dict:
@@ -554,6 +591,7 @@ class Study(Section):
     env: EnvConfig = EnvConfig()
     data: DataConfig = DataConfig()
     il: ILConfig = ILConfig()
+    perception: PerceptionConfig = PerceptionConfig()
     table1: Table1Config = Table1Config()
     calibration: CalibrationConfig = CalibrationConfig()
     risk_study: RiskStudyConfig = RiskStudyConfig()

@@ -22,14 +22,15 @@ from uarl.paths import Paths
 
 MADE_BY = {"dataset": "01_data", "imitation": "02_imitation", "mc_evaluation": "03_mc_dropout",
            "risk_calibration": "03_mc_dropout", "risk_signal_study": "04_risk_signals", "ddpg_run": "05_ddpg",
-           "policy_signal_study": "06_policy_signals", "competence_reference": "08_competence"}
+           "policy_signal_study": "06_policy_signals", "competence_reference": "08_competence", "perception": "perception"}
 """The notebook that makes each kind of artifact."""
 
 
 def _artifact(P: Paths, root, name: str, kind: str, params: dict, inputs: dict, components, seed: int) -> Artifact:
     return Artifact(root=root, name=name, kind=kind, params=params, inputs=inputs, behaviour=B.versions(components), seed=seed,
                     profile=P.profile, require_clean=P.require_clean,
-                    made_by=f"notebooks/{MADE_BY[kind]} (python -m uarl.notebook {MADE_BY[kind]} --profile {P.profile})")
+                    made_by=(f"python -m uarl.perception build --profile {P.profile}" if kind == "perception" else
+                             f"notebooks/{MADE_BY[kind]} (python -m uarl.notebook {MADE_BY[kind]} --profile {P.profile})"))
 
 
 def _signal_components(signals) -> list[str]:
@@ -48,6 +49,19 @@ def dataset_params(study: Study) -> dict:
 
 def imitation_params(study: Study) -> dict:
     return {"seed": study.seed, "heldout_map": study.env.heldout_map, **identity(study.il, exclude={"device", "workers"})}
+
+
+def perception_params(study: Study) -> dict:
+    """What determines the perception network: the scenario, the rollouts and the training (not where or how fast)."""
+    return {"seed": study.seed, "train_maps": list(study.env.train_maps), "heldout_map": study.env.heldout_map,
+            "image_size": study.env.image_size, "env": study.env.env_kwargs(study.perception.duration),
+            **identity(study.perception, exclude={"workers", "threads", "device", "duration"})}
+
+
+def perception(study: Study, P: Paths) -> Artifact:
+    """The perception network (``uarl.perception``): its rollouts, weights and held-out metrics."""
+    return _artifact(P, P.root / "perception", "perception", "perception", perception_params(study), {}, B.PERCEPTION,
+                     study.seed)
 
 
 def calibration_params(study: Study) -> dict:
@@ -137,17 +151,21 @@ def competence_reference(study: Study, P: Paths, il, root: Path | None = None) -
 
 
 def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:
-    """The artifacts a run reads: its risk estimator's, and the IL networks for ``encoder: il_features``."""
+    """The artifacts a run reads: its risk estimator's, the IL networks for ``encoder: il_features``, the
+    perception network for ``encoder: perception``."""
     from uarl.risk.estimators import REGISTRY
 
     needs = set(REGISTRY[condition.risk.estimator].needs_of(condition.risk.params)) if condition.risk is not None else set()
     if encoder == "il_features":
         needs.add("imitation")
+    if encoder == "perception":
+        needs.add("perception")
     return tuple(sorted(needs))
 
 
-def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None, encoder: str) -> dict[str, Artifact]:
-    named = {"imitation": il, "calibration": calib}
+def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None, encoder: str,
+               perception: Artifact | None = None) -> dict[str, Artifact]:
+    named = {"imitation": il, "calibration": calib, "perception": perception}
     return {n: named[n] for n in input_names(condition, encoder)}
 
 
@@ -166,7 +184,7 @@ def input_identity(a) -> str:
 
     if not isinstance(a, Artifact):  # a record's input, known only by the identity it names
         return a.content_hash
-    if a.kind != "imitation":
+    if a.kind not in ("imitation", "perception"):  # the perception network: by its weights too
         return a.content_hash
     content = a.content_hash  # verifies the artifact
     cache = Path(a.root) / f".{a.dir.name}.identity.json"
@@ -183,7 +201,7 @@ def input_identity(a) -> str:
     h = hashlib.sha256()
     files = a.manifest()["files"]
     for name in sorted(files):
-        if name.startswith("member_") and name.endswith(".pt"):
+        if name.endswith(".pt") and (name.startswith("member_") or a.kind == "perception"):
             state = torch.load(a.path(name), map_location="cpu", weights_only=False)["state_dict"]
             h.update(name.encode())
             for k, v in state.items():
@@ -253,14 +271,16 @@ class RunSpec:
         return RewardCoefficients(l_task=r.l_task, l_coll=r.l_coll, l_risk=self.condition.l_risk)
 
 
-def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = None) -> list[RunSpec]:
+def specs(study: Study, P, il: Artifact | None = None, calib: Artifact | None = None,
+          perception: Artifact | None = None) -> list[RunSpec]:
     """Every condition x seed of the study, in the order of the parameters."""
     out = []
     for c in study.conditions:
-        inputs = run_inputs(c, il, calib, study.algo.encoder)
+        inputs = run_inputs(c, il, calib, study.algo.encoder, perception)
         for name, a in inputs.items():
             if a is None:
-                why = f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None else "algo.encoder='il_features'"
+                why = (f"condition {c.name!r} ({c.risk.estimator})" if c.risk is not None and name != "perception"
+                       else f"algo.encoder={study.algo.encoder!r}")
                 raise ValueError(f"{why} needs the {name} artifact")
             a.manifest()  # missing or corrupt: fail now, before any training
         for seed in study.seeds_of(c):

@@ -323,6 +323,34 @@ def committed_upstream(study, root, kind: str):
     return art
 
 
+def perception_root() -> Path:
+    """Where perception networks are committed (``results/perception/<name>-<key>/``): every study and
+    tuning round whose parameters name the same network reads that copy, on any machine."""
+    from uarl.paths import ROOT
+
+    return ROOT / "results" / "perception"
+
+
+def committed_perception(art):
+    """The committed copy of the perception artifact ``art`` (same key: the key names its parameters and
+    behaviour versions only), verified; None if there is none."""
+    from uarl.artifacts import Artifact
+
+    target = perception_root() / art.dir.name
+    if not (target / MANIFEST).exists():
+        return None
+    copy = Artifact(root=perception_root(), name=art.name, kind=art.kind, params=art.params, inputs=art.inputs,
+                    behaviour=art.behaviour, seed=art.seed, profile=art.profile)
+    copy.manifest()  # every file as listed: else an error naming the file
+    return copy
+
+
+def publish_perception(art) -> Path:
+    """A verified perception artifact copied (all or nothing) to ``perception_root()``."""
+    perception_root().mkdir(parents=True, exist_ok=True)
+    return _copy_artifact(art, perception_root())
+
+
 def reference_root(P) -> Path:
     """Where a publishing profile commits its competence reference (``results/<profile>/competence/``)."""
     return Path(P.records).parent / "competence"

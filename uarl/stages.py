@@ -47,6 +47,15 @@ class Stages:
         return self._built_or_committed("imitation", lambda: pipeline.imitation(self.study, self.P, self.dataset))
 
     @cached_property
+    def perception(self) -> Artifact:
+        """The perception network: its committed copy (``results/perception/``) where there is one, so that
+        every machine reads the same weights; else the build's (``python -m uarl.perception build``)."""
+        from uarl import records
+
+        built = pipeline.perception(self.study, self.P)
+        return records.committed_perception(built) or built
+
+    @cached_property
     def calib(self) -> Artifact:
         return self._built_or_committed("risk_calibration",
                                         lambda: pipeline.calibration(self.study, self.P, self.dataset, self.il))
@@ -78,7 +87,8 @@ class Stages:
     @cached_property
     def runs(self) -> list:
         """Every (condition, seed) run; fails now if an estimator's input artifact is missing or corrupt."""
-        return pipeline.specs(self.study, self.P, self.il, self.run_calib)
+        return pipeline.specs(self.study, self.P, self.il if "imitation" in self.needs else None, self.run_calib,
+                              self.perception if "perception" in self.needs else None)
 
     @cached_property
     def analysis_runs(self) -> list:
@@ -112,7 +122,9 @@ class Stages:
         from uarl.artifacts import ArtifactError
 
         try:
-            return self.il.is_valid() and ("calibration" not in self.needs or self.calib.is_valid())
+            return (("imitation" not in self.needs and "calibration" not in self.needs or self.il.is_valid())
+                    and ("calibration" not in self.needs or self.calib.is_valid())
+                    and ("perception" not in self.needs or self.perception.is_valid()))
         except ArtifactError:  # not even the dataset is here
             return False
 

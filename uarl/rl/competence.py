@@ -95,16 +95,25 @@ class AgentPolicy:
     """A trained agent's deterministic policy (no exploration noise) on the observation it was
     trained with: IL features in place of the image (``encoder``), its previous action if it had it."""
 
-    def __init__(self, model, name: str, encoder=None, previous_action: bool = False) -> None:
-        self.model, self.name, self.encoder, self.previous_action = model, name, encoder, previous_action
+    def __init__(self, model, name: str, encoder=None, previous_action: bool = False, view: str = "il_features") -> None:
+        """``view``: the run's ``algo.encoder`` (``perception``: ``encoder`` reads the affordances from the frame
+        and the speed; ``privileged``: the simulator's, the reference)."""
+        self.model, self.name, self.encoder, self.previous_action, self.view = model, name, encoder, previous_action, view
 
     def reset(self, env_seed: int) -> None:
         self._prev = np.zeros(2, dtype=np.float32)
 
     def __call__(self, obs, env) -> np.ndarray:
-        from uarl.rl.encoder import PREVIOUS_ACTION, to_features
+        from uarl.rl.encoder import AFFORDANCES, PREVIOUS_ACTION, to_features
 
-        o = to_features(obs, self.encoder) if self.encoder is not None else dict(obs)
+        if self.view == "perception":
+            o = {"speed": obs["speed"], AFFORDANCES: self.encoder(obs["image"][None], obs["speed"][None])[0]}
+        elif self.view == "privileged":
+            from uarl.scenario.affordances import affordances
+
+            o = {"speed": obs["speed"], AFFORDANCES: affordances(env)}
+        else:
+            o = to_features(obs, self.encoder) if self.encoder is not None else dict(obs)
         if self.previous_action:
             o[PREVIOUS_ACTION] = self._prev
         action, _ = self.model.predict(o, deterministic=True)
@@ -175,7 +184,7 @@ def summarise(episodes: pd.DataFrame, by: tuple[str, ...] = ("policy", "map")) -
 def evaluate_agent(spec, model, encoder=None, progress: Callable | None = None) -> pd.DataFrame:
     """A run's final policy on the study's evaluation episodes (training maps and the held-out map)."""
     study = spec.study
-    policy = AgentPolicy(model, spec.condition.name, encoder, study.algo.previous_action)
+    policy = AgentPolicy(model, spec.condition.name, encoder, study.algo.previous_action, study.algo.encoder)
     maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
     return evaluate(policy, maps, study.run.eval_episodes_per_map, study.env.image_size,
                     study.env.env_kwargs(study.run.duration), progress)

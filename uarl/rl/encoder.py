@@ -161,3 +161,76 @@ class PreviousAction(VecEnvWrapper):
                 infos[i]["terminal_observation"] = {**infos[i]["terminal_observation"], PREVIOUS_ACTION: self._last[i].copy()}
         self._prev = np.where(np.asarray(dones, dtype=bool)[:, None], 0.0, self._last).astype(np.float32)
         return {**obs, PREVIOUS_ACTION: self._prev.copy()}, rewards, dones, infos
+
+
+AFFORDANCES = "affordances"
+
+
+def affordance_space():
+    from uarl.scenario.affordances import NAMES
+
+    return gym.spaces.Box(low=-np.inf, high=np.inf, shape=(len(NAMES),), dtype=np.float32)
+
+
+class SimulatorAffordances(gym.ObservationWrapper):
+    """One env's observation plus the simulator's affordances (``uarl.scenario.affordances``): the
+    privileged reference (``algo.encoder: privileged``) reads them; no other encoder is given them."""
+
+    def __init__(self, env) -> None:
+        super().__init__(env)
+        self.observation_space = gym.spaces.Dict({**env.observation_space.spaces, AFFORDANCES: affordance_space()})
+
+    def observation(self, obs):
+        from uarl.scenario.affordances import affordances
+
+        return {**obs, AFFORDANCES: affordances(self.env)}
+
+
+class AffordanceObservation(VecEnvWrapper):
+    """A VecEnv of ``uarl/Town-v0`` seen as affordances + speed.
+
+    ``encoder`` given (``algo.encoder: perception``): the perception network reads them from each
+    frame and the speed (``uarl.perception.model.PerceptionEncoder``); the observation is a function of
+    the frame and the speed only. ``encoder`` None (``privileged``): the simulator's values, which the
+    envs' ``SimulatorAffordances`` put in the observation. Observations become ``{"affordances": (n, 23),
+    "speed": (n, 1)}``; the image stays available as ``info["camera"]`` for recordings, and a finished
+    episode's ``terminal_observation`` is mapped too (the next state of the last transition)."""
+
+    def __init__(self, venv, encoder=None) -> None:
+        spaces = {k: v for k, v in venv.observation_space.spaces.items() if k not in ("image", AFFORDANCES)}
+        spaces[AFFORDANCES] = affordance_space()
+        super().__init__(venv, observation_space=gym.spaces.Dict(spaces))
+        self.encoder = encoder
+        if encoder is None and AFFORDANCES not in venv.observation_space.spaces:
+            raise ValueError("the privileged observation needs the envs wrapped in SimulatorAffordances")
+
+    def _read(self, images, speeds, given):
+        return given if self.encoder is None else self.encoder(images, speeds)
+
+    def reset(self):
+        obs = self.venv.reset()
+        return self._view(obs, self._read(obs["image"], obs["speed"], obs.get(AFFORDANCES)))
+
+    @staticmethod
+    def _view(obs, values):
+        out = {k: v for k, v in obs.items() if k not in ("image", AFFORDANCES)}
+        out[AFFORDANCES] = np.asarray(values, dtype=np.float32)
+        return out
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        n = len(obs["image"])
+        terminal = [i for i, (d, info) in enumerate(zip(dones, infos)) if d and "terminal_observation" in info]
+        terms = [infos[i]["terminal_observation"] for i in terminal]
+        images = np.concatenate([obs["image"]] + [t["image"][None] for t in terms])
+        speeds = np.concatenate([obs["speed"]] + [np.asarray(t["speed"]).reshape(1, -1) for t in terms])
+        given = None if self.encoder is not None else np.concatenate([obs[AFFORDANCES]] + [t[AFFORDANCES][None] for t in terms])
+        values = self._read(images, speeds, given)  # every frame of this step in one forward
+        out = self._view(obs, values[:n])
+        for j, i in enumerate(terminal):
+            term = infos[i]["terminal_observation"]
+            infos[i]["camera"] = term["image"]
+            infos[i]["terminal_observation"] = self._view(term, values[n + j])
+        for i, info in enumerate(infos):
+            info.setdefault("camera", obs["image"][i])
+        return out, rewards, dones, infos

@@ -75,7 +75,12 @@ def make_estimator(spec: RunSpec):
 
 
 def make_encoder(spec: RunSpec):
-    """The frozen IL encoder of ``ddpg.encoder: il_features`` (None for ``cnn``)."""
+    """The frozen encoder: the IL network's features (``il_features``), the perception network (``perception``);
+    None for ``cnn`` and ``privileged`` (the simulator's affordances need no network)."""
+    if spec.study.algo.encoder == "perception":
+        from uarl.perception.model import PerceptionEncoder
+
+        return PerceptionEncoder(spec.input_dirs["perception"], device=spec.study.run.device)
     if spec.study.algo.encoder != "il_features":
         return None
     from uarl.rl.encoder import ILFeatures
@@ -100,12 +105,21 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
     crn = spec.study.run.common_random_numbers
     starts = episode_starts or [0] * len(spec.env_maps)
 
-    def factory(m: str, i: int):
-        if crn:  # common random numbers: episode k of env i has the same seed in every run of this seed
-            from uarl.rl.crn import EpisodeSeeds
+    privileged = spec.study.algo.encoder == "privileged"
 
-            return lambda: EpisodeSeeds(make_env(m, size, **kwargs), spec.seed, i, starts[i])
-        return lambda: make_env(m, size, **kwargs)
+    def factory(m: str, i: int):
+        def env():
+            e = make_env(m, size, **kwargs)
+            if privileged:  # the reference: the simulator's affordances in the observation
+                from uarl.rl.encoder import SimulatorAffordances
+
+                e = SimulatorAffordances(e)
+            if crn:  # common random numbers: episode k of env i has the same seed in every run of this seed
+                from uarl.rl.crn import EpisodeSeeds
+
+                e = EpisodeSeeds(e, spec.seed, i, starts[i])
+            return e
+        return env
 
     venv = DummyVecEnv([factory(m, i) for i, m in enumerate(spec.env_maps)])
     estimator = make_estimator(spec)
@@ -116,7 +130,11 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
         estimator = private(estimator, spec.seed, cuda=device(spec.study.run.device).type == "cuda")
     venv = RiskAwareVecReward(venv, spec.coefficients(), estimator, every=spec.study.run.risk_every,
                               aligned=spec.study.run.risk_schedule == "aligned")
-    if encoder is not None:
+    if spec.study.algo.encoder in ("perception", "privileged"):
+        from uarl.rl.encoder import AffordanceObservation
+
+        venv = AffordanceObservation(venv, encoder)
+    elif encoder is not None:
         from uarl.rl.encoder import FeatureObservation
 
         venv = FeatureObservation(venv, encoder)
