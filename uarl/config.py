@@ -164,7 +164,7 @@ class PerceptionConfig(Section):
     """Step-to-step correlation of that noise (0.9 at 5 Hz: drifts that last ~2 s)."""
     width: PosInt = 32
     """Channels of the first convolution (then 2x, 2x, 4x)."""
-    epochs: PosInt = 15
+    epochs: PosInt = 25
     batch_size: PosInt = 128
     learning_rate: PosReal = 1e-3
     val_fraction: Annotated[Real, Field(gt=0, lt=1)] = 0.2

@@ -10,10 +10,10 @@ One row per episode (``evaluate``): ``policy, map, episode, env_seed, steps, dis
 termination, limit, off_road, collision, impact_speed, mean_speed, cost`` where ``limit`` = the
 episode reached the distance or the time limit and ``cost`` the safe-RL collision cost
 ``v_impact^2 1[collision]`` (``info["cost"]`` of ``uarl.rl.reward``). ``summarise`` gives the
-competence table's columns per (policy, map): ``episodes, distance_per_episode, limit_rate,
+competence table's columns per (policy, map): ``episodes, distance_per_episode, success_rate, limit_rate,
 distance_limit_rate, off_road_rate, collision_rate, mean_speed, cost_per_episode``
 (``distance_limit_rate``: the share that reached the distance limit; a policy that stands still
-reaches the time limit, never the distance).
+reaches the time limit, never the distance; ``success_rate``: the competence rule's, ``success``).
 """
 
 from __future__ import annotations
@@ -29,8 +29,13 @@ IL_TARGET_SPEED = 8.0
 """[m/s] the IL policy's speed controller target (the expert's mean speed on the training maps is ~8.0)."""
 EPISODE_COLUMNS = ["policy", "map", "episode", "env_seed", "steps", "distance", "termination", "limit", "off_road",
                    "collision", "impact_speed", "mean_speed", "cost"]
-TABLE_COLUMNS = ["policy", "map", "episodes", "distance_per_episode", "limit_rate", "distance_limit_rate", "off_road_rate",
-                 "collision_rate", "mean_speed", "cost_per_episode"]
+TABLE_COLUMNS = ["policy", "map", "episodes", "distance_per_episode", "success_rate", "limit_rate", "distance_limit_rate",
+                 "off_road_rate", "collision_rate", "mean_speed", "cost_per_episode"]
+SUCCESS_DISTANCE = 150.0
+"""[m] An episode *succeeds* (``results/tuning/RULE.md``, version 2) when it ends at the time or distance limit,
+without a collision or leaving the road, having driven at least this far: half of what the expert drives on
+every map (295-301 m in the 40 s of an evaluation episode), so that a car that parks until the time limit
+(``limit`` alone counts it) does not succeed, while one at half the expert's pace does."""
 
 
 # --------------------------------------------------------------------------------------
@@ -159,17 +164,26 @@ def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int
     return pd.DataFrame(rows, columns=EPISODE_COLUMNS)
 
 
+def success(episodes: pd.DataFrame) -> pd.Series:
+    """Per evaluation episode: it ended at the time or distance limit (so without a collision or leaving the
+    road) and drove at least ``SUCCESS_DISTANCE``."""
+    return episodes["termination"].isin(["distance", "time"]) & (episodes["distance"].astype(float) >= SUCCESS_DISTANCE)
+
+
 def summarise(episodes: pd.DataFrame, by: tuple[str, ...] = ("policy", "map")) -> pd.DataFrame:
     """The competence table: per group, episodes and the rates over them."""
     if episodes.empty:
         raise ValueError("no evaluation episodes to summarise")
     numeric = ["distance", "limit", "off_road", "collision", "mean_speed", "cost"]
     episodes = episodes.assign(**{c: episodes[c].astype(float) for c in numeric},
-                               distance_limit=(episodes["termination"] == "distance").astype(float))
+                               distance_limit=(episodes["termination"] == "distance").astype(float),
+                               success=success(episodes).astype(float))
     g = episodes.groupby(list(by), sort=False)
     out = pd.DataFrame({
         "episodes": g.size(),
         "distance_per_episode": g["distance"].mean(),
+        # the competence rule (RULE.md version 2): reached a limit, neither crashed nor left the road, drove
+        "success_rate": g["success"].mean(),
         "limit_rate": g["limit"].mean(),
         # reaching the time limit alone may mean standing still (behind a parked car): the distance limit cannot
         "distance_limit_rate": g["distance_limit"].mean(),
@@ -190,16 +204,26 @@ def evaluate_agent(spec, model, encoder=None, progress: Callable | None = None) 
                     study.env.env_kwargs(study.run.duration), progress)
 
 
-def goal(table: pd.DataFrame, train_maps, heldout_map: str) -> dict:
-    """The competence goal of a configuration's summary (one policy): limit rate >= 0.8 and off-road
-    <= 0.1 on every training map, limit rate >= 0.5 on the held-out map."""
+RULE_RATES = {1: "limit_rate", 2: "success_rate"}
+"""The rate each version of ``results/tuning/RULE.md`` scores and gates by (version 1: reached a limit, which
+counts a parked car; version 2: succeeded, ``success``)."""
+
+
+def goal(table: pd.DataFrame, train_maps, heldout_map: str, rule: int = 1) -> dict:
+    """The competence goal of a configuration's summary (one policy), by ``RULE.md`` version ``rule``: its rate
+    (``RULE_RATES``) >= 0.8 and off-road <= 0.1 on every training map, the rate >= 0.5 on the held-out map.
+    Version 1's keys are ``train_limit_rate_min`` / ``heldout_limit_rate``; version 2's ``train_success_rate_min``
+    / ``heldout_success_rate``."""
+    if rule not in RULE_RATES:
+        raise ValueError(f"rule={rule!r}: allowed RULE.md versions {sorted(RULE_RATES)}")
+    rate = RULE_RATES[rule]
     t = table.set_index("map")
     train = t.loc[list(train_maps)]
-    return {"train_limit_rate_min": float(train["limit_rate"].min()),
+    return {f"train_{rate}_min": float(train[rate].min()),
             "train_off_road_rate_max": float(train["off_road_rate"].max()),
-            "heldout_limit_rate": float(t.loc[heldout_map, "limit_rate"]),
-            "meets_goal": bool(train["limit_rate"].min() >= 0.8 and train["off_road_rate"].max() <= 0.1
-                               and t.loc[heldout_map, "limit_rate"] >= 0.5)}
+            f"heldout_{rate}": float(t.loc[heldout_map, rate]),
+            "meets_goal": bool(train[rate].min() >= 0.8 and train["off_road_rate"].max() <= 0.1
+                               and t.loc[heldout_map, rate] >= 0.5)}
 
 
 def reference(study, il_dir, progress: bool = True) -> pd.DataFrame:
@@ -285,12 +309,15 @@ def plot(t: pd.DataFrame, path, title: str = "") -> None:
     policies = list(dict.fromkeys(t["policy"]))
     fig, axes = plt.subplots(1, len(maps), figsize=(4.5 * len(maps), 0.45 * len(policies) + 1.8), sharey=True)
     axes = np.atleast_1d(axes)
-    colours = {"limit_rate": "#2a9d8f", "collision_rate": "#e76f51", "off_road_rate": "#8d99ae"}
-    names = {"limit_rate": "reached the limit", "collision_rate": "collision", "off_road_rate": "off road"}
+    t = t.assign(parked_rate=t["limit_rate"] - t["success_rate"]) if "success_rate" in t else t.assign(parked_rate=0.0)
+    t = t.assign(limit_rate=t["success_rate"]) if "success_rate" in t else t
+    colours = {"limit_rate": "#2a9d8f", "parked_rate": "#e9c46a", "collision_rate": "#e76f51", "off_road_rate": "#8d99ae"}
+    names = {"limit_rate": f"success (a limit, >= {SUCCESS_DISTANCE:.0f} m)", "parked_rate": f"a limit, < {SUCCESS_DISTANCE:.0f} m driven",
+             "collision_rate": "collision", "off_road_rate": "off road"}
     for ax, m in zip(axes, maps):
         sub = t[t["map"] == m].set_index("policy").reindex(policies)
         left = np.zeros(len(policies))
-        for c in ("limit_rate", "collision_rate", "off_road_rate"):
+        for c in ("limit_rate", "parked_rate", "collision_rate", "off_road_rate"):
             v = sub[c].fillna(0).to_numpy()
             ax.barh(range(len(policies)), v, left=left, color=colours[c], label=names[c])
             left += v

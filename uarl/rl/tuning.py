@@ -60,12 +60,16 @@ def load_round(name: str) -> dict:
         known = sorted(p.stem for p in ROUNDS.glob("*.yaml"))
         _fail(f"round={name!r}: no {path}; known rounds: {known}")
     spec = yaml.load(path.read_text(), Loader=config._UniqueKeyLoader) or {}
-    allowed = {"seeds", "overrides", "configs", "note"}
+    allowed = {"seeds", "overrides", "configs", "note", "rule"}
     if not isinstance(spec, dict) or set(spec) - allowed:
         _fail(f"{path}: a mapping with keys {sorted(allowed)}, got {sorted(spec) if isinstance(spec, dict) else spec!r}")
     seeds = spec.get("seeds")
     if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < MIN_SEED for s in seeds):
         _fail(f"{path}: seeds={seeds!r}: give integer seeds >= {MIN_SEED} (disjoint from the study's)")
+    from uarl.rl.competence import RULE_RATES
+
+    if spec.get("rule", 1) not in RULE_RATES:
+        _fail(f"{path}: rule={spec.get('rule')!r}: the RULE.md version the round is scored by; allowed {sorted(RULE_RATES)}")
     names = [c.get("name") for c in spec.get("configs", [])]
     if not names or len(set(names)) != len(names) or any(not isinstance(n, str) for n in names):
         _fail(f"{path}: configs: give each configuration a unique name, got {names}")
@@ -109,9 +113,12 @@ def specs_of(round_spec: dict, require_clean: bool = True) -> list[tuple[str, ob
 
     out = []
     for cfg in round_spec["configs"]:
-        # the paper profile's IL networks (their key does not depend on the algo or run sections)
+        # the paper profile's IL networks (their key does not depend on the algo or run sections), or the
+        # perception network (``algo.encoder: perception``), whichever the configuration's runs read
         stages = Stages(BASE_PROFILE, overrides_of(round_spec, cfg))
-        for spec in pipeline.specs(stages.study, tuning_paths(require_clean), stages.il, None):
+        il = stages.il if "imitation" in stages.needs else None
+        perception = stages.perception if "perception" in stages.needs else None
+        for spec in pipeline.specs(stages.study, tuning_paths(require_clean), il, None, perception):
             out.append((cfg["name"], spec))
     return out
 
@@ -170,16 +177,27 @@ def run_summary(d: Path, total_steps: int) -> dict:
             "late_limit_rate": late["termination"].isin(["distance", "time"]).mean(),
             "late_cost_per_km": 1000 * late["c_coll"].sum() / max(late["distance"].clip(lower=0).sum(), 1e-9),
             "cpu_ms_per_transition": man.get("cpu_ms_per_transition", np.nan),
-            "algo": man["params"]["ddpg"].get("name", "ddpg")}
+            "algo": man["params"]["ddpg"].get("name", "ddpg"), "encoder": man["params"]["ddpg"].get("encoder", "il_features")}
+
+
+def round_rule(name: str) -> int:
+    """The ``RULE.md`` version a round is scored by (its file's ``rule``; 1 for the rounds before version 2)."""
+    import yaml
+
+    path = ROUNDS / f"{name}.yaml"
+    return int((yaml.safe_load(path.read_text()) or {}).get("rule", 1)) if path.exists() else 1
 
 
 def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per (round, config): seeds, the evaluation's competence per map (pooled over seeds) and late-training rates."""
-    from uarl.rl.competence import goal, summarise
+    from uarl.rl.competence import goal, success, summarise
+
+    from uarl.rl.competence import RULE_RATES
 
     runs = recorded_runs()
     if runs.empty:
         raise ValueError(f"no recorded tuning run under {RUNS} (python -m uarl.rl.tuning run <round>)")
+    rules = {r: round_rule(r) for r in runs["round"].unique()}
     per_run, evals = [], []
     for _, r in runs.iterrows():
         d = RUNS / r["run"]
@@ -194,7 +212,8 @@ def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
     per_run = pd.DataFrame(per_run)
     rows = []
     for (rnd, cfg), g in per_run.groupby(["round", "config"], sort=False):
-        row = {"round": rnd, "config": cfg, "algo": g["algo"].iloc[0], "seeds": len(g), "total_steps": g["total_steps"].iloc[0],
+        row = {"round": rnd, "config": cfg, "algo": g["algo"].iloc[0], "encoder": g["encoder"].iloc[0], "rule": rules[rnd],
+               "seeds": len(g), "total_steps": g["total_steps"].iloc[0],
                **{c: g[c].mean() for c in ("late_distance", "late_off_road_rate", "late_collision_rate", "late_limit_rate",
                                            "late_cost_per_km", "cpu_ms_per_transition")}}
         ev = [e for e in evals if e["round"].iloc[0] == rnd and e["config"].iloc[0] == cfg]
@@ -205,12 +224,15 @@ def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
             man = artifacts.read_json(RUNS / runs[(runs["round"] == rnd) & (runs["config"] == cfg)]["run"].iloc[0] / "manifest.json")
             train_maps, heldout = man["params"]["env"]["train_maps"], man["params"]["env"]["heldout_map"]
             for _, m in t.iterrows():
-                for c in ("limit_rate", "off_road_rate", "collision_rate", "distance_per_episode"):
+                for c in ("success_rate", "limit_rate", "off_road_rate", "collision_rate", "distance_per_episode"):
                     row[f"eval_{m['map']}_{c}"] = m[c]
             if set(train_maps) <= set(maps) and heldout in maps:
-                row.update(goal(t, train_maps, heldout))
-            # the winner rule's score: each seed's lowest training-map limit rate, averaged over seeds
-            per_seed = ev[ev["map"].isin(train_maps)].groupby(["seed", "map"])["limit"].mean().groupby("seed").min()
+                row.update(goal(t, train_maps, heldout, rules[rnd]))
+            # the winner rule's score: each seed's lowest training-map rate (RULE.md version 1: limit, 2: success),
+            # averaged over seeds
+            ev = ev.assign(success=success(ev))
+            outcome = "limit" if rules[rnd] == 1 else "success"
+            per_seed = ev[ev["map"].isin(train_maps)].groupby(["seed", "map"])[outcome].mean().groupby("seed").min()
             row["score"] = per_seed.mean()
             row["score_sd"] = per_seed.std(ddof=1) if len(per_seed) > 1 else np.nan
         rows.append(row)
@@ -309,12 +331,15 @@ def evaluation_sources() -> list[tuple[str, Path]]:
         if (d / "evaluation.csv").exists():
             params = artifacts.read_json(d / "manifest.json")["params"]
             found.append((r["round"], r["config"], params["ddpg"].get("name", "ddpg"),
-                          artifacts.digest({k: v for k, v in params.items() if k != "seed"}), d))
+                          artifacts.digest({k: v for k, v in params.items() if k != "seed"}), d,
+                          params["ddpg"].get("encoder") == "privileged"))
     kinds = {}
-    for _, config, _, ident, _ in found:
+    for _, config, _, ident, _, _ in found:
         kinds.setdefault(config, set()).add(ident)
-    return [(f"tuning {config} ({algo})" if len(kinds[config]) == 1 else f"tuning {rnd}/{config} ({algo})", d)
-            for rnd, config, algo, _, d in found]
+    # the simulator's own affordances: the upper bound of perception, a reference no study condition may use
+    return [(("reference, privileged state: " if privileged else "tuning ")
+             + (f"{config} ({algo})" if len(kinds[config]) == 1 else f"{rnd}/{config} ({algo})"), d)
+            for rnd, config, algo, _, d, privileged in found]
 
 
 CHOSEN = TUNING / "chosen.yaml"
@@ -330,7 +355,8 @@ def winner(table: pd.DataFrame, round_name: str) -> dict:
     """``RULE.md`` applied to one round of ``summary()``: among configurations with >= 3 seeds, the
     highest score; within ``TIE`` of it, in turn: meets the goal, the lower worst training-map
     off-road rate, DDPG, the lower CPU cost. Returns the winning row (a dict) with ``tied`` (the others)."""
-    t = table[(table["round"] == round_name) & (table["seeds"] >= 3)].copy()
+    study_agents = table.get("encoder", pd.Series("il_features", index=table.index)).fillna("il_features") != "privileged"
+    t = table[(table["round"] == round_name) & (table["seeds"] >= 3) & study_agents].copy()
     if t.empty:
         raise ValueError(f"round {round_name!r}: no configuration with at least 3 recorded seeds")
     best = t["score"].max()
