@@ -201,7 +201,10 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     if risk["estimator"] in ("mc_dropout", "mc_dropout_fast"):  # the profile's MC dropout, as the defaults run it
         new["conditions"][1] = {**new["conditions"][1], "risk": default_estimator(risk["params"]["p"], risk["params"]["N"])}
     configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base),
-               "edition2": config.validate(edition2), "new": config.validate(new)}
+               "edition2": config.validate(edition2), "new": config.validate(new),
+               # issue 41's observation: the perception network's affordances (and the privileged reference's)
+               "perception": config.validate(_merge(edition2, {"algo": {"encoder": "perception"}})),
+               "privileged": config.validate(_merge(edition2, {"algo": {"encoder": "privileged"}}))}
     print(f"== RL CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread; "
           f"v1 = profile {first}; edition2 = profile {profile}: {study_new.algo.name}, {study_new.algo.encoder}, "
           f"{study_new.algo.encoder_dtype}{' compiled' if study_new.algo.encoder_compile else ''}, risk_every "
@@ -211,10 +214,15 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     with tempfile.TemporaryDirectory() as d:
         il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})
         il.ensure(lambda out: save_checkpoint(ResNet18Dropout(0.3, width=width), study_p.il, out / member_file(0)))
+        from uarl.perception import model as perception_model
+
+        perception = artifacts.Artifact(root=Path(d), name="perception", kind="perception", params={"bench": True})
+        perception.ensure(lambda out: perception_model.save(perception_model.network(study_new.perception.width),
+                                                            out / perception_model.MODEL))
         for rep in range(reps):
             for label, study in configs.items():
                 P = SimpleNamespace(profile="bench", rl=Path(d) / f"rl{rep}", require_clean=False)
-                for spec, kind in zip(rl.specs(study, P, il, il), ("baseline", "aware")):
+                for spec, kind in zip(rl.specs(study, P, il, il, perception), ("baseline", "aware")):
                     torch.manual_seed(rep)
                     out = rl.run(spec, threads=1)
                     ms.setdefault(f"{label}_{kind}", []).append(spec.artifact.manifest()["cpu_ms_per_transition"])
@@ -241,6 +249,10 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
         "rl_edition2_speedup_vs_reference": ratio("reference_baseline", "edition2_baseline"),
         "rl_edition2_aware_over_baseline": ratio("edition2_aware", "edition2_baseline"),
         "rl_cpu_ms_per_transition": {k: [round(x, 2) for x in v] for k, v in ms.items()},
+        "rl_perception_baseline_ms_per_transition": med["perception_baseline"],
+        "rl_perception_over_edition2_baseline": ratio("perception_baseline", "edition2_baseline"),
+        "rl_perception_aware_over_baseline": ratio("perception_aware", "perception_baseline"),
+        "rl_privileged_baseline_ms_per_transition": med["privileged_baseline"],
     }
     for k, v in med.items():
         print(f"  {k:20s} {v:6.1f} ms/transition  ({1000 / v:5.1f} transitions per CPU-s)")
@@ -249,6 +261,10 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
           f"(goal <= 1.6; the first study's configuration: {res['rl_v1_aware_over_baseline']:.2f})")
     print(f"  edition2 (profile {profile}, its pinned numerics): baseline {res['rl_edition2_speedup_vs_reference']:.2f}x the "
           f"reference, aware / baseline {res['rl_edition2_aware_over_baseline']:.2f}")
+    print(f"  perception observation (edition2's agent on the perception network's affordances): baseline "
+          f"{med['perception_baseline']:.1f} ms = {res['rl_perception_over_edition2_baseline']:.2f}x edition2's baseline "
+          f"{med['edition2_baseline']:.1f} ms (goal <= 1), aware / baseline {res['rl_perception_aware_over_baseline']:.2f}; "
+          f"privileged reference baseline {med['privileged_baseline']:.1f} ms")
     # the profile's RL work at its own configuration's costs
     n_runs = {c.name: len(study_new.seeds_of(c)) for c in study_new.conditions}
     cost = {c.name: med["edition2_aware"] if (c.risk is not None and c.risk.estimator.startswith("mc_dropout")) else med["edition2_baseline"]

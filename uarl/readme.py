@@ -158,13 +158,16 @@ def competence_block(figures: Path) -> str:
     t = pd.read_csv(ROOT / "figures" / "competence.csv")
     maps = list(dict.fromkeys(t["map"]))
     per = " / ".join(maps)
-    lines = [f"| policy | seeds | limit rate ({per}) | reached 300 m | off road | collision | distance per episode (m) |",
+    lines = [f"| policy | seeds | success rate ({per}) | limit rate | off road | collision | distance per episode (m) |",
              "|---|---|---|---|---|---|---|"]
-    for policy, g in t.groupby("policy", sort=False):
+    # the references, the studies' agents and the perception agents; the earlier tuning configurations are in
+    # results/tuning/summary.md
+    shown = [p for p in dict.fromkeys(t["policy"]) if not p.startswith("tuning ") or "perception" in p]
+    for policy, g in t[t["policy"].isin(shown)].groupby("policy", sort=False):
         g = g.set_index("map").reindex(maps)
         f = lambda c, fmt="{:.2f}": " / ".join(fmt.format(v) for v in g[c])  # noqa: E731
         seeds = int(g["seeds"].iloc[0]) if g["seeds"].iloc[0] == g["seeds"].iloc[0] else 0
-        lines.append(f"| {policy} | {seeds or '-'} | {f('limit_rate')} | {f('distance_limit_rate')} | {f('off_road_rate')} "
+        lines.append(f"| {policy} | {seeds or '-'} | {f('success_rate')} | {f('limit_rate')} | {f('off_road_rate')} "
                      f"| {f('collision_rate')} | {f('distance_per_episode', '{:.0f}')} |")
     return "\n".join(lines) + "\n"
 
@@ -172,12 +175,13 @@ def competence_block(figures: Path) -> str:
 def tuning_block(figures: Path) -> str:
     """The tuning rounds' configurations (``results/tuning/summary.csv``), the winner rule's score first."""
     t = pd.read_csv(ROOT / "results" / "tuning" / "summary.csv")
-    lines = ["| round/config | algorithm | seeds | score (min train-map limit rate) | late off-road | late distance (m) "
-             "| eval off-road track / oval | eval limit large | CPU ms/transition |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| round/config | algorithm | observation | seeds | RULE.md | score (min train-map rate of its rule) | late off-road "
+             "| late distance (m) | eval off-road track / oval | eval success large | CPU ms/transition |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in t.itertuples():
-        lines.append(f"| {r.round}/{r.config} | {r.algo} | {r.seeds} | {r.score:.2f} | {r.late_off_road_rate:.2f} "
-                     f"| {r.late_distance:.0f} | {r.eval_track_off_road_rate:.2f} / {r.eval_oval_off_road_rate:.2f} "
-                     f"| {r.eval_large_limit_rate:.2f} | {r.cpu_ms_per_transition:.1f} |")
+        lines.append(f"| {r.round}/{r.config} | {r.algo} | {r.encoder} | {r.seeds} | v{r.rule} | {r.score:.2f} "
+                     f"| {r.late_off_road_rate:.2f} | {r.late_distance:.0f} | {r.eval_track_off_road_rate:.2f} / "
+                     f"{r.eval_oval_off_road_rate:.2f} | {r.eval_large_success_rate:.2f} | {r.cpu_ms_per_transition:.1f} |")
     return "\n".join(lines) + "\n"
 
 
