@@ -27,8 +27,10 @@ def test_the_rl_section_times_the_reference_the_first_study_and_the_profile(tmp_
     monkeypatch.setattr(config, "PARAMS", tmp_path)
     res = bench.bench_rl(steps=20, warmup=40, reps=1, width=8, profile="second", first="first")
     assert res["rl_new_config"] == "profile second's agent at the defaults' numerics"
-    assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "edition2", "new")
-                                                    for k in ("baseline", "aware")}
+    assert set(res["rl_cpu_ms_per_transition"]) == {f"{c}_{k}" for c in ("reference", "v1", "edition2", "new", "perception",
+                                                                          "privileged") for k in ("baseline", "aware")}
+    # issue 41's observation beside today's, in the same run: its baseline cost over edition2's, and its aware / baseline
+    assert res["rl_perception_over_edition2_baseline"] > 0 and res["rl_perception_aware_over_baseline"] > 0
     # "new" is the defaults' numerics, read from uarl.config (the fast path since issue 18), not a copy of them
     numerics = {k: v for k, v in res["rl_new_numerics"].items() if k != "aware_risk"}
     here = resolve_dtype("auto")  # this machine's precision: bf16 where it has bf16 units
