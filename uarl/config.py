@@ -650,12 +650,31 @@ class Study(Section):
 # --------------------------------------------------------------------------------------
 # Loading
 # --------------------------------------------------------------------------------------
-def _describe(err: dict) -> str:
-    loc = ".".join(str(x) for x in err["loc"])
-    msg = err["msg"]
+def _clean_loc(loc) -> str:
+    """A parameter's dotted name from pydantic's error location, without the tags it gives the members of a union
+    (``literal['auto']``, ``function-after[...]``: internal text, never a parameter name)."""
+    return ".".join(str(x) for x in loc if isinstance(x, int) or re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", str(x)))
+
+
+def _message(err: dict) -> str:
     if err["type"] == "extra_forbidden":
-        msg = "unknown parameter"
-    return f"{loc}={err.get('input')!r}: {msg}" if loc else msg
+        return "unknown parameter"
+    return re.sub(r"^Value error, ", "", err["msg"])
+
+
+def _describe_all(errors: list[dict]) -> list[str]:
+    """One line per parameter: a union's alternatives joined by "or" (``'auto'`` or a number), no internals."""
+    grouped: dict[str, tuple] = {}
+    for err in errors:
+        loc = _clean_loc(err["loc"])
+        value, msgs = grouped.setdefault(loc, (err.get("input"), []))
+        if _message(err) not in msgs:
+            msgs.append(_message(err))
+    return [f"{loc}={value!r}: {' or '.join(msgs)}" if loc else " or ".join(msgs) for loc, (value, msgs) in grouped.items()]
+
+
+def _describe(err: dict) -> str:
+    return _describe_all([err])[0]
 
 
 def _allowed(model: type[BaseModel]) -> list[str]:
@@ -676,6 +695,8 @@ def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
     """``spec[a][b] = value`` for ``name = "a.b"``; the name must be a declared parameter."""
     if name in ("profile", "publish", "figures_dir"):
         raise ConfigError(f"{source}: {name!r} cannot be overridden; choose the profile with --profile")
+    if name in ("prereg", "prereg.required"):  # the protocol check is a property of the profile, never switched off
+        raise ConfigError(f"{source}: {name!r} cannot be overridden: a profile's protocol check is set in its params file")
     parts = name.split(".")
     model: Any = Study
     for i, part in enumerate(parts):
@@ -775,7 +796,7 @@ def validate(spec: dict, source: str = "<parameters>", recorded: bool = False) -
     try:
         return Study(**spec)
     except ValidationError as e:
-        lines = [_describe(err) for err in e.errors()]
+        lines = _describe_all(e.errors())
         hint = ""
         for err in e.errors():
             if err["type"] == "extra_forbidden":

@@ -89,9 +89,13 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
             request_save_on_cell_execute=False,
         )
     except BaseException as e:
-        # nothing half-done under the final name; the partial notebook is kept for debugging
+        # nothing half-done under the final name; the partial notebook is kept for debugging (a kernel that died
+        # leaves none: then the notebook as it was started, so the failure still has a file to look at)
         if running.exists():
             os.replace(running, failed)
+            e.failed_notebook = failed
+        elif source_ipynb.exists():
+            os.replace(source_ipynb, failed)
             e.failed_notebook = failed
         raise
     finally:
@@ -120,17 +124,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-p", "--param", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
                     help="override a parameter by its dotted name, e.g. -p algo.buffer_size 5000 (VALUE: YAML, then typed)")
     args = ap.parse_args(argv)
+    from nbclient.exceptions import DeadKernelError
     from papermill.exceptions import PapermillExecutionError
 
     from uarl.artifacts import ArtifactError
     from uarl.config import ConfigError, parse_override
 
+    names = [k for k, _ in args.param]
+    twice = sorted({k for k in names if names.count(k) > 1})
+    if twice:  # the last would win silently (a key given twice in a params file is refused too)
+        print(f"error: -p {', '.join(twice)}: given more than once; give each parameter once", file=sys.stderr)
+        return 2
     overrides = {k: parse_override(v) for k, v in args.param}
     try:
         out = run(args.notebook, args.profile, overrides)
     except (ConfigError, ArtifactError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except DeadKernelError as e:  # killed (an out-of-memory kill, a signal): one line, not nbclient's traceback
+        where = getattr(e, "failed_notebook", None)
+        print(f"error: {args.notebook} (profile {args.profile!r}): the kernel died (killed by a signal or for memory)"
+              + (f" [notebook: {where}]" if where else ""), file=sys.stderr)
+        return 1
     except PapermillExecutionError as e:  # raised in the kernel: one line, the traceback is in the notebook
         where = getattr(e, "failed_notebook", None)
         print(f"error: {args.notebook} (profile {args.profile!r}): {e.ename}: {e.evalue}"

@@ -1,7 +1,7 @@
 """Strict number types for every parameter (config sections, estimator parameters, reward coefficients).
 
 Booleans are not numbers, strings are not numbers (``"0.1"`` is refused, not converted),
-numpy scalars are welcome, reals are finite.
+integers are integers (``20.0`` is refused for an integer), numpy scalars are welcome, reals are finite.
 """
 
 from __future__ import annotations
@@ -29,8 +29,15 @@ def _finite(v: float) -> float:
     return v
 
 
+def _integer(v: Any) -> Any:
+    v = _number(v)
+    if isinstance(v, float):  # 20.0 is not an integer parameter's value (pydantic's lax mode would take it)
+        raise ValueError(f"an integer is needed, not the float {v!r}")
+    return v
+
+
 Real = Annotated[float, BeforeValidator(_number), AfterValidator(_finite)]
-Int = Annotated[int, BeforeValidator(_number)]
+Int = Annotated[int, BeforeValidator(_integer)]
 PosReal = Annotated[Real, Field(gt=0)]
 NonNegReal = Annotated[Real, Field(ge=0)]
 Prob = Annotated[Real, Field(ge=0, le=1)]

@@ -33,9 +33,13 @@ def build(profile: str) -> Path:
     import nbformat
     from nbconvert import HTMLExporter
 
+    from uarl.paths import ROOT
+
+    known = sorted(p.stem for p in (ROOT / "params").glob("*.yaml"))
+    if profile not in known:  # before anything is created
+        raise ValueError(f"profile={profile!r}: no params/{profile}.yaml; allowed: {known}")
     P = paths(profile)
     out = P.root / "report"
-    out.mkdir(parents=True, exist_ok=True)
     exporter = HTMLExporter(template_name="lab")
     exporter.embed_images = True
     rows, made = [], 0
@@ -47,6 +51,7 @@ def build(profile: str) -> Path:
             continue
         nb = nbformat.read(src, as_version=4)
         body, _ = exporter.from_notebook_node(nb)
+        out.mkdir(parents=True, exist_ok=True)
         with artifacts.atomic_path(out / f"{name}.html") as tmp:
             tmp.write_text(body)
         made += 1

@@ -1,0 +1,65 @@
+"""Bad input and hard failures, tried as a new user would: each fails fast, in one line that names the
+parameter and what is allowed, and leaves nothing half-written."""
+
+import pytest
+
+from uarl import config, notebook, report
+
+
+@pytest.mark.parametrize("override, says", [
+    ({"run.total_steps": 300.0}, "run.total_steps=300.0: an integer is needed, not the float 300.0"),
+    ({"conditions": [{"name": "baseline"}, {"name": "a", "l_risk": 0.02,
+                                             "risk": {"estimator": "mc_dropout", "params": {"p": 0.3, "N": 20.0}}}]},
+     "N=20.0: an integer is needed"),
+])
+def test_an_integral_float_is_not_an_integer(override, says):
+    with pytest.raises(config.ConfigError, match=None) as e:
+        config.load("smoke", override)
+    assert says in str(e.value)
+
+
+def test_a_union_parameter_is_described_without_pydantic_internals():
+    with pytest.raises(config.ConfigError) as e:
+        config.load("smoke", {"algo.ent_coef": "0.1"})
+    msg = str(e.value)
+    assert "algo.ent_coef='0.1': Input should be 'auto' or a number is needed, not a string" in msg
+    assert "function-after" not in msg and " at 0x" not in msg and "literal[" not in msg and len(msg.splitlines()) == 1
+
+
+def test_the_protocol_check_cannot_be_switched_off_from_the_command_line():
+    for name in ("prereg.required", "prereg"):
+        with pytest.raises(config.ConfigError, match="cannot be overridden"):
+            config.set_dotted({}, name, False, "-p")
+
+
+def test_a_parameter_given_twice_on_the_command_line_is_refused(capsys):
+    assert notebook.main(["01_data", "--profile", "smoke", "-p", "seed", "1", "-p", "seed", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "-p seed: given more than once" in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_unknown_report_profile_is_refused_before_anything_is_written(capsys, tmp_path, monkeypatch):
+    from uarl import paths
+
+    monkeypatch.setattr(paths, "BUILD", tmp_path)
+    assert report.main(["--profile", "nope"]) == 2
+    assert "profile='nope': no params/nope.yaml; allowed: [" in capsys.readouterr().err
+    assert not (tmp_path / "nope").exists()
+
+
+def test_a_kernel_that_dies_is_one_line_and_keeps_the_notebook(tmp_path, monkeypatch, capsys):
+    """A kill -9 of the kernel (what an out-of-memory kill does): one line, not nbclient's traceback, and the
+    notebook that was running is kept beside the outputs."""
+    src = tmp_path / "notebooks"
+    src.mkdir()
+    (src / "99_die.py").write_text('# %% tags=["parameters"]\nprofile = "smoke"\noverrides = {}\n\n'
+                                   '# %%\nimport os, signal\nos.kill(os.getpid(), signal.SIGKILL)\n')
+    monkeypatch.setattr(notebook, "NOTEBOOKS", src)
+    from uarl import paths
+
+    monkeypatch.setattr(paths, "BUILD", tmp_path / "build")
+    assert notebook.main(["99_die", "--profile", "smoke"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the kernel died" in err[0] and "[notebook: " in err[0], err
+    kept = list((tmp_path / "build" / "smoke" / "notebooks").glob("99_die.failed.*.ipynb"))
+    assert len(kept) == 1 and str(kept[0]) in err[0]
