@@ -204,14 +204,9 @@ front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_tre
 
 # %%
 if R.edition >= 2:
-    pre_commit = prereg.committed_commit(P.figures / prereg.FILE)
-    if pre_commit is None:
-        prereg_state = f"NO committed pre-registration at {P.figures / prereg.FILE} (exploratory)"
-    else:
-        late = prereg.check_records(pre_commit, run_manifests)
-        prereg_state = (f"{prereg.FILE} committed in {pre_commit[:8]}; "
-                        + (f"every one of the {len(runs)} records descends from it" if not late else
-                           f"{len(late)} records do NOT descend from it: {', '.join(late[:10])}"))
+    # the analysis is the registered one only if these parameters render to the committed protocol
+    prereg_state, registered = prereg.protocol_state(study, P, profile, run_manifests)
+    print(f"protocol: {prereg_state}")
     primaries = [ed.primary(per_seed, R.primary_treatment, c, study.prereg, n_boot=R.n_boot, seed=study.seed)
                  for c in R.primary_controls] if R.primary_treatment else []
     second = ed.secondary(per_seed, study.prereg.secondary, alpha=study.prereg.alpha, n_boot=R.n_boot, seed=study.seed)
@@ -357,6 +352,11 @@ elif treatment:
 if R.edition >= 2 and treatment:  # interim until the treatment has its pre-registered seeds
     have = int(per_seed.loc[per_seed["condition"] == treatment, "seed"].nunique())
     ledger = claims.mark_interim(ledger, have, len(study.seeds_of(by_name[treatment])))
+    if have >= len(study.seeds_of(by_name[treatment])):  # the treatment complete, another condition short: said too
+        ledger = claims.mark_short(ledger, per_seed.groupby("condition")["seed"].nunique().to_dict(),
+                                   {c.name: len(study.seeds_of(c)) for c in study.conditions})
+    if study.prereg.required and not registered:  # another analysis than the registered one: every verdict says so
+        ledger = claims.mark_not_final(ledger, prereg_state)
 else:
     ledger = claims.mark_interim(ledger, len(study.run.seeds), 10)  # the protocol's >= 10 paired seeds
 claims.write(ledger, F)

@@ -19,14 +19,20 @@ cd "$main"
 publishing=$(PYTHONPATH="$main" "$py" -c "from uarl.paths import paths; print(int(paths('$profile').publish))")
 [ "$publishing" = 1 ] || { echo "$0: profile=$profile: not a publishing profile (its records stay in build/, nothing to commit); allowed: a profile with publish: true (paper, paper_sac)" >&2; exit 2; }
 
+[ "$cmd" = start ] || [ "$cmd" = sync ] || { echo "$0: command=$cmd: allowed start, sync" >&2; exit 2; }
+# one runner per profile: a second one would remove the first one's worktree under its training
+lock=/tmp/uarl-$profile.runner.lock
+exec 9>"$lock"
+flock -n 9 || { echo "$0: profile $profile already has a runner (pid $(cat "$lock.pid" 2>/dev/null || echo ?)); stop it first" >&2; exit 2; }
+echo $$ > "$lock.pid"
+train=
 if [ "$cmd" = start ]; then
   git worktree remove --force "$src" 2>/dev/null || rm -rf "$src"
   git worktree add -f --detach "$src" HEAD >/dev/null 2>&1
-  (cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" nohup "$py" -m uarl.notebook 05_ddpg --profile "$profile" \
-     > "/tmp/uarl-$profile-05.log" 2>&1 &)
+  (cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" "$py" -m uarl.notebook 05_ddpg --profile "$profile" \
+     > "/tmp/uarl-$profile-05.log" 2>&1; echo $? > "/tmp/uarl-$profile-05.rc") &
+  train=$!
   echo "training $profile in $src (log /tmp/uarl-$profile-05.log)"
-elif [ "$cmd" != sync ]; then
-  echo "$0: command=$cmd: allowed start, sync" >&2; exit 2
 fi
 
 records=$(PYTHONPATH="$main" "$py" -c "from uarl.paths import paths, ROOT; print(paths('$profile').records.relative_to(ROOT))")
@@ -37,7 +43,13 @@ while true; do
     [ -f "$d/manifest.json" ] || continue
     n=$(basename "$d")
     [ -d "$records/$n" ] && continue
-    mkdir -p "$records" && cp -r "$d" "$records/$n" && new+=("$n")
+    # to a staging name, verified (every file as its manifest lists), then renamed: a copy killed half-way
+    # never leaves a folder under a record's name, and a record that does not verify is never committed
+    mkdir -p "$records" && rm -rf "$records/.$n.partial" && cp -r "$d" "$records/.$n.partial"
+    if PYTHONPATH="$main" "$py" -c "import sys; from pathlib import Path; from uarl import records; records.verify(Path(sys.argv[1]), sys.argv[2])" \
+        "$records/.$n.partial" "${n##*-}"; then
+      mv "$records/.$n.partial" "$records/$n" && new+=("$n")
+    else echo "$(date -u +%FT%TZ) $n does not verify: not committed" >&2; rm -rf "$records/.$n.partial"; fi
   done
   if [ ${#new[@]} -gt 0 ]; then
     cp "$src/$(dirname "$records")/inputs.json" "$(dirname "$records")/inputs.json"
@@ -62,5 +74,12 @@ while true; do
     else echo "$(date -u +%FT%TZ) the README did not render: not committed"; fi
   fi
   if [ "$cmd" = sync ] && [ -n "${ONCE:-}" ]; then break; fi
+  if [ -n "$train" ] && ! kill -0 "$train" 2>/dev/null; then  # training ended: one last sync, then say how
+    rc=$(cat "/tmp/uarl-$profile-05.rc" 2>/dev/null || echo "?")
+    if [ -z "${last:-}" ]; then last=1; continue; fi
+    if [ "$rc" = 0 ]; then echo "$(date -u +%FT%TZ) training of $profile finished"; exit 0; fi
+    echo "$(date -u +%FT%TZ) training of $profile FAILED (status $rc): $(grep -m1 '^error:' "/tmp/uarl-$profile-05.log" || tail -1 "/tmp/uarl-$profile-05.log")" >&2
+    exit 1
+  fi
   sleep 240
 done

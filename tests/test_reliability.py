@@ -63,3 +63,28 @@ def test_a_kernel_that_dies_is_one_line_and_keeps_the_notebook(tmp_path, monkeyp
     assert len(err) == 1 and "the kernel died" in err[0] and "[notebook: " in err[0], err
     kept = list((tmp_path / "build" / "smoke" / "notebooks").glob("99_die.failed.*.ipynb"))
     assert len(kept) == 1 and str(kept[0]) in err[0]
+
+
+def test_07_marks_an_analysis_whose_parameters_are_not_the_registered_protocol():
+    """paper_sac's committed protocol: final as registered; with the TOST margin changed after the runs (in the
+    params file or by -p) the analysis says NOT FINAL instead of quoting the commit as if it were the protocol."""
+    from uarl.analysis import prereg
+    from uarl.paths import paths
+
+    study, P = config.load("paper_sac"), paths("paper_sac")
+    text, final = prereg.protocol_state(study, P, "paper_sac", [])
+    assert final and "committed in" in text
+    changed = config.load("paper_sac", {"prereg.equivalence_margin": 0.2})
+    text, final = prereg.protocol_state(changed, P, "paper_sac", [])
+    assert not final and text.startswith(prereg.NOT_FINAL) and "--check" in text
+
+
+def test_a_missing_record_marks_every_verdict_that_rests_on_the_runs():
+    from uarl.analysis import claims
+
+    rows = [{"claim": "a", "verdict": "reproduced", "source": "steps.parquet"},
+            {"claim": "b", "verdict": "reproduced", "source": "figures/table1.csv"}]
+    marked = claims.mark_short(rows, {"baseline": 10, "constant": 9}, {"baseline": 10, "constant": 10})
+    assert marked[0]["verdict"] == "interim (constant 9 of 10 seeds): reproduced" and marked[1] == rows[1]
+    assert claims.mark_short(rows, {"baseline": 10}, {"baseline": 10}) == rows
+    assert claims.mark_not_final(rows, "x")[0]["verdict"].startswith("NOT FINAL")

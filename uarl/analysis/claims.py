@@ -237,6 +237,28 @@ def mark_interim(rows: list[dict], seeds: int, required: int, study_sources=("st
     return out
 
 
+STUDY_SOURCES = ("steps.parquet", "collisions.csv", "figures/study_", "figures/risk_signal_policies")
+"""Claims whose source is the study's runs (the tables of 01-03 are complete and keep their verdicts)."""
+
+
+def mark(rows: list[dict], prefix: str, study_sources=STUDY_SOURCES) -> list[dict]:
+    """Every verdict that rests on the study's runs prefixed with ``prefix`` (e.g. why it is not final)."""
+    return [{**r, "verdict": f"{prefix}: {r['verdict']}"} if any(s in str(r.get("source", "")) for s in study_sources) else r
+            for r in rows]
+
+
+def mark_not_final(rows: list[dict], why: str) -> list[dict]:
+    """The analysis is not the registered one (``uarl.analysis.prereg.protocol_state``): its verdicts say so."""
+    return mark(rows, "NOT FINAL (not the registered protocol)")
+
+
+def mark_short(rows: list[dict], have: dict, required: dict) -> list[dict]:
+    """While any condition has fewer recorded seeds than the protocol names (a record missing, a study in
+    progress), every verdict that rests on the runs says which."""
+    short = [f"{c} {have.get(c, 0)} of {n}" for c, n in required.items() if have.get(c, 0) < n]
+    return mark(rows, f"interim ({', '.join(short)} seeds)") if short else rows
+
+
 def write(rows: list[dict], directory: str | Path, name: str = "claims") -> list[Path]:
     from uarl import artifacts
 

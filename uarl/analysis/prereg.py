@@ -232,6 +232,29 @@ def require(study, P, profile: str) -> str | None:
     return commit
 
 
+NOT_FINAL = "NOT FINAL:"
+"""How the protocol line of ``answer.md`` opens when the analysis is not the registered one."""
+
+
+def protocol_state(study, P, profile: str, manifests: list[dict]) -> tuple[str, bool]:
+    """What 07 says of the protocol behind its analysis, and whether the analysis is the registered one: the
+    committed ``prereg.md`` must be what the parameters analysed render to (``render``; a margin, a seed list
+    or a condition changed after the runs, in the params file or by ``-p``, makes it another analysis), and
+    every record must descend from its commit. (text, final)."""
+    path = P.figures / FILE
+    commit = committed_commit(path)
+    if commit is None:
+        return f"NO committed pre-registration at {path} (exploratory)", False
+    if path.read_text() != render(study, profile):
+        return (f"{NOT_FINAL} the parameters analysed do not render to the protocol committed in {commit[:8]} "
+                f"({path.name}: python -m uarl.analysis.prereg --profile {profile} --check): an exploratory analysis, "
+                f"no verdict below is the registered one"), False
+    late = check_records(commit, manifests)
+    if late:
+        return f"{FILE} committed in {commit[:8]}; {len(late)} records do NOT descend from it: {', '.join(late[:10])}", False
+    return f"{FILE} committed in {commit[:8]}; every one of the {len(manifests)} records descends from it", True
+
+
 def check_records(prereg_commit: str, manifests: list[dict]) -> list[str]:
     """Runs whose recorded commit does not descend from the pre-registration's (an empty list: none). A commit
     this repository does not hold (a sitting whose commits never landed) is named as such: such a record
