@@ -40,6 +40,9 @@ class EpisodeSeeds(gym.Wrapper):
     whatever seed the caller passes (stable-baselines3 passes one at the first reset, none after).
     ``info["episode_seed"]`` on every reset and step names the episode's seed."""
 
+    RESUME_STATE = ("episodes", "current")
+    """What a checkpoint keeps (``uarl.rl.resume``)."""
+
     def __init__(self, env, seed: int, env_index: int, start: int = 0):
         super().__init__(env)
         if start < 0:

@@ -138,6 +138,8 @@ class PreviousAction(VecEnvWrapper):
     ``terminal_observation`` carries the action that ended it. What the agent did, nothing the
     camera does not show is added."""
 
+    RESUME_STATE = ("_prev", "_last")
+
     def __init__(self, venv) -> None:
         spaces = dict(venv.observation_space.spaces)
         spaces[PREVIOUS_ACTION] = gym.spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)

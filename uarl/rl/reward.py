@@ -103,6 +103,9 @@ class RiskAwareVecReward(VecEnvWrapper):
     forwards run at batch 1.
     """
 
+    RESUME_STATE = ("_t", "_age", "_g", "_signal")
+    """What a checkpoint keeps (``uarl.rl.resume``): the schedule's clocks and the values held."""
+
     def __init__(self, venv, coefficients: RewardCoefficients, estimator=None, every: int = 1, aligned: bool = False):
         super().__init__(venv)
         _check(coefficients, estimator)

@@ -109,7 +109,9 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
 
     def factory(m: str, i: int):
         def env():
-            e = make_env(m, size, **kwargs)
+            from uarl.rl.resume import Replayable
+
+            e = Replayable(make_env(m, size, **kwargs))  # how the episode in flight came about: exact resumes
             if privileged:  # the reference: the simulator's affordances in the observation
                 from uarl.rl.encoder import SimulatorAffordances
 
@@ -143,6 +145,15 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
 
         venv = PreviousAction(venv)
     return venv
+
+
+def _estimator_of(venv):
+    """The risk estimator inside a run's vector env (None without one)."""
+    while venv is not None:
+        if hasattr(venv, "estimator") and hasattr(venv, "every"):
+            return venv.estimator
+        venv = getattr(venv, "venv", None)
+    return None
 
 
 def _new_model(spec: RunSpec, venv):
@@ -381,7 +392,10 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 model = _new_model(spec, venv)
                 episodes, collisions, diagnostics, next_episode, recorded = [], [], [], 0, 0
             else:
-                model = algos.get(spec.algo).load(ckpt / state["model"], env=venv, device=device(run_cfg.device))
+                # an exact checkpoint goes on from the observation it stood at (its episodes are replayed below);
+                # stable-baselines3's default would reset every environment (new episodes: the seeds shift)
+                model = algos.get(spec.algo).load(ckpt / state["model"], env=venv, device=device(run_cfg.device),
+                                                  force_reset="resume" not in state)
                 model.load_replay_buffer(ckpt / state["replay"])
                 episodes = pd.read_csv(staging / EPISODES).to_dict("records") if state["episodes"] else []
                 collisions = pd.read_csv(staging / COLLISIONS).to_dict("records") if state["collisions"] else []
@@ -390,6 +404,8 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                     if state.get("diagnostics") else []
                 next_episode, recorded = state["next_episode"], state["recorded"]
                 steps_log = read_steps(staging / STEPS, state["steps"])
+                if "resume" not in state:  # a checkpoint of before exact resumes: its episodes in flight restart
+                    facts["resume"] = "episodes in flight restarted (not exact)"
                 for f in (staging / "recorded").glob("ep_*.npz"):  # recorded after the checkpoint: will be re-recorded
                     if int(f.stem[3:]) >= next_episode:
                         f.unlink()
@@ -398,6 +414,13 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
             logger.diagnostics = diagnostics
             if state is not None:
                 logger.steps = steps_log
+            if state is not None and "resume" in state:  # where every stream and episode stood (uarl.rl.resume)
+                import pickle
+
+                from uarl.rl import resume
+
+                resume.restore(pickle.loads((ckpt / state["resume"]).read_bytes()), model, venv, _estimator_of(venv), logger)
+                facts["resume"] = "exact"
 
             def checkpoint(step: int) -> None:
                 logger.flush()
@@ -408,8 +431,15 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                 with artifacts.atomic_path(ckpt / replay_name) as tmp:
                     model.save_replay_buffer(tmp.with_suffix(".pkl"))
                     os.replace(tmp.with_suffix(".pkl"), tmp)
+                import pickle
+
+                from uarl.rl import resume
+
+                resume_name = f"resume_{step}.pkl"
+                with artifacts.atomic_path(ckpt / resume_name) as tmp:
+                    tmp.write_bytes(pickle.dumps(resume.capture(model, venv, _estimator_of(venv), logger)))
                 artifacts.write_json(ckpt / STATE, {
-                    "key": art.key, "step": step, "model": model_name, "replay": replay_name,
+                    "key": art.key, "step": step, "model": model_name, "replay": replay_name, "resume": resume_name,
                     "episodes": len(logger.episodes), "collisions": len(logger.collisions),
                     "diagnostics": len(logger.diagnostics), "next_episode": logger.next_episode, "recorded": logger.recorded,
                     "steps": len(logger.steps["step"]),
@@ -417,7 +447,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                     "seconds": before + time.perf_counter() - t0,  # wall time of every segment up to here
                 })
                 for f in ckpt.iterdir():  # older checkpoints
-                    if f.name not in (model_name, replay_name, STATE) and not f.name.startswith("."):
+                    if f.name not in (model_name, replay_name, resume_name, STATE) and not f.name.startswith("."):
                         f.unlink()
 
             start = model.num_timesteps
@@ -436,15 +466,19 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
                     logger.step(step, self.locals["actions"], self.locals["new_obs"], self.locals["dones"], self.locals["infos"])
                     if step // diag_every > (step - n_envs) // diag_every:
                         logger.diagnose(step, model)
-                    if step // every > (step - n_envs) // every and step < total:
-                        checkpoint(step)
                     if step % (10 * n_envs) == 0:
                         artifacts.write_json(staging / PROGRESS, {**logger.progress(step, total),
                                                                   "sps": (step - start) / (time.perf_counter() - t0)})
                     return step < limit
 
-            if limit > start:
-                model.learn(total_timesteps=limit - start, callback=Callback(), reset_num_timesteps=False, progress_bar=False)
+            # learn in segments that end at the checkpoints: between two calls of learn the last transition is
+            # stored and its update done, so a checkpoint there is a state the run passes through (exact resumes)
+            while model.num_timesteps < limit:
+                target = min(limit, (model.num_timesteps // every + 1) * every)
+                model.learn(total_timesteps=target - model.num_timesteps, callback=Callback(), reset_num_timesteps=False,
+                            progress_bar=False)
+                if model.num_timesteps < min(limit, total) and model.num_timesteps >= target:
+                    checkpoint(model.num_timesteps)
             step = model.num_timesteps
             venv.close()
             if step < total:
