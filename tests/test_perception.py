@@ -193,3 +193,49 @@ def test_the_perception_network_trains_and_scores_every_affordance(tmp_path):
     out = enc(data["images"][:3], data["speed"][:3, None])
     assert out.shape == (3, len(A.NAMES)) and np.all(np.isfinite(out))
     np.testing.assert_allclose(out, model.predict(enc.model, data["images"][:3], data["speed"][:3]), rtol=1e-5, atol=1e-6)
+
+
+def test_the_history_holds_the_last_vectors_in_training_and_in_evaluation():
+    """algo.history 3: the observation is the last 3 affordance vectors, oldest first, the episode's first one
+    standing in for those before it; the evaluation policy builds the same from the same vectors."""
+    from uarl.rl.train import make_vec_env
+
+    study, spec = _venv("privileged")
+    spec.study = study.model_copy(update={"algo": study.algo.model_copy(update={"history": 3})})
+    venv = make_vec_env(spec, None)
+    obs = venv.reset()
+    first = obs["affordances"].reshape(2, 3, -1)
+    assert (first == first[:, :1]).all()
+    seen = [first[:, -1]]
+    for _ in range(6):
+        venv.step_async(np.zeros((2, 2)))
+        obs, _, dones, infos = venv.step_wait()
+        h = obs["affordances"].reshape(2, 3, -1)
+        for i, e in enumerate(venv.venv.venv.venv.envs):
+            if not dones[i]:
+                np.testing.assert_array_equal(h[i, -1], A.affordances(e))
+                np.testing.assert_array_equal(h[i, -2], seen[-1][i])
+        seen.append(h[:, -1])
+    recorded = []
+
+    class Model:
+        def predict(self, o, deterministic):
+            recorded.append(o["affordances"].copy())
+            return np.zeros(2, np.float32), None
+
+    policy = competence.AgentPolicy(Model(), "p", view="privileged", history=3)
+    env = _env("track", seed=1)
+    policy.reset(1)
+    v0 = A.affordances(env)
+    policy({"speed": np.array([5.0], np.float32), "image": None}, env)
+    env.step(np.zeros(2))
+    v1 = A.affordances(env)
+    policy({"speed": np.array([5.0], np.float32), "image": None}, env)
+    np.testing.assert_array_equal(recorded[0], np.concatenate([v0, v0, v0]))
+    np.testing.assert_array_equal(recorded[1], np.concatenate([v0, v0, v1]))
+
+
+def test_history_is_an_option_of_the_affordance_encoders_only():
+    with pytest.raises(config.ConfigError, match="history=2 is an option of the encoders perception and privileged"):
+        config.validate({"algo": {"history": 2}})
+    assert "history" not in pipeline.rl_run_params(config.validate({}), config.validate({}).conditions[0], 0)["ddpg"]

@@ -369,6 +369,10 @@ class AlgoConfig(Section):
     """Output size of the CNN (``encoder: cnn`` only)."""
     share_features_extractor: bool = False
     """One CNN for actor and critic (``encoder: cnn``; in SB3 2.9 trained by the actor loss only)."""
+    history: PosInt = neutral(1)
+    """``encoder: perception`` / ``privileged``: the observation holds the last ``history`` affordance vectors
+    (oldest first; at an episode's start the first one repeated), so that the agent sees how they change from
+    step to step: closing speeds, which one frame does not show. 1: the current one only."""
     previous_action: bool = neutral(False)
     """The agent also observes its own previous action (``prev_action``; zeros at an episode's
     start): what it did, not a privileged simulator quantity."""
@@ -398,6 +402,9 @@ class AlgoConfig(Section):
             if f in self.model_fields_set and self.name not in algos and getattr(self, f) != type(self).model_fields[f].default:
                 raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "
                                  f"(name={self.name!r}); allowed algorithms: ddpg, td3, sac")
+        if self.history != 1 and self.encoder not in ("perception", "privileged"):
+            raise ValueError(f"history={self.history!r} is an option of the encoders perception and privileged only "
+                             f"(encoder={self.encoder!r})")
         if self.encoder != "il_features":
             for f in IL_FEATURES_ONLY:  # unset, or set to the value a profile pins (the old default): not applicable
                 if f in self.model_fields_set and getattr(self, f) != _old_value(type(self).model_fields[f]):

@@ -100,13 +100,16 @@ class AgentPolicy:
     """A trained agent's deterministic policy (no exploration noise) on the observation it was
     trained with: IL features in place of the image (``encoder``), its previous action if it had it."""
 
-    def __init__(self, model, name: str, encoder=None, previous_action: bool = False, view: str = "il_features") -> None:
+    def __init__(self, model, name: str, encoder=None, previous_action: bool = False, view: str = "il_features",
+                 history: int = 1) -> None:
         """``view``: the run's ``algo.encoder`` (``perception``: ``encoder`` reads the affordances from the frame
-        and the speed; ``privileged``: the simulator's, the reference)."""
+        and the speed; ``privileged``: the simulator's, the reference); ``history``: its ``algo.history``."""
         self.model, self.name, self.encoder, self.previous_action, self.view = model, name, encoder, previous_action, view
+        self.history = int(history)
 
     def reset(self, env_seed: int) -> None:
         self._prev = np.zeros(2, dtype=np.float32)
+        self._hist = None
 
     def __call__(self, obs, env) -> np.ndarray:
         from uarl.rl.encoder import AFFORDANCES, PREVIOUS_ACTION, to_features
@@ -119,6 +122,11 @@ class AgentPolicy:
             o = {"speed": obs["speed"], AFFORDANCES: affordances(env)}
         else:
             o = to_features(obs, self.encoder) if self.encoder is not None else dict(obs)
+        if self.history > 1:  # as AffordanceHistory builds it: the episode's first vector stands in for earlier ones
+            v = o[AFFORDANCES]
+            self._hist = np.repeat(v[None], self.history, axis=0) if self._hist is None else \
+                np.concatenate([self._hist[1:], v[None]])
+            o[AFFORDANCES] = self._hist.reshape(-1).copy()
         if self.previous_action:
             o[PREVIOUS_ACTION] = self._prev
         action, _ = self.model.predict(o, deterministic=True)
@@ -198,7 +206,8 @@ def summarise(episodes: pd.DataFrame, by: tuple[str, ...] = ("policy", "map")) -
 def evaluate_agent(spec, model, encoder=None, progress: Callable | None = None) -> pd.DataFrame:
     """A run's final policy on the study's evaluation episodes (training maps and the held-out map)."""
     study = spec.study
-    policy = AgentPolicy(model, spec.condition.name, encoder, study.algo.previous_action, study.algo.encoder)
+    policy = AgentPolicy(model, spec.condition.name, encoder, study.algo.previous_action, study.algo.encoder,
+                         study.algo.history)
     maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
     return evaluate(policy, maps, study.run.eval_episodes_per_map, study.env.image_size,
                     study.env.env_kwargs(study.run.duration), progress)

@@ -236,3 +236,42 @@ class AffordanceObservation(VecEnvWrapper):
         for i, info in enumerate(infos):
             info.setdefault("camera", obs["image"][i])
         return out, rewards, dones, infos
+
+
+class AffordanceHistory(VecEnvWrapper):
+    """The last ``k`` affordance vectors in the observation (``algo.history``), oldest first, as one vector of
+    ``k x 23``: how the road and the objects ahead change from step to step (closing speeds). At an episode's
+    start its first vector stands in for the ones before; a finished episode's ``terminal_observation`` ends
+    with its last vector."""
+
+    RESUME_STATE = ("_hist",)
+
+    def __init__(self, venv, k: int) -> None:
+        dim = venv.observation_space.spaces[AFFORDANCES].shape[0]
+        spaces = dict(venv.observation_space.spaces)
+        spaces[AFFORDANCES] = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(k * dim,), dtype=np.float32)
+        super().__init__(venv, observation_space=gym.spaces.Dict(spaces))
+        self.k, self.dim = int(k), dim
+        self._hist = np.zeros((venv.num_envs, self.k, dim), dtype=np.float32)
+
+    def _out(self, obs, hist):
+        return {**obs, AFFORDANCES: hist.reshape(len(hist), -1).copy()}
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._hist[:] = obs[AFFORDANCES][:, None, :]
+        return self._out(obs, self._hist)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        new = obs[AFFORDANCES]
+        for i, done in enumerate(dones):
+            if done and "terminal_observation" in infos[i]:
+                term = infos[i]["terminal_observation"]
+                last = np.concatenate([self._hist[i, 1:], term[AFFORDANCES][None]])
+                infos[i]["terminal_observation"] = {**term, AFFORDANCES: last.reshape(-1).copy()}
+        self._hist = np.concatenate([self._hist[:, 1:], new[:, None, :]], axis=1)
+        for i, done in enumerate(dones):
+            if done:  # a new episode: its first vector stands in for the ones before
+                self._hist[i] = new[i][None, :]
+        return self._out(obs, self._hist), rewards, dones, infos

@@ -136,6 +136,10 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
         from uarl.rl.encoder import AffordanceObservation
 
         venv = AffordanceObservation(venv, encoder)
+        if spec.study.algo.history > 1:
+            from uarl.rl.encoder import AffordanceHistory
+
+            venv = AffordanceHistory(venv, spec.study.algo.history)
     elif encoder is not None:
         from uarl.rl.encoder import FeatureObservation
 
