@@ -54,8 +54,8 @@ while true; do
   if [ ${#new[@]} -gt 0 ]; then
     cp "$src/$(dirname "$records")/inputs.json" "$(dirname "$records")/inputs.json"
     if "$py" -m uarl.readme >/dev/null; then
-      git add "$records" "$(dirname "$records")/inputs.json" README.md
-      git commit -q -m "Study ($profile): ${new[*]} recorded; README progress" -- "$(dirname "$records")" README.md
+      git add "$records" "$(dirname "$records")/inputs.json" README.md results/*/README.md
+      git commit -q -m "Study ($profile): ${new[*]} recorded; README progress" -- "$(dirname "$records")" README.md results/*/README.md
       echo "$(date -u +%FT%TZ) committed ${new[*]}"
       if [ "$lead" = 1 ]; then  # the lead profile's competence table, from a clean worktree of that commit
         w=/tmp/uarl-$profile-08
@@ -67,6 +67,7 @@ while true; do
           "$py" -m uarl.readme >/dev/null
           git commit -q -m "Competence table with the study's runs recorded so far (08_competence)" -- \
             figures/competence.csv figures/competence.md figures/competence.png figures/manifests/08_competence.json README.md \
+            results/*/README.md \
             && echo "$(date -u +%FT%TZ) competence refreshed" || true
         else echo "$(date -u +%FT%TZ) 08 failed: /tmp/uarl-$profile-08.log"; fi
         git worktree remove --force "$w" 2>/dev/null || true

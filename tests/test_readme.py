@@ -66,12 +66,34 @@ def test_an_unknown_block_is_an_error(tmp_path):
 
 
 def test_the_committed_readme_agrees_with_the_committed_figures():
+    """Every generated block of every document is today's, and each block lives where the front door puts it:
+    the README the claims, who drives and the status; each study's results folder its own answer."""
+    where = {"README.md": {"claims", "drive", "progress"}, "results/paper/README.md": {"answer", "scale"},
+             "results/paper_sac/README.md": {"answer_sac"}, "results/tuning/README.md": {"competence", "tuning", "algorithms"},
+             "results/v1/README.md": {"headline"}}
+    assert set(where) == set(readme.DOCUMENTS) and set().union(*where.values()) == set(readme.BLOCKS)
+    for doc, blocks in where.items():
+        path = readme.ROOT / doc
+        assert {m.group("name") for m in readme.BLOCK.finditer(path.read_text())} == blocks, doc
+        figures = readme.ROOT / readme.DOCUMENTS[doc] if readme.DOCUMENTS[doc] else readme.lead_figures()
+        assert readme.stale_blocks(path, figures) == [], doc
+
+
+def test_the_readme_is_a_front_door_whose_links_resolve():
+    """At most 150 lines, no issue numbers a newcomer cannot follow, and every relative link of the README,
+    the results folders' READMEs and docs/ points at a file or folder of the repository."""
+    import re
+
     text = (readme.ROOT / "README.md").read_text()
-    assert {m.group("name") for m in readme.BLOCK.finditer(text)} == set(readme.BLOCKS) - {"headline"}
-    assert readme.stale_blocks(readme.ROOT / "README.md", readme.lead_figures()) == []
-    v1 = readme.ROOT / "results" / "v1" / "README.md"  # the first study's own table lives with its records
-    assert {m.group("name") for m in readme.BLOCK.finditer(v1.read_text())} == {"headline"}
-    assert readme.stale_blocks(v1, readme.ROOT / "results" / "v1" / "figures") == []
+    assert len(text.splitlines()) <= 150
+    assert not re.search(r"issue \d", text, flags=re.I)
+    docs = [readme.ROOT / "README.md", *sorted((readme.ROOT / "results").glob("*/README.md")), *sorted((readme.ROOT / "docs").glob("*.md"))]
+    for doc in docs:
+        for link in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", doc.read_text()):
+            if "://" in link:
+                continue
+            assert (doc.parent / link).exists(), f"{doc}: link {link} does not resolve"
+    assert all((d / "README.md").exists() for d in (readme.ROOT / "results").iterdir() if d.is_dir())
 
 
 def test_an_interim_second_edition_answer_does_not_take_the_lead(tmp_path):
@@ -128,3 +150,22 @@ def test_the_remaining_time_reads_in_minutes_under_an_hour():
     assert readme.about(0.001) == "about 1 min"  # something remains: never "about 0"
     assert readme.about(2.345) == "about 2.3 h"
     assert readme.about(41.6) == "about 42 h"
+
+
+def test_the_results_readmes_name_every_resumed_record_with_its_step():
+    """results/paper(_sac)/README.md list the second edition's records that were resumed before resumes were
+    exact: exactly those whose manifest has a resumed_from, each with that step."""
+    import json
+    import re
+
+    for profile in ("paper", "paper_sac"):
+        text = (readme.ROOT / "results" / profile / "README.md").read_text()
+        section = text[text.index("## Resumed records"):]
+        listed = {m.group(1): int(m.group(2).replace(",", "")) for m in
+                  re.finditer(r"([a-z_]+_seed\d+) \((?:from )?([\d,]+)\)", section)}
+        resumed = {}
+        for m in (readme.ROOT / "results" / profile / "runs").glob("*/manifest.json"):
+            man = json.loads(m.read_text())
+            if man.get("resumed_from") is not None:
+                resumed[m.parent.name.rsplit("-", 1)[0]] = man["resumed_from"]
+        assert listed == resumed, profile

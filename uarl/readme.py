@@ -172,6 +172,30 @@ def competence_block(figures: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+DRIVE_REFERENCES = ("expert", "il", "random")
+
+
+def _drives(policy: str) -> bool:
+    """The competence rows the README shows: the reference policies, the second edition's baseline, the old agent
+    (the tuning's first choice), the perception agents and the privileged-state reference."""
+    return (policy in DRIVE_REFERENCES or policy.startswith(("baseline (", "reference")) or "perception" in policy
+            or policy.startswith("tuning ddpg_v1_60k"))
+
+
+def drive_block(figures: Path) -> str:
+    """Who can drive (``figures/competence.csv``), in a few rows: success rate per map, off road, collisions."""
+    t = pd.read_csv(ROOT / "figures" / "competence.csv")
+    maps = list(dict.fromkeys(t["map"]))
+    per = " / ".join(maps)
+    lines = [f"| policy | seeds | success ({per}) | off road | collision |", "|---|---|---|---|---|"]
+    for policy, g in t[t["policy"].map(_drives)].groupby("policy", sort=False):
+        g = g.set_index("map").reindex(maps)
+        f = lambda c: " / ".join(f"{v:.2f}" for v in g[c])  # noqa: E731
+        seeds = int(g["seeds"].iloc[0]) if g["seeds"].iloc[0] == g["seeds"].iloc[0] else 0
+        lines.append(f"| {policy} | {seeds or '-'} | {f('success_rate')} | {f('off_road_rate')} | {f('collision_rate')} |")
+    return "\n".join(lines) + "\n"
+
+
 def tuning_block(figures: Path) -> str:
     """The tuning rounds' configurations (``results/tuning/summary.csv``), the winner rule's score first."""
     t = pd.read_csv(ROOT / "results" / "tuning" / "summary.csv")
@@ -250,7 +274,11 @@ def about(hours: float) -> str:
 
 
 BLOCKS = {"progress": progress_block, "answer": answer_block, "answer_sac": second_answer_block, "headline": headline_block, "claims": claims_block, "scale": scale_block,
-          "competence": competence_block, "tuning": tuning_block, "algorithms": algorithms_block}
+          "competence": competence_block, "tuning": tuning_block, "algorithms": algorithms_block, "drive": drive_block}
+
+DOCUMENTS = {"README.md": None, "results/paper/README.md": None, "results/paper_sac/README.md": None,
+             "results/tuning/README.md": None, "results/v1/README.md": "results/v1/figures"}
+"""The documents whose generated blocks this module keeps, each with the figures it reads (None: the lead's)."""
 
 
 def render(text: str, figures: Path) -> str:
@@ -280,22 +308,27 @@ def lead_figures(root: Path = ROOT) -> Path:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--check", action="store_true", help="only report blocks that differ from the figures")
-    ap.add_argument("--readme", type=Path, default=ROOT / "README.md")
-    ap.add_argument("--figures", type=Path, default=lead_figures())
+    ap.add_argument("--readme", type=Path, default=None, help="one document (default: every one of DOCUMENTS)")
+    ap.add_argument("--figures", type=Path, default=None)
     args = ap.parse_args(argv)
-    if args.check:
-        stale = stale_blocks(args.readme, args.figures)
-        if stale:
-            print(f"{args.readme}: blocks {stale} differ from {args.figures}; run python -m uarl.readme", file=sys.stderr)
-            return 1
-        return 0
+    docs = ({args.readme: args.figures or lead_figures()} if args.readme else
+            {ROOT / d: (ROOT / f if f else lead_figures()) for d, f in DOCUMENTS.items()})
     from uarl.artifacts import atomic_path
 
-    new = render(args.readme.read_text(), args.figures)
-    with atomic_path(args.readme) as tmp:
-        tmp.write_text(new)
-    print(f"updated {args.readme}")
-    return 0
+    bad = 0
+    for doc, figures in docs.items():
+        if args.check:
+            stale = stale_blocks(doc, figures)
+            if stale:
+                print(f"{doc}: blocks {stale} differ from {figures}; run python -m uarl.readme", file=sys.stderr)
+                bad = 1
+            continue
+        new = render(doc.read_text(), figures)
+        if new != doc.read_text():
+            with atomic_path(doc) as tmp:
+                tmp.write_text(new)
+            print(f"updated {doc}")
+    return bad
 
 
 if __name__ == "__main__":
