@@ -192,7 +192,8 @@ def drive_block(figures: Path) -> str:
         g = g.set_index("map").reindex(maps)
         f = lambda c: " / ".join(f"{v:.2f}" for v in g[c])  # noqa: E731
         seeds = int(g["seeds"].iloc[0]) if g["seeds"].iloc[0] == g["seeds"].iloc[0] else 0
-        lines.append(f"| {policy} | {seeds or '-'} | {f('success_rate')} | {f('off_road_rate')} | {f('collision_rate')} |")
+        label = policy.replace(" (ddpg, this study)", " (ddpg, the second edition)")
+        lines.append(f"| {label} | {seeds or '-'} | {f('success_rate')} | {f('off_road_rate')} | {f('collision_rate')} |")
     return "\n".join(lines) + "\n"
 
 
