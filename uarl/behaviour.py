@@ -51,6 +51,7 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl/train.py"),
     "algo.ddpg": (1, "uarl/rl/ddpg.py and its construction in uarl/rl/algos.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
     "algo.td3": (1, "uarl/rl/algos.py: stable-baselines3's TD3 as constructed there (noise, policy delay, target smoothing)"),
+    "algo.lagrangian": (1, "uarl/rl/lagrangian.py: the collision-cost multiplier, its PID update and the shaped reward"),
     "algo.sac": (1, "uarl/rl/algos.py: stable-baselines3's SAC as constructed there (entropy coefficient, policy)"),
     "observation.history": (1, "uarl/rl/encoder.py AffordanceHistory: the last k affordance vectors in the observation"),
     "observation.previous_action": (1, "uarl/rl/encoder.py PreviousAction: the agent's previous action in its observation"),
@@ -86,7 +87,8 @@ PERCEPTION = ("scenario", "expert", "affordances", "perception")
 
 
 def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, previous_action: bool = False,
-           evaluation: bool = False, common_random_numbers: bool = False, history: int = 1) -> tuple[str, ...]:
+           evaluation: bool = False, common_random_numbers: bool = False, history: int = 1,
+           lagrangian: bool = False) -> tuple[str, ...]:
     """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
     encoder, the algorithm and the training loop (which also fixes what it logs); the previous
     action in the observation and the final policy's evaluation where the run has them."""
@@ -95,6 +97,8 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, prev
         out.append("observation.previous_action")
     if history > 1:
         out.append("observation.history")
+    if lagrangian:
+        out.append("algo.lagrangian")
     if common_random_numbers:
         out.append("common_random_numbers")
     if evaluation:

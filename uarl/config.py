@@ -324,6 +324,23 @@ ALGO_ONLY = {"actor_warmup": ("ddpg",), "preact_l2": ("ddpg",), "action_noise": 
 stay out of the identity of a run of another one."""
 
 
+class LagrangianConfig(Section):
+    """A constrained agent (``algo.lagrangian``; ``uarl.rl.lagrangian``): the collision cost (``info["cost"]``,
+    v_impact^2 on a collision) is a constraint with a budget, its weight in the reward a multiplier adapted
+    during training (Lagrangian, with the PID terms of Stooke et al. 2020 where set)."""
+
+    budget: NonNegReal
+    """The allowed collision damage per km driven (the sum of v_impact^2 over the window's episodes per km)."""
+    lr: PosReal = 0.001
+    """The integral gain: the multiplier's step per unit of the budget's excess (the plain Lagrangian's rate)."""
+    kp: NonNegReal = 0.0
+    """Proportional gain (0: none)."""
+    kd: NonNegReal = 0.0
+    """Derivative gain on rises of the excess (0: none)."""
+    window: PosInt = 20
+    """The last this-many finished episodes (of every environment) enter each update."""
+
+
 class AlgoConfig(Section):
     """The RL algorithm and its hyperparameters (05_ddpg); every condition of a study shares them.
 
@@ -369,6 +386,9 @@ class AlgoConfig(Section):
     """Output size of the CNN (``encoder: cnn`` only)."""
     share_features_extractor: bool = False
     """One CNN for actor and critic (``encoder: cnn``; in SB3 2.9 trained by the actor loss only)."""
+    lagrangian: LagrangianConfig | None = neutral(None)
+    """A collision-cost budget enforced by an adaptive multiplier (``LagrangianConfig``); None: the paper's fixed
+    reward. Any algorithm of the registry (a reward wrapper, ``uarl.rl.lagrangian``)."""
     history: PosInt = neutral(1)
     """``encoder: perception`` / ``privileged``: the observation holds the last ``history`` affordance vectors
     (oldest first; at an episode's start the first one repeated), so that the agent sees how they change from

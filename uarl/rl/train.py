@@ -132,6 +132,10 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
         estimator = private(estimator, spec.seed, cuda=device(spec.study.run.device).type == "cuda")
     venv = RiskAwareVecReward(venv, spec.coefficients(), estimator, every=spec.study.run.risk_every,
                               aligned=spec.study.run.risk_schedule == "aligned")
+    if spec.study.algo.lagrangian is not None:  # the collision cost as a constraint (uarl.rl.lagrangian)
+        from uarl.rl import lagrangian
+
+        venv = lagrangian.wrap(venv, spec.study.algo.lagrangian)
     if spec.study.algo.encoder in ("perception", "privileged"):
         from uarl.rl.encoder import AffordanceObservation
 
@@ -243,6 +247,7 @@ class RunLogger:
                 "mean_signal": float(np.mean(a["signal"])) if a["signal"] else np.nan,
                 "r_task": a["r_task"], "c_coll": a["c_coll"], "c_risk": a["c_risk"],
                 **({"episode_seed": info["episode_seed"]} if "episode_seed" in info else {}),
+                **({"lagrange_multiplier": info["lagrange_multiplier"]} if "lagrange_multiplier" in info else {}),
             })
             if collided:
                 self.collisions.append({"condition": self.condition, "seed": self.spec.seed, "step": step, "episode": ep, "env": i,
@@ -307,7 +312,8 @@ class RunLogger:
     def flush(self) -> None:
         write_steps(self.steps_table(), self.dir / STEPS)
         _write_csv(pd.DataFrame(self.diagnostics), self.dir / DIAGNOSTICS)
-        columns = self.EPISODE_COLUMNS + (["episode_seed"] if self.spec.study.run.common_random_numbers else [])
+        columns = (self.EPISODE_COLUMNS + (["episode_seed"] if self.spec.study.run.common_random_numbers else [])
+                   + (["lagrange_multiplier"] if self.spec.study.algo.lagrangian is not None else []))
         _write_csv(pd.DataFrame(self.episodes, columns=columns), self.dir / EPISODES)
         _write_csv(pd.DataFrame(self.collisions, columns=self.COLLISION_COLUMNS), self.dir / COLLISIONS)
 
