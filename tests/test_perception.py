@@ -239,3 +239,29 @@ def test_history_is_an_option_of_the_affordance_encoders_only():
     with pytest.raises(config.ConfigError, match="history=2 is an option of the encoders perception and privileged"):
         config.validate({"algo": {"history": 2}})
     assert "history" not in pipeline.rl_run_params(config.validate({}), config.validate({}).conditions[0], 0)["ddpg"]
+
+
+def test_the_final_actor_travels_with_the_record_and_acts_as_the_final_model(tmp_path):
+    """A run on affordances keeps its final actor (tens of KB, float32) in its record: loaded, it takes the final
+    model's deterministic actions, so deployment analyses need no re-training."""
+    from uarl import records
+    from uarl.rl import train as rl
+
+    study = config.validate({"run": {"total_steps": 120, "duration": 4.0, "seeds": [2], "max_recorded": 0,
+                                     **config.EDITION2_NUMERICS["run"]},
+                             "algo": {"encoder": "privileged", "buffer_size": 500, "learning_starts": 40, "batch_size": 16,
+                                      "net_arch": [16]}, "conditions": [{"name": "baseline"}]})
+    P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
+    spec = rl.specs(study, P)[0]
+    out = rl.run(spec, threads=1)
+    assert (out / rl.POLICY).stat().st_size < 100_000
+    rec = records.export(spec)
+    assert (rec / rl.POLICY).read_bytes() == (out / rl.POLICY).read_bytes()
+    from uarl.rl import algos
+
+    final = algos.get("ddpg").load(out / "final_model.zip", device="cpu")
+    policy = rl.load_policy(spec, rec / rl.POLICY)
+    rng = np.random.default_rng(0)
+    obs = {"affordances": rng.normal(size=(8, len(A.NAMES))).astype(np.float32),
+           "speed": rng.uniform(0, 10, size=(8, 1)).astype(np.float32)}
+    np.testing.assert_allclose(policy.predict(obs, deterministic=True)[0], final.predict(obs, deterministic=True)[0], atol=1e-6)

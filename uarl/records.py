@@ -28,8 +28,9 @@ from uarl import artifacts
 from uarl.artifacts import MANIFEST, ArtifactError
 
 RECORD_FILES = (MANIFEST, "episodes.csv", "collisions.csv", "diagnostics.csv", "steps.parquet", "progress.json")
-OPTIONAL_RECORD_FILES = ("evaluation.csv",)
-"""Recorded where the run has them (``evaluation.csv``: runs with ``run.eval_episodes_per_map`` > 0)."""
+OPTIONAL_RECORD_FILES = ("evaluation.csv", "policy.pt")
+"""Recorded where the run has them (``evaluation.csv``: runs with ``run.eval_episodes_per_map`` > 0; ``policy.pt``:
+the final actor's weights, tens of KB, for runs whose actor is an MLP: deployment analyses need no re-training)."""
 
 
 def record_files(manifest: dict) -> tuple[str, ...]:

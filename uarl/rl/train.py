@@ -155,6 +155,40 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
     return venv
 
 
+POLICY = "policy.pt"
+"""The final actor's weights (float32, the actor only: no critic, optimiser or replay buffer), in the record."""
+
+
+def save_policy(model, spec: RunSpec, path: Path) -> None:
+    """The actor's state dict as a torch archive written from memory (its bytes depend on the weights only, not
+    on a temporary file's name)."""
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save({"algo": spec.algo, "encoder": spec.study.algo.encoder,
+                "state_dict": {k: v.detach().cpu().float() for k, v in model.actor.state_dict().items()}}, buf)
+    with artifacts.atomic_path(path) as tmp:
+        tmp.write_bytes(buf.getvalue())
+
+
+def load_policy(spec: RunSpec, path: Path, venv=None):
+    """A model of the run's algorithm whose actor holds the recorded final weights (``POLICY``), on the run's
+    observation (``venv``: built from ``spec`` if not given); ``model.predict(obs, deterministic=True)`` then
+    acts as the run's final policy did."""
+    import torch
+
+    blob = torch.load(path, map_location="cpu", weights_only=False)
+    if blob["algo"] != spec.algo or blob["encoder"] != spec.study.algo.encoder:
+        raise ValueError(f"{path}: a {blob['algo']} policy on {blob['encoder']}, not this run's {spec.algo} on "
+                         f"{spec.study.algo.encoder}")
+    venv = venv if venv is not None else make_vec_env(spec, make_encoder(spec))
+    model = _new_model(spec, venv)
+    model.actor.load_state_dict(blob["state_dict"])
+    return model
+
+
 def _estimator_of(venv):
     """The risk estimator inside a run's vector env (None without one)."""
     while venv is not None:
@@ -501,6 +535,8 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
             with artifacts.atomic_path(staging / "final_model.zip") as tmp:
                 model.save(tmp.with_suffix(".zip"))
                 os.replace(tmp.with_suffix(".zip"), tmp)
+            if spec.study.algo.encoder != "cnn":  # the final actor travels with the record (an MLP: tens of KB)
+                save_policy(model, spec, staging / POLICY)
             artifacts.write_json(staging / PROGRESS, {k: v for k, v in logger.progress(step, total).items() if k != "pid"})
             facts.update(steps=step, resumed_from=(state or {}).get("step"), episodes=len(logger.episodes),
                          collisions=len(logger.collisions), seconds=before + time.perf_counter() - t0,
