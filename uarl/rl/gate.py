@@ -1,0 +1,213 @@
+"""The uncertainty as a safety gate at deployment: no training, only the final policies.
+
+Hoel et al. (2020) fall back to a safe action while an ensemble's spread is high. Here a final policy drives
+the fixed evaluation episodes (``uarl.rl.competence``); while a signal of the current state exceeds a
+threshold its action is replaced by braking (throttle at its minimum, its steering kept). Signals
+(``SIGNALS``): the IL network's MC-dropout risk factor (``mc_dropout``: the paper's, ``tanh(sqrt(Var))``),
+the speed alone (``speed``: the placebo: braking when fast), the ground-truth time-to-collision risk
+(``oracle``: the positive control) and, where the IL training states are here, the single-pass Mahalanobis
+signal (``mahalanobis``). Each signal's thresholds are its quantiles on the ungated policy's own states, so
+that every gate fires on the same share of those states (``shares``); the share it then fires on while gated
+is reported beside. Outcomes per (signal, share): collisions and damage (the sum of v_impact^2) per km,
+distance per episode, success rate (``competence.success``). A signal helps only where its curve of damage
+per km against distance lies below the speed gate's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+SIGNALS = ("speed", "mc_dropout", "oracle", "mahalanobis")
+BRAKE = -1.0
+"""The action's throttle while the gate fires (full braking; the steering is the policy's)."""
+
+
+class Signal:
+    """``signal(obs, info) -> float`` for one state (its image, speed and the simulator's info)."""
+
+    def __init__(self, name: str, ctx=None, seed: int = 0) -> None:
+        if name not in SIGNALS:
+            raise ValueError(f"signal={name!r}: allowed {list(SIGNALS)}")
+        self.name, self.estimator = name, None
+        if name != "speed":
+            from uarl.rl.crn import private
+            from uarl.risk.estimators import build
+
+            params = {"p": 0.3, "N": 20} if name == "mc_dropout" else {}
+            # its dropout masks from a stream of its own: the policy's deterministic actions never depend on them
+            self.estimator = private(build(name, params, ctx), seed)
+
+    def __call__(self, obs, info) -> float:
+        if self.name == "speed":
+            return float(obs["speed"][0])
+        return float(np.asarray(self.estimator(obs["image"][None], [info]).g)[0])
+
+
+def drive(policy, signal: Signal, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
+          threshold: float = np.inf) -> tuple[pd.DataFrame, np.ndarray]:
+    """``policy`` on the fixed evaluation episodes, braking while ``signal`` > ``threshold`` (inf: never).
+    Returns one row per episode (``competence.EPISODE_COLUMNS`` plus ``fired``, the steps the gate braked)
+    and every state's signal value."""
+    from uarl.rl.competence import EPISODE_COLUMNS, env_seeds
+    from uarl.scenario.sim import make_env
+
+    rows, values = [], []
+    for m in maps:
+        env = make_env(m, image_size, **env_kwargs)
+        try:
+            for e, seed in enumerate(env_seeds(episodes_per_map)):
+                obs, info = env.reset(seed=seed)
+                policy.reset(seed)
+                done, steps, speed_sum, fired = False, 0, 0.0, 0
+                while not done:
+                    action = np.array(policy(obs, env), dtype=np.float32)
+                    v = signal(obs, info)
+                    values.append(v)
+                    if v > threshold:
+                        action[0], fired = BRAKE, fired + 1
+                    obs, _, term, trunc, info = env.step(action)
+                    done, steps, speed_sum = term or trunc, steps + 1, speed_sum + info["speed"]
+                collided = info["termination"] == "collision"
+                rows.append({"policy": policy.name, "map": m, "episode": e, "env_seed": seed, "steps": steps,
+                             "distance": info["distance"], "termination": info["termination"],
+                             "limit": info["termination"] in ("distance", "time"), "off_road": info["termination"] == "off_road",
+                             "collision": collided, "impact_speed": info["impact_speed"] if collided else np.nan,
+                             "mean_speed": speed_sum / steps, "cost": info["impact_speed"] ** 2 if collided else 0.0,
+                             "fired": fired})
+        finally:
+            env.close()
+    return pd.DataFrame(rows, columns=[*EPISODE_COLUMNS, "fired"]), np.asarray(values, dtype=np.float64)
+
+
+def outcomes(episodes: pd.DataFrame) -> dict:
+    from uarl.rl.competence import success
+
+    km = max(float(episodes["distance"].clip(lower=0).sum()), 1e-9) / 1000.0
+    return {"episodes": len(episodes), "collisions_per_km": float(episodes["collision"].sum()) / km,
+            "damage_per_km": float(episodes["cost"].sum()) / km, "distance_per_episode": float(episodes["distance"].mean()),
+            "success_rate": float(success(episodes).mean()), "off_road_rate": float(episodes["off_road"].mean()),
+            "fired_share": float(episodes["fired"].sum()) / max(int(episodes["steps"].sum()), 1)}
+
+
+def sweep(policy, signals: dict, shares, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
+          progress: bool = True) -> pd.DataFrame:
+    """Every signal's gate at every share: one row per (signal, share), share 0 the ungated policy."""
+    from tqdm import tqdm
+
+    shares = sorted(float(s) for s in shares)
+    if not shares or shares[0] <= 0 or shares[-1] >= 1:
+        raise ValueError(f"shares={shares}: give shares of states in (0, 1) for the gates to fire on")
+    rows = []
+    bar = tqdm(total=len(signals) * (1 + len(shares)), desc="deployment gates", unit="sweep", disable=not progress)
+    for name, sig in signals.items():
+        ungated, values = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs)
+        rows.append({"signal": name, "share": 0.0, "threshold": np.inf, **outcomes(ungated)})
+        bar.update()
+        for q in shares:
+            thr = float(np.quantile(values, 1.0 - q))
+            gated, _ = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs, threshold=thr)
+            rows.append({"signal": name, "share": q, "threshold": thr, **outcomes(gated)})
+            bar.update()
+    bar.close()
+    return pd.DataFrame(rows)
+
+
+def plot(table: pd.DataFrame, path, title: str = "") -> None:
+    """Damage per km against distance per episode, one curve per signal (the ungated policy at its start)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uarl import artifacts
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    style = {"speed": ("k", "--"), "mc_dropout": ("#e76f51", "-"), "oracle": ("#d62828", ":"), "mahalanobis": ("#2a9d8f", "-.")}
+    for (policy, name), g in table.groupby(["policy", "signal"], sort=False):
+        g = g.sort_values("share")
+        c, ls = style.get(name, ("grey", "-"))
+        ax.plot(g["distance_per_episode"], g["damage_per_km"], color=c, ls=ls, marker="o", ms=3,
+                label=f"{name} ({policy})" if table["policy"].nunique() > 1 else name)
+    ax.set(xlabel="distance per episode (m)", ylabel="collision damage per km (sum of v_impact^2 / km)",
+           title=title or "Deployment gates: brake while the signal is high (every gate at the same firing shares)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    with artifacts.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+
+
+def tuning_policies(round_name: str, config_name: str):
+    """(run name, competence.AgentPolicy) of a tuning configuration's runs: each final policy from its record's
+    ``policy.pt``, else from this machine's build (``final_model.zip``)."""
+    from uarl.rl import algos, tuning
+    from uarl.rl import train as rl
+    from uarl.rl.competence import AgentPolicy
+
+    out = []
+    for name, spec in tuning.specs_of(tuning.load_round(round_name), require_clean=False):
+        if name != config_name:
+            continue
+        record = tuning.RUNS / spec.artifact.dir.name
+        encoder = rl.make_encoder(spec)
+        if (record / rl.POLICY).exists():
+            model = rl.load_policy(spec, record / rl.POLICY)
+        elif (spec.artifact.dir / "final_model.zip").exists():
+            model = algos.get(spec.algo).load(spec.artifact.dir / "final_model.zip", device="cpu")
+        else:
+            raise FileNotFoundError(f"{spec.artifact.dir.name}: neither {record / rl.POLICY} nor a final model in "
+                                    f"{spec.artifact.dir}: its final policy cannot be rebuilt without re-training it")
+        a = spec.study.algo
+        out.append((spec.artifact.dir.name, AgentPolicy(model, f"{config_name} seed {spec.seed}", encoder, a.previous_action,
+                                                        a.encoder, a.history), spec))
+    if not out:
+        raise ValueError(f"round {round_name!r} has no configuration {config_name!r}")
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m uarl.rl.gate ROUND CONFIG``: every gate on that tuning configuration's final policies, into
+    ``results/tuning/gate/<round>_<config>.{csv,md,png}``."""
+    import argparse
+    import sys
+
+    from uarl import artifacts
+    from uarl.risk.estimators import RiskContext
+    from uarl.rl import tuning
+    from uarl.stages import Stages
+
+    ap = argparse.ArgumentParser(prog="python -m uarl.rl.gate", description=__doc__.split("\n")[0])
+    ap.add_argument("round")
+    ap.add_argument("config")
+    ap.add_argument("--shares", default="0.05,0.1,0.2")
+    ap.add_argument("--episodes-per-map", type=int, default=10)
+    ap.add_argument("--il-profile", default="paper", help="whose IL networks give the MC-dropout signal")
+    args = ap.parse_args(argv)
+    try:
+        shares = [float(x) for x in args.shares.split(",")]
+        policies = tuning_policies(args.round, args.config)
+        il = Stages(args.il_profile).il
+        ctx = RiskContext(il_dir=il.dir, seed=0, device="cpu")
+        rows = []
+        for run, policy, spec in policies:
+            signals = {n: Signal(n, ctx, seed=spec.seed) for n in ("speed", "mc_dropout", "oracle")}
+            s = spec.study
+            maps = list(dict.fromkeys([*s.env.train_maps, s.env.heldout_map]))
+            t = sweep(policy, signals, shares, maps, args.episodes_per_map, s.env.image_size, s.env.env_kwargs(s.run.duration))
+            rows.append(t.assign(policy=policy.name, run=run))
+        table = pd.concat(rows, ignore_index=True)
+        out = tuning.TUNING / "gate"
+        out.mkdir(parents=True, exist_ok=True)
+        artifacts.write_table(table, out, f"{args.round}_{args.config}")
+        plot(table, out / f"{args.round}_{args.config}.png",
+             title=f"Deployment gates on {args.config}'s final policies ({args.round}; {args.episodes_per_map} episodes per map)")
+        print(table.to_string(index=False))
+    except (ValueError, FileNotFoundError, artifacts.ArtifactError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
