@@ -323,7 +323,7 @@ for nb, name, fn in (("03_mc_dropout", "table1_mc_dropout.csv", lambda t, s: cla
     ledger += fn(table, f"figures/{name}")
     tables_read.append(read)
 constant = st.matched_constant(study.conditions, treatment) if treatment else None
-if treatment and R.edition >= 2:  # the second edition's ledger: pre-registered tests, the corrections of issue 19
+if treatment and R.edition >= 2:  # the second edition's ledger: pre-registered tests, its corrections of the first study
     by_control = {p["control"]: p for p in primaries}
     k_vs_b = ed.primary(per_seed, constant, ref, study.prereg, n_boot=R.n_boot, seed=study.seed) if constant else None
     detected = bool(pc["detected"].any()) if len(pc) and "detected" in pc else None

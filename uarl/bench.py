@@ -124,12 +124,12 @@ def bench_mc(states: int = 64, width: int = 32) -> None:
 
 
 REFERENCE = {"algo": {"encoder": "cnn", "actor_warmup": 0, "preact_l2": 0.0}, "run": {"risk_every": 1}}
-"""The configuration the project had before issue 8 (end-to-end CNN, plain SB3 update, Var every step)."""
+"""The configuration the project had before the frozen encoder (end-to-end CNN, plain SB3 update, Var every step)."""
 
 
 def default_numerics() -> dict:
     """The defaults of ``uarl.config`` for every option the second edition pins (``EDITION2_NUMERICS``):
-    since issue 18 the frozen encoder compiled and in bf16, the environments' risk forwards batched."""
+    since the fast path became the default: the frozen encoder compiled and in bf16, the environments' risk forwards batched."""
     from uarl import config
 
     d = config.Study()
@@ -162,7 +162,7 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     Four configurations x (baseline, uncertainty-aware; the aware condition the profile's first MC
     condition) are run ``reps`` times in turn in this one process (one torch thread), each ``warmup``
     transitions of random actions then ``steps`` transitions with updates; the figure is the median CPU
-    time per transition after the warm-up. ``reference``: the end-to-end CNN before issue 8;
+    time per transition after the warm-up. ``reference``: the end-to-end CNN of the project's start;
     ``v1``: profile ``first``; ``edition2``: profile ``profile`` as it runs (its pinned numerics);
     ``new``: the same agent at the defaults' numerics (``default_numerics``, ``default_estimator``), whose
     ratios are the goals' ``rl_speedup_vs_reference`` and ``rl_aware_over_baseline``.
@@ -202,7 +202,7 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
         new["conditions"][1] = {**new["conditions"][1], "risk": default_estimator(risk["params"]["p"], risk["params"]["N"])}
     configs = {"reference": config.validate(_merge(base, REFERENCE)), "v1": config.validate(base),
                "edition2": config.validate(edition2), "new": config.validate(new),
-               # issue 41's observation: the perception network's affordances (and the privileged reference's)
+               # the perception observation: the perception network's affordances (and the privileged reference's)
                "perception": config.validate(_merge(edition2, {"algo": {"encoder": "perception"}})),
                "privileged": config.validate(_merge(edition2, {"algo": {"encoder": "privileged"}}))}
     print(f"== RL CPU ms per transition ({steps} transitions after {warmup}, {reps} interleaved reps, one thread; "

@@ -43,7 +43,7 @@ PARAMS = ROOT / "params"
 
 EDITION2_NUMERICS = {"algo": {"encoder_compile": False, "encoder_dtype": "float32"}, "run": {"risk_schedule": "episode"},
                      "calibration": {"estimator": "mc_dropout"}}
-"""The numerics of every profile up to the second edition (the defaults before issue 18 made the fast
+"""The numerics of every profile up to the second edition (the defaults before the fast
 path the default): each committed profile pins them in its params file (a test checks it), so their
 runs keep their behaviour and their keys. Aware conditions name their estimator themselves."""
 
@@ -400,13 +400,13 @@ class AlgoConfig(Section):
     """``encoder: il_features``: the frozen IL encoder compiled by ``torch.compile`` (inductor, weights
     frozen; a C++ compiler at run time, ~1 min per process and batch size). Measured (Intel Xeon, one
     thread): ~2x per call; its features differ from eager's in the 7th digit, so another run (another
-    identity). The default since issue 18 (``make bench``); ``false``: eager, and no compiler needed
+    identity). The default since the fast path (``make bench``); ``false``: eager, and no compiler needed
     (every profile up to the second edition pins it: ``EDITION2_NUMERICS``)."""
     encoder_dtype: Literal["auto", "float32", "bfloat16"] = neutral("auto", old="float32")
     """``encoder: il_features``: the frozen IL encoder's precision. ``bfloat16``: BatchNorm folded, bf16
     convolutions in channels-last (AMX / AVX512-bf16 CPUs, CUDA); measured (Intel Xeon, one thread,
     batch 2) ~1.9x per call, features within ~0.5% of float32's: another run. ``float32``: the
-    full-precision path (every profile up to the second edition pins it). The default since issue 18,
+    full-precision path (every profile up to the second edition pins it). The default since the fast path,
     ``auto``: bfloat16 where this machine has bf16 units, else float32 (on an AMD EPYC with AVX2 only, bf16
     ran 6x slower), resolved when the parameters are validated (``uarl.precision.resolve_dtype``), so a
     run's identity names the precision it computes in."""
@@ -478,7 +478,7 @@ class RunConfig(Section):
     and last step always) and holds its value in between (k times fewer risk forwards)."""
     risk_schedule: Literal["episode", "aligned"] = neutral("aligned", old="episode")
     """``episode``: every k-th step of each episode (the first study's and the second edition's, pinned
-    in their profiles); ``aligned`` (the default since issue 18): every k-th step of the vector env, all
+    in their profiles); ``aligned`` (the default since the fast path): every k-th step of the vector env, all
     environments in one batched forward (first and last steps still always; ``uarl.rl.reward.RiskAwareVecReward``)."""
     common_random_numbers: bool = neutral(False)
     """Paired runs (one seed, different conditions) draw the same random numbers for the same things
@@ -632,7 +632,7 @@ class Study(Section):
         Condition(name="uncertainty_aware", l_risk=0.02, risk=RiskSpec(estimator="mc_dropout_fast", params={"compile": True})),
     )
     """Without a ``conditions`` list: the baseline and the aware agent at the default numerics (MC dropout
-    p 0.3, N 20 in ``FastMC``'s operations, bf16, compiled; issue 18). Every committed profile lists its own."""
+    p 0.3, N 20 in ``FastMC``'s operations, bf16, compiled). Every committed profile lists its own."""
     results: ResultsConfig = ResultsConfig()
 
     @model_validator(mode="after")

@@ -269,7 +269,7 @@ def write(rows: list[dict], directory: str | Path, name: str = "claims") -> list
 
 
 # --------------------------------------------------------------------------------------
-# The second edition's ledger (results.edition 2): the corrections of issue 19
+# The second edition's ledger (results.edition 2): its corrections of the first study
 # --------------------------------------------------------------------------------------
 def _cons(p: dict) -> str:
     lo, hi = p["conservative"]

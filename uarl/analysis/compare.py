@@ -1,4 +1,4 @@
-"""Learning of DDPG configurations compared at equal transitions (issue 8's table).
+"""Learning of DDPG configurations compared at equal transitions (the first comparison's table).
 
     python -m uarl.analysis.compare --profile paper --out figures/learning_comparison \\
         reference=build/paper/rl/baseline_seed*-<key> new=build/other/baseline_seed*

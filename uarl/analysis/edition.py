@@ -1,4 +1,4 @@
-"""The second edition's analyses (issue 19): the answer at the paper's resolution, a positive control,
+"""The second edition's analyses: the answer at the paper's resolution, a positive control,
 a fitted dose-response model, deployment, and the mechanism behind a null.
 
 Everything here reads per-seed tables (``study.per_seed_metrics``), the runs' steps

@@ -130,7 +130,7 @@ def metrics(y: np.ndarray, mean: np.ndarray, var: np.ndarray) -> dict[str, float
 
 
 class FastMC:
-    """MC dropout of a network, the same estimator in fewer operations and other numerics (issue 18).
+    """MC dropout of a network, the same estimator in fewer operations and other numerics.
 
     What differs from ``mc_samples`` (same architecture, same dropout layers, same p and N):
 

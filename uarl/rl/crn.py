@@ -1,4 +1,4 @@
-"""Common random numbers for paired runs (``run.common_random_numbers``, issue 19 item 4).
+"""Common random numbers for paired runs (``run.common_random_numbers``).
 
 Two runs of one seed and different conditions (``uncertainty_aware`` and ``constant``, say) start
 alike -- same initial networks, same warm-up actions -- but without this their random streams part

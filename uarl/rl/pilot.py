@@ -1,4 +1,4 @@
-"""The second edition's pilot: on-policy doses and the paired spread that sizes the study (issue 19).
+"""The second edition's pilot: on-policy doses and the paired spread that sizes the study.
 
 A pilot is a committed file ``results/pilot/rounds/<name>.yaml``::
 

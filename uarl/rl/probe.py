@@ -1,4 +1,4 @@
-"""What the agent's observation says about the scene: linear read-outs of the frozen IL features (issue 18).
+"""What the agent's observation says about the scene: linear read-outs of the frozen IL features.
 
 The tuned agents end 35-52% of their late-training episodes in a collision and 24-43% off the road
 (``results/tuning/summary.csv``). Is what they would need to see in what they see? On states the

@@ -1,4 +1,4 @@
-"""Tuning the agent on the baseline only, on seeds disjoint from the study's (issue 18).
+"""Tuning the agent on the baseline only, on seeds disjoint from the study's.
 
 A *round* is a committed file ``results/tuning/rounds/<round>.yaml``::
 
@@ -240,7 +240,7 @@ def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
 
 
 COMPARISON = "compare60k"
-"""The round that compares the algorithms at the chosen settings (equal transitions; README, issue 18)."""
+"""The round that compares the algorithms at the chosen settings (equal transitions; results/tuning/README.md)."""
 
 
 def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, out: Path | None = None,
