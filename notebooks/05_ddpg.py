@@ -43,7 +43,7 @@ S = stages.Stages(profile, overrides)  # the validated study and its artifacts, 
 study, P = S.study, S.P
 prereg_commit = prereg.require(study, P, profile)  # a pre-registered study trains only after its committed protocol
 calib, runs = S.run_calib, S.runs  # fails now if an estimator's input artifact is missing or corrupt
-todo = records.plan(runs, S.policy_runs)  # what must be trained
+todo = records.for_this_kind(records.plan(runs, S.policy_runs), runs)  # what must be trained (here: run.one_kind_per_seed)
 pd.DataFrame([{"run": r.artifact.dir.name, "estimator": r.condition.risk.estimator if r.condition.risk else "-",
                "l_risk": r.condition.l_risk, "env_maps": r.env_maps, "steps": study.run.total_steps,
                "built": r.artifact.is_valid(), "recorded": records.is_recorded(r), "to_train": r in todo} for r in runs])

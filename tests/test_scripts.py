@@ -37,3 +37,36 @@ def test_a_record_that_does_not_verify_is_never_copied_under_its_name(tmp_path):
     assert not (ROOT / "results" / "paper_sac" / "runs" / run).exists()
     assert not list((ROOT / "results" / "paper_sac" / "runs").glob(".*.partial"))
     assert subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout == head
+
+
+def test_machine_kinds_name_the_vector_units():
+    from uarl.artifacts import machine_kind
+
+    assert machine_kind("Intel(R) Xeon(R) Platinum", {"avx2", "avx512f", "amx_bf16"}) == "intel-amx"
+    assert machine_kind("AMD EPYC 9B14", {"avx2", "avx512f", "avx512_bf16"}) == "amd-avx512bf16"
+    assert machine_kind("AMD EPYC 7B13", {"avx2"}) == "amd-avx2"
+
+
+def test_a_seed_with_arms_on_another_machine_kind_is_left_to_that_kind(tmp_path):
+    """run.one_kind_per_seed: a runner never trains an arm of a seed whose recorded arms ran on another kind."""
+    from types import SimpleNamespace
+
+    from uarl import config, records
+    from uarl.rl import train as rl
+
+    study = config.validate({"run": {"seeds": [0, 1], "one_kind_per_seed": True, "total_steps": 100},
+                             "algo": {"encoder": "privileged"},
+                             "conditions": [{"name": "baseline"}, {"name": "k", "l_risk": 0.01,
+                                                                   "risk": {"estimator": "constant", "params": {"g": 0.1}}}]})
+    P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "runs", require_clean=False)
+    runs = rl.specs(study, P)
+    base0 = next(r for r in runs if r.seed == 0 and r.condition.name == "baseline")
+    rec = tmp_path / "runs" / base0.artifact.dir.name
+    rec.mkdir(parents=True)
+    (rec / "manifest.json").write_text(json.dumps({"key": base0.artifact.key, "machine": {"cpu": "X", "kind": "intel-amx"}}))
+    said = []
+    todo = [r for r in runs if r is not base0]
+    kept = records.for_this_kind(todo, runs, here="amd-avx2", say=said.append)
+    assert {(r.condition.name, r.seed) for r in kept} == {("baseline", 1), ("k", 1)}
+    assert len(said) == 1 and "seed 0" in said[0] and "intel-amx" in said[0]
+    assert len(records.for_this_kind(todo, runs, here="intel-amx", say=said.append)) == 3

@@ -154,6 +154,25 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def machine_kind(cpu: str | None = None, flags: set[str] | None = None) -> str:
+    """The kind of CPU whose kernels a run's floats depend on: vendor and the widest vector units it has
+    (``intel-amx``, ``intel-avx512``, ``amd-avx512bf16``, ``amd-avx512``, ``amd-avx2``, ...). Two machines of one
+    kind compute the same floats; of two kinds they differ in the 6th digit."""
+    if cpu is None or flags is None:
+        cpu, flags = "", set()
+        with contextlib.suppress(OSError):
+            for line in Path("/proc/cpuinfo").read_text().splitlines():
+                if line.startswith("model name") and not cpu:
+                    cpu = line.split(":", 1)[1].strip()
+                if line.startswith("flags") and not flags:
+                    flags = set(line.split(":", 1)[1].split())
+    vendor = "intel" if "intel" in cpu.lower() else "amd" if "amd" in cpu.lower() else (platform.machine() or "cpu")
+    for flag, name in (("amx_bf16", "amx"), ("avx512_bf16", "avx512bf16"), ("avx512f", "avx512"), ("avx2", "avx2")):
+        if flag in flags:
+            return f"{vendor}-{name}"
+    return vendor
+
+
 def machine() -> dict[str, Any]:
     """Where an artifact was made: CPU model, cores, architecture, and the GPU if torch sees one
     (informational: never part of an identity)."""
@@ -163,7 +182,7 @@ def machine() -> dict[str, Any]:
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break
-    out: dict[str, Any] = {"cpu": cpu, "cores": os.cpu_count(), "arch": platform.machine()}
+    out: dict[str, Any] = {"cpu": cpu, "cores": os.cpu_count(), "arch": platform.machine(), "kind": machine_kind()}
     torch = sys.modules.get("torch")  # only if already imported: a manifest never pulls torch in
     if torch is not None and torch.cuda.is_available():
         out["gpu"] = torch.cuda.get_device_name(0)

@@ -487,6 +487,10 @@ class RunConfig(Section):
     (the first study's runs, the tuning's) the streams part as soon as two runs' episodes end apart."""
     diagnostics_every: PosInt = 500
     """Steps between two rows of ``diagnostics.csv`` (critic Q, actor pre-tanh, actions)."""
+    one_kind_per_seed: bool = neutral(False)
+    """Every arm of a seed trains on one machine kind (``uarl.artifacts.machine_kind``: the CPU kernels a run's
+    floats depend on): a runner on another kind than a seed's recorded arms leaves that seed's runs to a machine
+    of their kind (``uarl.records.plan``), so paired runs never differ by their machine."""
     eval_episodes_per_map: NonNegInt = neutral(0)
     """After training, the final policy drives this many fixed evaluation episodes (``uarl.rl.competence``:
     deterministic, the same env seeds for every run and policy) on every training map and the held-out

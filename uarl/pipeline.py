@@ -227,7 +227,8 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
     return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, components, int(seed))
 
 
-RUN_NOT_IN_IDENTITY = frozenset({"seeds", "workers", "device", "backend", "ray_address", "random_episodes_per_map"})
+RUN_NOT_IN_IDENTITY = frozenset({"seeds", "workers", "device", "backend", "ray_address", "random_episodes_per_map",
+                                  "one_kind_per_seed"})
 """``run`` options that change where or how fast a run goes, or which runs there are, never what one run does."""
 
 

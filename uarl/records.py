@@ -172,6 +172,48 @@ def plan(runs, need_models=()) -> list:
     return [r for rec, r in sorted(todo, key=lambda t: (t[0], t[1].condition.name not in first_conditions(t[1].study), t[1].seed))]
 
 
+def kind_of(manifest: dict) -> str:
+    """The machine kind a record ran on (``artifacts.machine_kind``; records from before kinds were recorded: from
+    their CPU's name alone, without its vector units)."""
+    m = manifest.get("machine") or {}
+    return m.get("kind") or artifacts.machine_kind(m.get("cpu", ""), set())
+
+
+def seed_kinds(runs) -> dict[int, set[str]]:
+    """Per seed, the machine kinds its recorded (or built) arms ran on."""
+    out: dict[int, set[str]] = {}
+    for r in runs:
+        man = None
+        if r.artifact.is_valid():
+            man = r.artifact.manifest()
+        elif (d := record_dir(r)) is not None and (d / MANIFEST).exists():
+            man = artifacts.read_json(d / MANIFEST)
+        if man is not None:
+            out.setdefault(int(r.seed), set()).add(kind_of(man))
+    return out
+
+
+def for_this_kind(todo, runs, here: str | None = None, say=print) -> list:
+    """``todo`` without the runs whose seed has arms on another machine kind than this one (``run.one_kind_per_seed``):
+    those are left, named, to a machine of their seed's kind. A seed whose arms already span kinds is named too:
+    the protocol's rule re-trains it on one kind."""
+    if not todo or not todo[0].study.run.one_kind_per_seed:
+        return list(todo)
+    here = here or artifacts.machine_kind()
+    kinds = seed_kinds(runs)
+    keep, away = [], {}
+    for r in todo:
+        k = kinds.get(int(r.seed), set())
+        if k and k != {here}:
+            away.setdefault(int(r.seed), k)
+        else:
+            keep.append(r)
+    for seed, k in sorted(away.items()):
+        say(f"seed {seed}: its recorded arms ran on {sorted(k)}, this machine is {here}: its runs are left to a "
+            f"{'/'.join(sorted(k))} machine" + (" (its arms span kinds: re-train it on one)" if len(k) > 1 else ""))
+    return keep
+
+
 def first_conditions(study) -> set[str]:
     """The conditions trained first: the primary treatment, its controls and the positive controls."""
     res = study.results
