@@ -87,3 +87,20 @@ def test_the_env_is_registered_by_importing_uarl_and_loads_the_simulator_on_make
             "env = gym.make('uarl/Town-v0', disable_env_checker=True); print(env.reset(seed=0)[0]['image'].shape)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "(3, 64, 64)"
+
+
+def test_an_estimator_declares_the_components_its_runs_depend_on():
+    """Every estimator that runs the IL network (or its architecture) declares il_network, and the MC ones
+    mc_dropout, in the registry; a run's behaviour components come from there (no name is matched outside)."""
+    from uarl import behaviour
+    from uarl.risk.estimators import REGISTRY
+
+    for name, cls in REGISTRY.items():
+        if cls.runs_network or "imitation" in cls.needs:
+            assert "il_network" in cls.components, f"estimator {name!r} reads the IL network but does not declare it"
+        assert set(cls.components) <= set(behaviour.COMPONENTS), name
+        got = behaviour.rl_run(name, "il_features", estimator_components=cls.components)
+        assert behaviour.estimator(name) in got and set(cls.components) <= set(got)
+    # the keys of the committed runs stay: the declarations give what the names used to
+    assert REGISTRY["mc_dropout_last"].components == ("il_network", "mc_dropout")
+    assert REGISTRY["constant"].components == () and REGISTRY["oracle"].components == ()

@@ -86,7 +86,8 @@ CALIBRATION = ("il_network", "mc_dropout", "calibration", "estimator.mc_dropout"
 PERCEPTION = ("scenario", "expert", "affordances", "perception")
 
 
-def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, previous_action: bool = False,
+def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, estimator_components: tuple[str, ...] = (),
+           previous_action: bool = False,
            evaluation: bool = False, common_random_numbers: bool = False, history: int = 1,
            lagrangian: bool = False) -> tuple[str, ...]:
     """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
@@ -103,12 +104,9 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, prev
         out.append("common_random_numbers")
     if evaluation:
         out += ["evaluation", "expert"]
-    if estimator_name is not None:
+    if estimator_name is not None:  # its own component and those it declares (``Estimator.components``)
         out.append(estimator(estimator_name))
-        if estimator_name.startswith("mc_dropout") or estimator_name in ("ensemble", "untrained"):
-            out += ["il_network", "mc_dropout"]
-        elif estimator_name == "mahalanobis":
-            out.append("il_network")
+        out += list(estimator_components)
     if encoder == "il_features":
         out.append("il_network")
     if encoder in ("perception", "privileged"):

@@ -219,8 +219,12 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
     """One DDPG run: (condition, seed) and every parameter that changes what it logs."""
     params = rl_run_params(study, condition, seed)
     hashes = {k: input_identity(a) for k, a in sorted(inputs.items())}
-    components = B.rl_run(condition.risk.estimator if condition.risk is not None else None, study.algo.encoder,
-                          study.algo.name, previous_action=study.algo.previous_action,
+    from uarl.risk.estimators import REGISTRY
+
+    est = condition.risk.estimator if condition.risk is not None else None
+    components = B.rl_run(est, study.algo.encoder, study.algo.name,
+                          estimator_components=REGISTRY[est].components if est is not None else (),
+                          previous_action=study.algo.previous_action,
                           evaluation=study.run.eval_episodes_per_map > 0,
                           common_random_numbers=study.run.common_random_numbers, history=study.algo.history,
                           lagrangian=study.algo.lagrangian is not None)

@@ -104,6 +104,10 @@ class Estimator:
     Params: ClassVar[type[_Params]] = _Params
     in_rl: ClassVar[bool] = True
     """A condition of the RL study may use it (False: a risk-study signal only, ``RiskStudyConfig.signals``)."""
+    components: ClassVar[tuple[str, ...]] = ()
+    """The behaviour components (``uarl.behaviour``) besides its own ``estimator.<name>`` whose versions determine
+    its output: ``il_network`` for every estimator that runs the IL network or its architecture, ``mc_dropout``
+    for MC dropout's passes. A run's identity takes them from here; nothing outside this registry matches names."""
     stochastic: ClassVar[bool] = False
     """Its signal is a random draw from torch's current stream (MC dropout's masks): seeded again, it gives
     another draw of the same estimator (04's ``risk_study.signal_draws``)."""
@@ -158,6 +162,7 @@ class _MC(_Params):
 @register
 class MCDropout(Estimator):
     name = "mc_dropout"
+    components = ("il_network", "mc_dropout")
     runs_network = True
     stochastic = True
     needs = ("imitation",)
@@ -209,6 +214,7 @@ class MCDropoutFast(Estimator):
     convolutions. Other numerics and masks: a signal of its own, validated beside mc_dropout in 04."""
 
     name = "mc_dropout_fast"
+    components = ("il_network", "mc_dropout")
     runs_network = True
     stochastic = True
     needs = ("imitation",)
@@ -240,6 +246,7 @@ class _Ensemble(_Params):
 @register
 class Ensemble(Estimator):
     name = "ensemble"
+    components = ("il_network", "mc_dropout")
     runs_network = True
     needs = ("imitation",)
     Params = _Ensemble
@@ -298,6 +305,7 @@ class Shuffled(Estimator):
 @register
 class Untrained(Estimator):
     name = "untrained"
+    components = ("il_network", "mc_dropout")
     runs_network = True
     stochastic = True
     role = "placebo"
@@ -368,6 +376,7 @@ class Mahalanobis(Estimator):
     256 dimensions from ~10^4 states need the shrinkage). Far from the demonstrations = uncertain."""
 
     name = "mahalanobis"
+    components = ("il_network",)
     runs_network = True
     needs = ("imitation", "dataset")
     in_rl = False
