@@ -37,7 +37,7 @@ import pandas as pd
 
 from uarl import artifacts, records, stages
 from uarl.analysis import prereg
-from uarl.rl import train as rl
+from uarl.rl import fanout
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
@@ -76,7 +76,7 @@ print(f"{len(todo)} of {len(runs)} runs to train")
 # or a later sitting without this build folder, reads these and reuses the records and goes on training
 records.publish_upstream(study, P.records, *[a for n, a in (("imitation", S.il), ("calibration", calib)) if n in S.needs])
 # every finished run's logs and manifest -> its record, as soon as the run is complete
-rl.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
+fanout.train_and_record(todo, runs, workers=study.run.workers, backend=study.run.backend, address=study.run.ray_address)
 
 # %% [markdown]
 # ## What this call trained and what it reused

@@ -42,7 +42,7 @@ from uarl.paths import ROOT
 from uarl.analysis import claims
 from uarl.rl import logs
 from uarl.analysis import plots
-from uarl.rl import train as rl
+from uarl.rl import competence
 from uarl.analysis import study as st
 from uarl.analysis import edition as ed
 from uarl.analysis import prereg
@@ -84,9 +84,9 @@ flat
 # least 3x a uniformly random policy's on the same maps. Every run is listed; none is dropped.
 
 # %%
-random_ref = rl.random_policy_distance(list(study.env.train_maps), study.run.random_episodes_per_map, study.seed,
+random_ref = competence.random_policy_distance(list(study.env.train_maps), study.run.random_episodes_per_map, study.seed,
                                        study.env.image_size, **study.env.env_kwargs(study.run.duration))
-learned = rl.learned_check(episodes, random_ref, study.run.total_steps)
+learned = st.learned_check(episodes, random_ref, study.run.total_steps)
 artifacts.write_table(learned.set_index(["condition", "seed"]), P.figures, "study_learned")
 failed = learned[~learned["learned_to_drive"]]
 print(f"random policy: {random_ref['distance'].mean():.1f} m per episode; {int(learned['learned_to_drive'].sum())} of "

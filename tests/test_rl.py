@@ -15,6 +15,7 @@ from helpers import tiny_il
 
 from uarl import config, pipeline
 from uarl.rl import logs
+from uarl.rl import competence, fanout
 from uarl.rl import train as rl
 from uarl.artifacts import Artifact, ArtifactError
 
@@ -193,7 +194,7 @@ def test_killing_the_parent_leaves_no_worker_behind(tmp_path):
     study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 20_000})
     [spec] = rl.specs(study, _paths(tmp_path))
     (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
-    code = (f"import pickle; from uarl.rl.train import run_all; "
+    code = (f"import pickle; from uarl.rl.fanout import run_all; "
             f"run_all([pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb'))], workers=1, progress=False)")
     parent = subprocess.Popen([sys.executable, "-c", code])
     progress = spec.artifact.staging / rl.PROGRESS
@@ -325,14 +326,14 @@ def test_ray_backend_gives_the_same_logs_as_the_local_pool(tmp_path):
     il, cal = _il_artifacts(tmp_path)
     local = rl.specs(study, _paths(tmp_path / "local"), il, cal)
     remote = rl.specs(study, _paths(tmp_path / "ray"), il, cal)
-    rl.run_all(local, workers=2, progress=False)
-    out = rl.run_all(remote, progress=False, backend="ray")
+    fanout.run_all(local, workers=2, progress=False)
+    out = fanout.run_all(remote, progress=False, backend="ray")
     assert [p.name for p in out] == [r.artifact.dir.name for r in local]  # same identities
     for a, b in zip(local, remote):
         for f in (rl.EPISODES, rl.COLLISIONS):
             pd.testing.assert_frame_equal(pd.read_csv(a.artifact.path(f)), pd.read_csv(b.artifact.path(f)))
     with pytest.raises(ValueError, match="backend='dask'"):
-        rl.run_all(local, backend="dask")
+        fanout.run_all(local, backend="dask")
 
 
 def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
@@ -364,7 +365,7 @@ def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
     t = threading.Thread(target=killer)
     t.start()
     try:
-        [out] = rl.run_all([spec], progress=False, backend="ray")
+        [out] = fanout.run_all([spec], progress=False, backend="ray")
     finally:
         killed.append(None)
         t.join()
@@ -373,11 +374,11 @@ def test_a_killed_ray_task_is_retried_and_resumes_from_its_checkpoint(tmp_path):
     assert man["resumed_from"] is not None and man["resumed_from"] > 0
     _check_logs(out, man["steps"])
     # its node health check relaxed: a busy machine must not declare its own raylet dead
-    assert {k: config.get(k) for k in rl.LOCAL_RAY_SYSTEM_CONFIG} == rl.LOCAL_RAY_SYSTEM_CONFIG
+    assert {k: config.get(k) for k in fanout.LOCAL_RAY_SYSTEM_CONFIG} == fanout.LOCAL_RAY_SYSTEM_CONFIG
 
 
 def test_random_policy_reference():
-    df = rl.random_policy_distance(["oval"], 3, seed=0, duration=10.0)
+    df = competence.random_policy_distance(["oval"], 3, seed=0, duration=10.0)
     assert len(df) == 3 and (df["distance"] >= 0).all()
 
 
@@ -498,7 +499,7 @@ def test_train_and_record_records_every_finished_run_and_skips_recorded_ones(tmp
 
     P = SimpleNamespace(profile="test", rl=tmp_path / "rl", records=tmp_path / "results" / "runs", require_clean=False)
     runs = rl.specs(_study(conditions=[{"name": "baseline"}], run={"total_steps": 80, "seeds": [3, 4]}), P)
-    rl.train_and_record(runs, runs, poll_s=0.2, workers=2, progress=False)
+    fanout.train_and_record(runs, runs, poll_s=0.2, workers=2, progress=False)
     assert all(records.is_recorded(r) for r in runs)
     import shutil
 
@@ -588,7 +589,7 @@ def test_a_kill_9_of_the_driver_leaves_no_ray_process_behind(tmp_path):
     study = _study(conditions=[{"name": "baseline"}], run={"total_steps": 20_000})
     [spec] = rl.specs(study, _paths(tmp_path))
     (tmp_path / "spec.pkl").write_bytes(pickle.dumps(spec))
-    code = (f"import pickle; from uarl.rl.train import run_all; "
+    code = (f"import pickle; from uarl.rl.fanout import run_all; "
             f"run_all([pickle.load(open({str(tmp_path / 'spec.pkl')!r}, 'rb'))], progress=False, backend='ray')")
     driver = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     progress = spec.artifact.staging / rl.PROGRESS
@@ -724,7 +725,7 @@ def test_runs_on_a_multi_node_ray_cluster_survive_the_loss_of_a_node(tmp_path):
     t = threading.Thread(target=remover)
     t.start()
     try:
-        out = rl.run_all(runs, progress=False, backend="ray", address=cluster.address)
+        out = fanout.run_all(runs, progress=False, backend="ray", address=cluster.address)
     finally:
         removed.append(None)
         t.join()
@@ -853,12 +854,12 @@ def test_compiled_code_without_a_compiler_is_refused_before_any_run_starts(tmp_p
                    conditions=[{"name": "baseline"}, {"name": "aware", "l_risk": 0.05,
                                                       "risk": {"estimator": "mc_dropout_fast", "params": {"N": 4, "compile": True}}}])
     runs = rl.specs(study, _paths(tmp_path), il, cal)
-    assert [rl.compiles(r) for r in runs] == [["algo.encoder_compile"], ["algo.encoder_compile", "conditions.aware.risk.params.compile"]]
-    assert rl.compiles(rl.specs(_study(algo={"encoder": "il_features"}), _paths(tmp_path), il, cal)[0]) == []
+    assert [fanout.compiles(r) for r in runs] == [["algo.encoder_compile"], ["algo.encoder_compile", "conditions.aware.risk.params.compile"]]
+    assert fanout.compiles(rl.specs(_study(algo={"encoder": "il_features"}), _paths(tmp_path), il, cal)[0]) == []
     monkeypatch.setattr(model, "cpp_compiler", lambda: None)
     with pytest.raises(RuntimeError, match=r"^algo.encoder_compile, conditions.aware.risk.params.compile = true: torch.compile "
                                            r"\(inductor\) needs a C\+\+ compiler .* allowed: install one, or run eager"):
-        rl.run_all(runs, progress=False)
+        fanout.run_all(runs, progress=False)
     assert not (tmp_path / "rl").exists()
 
 
@@ -874,11 +875,11 @@ def test_bf16_asked_for_on_a_device_without_bf16_units_is_said_before_the_runs(t
                    conditions=[{"name": "baseline"}, {"name": "aware", "l_risk": 0.05,
                                                       "risk": {"estimator": "mc_dropout_fast", "params": {"N": 4, "dtype": "float32"}}}])
     runs = rl.specs(study, _paths(tmp_path), il, cal)
-    assert [rl.bf16_params(r) for r in runs] == [["algo.encoder_dtype"], ["algo.encoder_dtype"]]
+    assert [fanout.bf16_params(r) for r in runs] == [["algo.encoder_dtype"], ["algo.encoder_dtype"]]
     monkeypatch.setattr(precision, "native_bf16", lambda prefer="auto": False)
     with pytest.warns(UserWarning, match=r"^algo.encoder_dtype = bfloat16 on a device without bf16 units .* 'auto' picks float32"):
-        rl.preflight(runs)
+        fanout.preflight(runs)
     monkeypatch.setattr(precision, "native_bf16", lambda prefer="auto": True)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        rl.preflight(runs)
+        fanout.preflight(runs)

@@ -292,7 +292,7 @@ def main(argv: list[str]) -> int:
     import torch
 
     from uarl import artifacts
-    from uarl.imitation.model import device
+    from uarl.plumbing import device
     from uarl.precision import native_bf16
     from uarl.paths import ROOT
 

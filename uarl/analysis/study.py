@@ -641,3 +641,17 @@ def cost(manifests: list[dict]) -> pd.DataFrame:
                       ",".join(sorted(set(df["commit"]))), _counted(df["machine"])]
     out.index.name = "condition"
     return out
+
+
+def learned_check(episodes: pd.DataFrame, random_ref: pd.DataFrame, total_steps: int, bar: float = 3.0) -> pd.DataFrame:
+    """Per run: mean distance per episode in the last tenth of training against ``bar`` x the random policy's."""
+    rows = []
+    ref = float(random_ref["distance"].mean())
+    for (cond, s), ep in episodes.groupby(["condition", "seed"], sort=False):
+        last = ep[ep["end_step"] > 0.9 * total_steps]
+        rows.append({"condition": cond, "seed": s, "episodes": len(ep), "last_tenth_episodes": len(last),
+                     "last_tenth_mean_distance": last["distance"].mean(), "random_mean_distance": ref})
+    out = pd.DataFrame(rows)
+    out["ratio_to_random"] = out["last_tenth_mean_distance"] / ref
+    out["learned_to_drive"] = out["ratio_to_random"] >= bar
+    return out

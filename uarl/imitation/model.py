@@ -269,8 +269,4 @@ def mc_dropout(model: nn.Module) -> Iterator[nn.Module]:
         model.train(was_training)
 
 
-def device(prefer: str = "auto") -> torch.device:
-    """CUDA when present (or asked for), else CPU."""
-    if prefer == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(prefer)
+from uarl.plumbing import device  # noqa: E402,F401 - where torch computes (uarl.plumbing)

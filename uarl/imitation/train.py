@@ -14,7 +14,6 @@ with seed ``seed + k`` on the same split; member 0 is the IL network), ``history
 from __future__ import annotations
 
 import os
-import random
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -27,7 +26,8 @@ from tqdm import tqdm
 
 from uarl import artifacts
 from uarl.scenario.data import SteeringDataset
-from uarl.imitation.model import ResNet18Dropout, device
+from uarl.imitation.model import ResNet18Dropout
+from uarl.plumbing import device
 
 if TYPE_CHECKING:  # annotations only: the config imports the risk estimators, which load IL members
     from uarl.config import ILConfig
@@ -44,10 +44,7 @@ def member_history(k: int) -> str:
     return f"history_{k}.csv"
 
 
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
+from uarl.plumbing import seed_everything  # noqa: E402,F401 - seeding (uarl.plumbing)
 
 
 def split_by_episode(samples: pd.DataFrame, kept: np.ndarray, heldout_map: str, val_fraction: float, seed: int) -> dict[str, np.ndarray]:
@@ -223,7 +220,7 @@ def train_ensemble(cfg: ILConfig, seed: int, demos_path: str | os.PathLike, spli
     at a time in processes that die with their parent; returns each member's metrics."""
     import multiprocessing as mp
 
-    from uarl.scenario.data import die_with_parent
+    from uarl.plumbing import die_with_parent
 
     k = cfg.ensemble_size
     workers = min(cfg.workers or os.cpu_count() or 1, k)

@@ -184,7 +184,7 @@ class PerceptionEncoder:
     def __init__(self, perception_dir, device: str = "auto") -> None:
         import torch
 
-        from uarl.imitation.model import device as pick
+        from uarl.plumbing import device as pick
 
         self.device = pick(device)
         self.model = load(__import__("pathlib").Path(perception_dir) / MODEL, self.device)
@@ -204,7 +204,7 @@ def build(study, d, progress: bool = True) -> None:
     import torch
 
     from uarl import artifacts
-    from uarl.imitation.model import device as pick
+    from uarl.plumbing import device as pick
     from uarl.perception.data import Rollouts, collect
 
     p = study.perception

@@ -144,7 +144,7 @@ def g_of_variance(var: np.ndarray) -> np.ndarray:
 
 def _load_il(ctx: RiskContext, member: int = 0):
     from uarl.imitation.train import load_member
-    from uarl.imitation.model import device
+    from uarl.plumbing import device
 
     if ctx.il_dir is None:
         raise ValueError("this estimator needs the IL networks (made by 02_imitation)")
@@ -330,7 +330,7 @@ def untrained_network(architecture: dict, seed: int, device: str = "auto"):
     import torch
 
     from uarl.imitation.model import ResNet18Dropout
-    from uarl.imitation.model import device as pick
+    from uarl.plumbing import device as pick
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)

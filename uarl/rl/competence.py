@@ -340,3 +340,22 @@ def plot(t: pd.DataFrame, path, title: str = "") -> None:
     with artifacts.atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
+
+
+def random_policy_distance(maps, episodes_per_map: int, seed: int, image_size: int = 64, **env_kwargs) -> pd.DataFrame:
+    """Episodes of a uniformly random policy on the same maps: the 'learned to drive' yardstick."""
+    from uarl.scenario.sim import make_env
+
+    rows = []
+    rng = np.random.default_rng(seed)
+    for m in maps:
+        env = make_env(m, image_size, **env_kwargs)
+        for e in range(episodes_per_map):
+            env.reset(seed=int(rng.integers(2**31)))
+            env.action_space.seed(int(rng.integers(2**31)))
+            done, info, n = False, {}, 0
+            while not done:
+                _, _, term, trunc, info = env.step(env.action_space.sample())
+                done, n = term or trunc, n + 1
+            rows.append({"map": m, "episode": e, "distance": info["distance"], "length": n, "termination": info["termination"]})
+    return pd.DataFrame(rows)

@@ -40,7 +40,8 @@ class ILFeatures:
         import torch
 
         from uarl.imitation.train import load_member
-        from uarl.imitation.model import as_input, compile_inference, device as pick, inference_copy
+        from uarl.imitation.model import as_input, compile_inference, inference_copy
+        from uarl.plumbing import device as pick
 
         if dtype not in self.DTYPES:
             raise ValueError(f"dtype={dtype!r}: allowed {list(self.DTYPES)} (algo.encoder_dtype)")

@@ -100,12 +100,12 @@ def recorded_specs(spec: dict) -> list:
 
 def run(name: str, workers: int = 0) -> None:
     from uarl import records
-    from uarl.rl import train as rl
+    from uarl.rl import fanout
 
     runs = specs_of(load(name))
     todo = records.plan(runs)
     print(f"pilot {name}: {len(runs)} runs, {len(runs) - len(todo)} recorded, {len(todo)} to train")
-    rl.train_and_record(todo, runs, workers=workers)
+    fanout.train_and_record(todo, runs, workers=workers)
 
 
 def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -39,14 +39,11 @@ Files of a run, in its artifact folder ``build/<profile>/rl/<condition>_seed<k>-
 
 from __future__ import annotations
 
-import json
-import multiprocessing as mp
 import os
 import shutil
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from uarl import artifacts
@@ -54,6 +51,7 @@ from uarl.rl import algos
 from uarl.rl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, EVALUATION, PROGRESS, STATE, STEP_COLUMNS,  # noqa: F401
                        STEPS, read_steps, write_steps)
 from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
+from uarl.rl.runlog import RunLogger, replay_diagnostics, write_csv  # noqa: F401 - the logger of one run
 
 
 
@@ -126,7 +124,7 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
     venv = DummyVecEnv([factory(m, i) for i, m in enumerate(spec.env_maps)])
     estimator = make_estimator(spec)
     if crn:  # its dropout masks from a torch stream of its own: the algorithm's stream is the paired runs'
-        from uarl.imitation.model import device
+        from uarl.plumbing import device
         from uarl.rl.crn import private
 
         estimator = private(estimator, spec.seed, cuda=device(spec.study.run.device).type == "cuda")
@@ -199,190 +197,9 @@ def _estimator_of(venv):
 
 
 def _new_model(spec: RunSpec, venv):
-    from uarl.imitation.model import device
+    from uarl.plumbing import device
 
     return algos.get(spec.algo).build(spec, venv, device(spec.study.run.device))
-
-
-def _write_csv(df: pd.DataFrame, path: Path) -> None:
-    with artifacts.atomic_path(path) as tmp:
-        df.to_csv(tmp, index=False, float_format="%.6g")
-
-
-class RunLogger:
-    """Collects episodes, collisions and recorded episodes; flushes them at checkpoints."""
-
-    EPISODE_COLUMNS = ["condition", "seed", "episode", "env", "map", "end_step", "return", "length", "distance",
-                       "termination", "collision", "impact_speed", "hit", "mean_speed", "mean_g", "mean_signal",
-                       "r_task", "c_coll", "c_risk"]
-    COLLISION_COLUMNS = ["condition", "seed", "step", "episode", "env", "map", "speed", "hit"]
-    FRAME_KEYS = ("g", "signal", "speed", "throttle", "steering", "lateral_offset", "distance", "gap", "ttc")
-
-    def __init__(self, spec: RunSpec, run_dir: Path, episodes: list[dict], collisions: list[dict], next_episode: int, recorded: int):
-        self.spec, self.dir = spec, run_dir
-        self.condition = spec.condition.name
-        self.episodes, self.collisions = episodes, collisions
-        self.next_episode, self.recorded = next_episode, recorded
-        self.acc = [self._blank() for _ in range(spec.study.run.n_envs)]
-        self.frames: list[dict] = []
-        self.diagnostics: list[dict] = []
-        self.steps: dict[str, list] = {c: [] for c in STEP_COLUMNS}
-        """Rows of finished episodes (an episode's rows join when it ends: none of one in flight at a checkpoint)."""
-        self._open: list[list[tuple]] = [[] for _ in range(spec.study.run.n_envs)]
-        self._window = {"n": 0, "throttle": 0.0, "brake": 0, "steer_abs": 0.0, "saturated": 0}
-
-    @staticmethod
-    def _blank() -> dict:
-        return {"return": 0.0, "length": 0, "speed": 0.0, "g": [], "signal": [], "r_task": 0.0, "c_coll": 0.0, "c_risk": 0.0}
-
-    def step(self, step: int, actions: np.ndarray, new_obs: dict, dones: np.ndarray, infos: list[dict]) -> None:
-        run = self.spec.study.run
-        w, a_ = self._window, np.asarray(actions, dtype=np.float64)
-        w["n"] += len(a_)
-        w["throttle"] += float(a_[:, 0].sum())
-        w["brake"] += int((a_[:, 0] < 0).sum())
-        w["steer_abs"] += float(np.abs(a_[:, 1]).sum())
-        w["saturated"] += int((np.abs(a_) > 0.95).any(axis=1).sum())
-        for i, (done, info) in enumerate(zip(dones, infos)):
-            a = self.acc[i]
-            a["return"] += info["reward"]
-            a["length"] += 1
-            a["speed"] += info["speed"]
-            a["r_task"] += info["r_task"]
-            a["c_coll"] += info["c_coll"]
-            a["c_risk"] += info["c_risk"]
-            if np.isfinite(info["g"]):
-                a["g"].append(info["g"])
-                a["signal"].append(info["signal"])
-            self._open[i].append((step, i, a["length"] - 1, info["speed"], float(actions[i][0]), float(actions[i][1]), info["g"],
-                                  info["signal"], info["r_task"], info["c_coll"], info["c_risk"], info["reward"],
-                                  info.get("gap", np.nan), info.get("ttc", np.nan), info["lateral_offset"], info["distance"],
-                                  info["crashed"], info["off_road"], info["termination"] if done else ""))
-            if i == 0:
-                if "camera" in info:  # encoder il_features: the observation holds features, the image is here
-                    image = info["camera"]
-                else:
-                    image = info["terminal_observation"]["image"] if done and "terminal_observation" in info else new_obs["image"][0]
-                self.frames.append({"image": image, "throttle": float(actions[0][0]), "steering": float(actions[0][1]),
-                                    **{k: info[k] for k in self.FRAME_KEYS if k in info},
-                                    # the aligned risk schedule's clock, so that readers know the scored frames
-                                    **({"vector_step": step // run.n_envs} if run.risk_schedule == "aligned" else {})})
-            if not done:
-                continue
-            ep = self.next_episode
-            self.next_episode += 1
-            self._close_episode(i, ep)
-            collided = info["termination"] == "collision"
-            self.episodes.append({
-                "condition": self.condition, "seed": self.spec.seed, "episode": ep, "env": i, "map": info["map"], "end_step": step,
-                "return": a["return"], "length": a["length"], "distance": info["distance"], "termination": info["termination"],
-                "collision": collided, "impact_speed": info["impact_speed"] if collided else np.nan, "hit": info["hit"],
-                "mean_speed": a["speed"] / a["length"], "mean_g": float(np.mean(a["g"])) if a["g"] else np.nan,
-                "mean_signal": float(np.mean(a["signal"])) if a["signal"] else np.nan,
-                "r_task": a["r_task"], "c_coll": a["c_coll"], "c_risk": a["c_risk"],
-                **({"episode_seed": info["episode_seed"]} if "episode_seed" in info else {}),
-                **({"lagrange_multiplier": info["lagrange_multiplier"]} if "lagrange_multiplier" in info else {}),
-            })
-            if collided:
-                self.collisions.append({"condition": self.condition, "seed": self.spec.seed, "step": step, "episode": ep, "env": i,
-                                        "map": info["map"], "speed": info["impact_speed"], "hit": info["hit"]})
-            if i == 0:
-                hit_obstacle = collided and info["hit"] == "obstacle"
-                if self.recorded < run.max_recorded and (hit_obstacle or ep % run.record_every == 0):
-                    self._save_recording(ep, info)
-                self.frames = []
-            self.acc[i] = self._blank()
-
-    _OPEN_ORDER = ("step", "env", "t", "speed", "throttle", "steering", "g", "signal", "r_task", "c_coll", "c_risk", "reward",
-                   "gap", "ttc", "lateral_offset", "distance", "crashed", "off_road", "termination")
-
-    def _close_episode(self, i: int, episode: int) -> None:
-        rows = self._open[i]
-        for name, col in zip(self._OPEN_ORDER, zip(*rows)):
-            self.steps[name].extend(col)
-        self.steps["episode"].extend([episode] * len(rows))
-        self._open[i] = []
-
-    def steps_table(self):
-        """The step log as a pyarrow table (typed, rounded columns)."""
-        import pyarrow as pa
-
-        arrays = {}
-        for name, (dtype, decimals) in STEP_COLUMNS.items():
-            values = self.steps[name]
-            if dtype == "str":
-                arrays[name] = pa.array(values, type=pa.string()).dictionary_encode()
-                continue
-            v = np.asarray(values, dtype=np.float64 if dtype == "float32" else dtype)
-            if decimals is not None:
-                v = np.round(v, decimals)
-            arrays[name] = pa.array(v.astype(dtype))
-        return pa.table(arrays)
-
-    def _save_recording(self, episode: int, info: dict) -> None:
-        f = self.frames
-        artifacts.save_npz(
-            self.dir / "recorded" / f"ep_{episode:05d}.npz",
-            images=np.stack([x["image"] for x in f]).astype(np.uint8),
-            **{k: np.array([x.get(k, np.nan) for x in f], dtype=np.float32) for k in self.FRAME_KEYS},
-            **({"vector_step": np.array([x["vector_step"] for x in f], dtype=np.int64)} if "vector_step" in f[0] else {}),
-            meta=np.array(json.dumps({"episode": episode, "map": info["map"], "termination": info["termination"], "hit": info["hit"],
-                                      "condition": self.condition, "seed": self.spec.seed})),
-        )
-        self.recorded += 1
-
-    def diagnose(self, step: int, model) -> None:
-        """One row of ``diagnostics.csv``: the executed actions since the last row, and the
-        critic's Q and the actor's pre-tanh outputs on a replay batch (drawn with its own RNG,
-        so the diagnostics never change the training's random stream)."""
-        w = self._window
-        row = {"step": step, "updates": int(getattr(model, "_n_updates", 0)),
-               "exec_throttle_mean": w["throttle"] / max(w["n"], 1), "exec_brake_frac": w["brake"] / max(w["n"], 1),
-               "exec_steer_abs_mean": w["steer_abs"] / max(w["n"], 1), "exec_saturated_frac": w["saturated"] / max(w["n"], 1)}
-        row.update(replay_diagnostics(model, np.random.default_rng([self.spec.seed, step, 0xD1A6]), algos.get(self.spec.algo)))
-        self.diagnostics.append(row)
-        self._window = {"n": 0, "throttle": 0.0, "brake": 0, "steer_abs": 0.0, "saturated": 0}
-
-    def flush(self) -> None:
-        write_steps(self.steps_table(), self.dir / STEPS)
-        _write_csv(pd.DataFrame(self.diagnostics), self.dir / DIAGNOSTICS)
-        columns = (self.EPISODE_COLUMNS + (["episode_seed"] if self.spec.study.run.common_random_numbers else [])
-                   + (["lagrange_multiplier"] if self.spec.study.algo.lagrangian is not None else []))
-        _write_csv(pd.DataFrame(self.episodes, columns=columns), self.dir / EPISODES)
-        _write_csv(pd.DataFrame(self.collisions, columns=self.COLLISION_COLUMNS), self.dir / COLLISIONS)
-
-    def progress(self, step: int, total: int) -> dict:
-        return {"steps": step, "total": total, "episodes": len(self.episodes), "collisions": len(self.collisions), "pid": os.getpid()}
-
-
-DIAGNOSTIC_BATCH = 256
-
-
-def replay_diagnostics(model, rng: np.random.Generator, algo: "algos.Algorithm | None" = None) -> dict:
-    """Critic Q (mean, sd) and actor statistics on a batch of replay states (NaN while it is too small)."""
-    import torch
-
-    algo = algo or algos.get()
-    buf = model.replay_buffer
-    n_pos = buf.buffer_size if buf.full else buf.pos
-    keys = ("q_mean", "q_sd", "actor_pre_tanh_abs_throttle", "actor_pre_tanh_abs_steer", "actor_saturated_frac",
-            "actor_throttle_mean", "actor_steer_abs_mean")
-    n = min(DIAGNOSTIC_BATCH, n_pos * buf.n_envs)
-    if n < 16:
-        return dict.fromkeys(keys, np.nan)
-    pos = rng.integers(n_pos, size=n)
-    env = rng.integers(buf.n_envs, size=n)
-    dev = model.device
-    obs = {k: torch.as_tensor(v[pos, env]).to(dev) for k, v in buf.observations.items()}
-    actions = torch.as_tensor(buf.actions[pos, env]).to(dev)
-    with torch.no_grad():
-        q = model.critic(obs, actions)[0][:, 0]
-        pre = algo.pre_tanh(model, obs)
-        act = torch.tanh(pre)
-    pre_abs = pre.abs().mean(0).cpu().numpy()
-    return {"q_mean": float(q.mean()), "q_sd": float(q.std()), "actor_pre_tanh_abs_throttle": float(pre_abs[0]),
-            "actor_pre_tanh_abs_steer": float(pre_abs[1]), "actor_saturated_frac": float((act.abs() > 0.95).any(1).float().mean()),
-            "actor_throttle_mean": float(act[:, 0].mean()), "actor_steer_abs_mean": float(act[:, 1].abs().mean())}
 
 
 class _Stopped(Exception):
@@ -410,8 +227,8 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from uarl.imitation.train import seed_everything
-    from uarl.imitation.model import device
+    from uarl.plumbing import seed_everything
+    from uarl.plumbing import device
     from uarl.rl import crn
 
     if threads:
@@ -531,7 +348,7 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
             if run_cfg.eval_episodes_per_map > 0:  # the final policy, deterministic, on the fixed evaluation episodes
                 from uarl.rl.competence import evaluate_agent
 
-                _write_csv(evaluate_agent(spec, model, encoder), staging / EVALUATION)
+                write_csv(evaluate_agent(spec, model, encoder), staging / EVALUATION)
             with artifacts.atomic_path(staging / "final_model.zip") as tmp:
                 model.save(tmp.with_suffix(".zip"))
                 os.replace(tmp.with_suffix(".zip"), tmp)
@@ -548,246 +365,3 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
     return art.dir
 
 
-def _run_job(args: tuple) -> str:
-    spec, threads = args
-    return str(run(spec, threads=threads))
-
-
-def _poll_bars(bars, runs, total: int) -> None:
-    for bar, r in zip(bars, runs):
-        for p in (r.artifact.staging / PROGRESS, r.artifact.dir / PROGRESS):
-            try:
-                info = artifacts.read_json(p)
-            except (FileNotFoundError, json.JSONDecodeError):
-                continue
-            bar.n = min(info["steps"], total)
-            bar.set_postfix(episodes=info["episodes"], collisions=info["collisions"], refresh=False)
-            bar.refresh()
-
-
-def compiles(spec: RunSpec) -> list[str]:
-    """The parameters of a run that ask for compiled code (``algo.encoder_compile``, an estimator's ``compile``)."""
-    out = ["algo.encoder_compile"] if spec.study.algo.encoder == "il_features" and spec.study.algo.encoder_compile else []
-    if spec.condition.risk is not None and spec.condition.risk.params.get("compile"):
-        out.append(f"conditions.{spec.condition.name}.risk.params.compile")
-    return out
-
-
-def bf16_params(spec: RunSpec) -> list[str]:
-    """The parameters of a run that ask for bf16 convolutions (``algo.encoder_dtype``, an estimator's ``dtype``)."""
-    out = ["algo.encoder_dtype"] if spec.study.algo.encoder == "il_features" and spec.study.algo.encoder_dtype == "bfloat16" else []
-    if spec.condition.risk is not None and spec.condition.risk.params.get("dtype") == "bfloat16":
-        out.append(f"conditions.{spec.condition.name}.risk.params.dtype")
-    return out
-
-
-def preflight(runs: list[RunSpec]) -> None:
-    """What would fail every run a few seconds in, refused before any starts (one line naming the parameter);
-    what would only make them slow (bf16 asked for on a device without bf16 units), said in one warning."""
-    import warnings
-
-    import torch
-
-    from uarl import artifacts
-    from uarl.imitation.model import require_compiler
-    from uarl.precision import native_bf16
-
-    asked = sorted({p for r in runs for p in compiles(r)})
-    if asked and not (torch.cuda.is_available() and runs[0].study.run.device != "cpu"):
-        require_compiler(", ".join(asked) + " = true")
-    slow = sorted({p for r in runs for p in bf16_params(r)})
-    if slow and not native_bf16(runs[0].study.run.device):
-        warnings.warn(f"{', '.join(slow)} = bfloat16 on a device without bf16 units ({artifacts.machine()['cpu'] or 'this CPU'}): "
-                      "emulated, ~6x slower than float32 (measured on an AMD EPYC with AVX2 only); 'auto' picks float32 "
-                      "here (another precision: other runs, other keys)", stacklevel=2)
-
-
-def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backend: str = "local",
-            address: str | None = None, max_retries: int = 3) -> list[Path]:
-    """Every run as an independent task, with a progress bar each; returns the run folders.
-
-    ``backend="local"``: a process pool on this machine (up to ``workers``, 0 = one per
-    core); workers die with the notebook process (PR_SET_PDEATHSIG). ``backend="ray"``: one
-    Ray task per run with one CPU (one GPU where the run's device is CUDA): a local Ray
-    instance, or the cluster at ``address`` (``ray start --head`` / ``ray start --address``;
-    the build folder must be the same shared path on every node). A task whose worker dies
-    is retried (``max_retries``) and resumes from its run's last checkpoint. Both backends
-    run the same ``run(spec)``: same identities, same logs.
-    """
-    from tqdm import tqdm
-
-    names = [r.artifact.dir.name for r in runs]
-    if len(set(names)) != len(names):
-        raise ValueError(f"runs must be distinct: {names}")
-    if backend not in ("local", "ray"):
-        raise ValueError(f"backend={backend!r}: allowed 'local' or 'ray'")
-    if not runs:
-        return []
-    preflight(runs)
-    total = runs[0].study.run.total_steps
-    bars = [tqdm(total=total, desc=r.name, position=i, unit="step", disable=not progress, leave=True) for i, r in enumerate(runs)]
-    try:
-        if backend == "ray":
-            out = _run_all_ray(runs, bars, total, address, max_retries)
-        else:
-            out = _run_all_local(runs, bars, total, workers)
-    finally:
-        for b in bars:
-            b.close()
-    return out
-
-
-def _run_all_local(runs, bars, total: int, workers: int) -> list[Path]:
-    from uarl.scenario.data import die_with_parent
-
-    cores = os.cpu_count() or 1
-    workers = min(workers or cores, len(runs))
-    threads = max(1, cores // workers)
-    ctx = mp.get_context("spawn")  # torch in the workers: no fork after torch has started threads
-    with ctx.Pool(workers, initializer=die_with_parent) as pool:
-        pending = [pool.apply_async(_run_job, ((r, threads),)) for r in runs]
-        while True:
-            _poll_bars(bars, runs, total)
-            if all(p.ready() for p in pending):
-                break
-            time.sleep(1.0)
-        out = [Path(p.get()) for p in pending]  # re-raises a worker's exception
-    _poll_bars(bars, runs, total)
-    return out
-
-
-LOCAL_RAY_SYSTEM_CONFIG = {"health_check_failure_threshold": 60, "health_check_period_ms": 5000,
-                           "health_check_timeout_ms": 30000}
-"""A local Ray instance's node health check, relaxed: with every core busy training, the default
-detector (5 missed checks of 3 s) once marked this machine's own raylet dead mid-run
-(``LocalRayletDiedError`` in a full test run beside training). A local node cannot be lost to the
-network; a worker's death is still seen at once (its socket), so retries are not slowed."""
-
-RAY_NODES: dict[str, str] = {}
-"""Run folder name -> the Ray node that finished it (the last ``run_all`` with the Ray backend)."""
-
-
-def _ray_job(spec: RunSpec) -> tuple[str, str]:
-    import ray
-
-    from uarl.scenario.data import die_with_parent
-
-    die_with_parent()
-    return str(run(spec, threads=1)), ray.get_runtime_context().get_node_id()
-
-
-def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) -> list[Path]:
-    import contextlib
-
-    import ray
-
-    from uarl.reaper import Reaper
-
-    started = not ray.is_initialized()
-    # a local Ray instance's daemons would outlive a kill -9 of this process: a watchdog reaps them
-    with (Reaper() if started and address is None else contextlib.nullcontext()) as reaper:
-        if started:
-            # the package travels to the workers through the working directory only on a cluster;
-            # locally the workers import it from this environment like the notebook does
-            local = {"_system_config": LOCAL_RAY_SYSTEM_CONFIG} if address is None else {}
-            ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False,
-                     runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}}, **local)
-            if reaper is not None:
-                reaper.mark(ray._private.worker._global_node.get_session_dir_path())
-        return _ray_tasks(ray, runs, bars, total, max_retries, started)
-
-
-def _ray_tasks(ray, runs, bars, total: int, max_retries: int, started: bool) -> list[Path]:
-    from uarl.imitation.model import device
-
-    try:
-        gpus = 1 if device(runs[0].study.run.device).type == "cuda" else 0
-        task = ray.remote(num_cpus=1, num_gpus=gpus, max_retries=max_retries)(_ray_job)
-        pending = {task.remote(r): i for i, r in enumerate(runs)}
-        out: list[Path | None] = [None] * len(runs)
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=len(pending), timeout=1.0)
-            for ref in done:
-                i = pending.pop(ref)
-                path, node = ray.get(ref)  # re-raises a task's exception
-                out[i] = Path(path)
-                RAY_NODES[runs[i].artifact.dir.name] = node
-            _poll_bars(bars, runs, total)
-    finally:
-        if started:
-            ray.shutdown()
-    for r, p in zip(runs, out):
-        if not r.artifact.is_valid():
-            raise artifacts.ArtifactError(f"{r.name}: the Ray task finished but {r.artifact.dir} is not a valid run here: "
-                                          "on a cluster the build folder must be one shared path on every node")
-    return [p for p in out if p is not None]
-
-
-def random_policy_distance(maps, episodes_per_map: int, seed: int, image_size: int = 64, **env_kwargs) -> pd.DataFrame:
-    """Episodes of a uniformly random policy on the same maps: the 'learned to drive' yardstick."""
-    from uarl.scenario.sim import make_env
-
-    rows = []
-    rng = np.random.default_rng(seed)
-    for m in maps:
-        env = make_env(m, image_size, **env_kwargs)
-        for e in range(episodes_per_map):
-            env.reset(seed=int(rng.integers(2**31)))
-            env.action_space.seed(int(rng.integers(2**31)))
-            done, info, n = False, {}, 0
-            while not done:
-                _, _, term, trunc, info = env.step(env.action_space.sample())
-                done, n = term or trunc, n + 1
-            rows.append({"map": m, "episode": e, "distance": info["distance"], "length": n, "termination": info["termination"]})
-    return pd.DataFrame(rows)
-
-
-def learned_check(episodes: pd.DataFrame, random_ref: pd.DataFrame, total_steps: int, bar: float = 3.0) -> pd.DataFrame:
-    """Per run: mean distance per episode in the last tenth of training against ``bar`` x the random policy's."""
-    rows = []
-    ref = float(random_ref["distance"].mean())
-    for (cond, s), ep in episodes.groupby(["condition", "seed"], sort=False):
-        last = ep[ep["end_step"] > 0.9 * total_steps]
-        rows.append({"condition": cond, "seed": s, "episodes": len(ep), "last_tenth_episodes": len(last),
-                     "last_tenth_mean_distance": last["distance"].mean(), "random_mean_distance": ref})
-    out = pd.DataFrame(rows)
-    out["ratio_to_random"] = out["last_tenth_mean_distance"] / ref
-    out["learned_to_drive"] = out["ratio_to_random"] >= bar
-    return out
-
-
-def train_and_record(todo, runs, *, poll_s: float = 20.0, **run_all_kwargs) -> None:
-    """Train ``todo`` (``run_all``) and export every run of ``runs`` to its record as soon as
-    it is complete (a watcher thread, every ``poll_s`` seconds, and once at the end), so that a
-    study cut short (a session that ends, a machine taken back) keeps every run that finished."""
-    import threading
-
-    from uarl import records
-
-    done: set[str] = set()  # exported in this call: not hashed again at every poll
-
-    def export_finished() -> None:
-        for r in runs:
-            name = r.artifact.dir.name
-            if name not in done and r.record_root is not None and r.artifact.is_valid():
-                records.export(r)
-                done.add(name)
-
-    stop = threading.Event()
-
-    def watch() -> None:
-        while not stop.wait(poll_s):
-            try:
-                export_finished()
-            except Exception:  # noqa: BLE001 - a failed copy is retried at the next poll and at the end
-                pass
-
-    watcher = threading.Thread(target=watch, daemon=True)
-    watcher.start()
-    try:
-        if todo:
-            run_all(todo, **run_all_kwargs)
-    finally:
-        stop.set()
-        watcher.join()
-        export_finished()

@@ -135,7 +135,7 @@ def write_index(round_name: str, named) -> None:
 
 def run_round(round_name: str, workers: int = 0) -> None:
     from uarl import records
-    from uarl.rl import train as rl
+    from uarl.rl import fanout
 
     spec = load_round(round_name)
     named = specs_of(spec)
@@ -143,7 +143,7 @@ def run_round(round_name: str, workers: int = 0) -> None:
     runs = [s for _, s in named]
     todo = records.plan(runs)
     print(f"round {round_name}: {len(runs)} runs, {len(runs) - len(todo)} recorded, {len(todo)} to train")
-    rl.train_and_record(todo, runs, workers=workers)
+    fanout.train_and_record(todo, runs, workers=workers)
 
 
 # --------------------------------------------------------------------------------------
@@ -191,8 +191,6 @@ def round_rule(name: str) -> int:
 def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per (round, config): seeds, the evaluation's competence per map (pooled over seeds) and late-training rates."""
     from uarl.rl.competence import goal, success, summarise
-
-    from uarl.rl.competence import RULE_RATES
 
     runs = recorded_runs()
     if runs.empty:

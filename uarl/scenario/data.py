@@ -269,15 +269,4 @@ class SteeringDataset:
         return x[0], y[0]
 
 
-def die_with_parent() -> None:
-    """Worker initializer: the kernel kills this process when its parent dies (Linux), so a
-    killed notebook never leaves collection or training workers behind."""
-    import ctypes
-    import signal
-    import sys
-
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        if os.getppid() == 1:  # the parent died before prctl took effect
-            os._exit(1)
+from uarl.plumbing import die_with_parent  # noqa: E402,F401 - process hygiene (uarl.plumbing)
