@@ -269,7 +269,7 @@ plots.save(fig, P.figures, "learning_curves", close=False)
 # checked to come from a run of this study).
 
 # %%
-examples_dir = P.records.parent / "examples"
+examples_dir = st.examples_home(P, overrides, runs)  # an experiment's own, never the profile's committed ones
 treatment = R.primary_treatment or next((c.name for c in study.conditions if c.kind == "treatment"), None)
 if built:
     st.save_examples(st.select_examples(runs, treatment, study.seed), examples_dir)

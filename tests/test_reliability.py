@@ -88,3 +88,19 @@ def test_a_missing_record_marks_every_verdict_that_rests_on_the_runs():
     assert marked[0]["verdict"] == "interim (constant 9 of 10 seeds): reproduced" and marked[1] == rows[1]
     assert claims.mark_short(rows, {"baseline": 10}, {"baseline": 10}) == rows
     assert claims.mark_not_final(rows, "x")[0]["verdict"].startswith("NOT FINAL")
+
+
+def test_an_experiment_keeps_its_examples_apart_from_the_profiles(tmp_path):
+    """07 with an override (another dropout rate, a subset of seeds) selects and reads its examples in a build
+    folder named by its runs, never in results/<profile>/examples that the profile's own study commits."""
+    from types import SimpleNamespace
+
+    from uarl.analysis import study as st
+
+    P = SimpleNamespace(records=tmp_path / "results" / "p" / "runs", root=tmp_path / "build" / "p")
+    runs = [SimpleNamespace(artifact=SimpleNamespace(key=k)) for k in ("a", "b")]
+    assert st.examples_home(P, {}, runs) == tmp_path / "results" / "p" / "examples"
+    exp = st.examples_home(P, {"il.dropout": 0.25}, runs)
+    assert exp.parent == tmp_path / "build" / "p" / "examples"
+    assert st.examples_home(P, {"run.seeds": [0]}, runs[:1]) != exp  # another set of runs, another folder
+    assert st.load_examples(exp, runs) == {}  # nothing selected for it yet: no examples, no refusal

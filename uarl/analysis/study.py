@@ -357,6 +357,20 @@ def select_examples(runs, treatment: str | None, seed: int) -> dict[str, dict]:
     return out
 
 
+def examples_home(P, overrides: dict, runs):
+    """Where a study's examples live: the profile's committed folder (``results/<profile>/examples``) for the
+    profile's own study; for an experiment (any override: another dropout rate, a subset of the seeds) a build
+    folder named by its runs' identities, so that it never re-selects, or is checked against, the examples every
+    study of the profile shares."""
+    from pathlib import Path
+
+    from uarl.artifacts import digest
+
+    if not overrides:
+        return Path(P.records).parent / "examples"
+    return Path(P.root) / "examples" / digest(sorted(r.artifact.key for r in runs))[:12]
+
+
 def save_examples(examples: dict[str, dict], directory) -> None:
     """One reproducible ``.npz`` per example (arrays + a JSON ``meta``), written atomically."""
     import json
