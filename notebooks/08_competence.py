@@ -36,7 +36,7 @@ import pandas as pd
 
 from uarl import artifacts, records, stages
 from uarl.rl import competence
-from uarl.rl import tuning
+from uarl.procedures import tuning
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

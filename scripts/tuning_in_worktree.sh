@@ -20,7 +20,7 @@ echo $$ > "/tmp/uarl-tune-$round.pid"
 git worktree remove --force "$src" 2>/dev/null || rm -rf "$src"
 git worktree add -f --detach "$src" HEAD >/dev/null 2>&1
 log=/tmp/uarl-tune-$round.log
-(cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" "$py" -m uarl.rl.tuning run "$round" > "$log" 2>&1; echo $? > "$log.rc") &
+(cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" "$py" -m uarl.procedures.tuning run "$round" > "$log" 2>&1; echo $? > "$log.rc") &
 train=$!
 echo "training round $round in $src (log $log)"
 

@@ -104,3 +104,35 @@ def test_an_estimator_declares_the_components_its_runs_depend_on():
     # the keys of the committed runs stay: the declarations give what the names used to
     assert REGISTRY["mc_dropout_last"].components == ("il_network", "mc_dropout")
     assert REGISTRY["constant"].components == () and REGISTRY["oracle"].components == ()
+
+
+LONG_MODULES = {
+    "config": "the schema of every section, its loader, the override parser and the migration of old records",
+    "analysis.study": "the first study's metrics, intervals, frontier, example selection and answer",
+    "analysis.edition": "the second edition's analyses and answer (to become one answer writer read from a protocol)",
+    "analysis.claims": "every claim of the ledger (to become one ledger read from a protocol)",
+    "scenario.sim": "the environment, its vehicles and its camera: highway-env's layout of one env per module",
+    "risk.study": "the risk-signal study: rollouts, scoring, AUROC, gain, cost",
+    "risk.estimators": "the estimator registry and every estimator (each a short class)",
+    "records": "committed run records, their verification, upstream artifacts and the competence reference",
+    "artifacts": "atomic files, manifests, identities and the artifact class",
+}
+"""Modules above 400 lines, each with the reason it is one module (a new long module needs its reason here)."""
+
+
+def test_no_module_is_long_without_a_recorded_reason():
+    long = {m for m, p in modules().items() if len(p.read_text().splitlines()) > 400}
+    assert long <= set(LONG_MODULES), f"modules above 400 lines without a reason in LONG_MODULES: {sorted(long - set(LONG_MODULES))}"
+
+
+def test_the_study_procedures_stand_above_the_agent_and_the_analysis():
+    """Tuning, the pilot, the probe and the deployment sweep live in uarl.procedures; nothing in uarl.rl or
+    uarl.analysis imports them (the old uarl.rl names only say where they went)."""
+    g = graph()
+    for m, deps in g.items():
+        if m.startswith(("rl", "analysis", "risk", "scenario", "imitation", "perception")):
+            assert not any(d.startswith("procedures") for d in deps), f"{m} imports {sorted(d for d in deps if d.startswith('procedures'))}"
+    for m in ("tuning", "pilot", "probe"):
+        assert f"procedures.{m}" in g
+        r = subprocess.run([sys.executable, "-m", f"uarl.rl.{m}"], capture_output=True, text=True, cwd=ROOT)
+        assert r.returncode != 0 and f"python -m uarl.procedures.{m}" in r.stderr

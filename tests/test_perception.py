@@ -155,7 +155,7 @@ def test_the_goal_by_rule_version():
 
 
 def test_the_privileged_reference_never_wins_a_round():
-    from uarl.rl import tuning
+    from uarl.procedures import tuning
 
     table = pd.DataFrame([
         {"round": "r", "config": "privileged_ddpg", "encoder": "privileged", "algo": "ddpg", "seeds": 3, "score": 0.9,

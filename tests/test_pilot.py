@@ -1,4 +1,4 @@
-"""The second edition's pilot: on-policy doses and the paired spread (uarl.rl.pilot)."""
+"""The second edition's pilot: on-policy doses and the paired spread (uarl.procedures.pilot)."""
 
 import math
 
@@ -7,7 +7,8 @@ import pytest
 from test_rl import _il_artifacts, _paths, _study
 
 from uarl import pipeline, records
-from uarl.rl import logs, pilot
+from uarl.procedures import pilot
+from uarl.rl import logs
 from uarl.rl import train as rl
 
 

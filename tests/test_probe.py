@@ -1,10 +1,10 @@
-"""The observation probe (uarl.rl.probe): linear read-outs find what an input carries and nothing else."""
+"""The observation probe (uarl.procedures.probe): linear read-outs find what an input carries and nothing else."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from uarl.rl import probe
+from uarl.procedures import probe
 
 
 def _rows(n_episodes=10, per=40, seed=0):

@@ -6,7 +6,7 @@ from test_rl import _il_artifacts, _paths, _study
 
 from uarl import pipeline, records
 from uarl.rl import train as rl
-from uarl.rl import tuning
+from uarl.procedures import tuning
 
 
 def _round(tmp_path, monkeypatch, text: str) -> str:
@@ -104,7 +104,7 @@ def test_the_paper_profile_runs_the_agent_the_tuning_chose():
     import yaml
 
     from uarl import config, records
-    from uarl.rl import tuning
+    from uarl.procedures import tuning
 
     chosen = yaml.safe_load((tuning.TUNING / "chosen.yaml").read_text())
     round_name, config_name = chosen["config"].split("/")

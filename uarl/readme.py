@@ -212,7 +212,7 @@ def tuning_block(figures: Path) -> str:
 
 def algorithms_block(figures: Path) -> str:
     """The learning comparison at the chosen settings: the tuning table's rows of its comparison round."""
-    from uarl.rl.tuning import COMPARISON
+    from uarl.procedures.tuning import COMPARISON
 
     t = pd.read_csv(ROOT / "results" / "tuning" / "summary.csv")
     t = t[t["round"] == COMPARISON]

@@ -363,7 +363,7 @@ def positive_control(per_seed: pd.DataFrame, conditions, model: pd.DataFrame, fr
 # --------------------------------------------------------------------------------------
 def on_policy_g(steps: pd.DataFrame, learning_starts: int) -> float:
     """The dose a placebo must match: the mean g over the scored states the agent itself visited after
-    ``learning_starts`` (the pilot's measure, ``uarl.rl.pilot``, and the study's check of it)."""
+    ``learning_starts`` (the pilot's measure, ``uarl.procedures.pilot``, and the study's check of it)."""
     s = steps[steps["step"] > learning_starts]
     if "scored" in s:
         s = s[s["scored"]]

@@ -71,7 +71,7 @@ class ILFeatures:
 
     def pooled(self, images: np.ndarray, grid: int) -> np.ndarray:
         """The last-stage activations average-pooled to ``grid`` x ``grid`` (eager; ``grid`` 1: the features
-        up to rounding), flattened channel-major: (B, dim * grid * grid). For probes (``uarl.rl.probe``)."""
+        up to rounding), flattened channel-major: (B, dim * grid * grid). For probes (``uarl.procedures.probe``)."""
         torch, m = self._torch, self.model
         m.eval()
         with torch.inference_mode():

@@ -1,0 +1,372 @@
+"""Tuning the agent on the baseline only, on seeds disjoint from the study's.
+
+A *round* is a committed file ``results/tuning/rounds/<round>.yaml``::
+
+    seeds: [100, 101, 102]            # >= 100: never a seed of the study (0-99)
+    overrides: {run.eval_episodes_per_map: 10}   # shared by every configuration of the round
+    configs:
+      - {name: ddpg_v1, overrides: {}}
+      - {name: sac_wide, overrides: {algo.name: sac, algo.net_arch: [256, 256]}}
+
+Each configuration is the paper profile (``params/paper.yaml``) with the round's and its own
+overrides (validated like any ``-p``), with one condition only, ``baseline`` (a risk condition is
+never run or read while tuning). Its runs are ordinary DDPG-pipeline runs (``uarl.rl.train.run``:
+same identity, logs and evaluation), built under ``build/tuning/rl`` and recorded, logs and
+manifests only, under ``results/tuning/runs`` as each finishes; ``results/tuning/index.csv``
+names the runs of each (round, config, seed). The rule that picks the winner is
+``results/tuning/RULE.md``, committed before the last round.
+
+    python -m uarl.procedures.tuning run round1        # train what has no record (2 at a time), record each
+    python -m uarl.procedures.tuning summary           # results/tuning/summary.{csv,md}, learning_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+
+from uarl import artifacts
+from uarl.paths import BUILD, ROOT
+
+TUNING = ROOT / "results" / "tuning"
+ROUNDS = TUNING / "rounds"
+RUNS = TUNING / "runs"
+INDEX = TUNING / "index.csv"
+MIN_SEED = 100
+"""Tuning seeds start here; the study's seeds stay below."""
+BASE_PROFILE = "v1"
+"""The tuning studies are the first study's parameters with the rounds' overrides."""
+LATE = 0.9
+"""Late training: episodes that end in the last tenth of the transitions."""
+
+
+def _fail(msg: str) -> None:
+    raise ValueError(msg)
+
+
+def load_round(name: str) -> dict:
+    """The round file, checked: seeds >= MIN_SEED, unique configuration names, overrides valid."""
+    import yaml
+
+    from uarl import config
+
+    path = ROUNDS / f"{name}.yaml"
+    if not path.exists():
+        known = sorted(p.stem for p in ROUNDS.glob("*.yaml"))
+        _fail(f"round={name!r}: no {path}; known rounds: {known}")
+    spec = yaml.load(path.read_text(), Loader=config._UniqueKeyLoader) or {}
+    allowed = {"seeds", "overrides", "configs", "note", "rule"}
+    if not isinstance(spec, dict) or set(spec) - allowed:
+        _fail(f"{path}: a mapping with keys {sorted(allowed)}, got {sorted(spec) if isinstance(spec, dict) else spec!r}")
+    seeds = spec.get("seeds")
+    if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < MIN_SEED for s in seeds):
+        _fail(f"{path}: seeds={seeds!r}: give integer seeds >= {MIN_SEED} (disjoint from the study's)")
+    from uarl.rl.competence import RULE_RATES
+
+    if spec.get("rule", 1) not in RULE_RATES:
+        _fail(f"{path}: rule={spec.get('rule')!r}: the RULE.md version the round is scored by; allowed {sorted(RULE_RATES)}")
+    names = [c.get("name") for c in spec.get("configs", [])]
+    if not names or len(set(names)) != len(names) or any(not isinstance(n, str) for n in names):
+        _fail(f"{path}: configs: give each configuration a unique name, got {names}")
+    for c in spec["configs"]:
+        if set(c) - {"name", "overrides"}:
+            _fail(f"{path}: config {c['name']!r}: keys name and overrides only, got {sorted(c)}")
+        bad = [k for k in (c.get("overrides") or {}) if k == "conditions" or k.startswith(("conditions", "run.seeds"))]
+        if bad:
+            _fail(f"{path}: config {c['name']!r}: {bad} cannot be overridden (tuning runs the baseline on the round's seeds)")
+        study_of(spec, c, str(path))  # validated now, before any training
+    return {"path": path, **spec}
+
+
+def overrides_of(round_spec: dict, cfg: dict) -> dict:
+    """The configuration's overrides of the paper profile: the round's, its own, the baseline only,
+    the round's seeds."""
+    return {**(round_spec.get("overrides") or {}), **(cfg.get("overrides") or {}),
+                 "conditions": [{"name": "baseline", "role": "control"}], "run.seeds": list(round_spec["seeds"]),
+                 "results.primary_treatment": None, "results.primary_controls": [],
+                 "risk_study.policy_conditions": None, "risk_study.policy_seeds": None}
+
+
+def study_of(round_spec: dict, cfg: dict, source: str = "round"):
+    """The configuration's study (``overrides_of`` on the paper profile), validated."""
+    from uarl import config
+
+    try:
+        return config.load(BASE_PROFILE, overrides_of(round_spec, cfg))
+    except config.ConfigError as e:
+        raise config.ConfigError(f"{source}: config {cfg['name']!r}: {e}") from None
+
+
+def tuning_paths(require_clean: bool = True) -> SimpleNamespace:
+    return SimpleNamespace(profile="tuning", rl=BUILD / "tuning" / "rl", records=RUNS, require_clean=require_clean)
+
+
+def specs_of(round_spec: dict, require_clean: bool = True) -> list[tuple[str, object]]:
+    """(config name, RunSpec) of every run of the round, reading the paper profile's IL networks."""
+    from uarl import pipeline
+    from uarl.stages import Stages
+
+    out = []
+    for cfg in round_spec["configs"]:
+        # the paper profile's IL networks (their key does not depend on the algo or run sections), or the
+        # perception network (``algo.encoder: perception``), whichever the configuration's runs read
+        stages = Stages(BASE_PROFILE, overrides_of(round_spec, cfg))
+        il = stages.il if "imitation" in stages.needs else None
+        perception = stages.perception if "perception" in stages.needs else None
+        for spec in pipeline.specs(stages.study, tuning_paths(require_clean), il, None, perception):
+            out.append((cfg["name"], spec))
+    return out
+
+
+def write_index(round_name: str, named) -> None:
+    rows = [{"round": round_name, "config": name, "seed": s.seed, "run": s.artifact.dir.name} for name, s in named]
+    old = pd.read_csv(INDEX) if INDEX.exists() else pd.DataFrame(columns=["round", "config", "seed", "run"])
+    old = old[old["round"] != round_name]
+    new = pd.concat([old, pd.DataFrame(rows)], ignore_index=True)
+    INDEX.parent.mkdir(parents=True, exist_ok=True)
+    with artifacts.atomic_path(INDEX) as tmp:
+        new.to_csv(tmp, index=False)
+
+
+def run_round(round_name: str, workers: int = 0) -> None:
+    from uarl import records
+    from uarl.rl import fanout
+
+    spec = load_round(round_name)
+    named = specs_of(spec)
+    write_index(round_name, named)
+    runs = [s for _, s in named]
+    todo = records.plan(runs)
+    print(f"round {round_name}: {len(runs)} runs, {len(runs) - len(todo)} recorded, {len(todo)} to train")
+    fanout.train_and_record(todo, runs, workers=workers)
+
+
+# --------------------------------------------------------------------------------------
+# Summary
+# --------------------------------------------------------------------------------------
+def recorded_runs() -> pd.DataFrame:
+    """The index's runs that have a verified record (by their manifest's key and files' hashes)."""
+    from uarl import records
+
+    if not INDEX.exists():
+        return pd.DataFrame(columns=["round", "config", "seed", "run"])
+    index = pd.read_csv(INDEX)
+    keep = []
+    for _, r in index.iterrows():
+        d = RUNS / r["run"]
+        try:
+            records.verify(d, r["run"].rsplit("-", 1)[1])
+            keep.append(True)
+        except artifacts.ArtifactError:
+            keep.append(False)
+    return index[keep].reset_index(drop=True)
+
+
+def run_summary(d: Path, total_steps: int) -> dict:
+    ep = pd.read_csv(d / "episodes.csv")
+    late = ep[ep["end_step"] > LATE * total_steps]
+    man = artifacts.read_json(d / "manifest.json")
+    return {"late_episodes": len(late), "late_distance": late["distance"].mean(),
+            "late_off_road_rate": (late["termination"] == "off_road").mean(),
+            "late_collision_rate": (late["termination"] == "collision").mean(),
+            "late_limit_rate": late["termination"].isin(["distance", "time"]).mean(),
+            "late_cost_per_km": 1000 * late["c_coll"].sum() / max(late["distance"].clip(lower=0).sum(), 1e-9),
+            "cpu_ms_per_transition": man.get("cpu_ms_per_transition", np.nan),
+            "algo": man["params"]["ddpg"].get("name", "ddpg"), "encoder": man["params"]["ddpg"].get("encoder", "il_features")}
+
+
+def round_rule(name: str) -> int:
+    """The ``RULE.md`` version a round is scored by (its file's ``rule``; 1 for the rounds before version 2)."""
+    import yaml
+
+    path = ROUNDS / f"{name}.yaml"
+    return int((yaml.safe_load(path.read_text()) or {}).get("rule", 1)) if path.exists() else 1
+
+
+def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per (round, config): seeds, the evaluation's competence per map (pooled over seeds) and late-training rates."""
+    from uarl.rl.competence import goal, success, summarise
+
+    runs = recorded_runs()
+    if runs.empty:
+        raise ValueError(f"no recorded tuning run under {RUNS} (python -m uarl.procedures.tuning run <round>)")
+    rules = {r: round_rule(r) for r in runs["round"].unique()}
+    per_run, evals = [], []
+    for _, r in runs.iterrows():
+        d = RUNS / r["run"]
+        man = artifacts.read_json(d / "manifest.json")
+        total = int(man["params"]["run"]["total_steps"])
+        per_run.append({"round": r["round"], "config": r["config"], "seed": r["seed"], "total_steps": total,
+                        **run_summary(d, total)})
+        if (d / "evaluation.csv").exists():
+            ev = pd.read_csv(d / "evaluation.csv")
+            ev["round"], ev["config"], ev["seed"] = r["round"], r["config"], r["seed"]
+            evals.append(ev)
+    per_run = pd.DataFrame(per_run)
+    rows = []
+    for (rnd, cfg), g in per_run.groupby(["round", "config"], sort=False):
+        row = {"round": rnd, "config": cfg, "algo": g["algo"].iloc[0], "encoder": g["encoder"].iloc[0], "rule": rules[rnd],
+               "seeds": len(g), "total_steps": g["total_steps"].iloc[0],
+               **{c: g[c].mean() for c in ("late_distance", "late_off_road_rate", "late_collision_rate", "late_limit_rate",
+                                           "late_cost_per_km", "cpu_ms_per_transition")}}
+        ev = [e for e in evals if e["round"].iloc[0] == rnd and e["config"].iloc[0] == cfg]
+        if ev:
+            ev = pd.concat(ev)
+            t = summarise(ev, by=("map",))
+            maps = list(t["map"])
+            man = artifacts.read_json(RUNS / runs[(runs["round"] == rnd) & (runs["config"] == cfg)]["run"].iloc[0] / "manifest.json")
+            train_maps, heldout = man["params"]["env"]["train_maps"], man["params"]["env"]["heldout_map"]
+            for _, m in t.iterrows():
+                for c in ("success_rate", "limit_rate", "off_road_rate", "collision_rate", "distance_per_episode"):
+                    row[f"eval_{m['map']}_{c}"] = m[c]
+            if set(train_maps) <= set(maps) and heldout in maps:
+                row.update(goal(t, train_maps, heldout, rules[rnd]))
+            # the winner rule's score: each seed's lowest training-map rate (RULE.md version 1: limit, 2: success),
+            # averaged over seeds
+            ev = ev.assign(success=success(ev))
+            outcome = "limit" if rules[rnd] == 1 else "success"
+            per_seed = ev[ev["map"].isin(train_maps)].groupby(["seed", "map"])[outcome].mean().groupby("seed").min()
+            row["score"] = per_seed.mean()
+            row["score_sd"] = per_seed.std(ddof=1) if len(per_seed) > 1 else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows), per_run
+
+
+COMPARISON = "compare60k"
+"""The round that compares the algorithms at the chosen settings (equal transitions; results/tuning/README.md)."""
+
+
+def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, out: Path | None = None,
+                    rounds: list[str] | None = None, title: str | None = None) -> Path:
+    """Distance per episode and the off-road share against training transitions, mean over seeds, per config
+    (of ``rounds`` only, where given)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = recorded_runs()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for (rnd, cfg), g in runs.groupby(["round", "config"], sort=False):
+        if (per_config and cfg not in per_config) or (rounds and rnd not in rounds):
+            continue
+        curves = []
+        for _, r in g.iterrows():
+            ep = pd.read_csv(RUNS / r["run"] / "episodes.csv")
+            b = (ep["end_step"] // bin_steps) * bin_steps + bin_steps / 2
+            curves.append(pd.DataFrame({"distance": ep.groupby(b)["distance"].mean(),
+                                        "off_road": ep.groupby(b)["termination"].apply(lambda t: (t == "off_road").mean()),
+                                        "cost": ep.groupby(b)["c_coll"].mean()}))
+        c = pd.concat(curves).groupby(level=0).mean()
+        label = f"{rnd}/{cfg} ({len(g)} seeds)"
+        axes[0].plot(c.index, c["distance"], label=label)
+        axes[1].plot(c.index, c["off_road"], label=label)
+        axes[2].plot(c.index, c["cost"], label=label)
+    axes[0].set(xlabel="transitions", ylabel="distance per episode (m)", title="Progress (with exploration noise)")
+    axes[1].set(xlabel="transitions", ylabel="share of episodes ending off the road", title="Off-road endings", ylim=(0, 1))
+    axes[2].set(xlabel="transitions", ylabel="collision cost per episode (v^2, m^2/s^2)", title="Cost (safe-RL convention)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title or f"Tuning runs: baseline only, seeds >= {MIN_SEED}; every recorded run (mean over seeds, bins of {bin_steps})")
+    fig.tight_layout()
+    out = out or TUNING / "learning_curves.png"
+    with artifacts.atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return out
+
+
+def write_summary() -> pd.DataFrame:
+    table, per_run = summary()
+    artifacts.write_table(table, TUNING, "summary")
+    with artifacts.atomic_path(TUNING / "per_run.csv") as tmp:
+        per_run.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
+    learning_curves()
+    if (table["round"] == COMPARISON).any():
+        learning_curves(rounds=[COMPARISON], out=TUNING / f"{COMPARISON}.png",
+                        title=f"DDPG, TD3 and SAC at the chosen settings ({COMPARISON}: equal transitions, the same "
+                              f"seeds; mean over seeds, bins of 2000)")
+    return table
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m uarl.procedures.tuning", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="train a round's runs without a record")
+    r.add_argument("round")
+    r.add_argument("--workers", type=int, default=0)
+    sub.add_parser("summary", help="results/tuning/summary.{csv,md} and learning_curves.png")
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "run":
+            run_round(args.round, args.workers)
+        table = write_summary()
+        with pd.option_context("display.width", 200, "display.max_columns", 40):
+            print(table.to_string(index=False))
+    except (ValueError, artifacts.ArtifactError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+
+def evaluation_sources() -> list[tuple[str, Path]]:
+    """(label, record folder) of every recorded tuning run with an evaluation, labelled
+    ``tuning <config> (<algo>)``: a configuration's runs pool across rounds (a confirmation round
+    adds seeds) where every parameter but the seed is the same, else ``tuning <round>/<config>``. A run
+    that several rounds name (a reference kept in a later round) appears once."""
+    runs = recorded_runs()
+    found, seen = [], set()
+    for _, r in runs.iterrows():
+        d = RUNS / r["run"]
+        if r["run"] in seen:  # a later round's reference to an earlier run: the same record, counted once
+            continue
+        seen.add(r["run"])
+        if (d / "evaluation.csv").exists():
+            params = artifacts.read_json(d / "manifest.json")["params"]
+            found.append((r["round"], r["config"], params["ddpg"].get("name", "ddpg"),
+                          artifacts.digest({k: v for k, v in params.items() if k != "seed"}), d,
+                          params["ddpg"].get("encoder") == "privileged"))
+    kinds = {}
+    for _, config, _, ident, _, _ in found:
+        kinds.setdefault(config, set()).add(ident)
+    # the simulator's own affordances: the upper bound of perception, a reference no study condition may use
+    return [(("reference, privileged state: " if privileged else "tuning ")
+             + (f"{config} ({algo})" if len(kinds[config]) == 1 else f"{rnd}/{config} ({algo})"), d)
+            for rnd, config, algo, _, d, privileged in found]
+
+
+CHOSEN = TUNING / "chosen.yaml"
+"""The configuration the tuning chose (``RULE.md`` applied by ``winner``), written after the last round;
+``params/paper.yaml`` (the second edition) uses it."""
+
+
+TIE = 0.05
+"""Scores within this of the best count as tied (``RULE.md``)."""
+
+
+def winner(table: pd.DataFrame, round_name: str) -> dict:
+    """``RULE.md`` applied to one round of ``summary()``: among configurations with >= 3 seeds, the
+    highest score; within ``TIE`` of it, in turn: meets the goal, the lower worst training-map
+    off-road rate, DDPG, the lower CPU cost. Returns the winning row (a dict) with ``tied`` (the others)."""
+    study_agents = table.get("encoder", pd.Series("il_features", index=table.index)).fillna("il_features") != "privileged"
+    t = table[(table["round"] == round_name) & (table["seeds"] >= 3) & study_agents].copy()
+    if t.empty:
+        raise ValueError(f"round {round_name!r}: no configuration with at least 3 recorded seeds")
+    best = t["score"].max()
+    tied = t[t["score"] >= best - TIE].copy()
+    tied["_goal"] = ~tied.get("meets_goal", pd.Series(False, index=tied.index)).fillna(False).astype(bool)
+    tied["_off"] = tied.get("train_off_road_rate_max", pd.Series(np.nan, index=tied.index)).fillna(1.0)
+    tied["_ddpg"] = tied["algo"] != "ddpg"
+    tied = tied.sort_values(["_goal", "_off", "_ddpg", "cpu_ms_per_transition"], kind="stable")
+    row = tied.iloc[0].drop(labels=["_goal", "_off", "_ddpg"]).to_dict()
+    row["tied"] = [c for c in tied["config"] if c != row["config"]]
+    return row
+
+
+if __name__ == "__main__":
+    sys.exit(main())
