@@ -31,16 +31,18 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from uarl.config import Condition, RewardConfig
 from uarl.numbers import NonNegReal
 
 
 class RewardCoefficients(BaseModel):
-    """l_task, l_coll, l_risk: finite numbers >= 0 (numpy numbers welcome, booleans not)."""
+    """l_task, l_coll, l_risk: finite numbers >= 0 (numpy numbers welcome, booleans not); the defaults are the
+    configuration's (``uarl.config.RewardConfig``, ``Condition.l_risk``): declared once."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-    l_task: NonNegReal = 1.0
-    l_coll: NonNegReal = 0.1
-    l_risk: NonNegReal = 0.0
+    l_task: NonNegReal = RewardConfig.model_fields["l_task"].default
+    l_coll: NonNegReal = RewardConfig.model_fields["l_coll"].default
+    l_risk: NonNegReal = Condition.model_fields["l_risk"].default
 
 
 def reward_terms(r_task: float, crashed: bool, impact_speed: float, speed: float, g: float, k: RewardCoefficients) -> dict[str, float]:
