@@ -27,9 +27,12 @@ def test_a_union_parameter_is_described_without_pydantic_internals():
 
 
 def test_the_protocol_check_cannot_be_switched_off_from_the_command_line():
-    for name in ("prereg.required", "prereg"):
-        with pytest.raises(config.ConfigError, match="cannot be overridden"):
-            config.set_dotted({}, name, False, "-p")
+    for name, value in (("prereg.required", False), ("prereg", {"required": False})):
+        with pytest.raises(config.ConfigError, match="cannot be switched off"):
+            config.set_dotted({}, name, value, "-p")
+    spec = {}
+    config.set_dotted(spec, "prereg.required", True, "-p")  # asking for the check is fine
+    assert spec == {"prereg": {"required": True}}
 
 
 def test_a_parameter_given_twice_on_the_command_line_is_refused(capsys):

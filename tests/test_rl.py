@@ -738,7 +738,7 @@ def test_runs_on_a_multi_node_ray_cluster_survive_the_loss_of_a_node(tmp_path):
     for r, d in zip(runs, out):
         _check_logs(d, r.artifact.manifest()["steps"])
         _check_steps(d, pd.read_csv(d / rl.EPISODES))
-    assert rl.RAY_NODES[victim.artifact.dir.name] != second.unique_id  # finished on the node that remained
+    assert fanout.RAY_NODES[victim.artifact.dir.name] != second.unique_id  # finished on the node that remained
 
 
 # --------------------------------------------------------------------------------------

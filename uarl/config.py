@@ -726,8 +726,11 @@ def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
     """``spec[a][b] = value`` for ``name = "a.b"``; the name must be a declared parameter."""
     if name in ("profile", "publish", "figures_dir"):
         raise ConfigError(f"{source}: {name!r} cannot be overridden; choose the profile with --profile")
-    if name in ("prereg", "prereg.required"):  # the protocol check is a property of the profile, never switched off
-        raise ConfigError(f"{source}: {name!r} cannot be overridden: a profile's protocol check is set in its params file")
+    off = value is not True if name == "prereg.required" else (
+        name == "prereg" and isinstance(value, dict) and "required" in value and value["required"] is not True)
+    if off:  # the protocol check is a property of the profile: an override may ask for it, never switch it off
+        raise ConfigError(f"{source}: {name!r}: the protocol check cannot be switched off by an override "
+                          "(a profile's prereg.required is set in its params file); allowed: true")
     parts = name.split(".")
     model: Any = Study
     for i, part in enumerate(parts):
