@@ -10,7 +10,7 @@ import pandas as pd
 from uarl.rl.gate import Signal, plot, sweep
 
 
-def tuning_policies(round_name: str, config_name: str):
+def tuning_policies(round_name: str, config_name: str, seeds=None):
     """(run name, competence.AgentPolicy) of a tuning configuration's runs: each final policy from its record's
     ``policy.pt``, else from this machine's build (``final_model.zip``)."""
     from uarl.procedures import tuning
@@ -20,7 +20,7 @@ def tuning_policies(round_name: str, config_name: str):
 
     out = []
     for name, spec in tuning.specs_of(tuning.load_round(round_name), require_clean=False):
-        if name != config_name:
+        if name != config_name or (seeds is not None and spec.seed not in seeds):
             continue
         record = tuning.RUNS / spec.artifact.dir.name
         encoder = rl.make_encoder(spec)
@@ -56,10 +56,12 @@ def main(argv=None) -> int:
     ap.add_argument("--shares", default="0.05,0.1,0.2")
     ap.add_argument("--episodes-per-map", type=int, default=10)
     ap.add_argument("--il-profile", default="paper", help="whose IL networks give the MC-dropout signal")
+    ap.add_argument("--seeds", default=None, help="only these seeds' policies, e.g. 100,101")
     args = ap.parse_args(argv)
     try:
         shares = [float(x) for x in args.shares.split(",")]
-        policies = tuning_policies(args.round, args.config)
+        policies = tuning_policies(args.round, args.config,
+                                   None if args.seeds is None else [int(x) for x in args.seeds.split(",")])
         il = Stages(args.il_profile).il
         ctx = RiskContext(il_dir=il.dir, seed=0, device="cpu")
         rows = []
