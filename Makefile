@@ -50,11 +50,16 @@ smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
 # is in progress, 07 reads the runs recorded so far (an interim view: every verdict names the seeds it
 # has); SEEDS restricts it further (recorded in figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
 figures: | $(STAMP)
-	$(BIN)/python -m uarl.notebook 07_results --profile v1
+	@t=$$(date +%s); $(BIN)/python -m uarl.notebook 07_results --profile v1 >/dev/null || exit 1; \
+	  echo "figures: 07_results at v1 ($$(( $$(date +%s) - t )) s)"
 	@for p in paper paper_sac; do \
 	  if ls results/$$p/runs/*/manifest.json >/dev/null 2>&1; then \
-	    $(BIN)/python -m uarl.notebook 07_results --profile $$p $(if $(SEEDS),-p run.seeds "$(SEEDS)") || exit 1; \
-	    $(BIN)/python -m uarl.notebook 08_competence --profile $$p || exit 1; \
+	    for n in 07_results 08_competence; do \
+	      t=$$(date +%s); \
+	      if [ $$n = 07_results ]; then a='$(if $(SEEDS),-p run.seeds "$(SEEDS)")'; else a=; fi; \
+	      eval $(BIN)/python -m uarl.notebook $$n --profile $$p $$a >/dev/null || exit 1; \
+	      echo "figures: $$n at $$p ($$(( $$(date +%s) - t )) s)"; \
+	    done; \
 	  else echo "the second edition (profile $$p) has no committed run yet: its figures were not rebuilt"; fi; \
 	done
 
