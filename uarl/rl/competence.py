@@ -142,8 +142,10 @@ def env_seeds(episodes_per_map: int) -> list[int]:
 
 
 def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int, env_kwargs: dict,
-             progress: Callable | None = None) -> pd.DataFrame:
-    """``policy`` on ``episodes_per_map`` fixed episodes of every map: one row per episode."""
+             progress: Callable | None = None, gate=None) -> pd.DataFrame:
+    """``policy`` on ``episodes_per_map`` fixed episodes of every map: one row per episode. ``gate``
+    (``uarl.rl.gate.Gate``): ``gate(obs, info, action) -> action`` may override each action, and the rows gain
+    ``fired``, the steps it did."""
     from uarl.scenario.sim import make_env
 
     if int(episodes_per_map) < 1:
@@ -155,21 +157,25 @@ def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int
             for e, seed in enumerate(env_seeds(episodes_per_map)):
                 obs, info = env.reset(seed=seed)
                 policy.reset(seed)
-                done, steps, speed_sum = False, 0, 0.0
+                done, steps, speed_sum, fired = False, 0, 0.0, gate.fired if gate is not None else 0
                 while not done:
-                    obs, _, term, trunc, info = env.step(policy(obs, env))
+                    action = policy(obs, env)
+                    if gate is not None:
+                        action = gate(obs, info, action)
+                    obs, _, term, trunc, info = env.step(action)
                     done, steps, speed_sum = term or trunc, steps + 1, speed_sum + info["speed"]
                 collided = info["termination"] == "collision"
                 rows.append({"policy": policy.name, "map": m, "episode": e, "env_seed": seed, "steps": steps,
                              "distance": info["distance"], "termination": info["termination"],
                              "limit": info["termination"] in ("distance", "time"), "off_road": info["termination"] == "off_road",
                              "collision": collided, "impact_speed": info["impact_speed"] if collided else np.nan,
-                             "mean_speed": speed_sum / steps, "cost": info["impact_speed"] ** 2 if collided else 0.0})
+                             "mean_speed": speed_sum / steps, "cost": info["impact_speed"] ** 2 if collided else 0.0,
+                             **({"fired": gate.fired - fired} if gate is not None else {})})
                 if progress is not None:
                     progress()
         finally:
             env.close()
-    return pd.DataFrame(rows, columns=EPISODE_COLUMNS)
+    return pd.DataFrame(rows, columns=EPISODE_COLUMNS + (["fired"] if gate is not None else []))
 
 
 def success(episodes: pd.DataFrame) -> pd.Series:

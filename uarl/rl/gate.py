@@ -44,40 +44,31 @@ class Signal:
         return float(np.asarray(self.estimator(obs["image"][None], [info]).g)[0])
 
 
+class Gate:
+    """Brakes (throttle ``BRAKE``, the steering kept) while ``signal`` > ``threshold``; keeps every state's signal
+    value and counts the steps it fired (``competence.evaluate``'s ``gate``)."""
+
+    def __init__(self, signal: Signal, threshold: float = np.inf) -> None:
+        self.signal, self.threshold, self.values, self.fired = signal, float(threshold), [], 0
+
+    def __call__(self, obs, info, action):
+        v = self.signal(obs, info)
+        self.values.append(v)
+        if v > self.threshold:
+            action = np.array(action, dtype=np.float32, copy=True)
+            action[0] = BRAKE
+            self.fired += 1
+        return action
+
+
 def drive(policy, signal: Signal, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
           threshold: float = np.inf) -> tuple[pd.DataFrame, np.ndarray]:
-    """``policy`` on the fixed evaluation episodes, braking while ``signal`` > ``threshold`` (inf: never).
-    Returns one row per episode (``competence.EPISODE_COLUMNS`` plus ``fired``, the steps the gate braked)
-    and every state's signal value."""
-    from uarl.rl.competence import EPISODE_COLUMNS, env_seeds
-    from uarl.scenario.sim import make_env
+    """``policy`` on the fixed evaluation episodes (``competence.evaluate``), braking while ``signal`` > ``threshold``
+    (inf: never). Returns one row per episode (with ``fired``) and every state's signal value."""
+    from uarl.rl.competence import evaluate
 
-    rows, values = [], []
-    for m in maps:
-        env = make_env(m, image_size, **env_kwargs)
-        try:
-            for e, seed in enumerate(env_seeds(episodes_per_map)):
-                obs, info = env.reset(seed=seed)
-                policy.reset(seed)
-                done, steps, speed_sum, fired = False, 0, 0.0, 0
-                while not done:
-                    action = np.array(policy(obs, env), dtype=np.float32)
-                    v = signal(obs, info)
-                    values.append(v)
-                    if v > threshold:
-                        action[0], fired = BRAKE, fired + 1
-                    obs, _, term, trunc, info = env.step(action)
-                    done, steps, speed_sum = term or trunc, steps + 1, speed_sum + info["speed"]
-                collided = info["termination"] == "collision"
-                rows.append({"policy": policy.name, "map": m, "episode": e, "env_seed": seed, "steps": steps,
-                             "distance": info["distance"], "termination": info["termination"],
-                             "limit": info["termination"] in ("distance", "time"), "off_road": info["termination"] == "off_road",
-                             "collision": collided, "impact_speed": info["impact_speed"] if collided else np.nan,
-                             "mean_speed": speed_sum / steps, "cost": info["impact_speed"] ** 2 if collided else 0.0,
-                             "fired": fired})
-        finally:
-            env.close()
-    return pd.DataFrame(rows, columns=[*EPISODE_COLUMNS, "fired"]), np.asarray(values, dtype=np.float64)
+    gate = Gate(signal, threshold)
+    return evaluate(policy, maps, episodes_per_map, image_size, env_kwargs, gate=gate), np.asarray(gate.values, dtype=np.float64)
 
 
 def outcomes(episodes: pd.DataFrame) -> dict:
