@@ -15,6 +15,8 @@ IL network's MC dropout, unchanged, so 03 and 04 need no re-run.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 
@@ -187,7 +189,7 @@ class PerceptionEncoder:
         from uarl.plumbing import device as pick
 
         self.device = pick(device)
-        self.model = load(__import__("pathlib").Path(perception_dir) / MODEL, self.device)
+        self.model = load(Path(perception_dir) / MODEL, self.device)
         self.dim = len(A.NAMES)
         self._torch = torch
 

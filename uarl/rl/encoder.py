@@ -252,7 +252,7 @@ class AffordanceHistory(VecEnvWrapper):
         spaces = dict(venv.observation_space.spaces)
         spaces[AFFORDANCES] = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(k * dim,), dtype=np.float32)
         super().__init__(venv, observation_space=gym.spaces.Dict(spaces))
-        self.k, self.dim = int(k), dim
+        self.k = int(k)
         self._hist = np.zeros((venv.num_envs, self.k, dim), dtype=np.float32)
 
     def _out(self, obs, hist):
