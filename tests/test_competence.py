@@ -64,3 +64,69 @@ def test_a_build_with_the_il_networks_reads_the_committed_reference_of_the_same_
     (read.dir / "episodes.csv").write_text("policy\nforged\n")
     again = competence.reference_artifact(S, progress=False)  # not that artifact any more: driven again
     assert calls == [1] and again.dir == built.dir and again.is_valid()
+
+
+class _FullThrottle:
+    """Straight on at full throttle: on the track it meets the curves' edges and the traffic."""
+
+    name = "full throttle"
+
+    def reset(self, env_seed):
+        pass
+
+    def __call__(self, obs, env):
+        import numpy as np
+
+        return np.array([1.0, 0.0], np.float32)
+
+
+class _Braking(_FullThrottle):
+    name = "brakes"
+
+    def __call__(self, obs, env):
+        import numpy as np
+
+        return np.array([-1.0, 0.0], np.float32)
+
+
+def test_the_anatomy_names_how_each_episode_ended():
+    from uarl.procedures import anatomy
+
+    kwargs = {"duration": 8.0}
+    plain = competence.evaluate(_FullThrottle(), ["track", "oval"], 3, 32, kwargs)
+    e = competence.evaluate(_FullThrottle(), ["track", "oval"], 3, 32, kwargs, anatomy=True)
+    # the anatomy only adds columns: the episodes are the same
+    pd.testing.assert_frame_equal(e[competence.EPISODE_COLUMNS], plain)
+    assert list(e.columns) == competence.EPISODE_COLUMNS + competence.ANATOMY_COLUMNS
+    assert (e["braking_steps"] == 0).all() and e["speed_before"].notna().all()
+    hit = e["termination"] == "collision"
+    assert e.loc[hit, "hit_where"].isin(["ahead", "side", "behind"]).all() and e.loc[~hit, "hit_forward"].isna().all()
+    names = anatomy.ending(e)
+    assert set(names) <= set(anatomy.ENDINGS)
+    assert (names[e["termination"] == "off_road"] == "off road").all()
+    assert names[hit].str.startswith("hit ").all()
+    stopped = competence.evaluate(_Braking(), ["oval"], 1, 32, kwargs, anatomy=True)
+    assert stopped["braking_steps"].iloc[0] == competence.ANATOMY_STEPS
+    assert anatomy.ending(stopped).tolist() == ["a limit, < 150 m"]  # parked until the time limit
+    with pytest.raises(ValueError, match="anatomy=True"):
+        anatomy.ending(plain)
+
+
+def test_the_anatomy_summary_shares_add_up():
+    from uarl.procedures import anatomy
+
+    e = pd.DataFrame([
+        {"map": "track", "termination": "time", "distance": 200.0, "hit_where": "", "hit_speed": float("nan"),
+         "braking_steps": 0, "speed_before": 5.0, "impact_speed": float("nan")},
+        {"map": "track", "termination": "collision", "distance": 50.0, "hit_where": "ahead", "hit_speed": 0.0,
+         "braking_steps": 3, "speed_before": 8.0, "impact_speed": 4.0},
+        {"map": "oval", "termination": "collision", "distance": 80.0, "hit_where": "ahead", "hit_speed": 6.0,
+         "braking_steps": 0, "speed_before": 10.0, "impact_speed": 10.0},
+        {"map": "oval", "termination": "off_road", "distance": 30.0, "hit_where": "", "hit_speed": float("nan"),
+         "braking_steps": 0, "speed_before": 7.0, "impact_speed": float("nan")},
+    ])
+    t = anatomy.summary(e).set_index("map")
+    assert t[anatomy.ENDINGS].sum(axis=1).tolist() == pytest.approx([1.0, 1.0, 1.0])
+    assert t.loc["track", "hit a standing object ahead"] == 0.5 and t.loc["oval", "hit a moving vehicle ahead"] == 0.5
+    assert t.loc["all", "collisions"] == 2 and t.loc["all", "collisions_braking_last_s"] == 0.5
+    assert t.loc["all", "collision_impact_speed"] == pytest.approx(7.0)

@@ -72,6 +72,24 @@ def test_collision_with_a_parked_car_is_reported_with_impact_speed():
     assert terminated and info["crashed"] and info["termination"] == "collision"
     assert info["hit"] == "obstacle"
     assert 3.0 < info["impact_speed"] < 15.0
+    # the object hit, in the ego's frame: just ahead on its heading line (bumpers touch), standing still
+    g = town.hit_geometry()
+    assert g["hit_where"] == "ahead" and g["hit_speed"] == 0.0
+    assert 0.0 < g["hit_forward"] <= (ego.LENGTH + ParkedCar.LENGTH) / 2 + 0.5 and abs(g["hit_lateral"]) < 1.0
+
+
+def test_the_hit_geometry_names_an_object_beside_or_behind_the_ego():
+    env = make_env("oval", obstacles=0, other_vehicles=0)
+    env.reset(seed=0)
+    town: TownEnv = env.unwrapped
+    ego = town.vehicle
+    c, s = math.cos(ego.heading), math.sin(ego.heading)
+    behind = ParkedCar(town.road, ego.position - 5.0 * np.array([c, s]), ego.heading)
+    town.road.objects.append(behind)
+    assert town.hit_geometry()["hit_where"] == "behind" and town.hit_geometry()["hit_forward"] == pytest.approx(-5.0)
+    behind.position = ego.position + 2.5 * np.array([-s, c])  # 2.5 m to the ego's right (lateral grows rightwards)
+    g = town.hit_geometry()
+    assert g["hit_where"] == "side" and g["hit_lateral"] == pytest.approx(2.5) and g["hit_forward"] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_leaving_the_road_terminates():

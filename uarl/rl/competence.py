@@ -18,6 +18,7 @@ reaches the time limit, never the distance; ``success_rate``: the competence rul
 
 from __future__ import annotations
 
+import collections
 from typing import Callable, Iterable
 
 import numpy as np
@@ -142,10 +143,11 @@ def env_seeds(episodes_per_map: int) -> list[int]:
 
 
 def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int, env_kwargs: dict,
-             progress: Callable | None = None, gate=None) -> pd.DataFrame:
+             progress: Callable | None = None, gate=None, anatomy: bool = False) -> pd.DataFrame:
     """``policy`` on ``episodes_per_map`` fixed episodes of every map: one row per episode. ``gate``
     (``uarl.rl.gate.Gate``): ``gate(obs, info, action) -> action`` may override each action, and the rows gain
-    ``fired``, the steps it did."""
+    ``fired``, the steps it did. ``anatomy``: the rows gain ``ANATOMY_COLUMNS``, how each episode ended (the
+    nearest object's place, ``TownEnv.hit_geometry``, and the last ``ANATOMY_STEPS`` actions' braking)."""
     from uarl.scenario.sim import make_env
 
     if int(episodes_per_map) < 1:
@@ -158,24 +160,43 @@ def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int
                 obs, info = env.reset(seed=seed)
                 policy.reset(seed)
                 done, steps, speed_sum, fired = False, 0, 0.0, gate.fired if gate is not None else 0
+                last = collections.deque(maxlen=ANATOMY_STEPS)
                 while not done:
                     action = policy(obs, env)
                     if gate is not None:
                         action = gate(obs, info, action)
                     obs, _, term, trunc, info = env.step(action)
                     done, steps, speed_sum = term or trunc, steps + 1, speed_sum + info["speed"]
+                    if anatomy:
+                        last.append((float(np.asarray(action)[0]), info["speed"]))
                 collided = info["termination"] == "collision"
                 rows.append({"policy": policy.name, "map": m, "episode": e, "env_seed": seed, "steps": steps,
                              "distance": info["distance"], "termination": info["termination"],
                              "limit": info["termination"] in ("distance", "time"), "off_road": info["termination"] == "off_road",
                              "collision": collided, "impact_speed": info["impact_speed"] if collided else np.nan,
                              "mean_speed": speed_sum / steps, "cost": info["impact_speed"] ** 2 if collided else 0.0,
-                             **({"fired": gate.fired - fired} if gate is not None else {})})
+                             **({"fired": gate.fired - fired} if gate is not None else {}),
+                             **(_anatomy(env.unwrapped, last, collided) if anatomy else {})})
                 if progress is not None:
                     progress()
         finally:
             env.close()
-    return pd.DataFrame(rows, columns=EPISODE_COLUMNS + (["fired"] if gate is not None else []))
+    return pd.DataFrame(rows, columns=EPISODE_COLUMNS + (["fired"] if gate is not None else [])
+                        + (ANATOMY_COLUMNS if anatomy else []))
+
+
+ANATOMY_STEPS = 5
+"""Policy steps (1 s at 5 Hz) before an episode's end that ``evaluate(anatomy=True)`` describes."""
+ANATOMY_COLUMNS = ["hit_forward", "hit_lateral", "hit_speed", "hit_where", "braking_steps", "speed_before"]
+"""``hit_*``: ``TownEnv.hit_geometry`` on a collision (NaN / "" otherwise); ``braking_steps``: how many of the
+last ``ANATOMY_STEPS`` actions braked (throttle < 0); ``speed_before``: the speed ``ANATOMY_STEPS`` steps before
+the end (m/s; the first step's when the episode was shorter)."""
+
+
+def _anatomy(town, last, collided: bool) -> dict:
+    hit = town.hit_geometry() if collided else {"hit_forward": np.nan, "hit_lateral": np.nan, "hit_speed": np.nan,
+                                                "hit_where": ""}
+    return {**hit, "braking_steps": sum(a < 0 for a, _ in last), "speed_before": last[0][1] if last else np.nan}
 
 
 def success(episodes: pd.DataFrame) -> pd.Series:
