@@ -100,7 +100,7 @@ def test_the_anatomy_names_how_each_episode_ended():
     assert list(e.columns) == competence.EPISODE_COLUMNS + competence.ANATOMY_COLUMNS
     assert (e["braking_steps"] == 0).all() and e["speed_before"].notna().all()
     hit = e["termination"] == "collision"
-    assert e.loc[hit, "hit_where"].isin(["ahead", "side", "behind"]).all() and e.loc[~hit, "hit_forward"].isna().all()
+    assert e.loc[hit, "hit_where"].isin(["ahead", "alongside", "behind"]).all() and e.loc[~hit, "hit_forward"].isna().all()
     names = anatomy.ending(e)
     assert set(names) <= set(anatomy.ENDINGS)
     assert (names[e["termination"] == "off_road"] == "off road").all()

@@ -89,7 +89,7 @@ def test_the_hit_geometry_names_an_object_beside_or_behind_the_ego():
     assert town.hit_geometry()["hit_where"] == "behind" and town.hit_geometry()["hit_forward"] == pytest.approx(-5.0)
     behind.position = ego.position + 2.5 * np.array([-s, c])  # 2.5 m to the ego's right (lateral grows rightwards)
     g = town.hit_geometry()
-    assert g["hit_where"] == "side" and g["hit_lateral"] == pytest.approx(2.5) and g["hit_forward"] == pytest.approx(0.0, abs=1e-9)
+    assert g["hit_where"] == "alongside" and g["hit_lateral"] == pytest.approx(2.5) and g["hit_forward"] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_leaving_the_road_terminates():

@@ -20,13 +20,13 @@ STANDING_SPEED = 0.5
 """[m/s] an object hit slower than this stood still (a parked car, or traffic stopped behind one)."""
 SHORT = f"a limit, < {competence.SUCCESS_DISTANCE:g} m"
 ENDINGS = ["success", SHORT, "off road", "hit a standing object ahead", "hit a moving vehicle ahead",
-           "hit from the side", "hit from behind"]
+           "hit a standing object alongside", "hit a moving vehicle alongside", "hit from behind"]
 """How an evaluation episode ended (``ending``), in the order plots and tables list them."""
 
 
 def ending(episodes: pd.DataFrame) -> pd.Series:
     """Per episode of ``competence.evaluate(anatomy=True)``: one of ``ENDINGS``. A collision is named by where the object hit
-    stood (``hit_where``) and, ahead, whether it stood still (``STANDING_SPEED``)."""
+    stood (``hit_where``) and, ahead or alongside, whether it stood still (``STANDING_SPEED``)."""
     missing = [c for c in ("hit_where", "hit_speed") if c not in episodes]
     if missing:
         raise ValueError(f"ending: the episodes lack {missing}: evaluate them with anatomy=True")
@@ -37,7 +37,9 @@ def ending(episodes: pd.DataFrame) -> pd.Series:
     ahead, standing = episodes["hit_where"] == "ahead", episodes["hit_speed"].astype(float) < STANDING_SPEED
     out[hit & ahead & standing] = "hit a standing object ahead"
     out[hit & ahead & ~standing] = "hit a moving vehicle ahead"
-    out[hit & (episodes["hit_where"] == "side")] = "hit from the side"
+    beside = episodes["hit_where"] == "alongside"
+    out[hit & beside & standing] = "hit a standing object alongside"
+    out[hit & beside & ~standing] = "hit a moving vehicle alongside"
     out[hit & (episodes["hit_where"] == "behind")] = "hit from behind"
     return out
 
@@ -67,7 +69,7 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
 
     from uarl import artifacts
 
-    colors = ["#2a9d8f", "#e9c46a", "#8d6e63", "#d62828", "#f4a261", "#6d597a", "#457b9d"]
+    colors = ["#2a9d8f", "#e9c46a", "#8d6e63", "#d62828", "#f4a261", "#6d597a", "#b5838d", "#457b9d"]
     fig, ax = plt.subplots(figsize=(7, 3.8))
     bottom = pd.Series(0.0, index=table.index)
     for k, c in zip(ENDINGS, colors):

@@ -502,22 +502,21 @@ class TownEnv(AbstractEnv):
             return ""
         return "obstacle" if isinstance(nearest, Obstacle) else "vehicle"
 
-    HIT_AHEAD_HALF_WIDTH = 1.5
-    """[m] the object hit stood 'ahead' (or 'behind') when its centre is this close to the ego's heading line."""
 
     def hit_geometry(self) -> dict:
         """Where the object nearest the ego stands in the ego's frame (the one ``hit`` names, once the ego has
         crashed): ``hit_forward`` and ``hit_lateral`` (m, its centre; forward positive ahead, lateral to the
-        right), ``hit_speed`` (its speed, m/s; 0 for a parked car), ``hit_where`` ("ahead", "behind" or "side",
-        by ``HIT_AHEAD_HALF_WIDTH``). Not part of ``info``: a diagnostic of how episodes end, read after the last
-        step."""
+        right), ``hit_speed`` (its speed, m/s; 0 for a parked car), ``hit_where``: "ahead" when its centre is
+        beyond the ego's front half (forward >= half the ego's length), "behind" beyond its rear half, else
+        "alongside". Not part of ``info``: a diagnostic of how episodes end, read after the last step."""
         o, ego = self._nearest_other(), self.vehicle
         if o is None:
             return {"hit_forward": np.nan, "hit_lateral": np.nan, "hit_speed": np.nan, "hit_where": ""}
         c, s = math.cos(ego.heading), math.sin(ego.heading)
         d = o.position - ego.position
         forward, lateral = float(d[0] * c + d[1] * s), float(-d[0] * s + d[1] * c)
-        where = "side" if abs(lateral) > self.HIT_AHEAD_HALF_WIDTH else ("ahead" if forward >= 0 else "behind")
+        half = ego.LENGTH / 2
+        where = "ahead" if forward >= half else ("behind" if forward <= -half else "alongside")
         return {"hit_forward": forward, "hit_lateral": lateral, "hit_speed": float(getattr(o, "speed", 0.0)),
                 "hit_where": where}
 
