@@ -3,7 +3,7 @@
 # editing, and commit every finished run's record here as it lands (records, inputs.json, the README's
 # progress; for the lead profile also figures/competence.*, refreshed by 08 from a clean worktree).
 #
-#   scripts/study_in_worktree.sh start paper       # worktree /tmp/uarl-paper at HEAD, 05_ddpg there, then sync
+#   scripts/study_in_worktree.sh start paper       # worktree /tmp/uarl-paper at HEAD, 05_train there, then sync
 #   scripts/study_in_worktree.sh sync paper [DIR]  # only the sync loop (the runs already training in DIR)
 #
 # The worktree uses this checkout's build folder (UARL_BUILD): its IL networks, calibration and the runs'
@@ -29,7 +29,7 @@ train=
 if [ "$cmd" = start ]; then
   git worktree remove --force "$src" 2>/dev/null || rm -rf "$src"
   git worktree add -f --detach "$src" HEAD >/dev/null 2>&1
-  (cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" "$py" -m uarl.notebook 05_ddpg --profile "$profile" \
+  (cd "$src" && PYTHONPATH="$src" UARL_BUILD="$main/build" "$py" -m uarl.notebook 05_train --profile "$profile" \
      > "/tmp/uarl-$profile-05.log" 2>&1; echo $? > "/tmp/uarl-$profile-05.rc") &
   train=$!
   echo "training $profile in $src (log /tmp/uarl-$profile-05.log)"

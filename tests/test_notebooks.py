@@ -10,7 +10,7 @@ EXPECTED = {
     "02_imitation": ["il_training_curves.png", "il_predicted_vs_true.png", "il_metrics.md"],
     "03_mc_dropout": ["table1_mc_dropout.csv", "table1_mc_dropout.md", "fig3_uncertainty_demo.png", "fig3_uncertainty_demo.pdf"],
     "04_risk_signals": ["risk_signal.csv", "risk_signal.md", "risk_signal_gain.md", "fig_risk_signal_roc.png"],
-    "05_ddpg": ["study_runs.md", "study_runs.csv"],
+    "05_train": ["study_runs.md", "study_runs.csv"],
     "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md", "fig_tradeoff.png",
                    "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
                    "fig6_variance_states.png", "fig5_variance_episode.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "study_learned.csv", "manifest.json",
@@ -48,8 +48,8 @@ def test_05_trains_the_study_with_another_algorithm(algo):
                   {"name": "constant", "l_risk": 0.02, "risk": {"estimator": "constant"}, "role": "dose"}]
     overrides = {"algo.name": algo, "algo.previous_action": True, "run.seeds": [0], "conditions": conditions,
                  "risk_study.policy_seeds": [0]}
-    out = run("05_ddpg", "smoke", overrides, log_output=False)
-    assert out.name.startswith("05_ddpg.p-")
+    out = run("05_train", "smoke", overrides, log_output=False)
+    assert out.name.startswith("05_train.p-")
     P = paths("smoke")
     manifests = [json.loads(m.read_text()) for m in P.rl.glob("*/manifest.json")]
     mine = [m for m in manifests if m["params"]["ddpg"].get("name") == algo]
@@ -58,9 +58,14 @@ def test_05_trains_the_study_with_another_algorithm(algo):
     for m in mine:  # each recorded, with its evaluation
         [record] = P.records.glob(f"*-{m['key']}")
         assert (record / "evaluation.csv").exists()
-    assert not (P.notebooks / "05_ddpg.ipynb").exists()  # the -p run withdrew make's stamp ...
-    run("05_ddpg", "smoke", log_output=False)  # ... which the profile's own run (every run reused) writes again
-    assert (P.notebooks / "05_ddpg.ipynb").exists()
+    assert not (P.notebooks / "05_train.ipynb").exists()  # the -p run withdrew make's stamp ...
+    run("05_train", "smoke", log_output=False)  # ... which the profile's own run (every run reused) writes again
+    assert (P.notebooks / "05_train.ipynb").exists()
+
+
+def test_an_old_notebook_name_names_the_new_one():
+    with pytest.raises(FileNotFoundError, match="notebook='05_ddpg' is now '05_train'"):
+        run("05_ddpg", "smoke")
 
 
 def test_unknown_profile_fails_fast():

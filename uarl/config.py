@@ -342,7 +342,7 @@ class LagrangianConfig(Section):
 
 
 class AlgoConfig(Section):
-    """The RL algorithm and its hyperparameters (05_ddpg); every condition of a study shares them.
+    """The RL algorithm and its hyperparameters (05_train); every condition of a study shares them.
 
     ``name``: ``ddpg`` (the paper's: stable-baselines3's DDPG with the stabilisers of
     ``uarl.rl.ddpg``), ``td3`` or ``sac`` (stable-baselines3's), built through one registry
@@ -452,7 +452,7 @@ def _old_value(field):
 
 
 class RunConfig(Section):
-    """The DDPG runs (05_ddpg)."""
+    """The RL runs (05_train): seeds, length, checkpoints, environments, evaluation."""
 
     total_steps: PosInt = 15_000
     """Environment transitions, all parallel environments together."""

@@ -42,6 +42,11 @@ def declared_parameters(source: Path) -> dict:
     return {k: v for k, v in scope.items() if not k.startswith("_")}
 
 
+RENAMED = {"05_ddpg": "05_train"}
+"""Old notebook names and the new ones (the old name is refused with the new one; results written under the old
+name, such as a first-study manifest ``05_ddpg.json``, keep it)."""
+
+
 def run(name: str, profile: str, overrides: dict | None = None, log_output: bool = True) -> Path:
     import jupytext
     import papermill as pm
@@ -49,6 +54,9 @@ def run(name: str, profile: str, overrides: dict | None = None, log_output: bool
     from uarl import artifacts, config
 
     source = NOTEBOOKS / f"{name}.py"
+    if name in RENAMED:
+        raise FileNotFoundError(f"notebook={name!r} is now {RENAMED[name]!r} (it trains any algorithm, not only DDPG): "
+                                f"python -m uarl.notebook {RENAMED[name]} ...")
     if not source.exists():
         raise FileNotFoundError(f"notebook={name!r}: no {source}; known: {notebook_names()}")
     declared = declared_parameters(source)

@@ -21,7 +21,7 @@ from uarl.paths import Paths
 
 
 MADE_BY = {"dataset": "01_data", "imitation": "02_imitation", "mc_evaluation": "03_mc_dropout",
-           "risk_calibration": "03_mc_dropout", "risk_signal_study": "04_risk_signals", "ddpg_run": "05_ddpg",
+           "risk_calibration": "03_mc_dropout", "risk_signal_study": "04_risk_signals", "ddpg_run": "05_train",
            "policy_signal_study": "06_policy_signals", "competence_reference": "08_competence", "perception": "perception"}
 """The notebook that makes each kind of artifact."""
 
@@ -128,7 +128,7 @@ def risk_study(study: Study, P: Paths, data: Artifact, il: Artifact, calib: Arti
 
 
 def policy_signals(study: Study, P: Paths, il: Artifact, calib: Artifact, runs: list, data: Artifact | None = None) -> Artifact:
-    """The risk-signal study on the trained DDPG policies' own trajectories (after 05_ddpg); ``data``: the
+    """The risk-signal study on the trained DDPG policies' own trajectories (after 05_train); ``data``: the
     dataset, where a signal reads it (``signal_needs``)."""
     params = {"seed": study.seed, "env": identity(study.env), "noise": study.algo.action_noise,
               **identity(study.risk_study, exclude={"policies", "episodes_per_map", "cost_calls"})}

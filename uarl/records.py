@@ -156,7 +156,7 @@ def require_built(runs) -> None:
     missing = [r.name for r in runs if not r.artifact.is_valid()]
     if missing:
         raise ArtifactError(f"runs {missing} have no complete artifact under {runs[0].artifact.root} (their final models are "
-                            "needed here; a committed record holds only logs): run notebooks/05_ddpg with the same parameters")
+                            "needed here; a committed record holds only logs): run notebooks/05_train with the same parameters")
 
 
 def plan(runs, need_models=()) -> list:

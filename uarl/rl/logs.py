@@ -117,7 +117,7 @@ def log_dirs(runs: list) -> list[Path]:
     if missing:
         raise artifacts.ArtifactError(f"runs {missing} are missing or incomplete under {runs[0].artifact.root}"
                                       + (f" (and have no record under {runs[0].record_root})" if runs[0].record_root else "")
-                                      + ": run notebooks/05_ddpg with the same parameters first")
+                                      + ": run notebooks/05_train with the same parameters first")
     return dirs
 
 

@@ -1,6 +1,6 @@
-"""DDPG runs of both conditions (paper §III-B, Algorithm 2), with logs and resumable checkpoints.
+"""The RL runs of every condition (paper §III-B, Algorithm 2), with logs and resumable checkpoints.
 
-DDPG is stable-baselines3's (``uarl.rl.ddpg``: its update, with an optional critic-only warm-up
+The algorithm is the registry's (``uarl.rl.algos``: DDPG, the paper's, TD3 or SAC). DDPG is stable-baselines3's (``uarl.rl.ddpg``: its update, with an optional critic-only warm-up
 and pre-tanh penalty): state = (image, speed), action = (throttle/brake, steering), Gaussian
 exploration noise, replay buffer, target networks with soft updates (tau). The image reaches
 actor and critic as the frozen IL network's features (``ddpg.encoder: il_features``,

@@ -10,9 +10,10 @@
 # ---
 
 # %% [markdown]
-# # 05 · DDPG under every condition of the study
+# # 05 · Training under every condition of the study
 #
-# Paper §III-B (MDP, reward with speed-dependent penalty, DDPG, Algorithm 2). The
+# Paper §III-B (MDP, reward with speed-dependent penalty, DDPG, Algorithm 2); the algorithm is the
+# profile's `algo.name` (DDPG, the paper's, TD3 or SAC). The
 # conditions are data (`conditions:` in the profile): a name, a risk estimator
 # (`uarl.risk.estimators`) and `l_risk`; every other parameter is shared:
 #
