@@ -52,7 +52,8 @@ study, P = S.study, S.P
 R = study.results
 # each run from its build folder or its committed record, verified; a second edition in progress: the
 # runs finished so far (an interim view: every verdict below says how many of its pre-registered seeds it has)
-runs = S.finished_runs if R.edition >= 2 else S.analysis_runs
+registered_protocol = R.protocol == "registered"  # the pre-registered analyses too (results.protocol)
+runs = S.finished_runs if registered_protocol else S.analysis_runs
 episodes, collisions = logs.load_logs(runs)
 run_manifests = [artifacts.read_json(records.source(r) / "manifest.json") for r in runs]
 steps = logs.load_steps(runs)
@@ -152,7 +153,7 @@ print("\n".join(primary) if primary else "no primary comparison declared (result
 dose = st.dose_response(study.conditions)
 signals = [c.name for c in study.conditions if c.risk is not None and c.risk.estimator != "constant"]
 model = None
-if R.edition >= 2:  # the speed penalty's dose-response as a fitted model too (uarl.analysis.edition.dose_model)
+if registered_protocol:  # the speed penalty's dose-response as a fitted model too (uarl.analysis.edition.dose_model)
     model = pd.concat([ed.dose_model(per_seed, signals, dose, x, "damage_per_km", n_boot=min(R.n_boot, 2000), seed=study.seed)
                        for x in ("mean_speed", "distance_per_episode")], ignore_index=True)
     artifacts.write_table(model.set_index(["treatment", "x", "y"]), P.figures, "dose_model")
@@ -194,7 +195,7 @@ front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_tre
                                  "relative_residual", "relative_ci_low", "relative_ci_high", "p_below"]].round(3)
 
 # %% [markdown]
-# ## The second edition's answer (`results.edition` 2)
+# ## The pre-registered answer (`results.protocol: registered`)
 # What the pre-registration (`figures/prereg.md`) fixes, computed in `uarl.analysis.edition`: the primary
 # pair's superiority (the conservative interval: t union BCa) and equivalence (TOST at the margin) with
 # the resolution these seeds give; the positive control against the fitted dose-response; the
@@ -203,7 +204,7 @@ front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_tre
 # with all of it.
 
 # %%
-if R.edition >= 2:
+if registered_protocol:
     # the analysis is the registered one only if these parameters render to the committed protocol
     prereg_state, registered = prereg.protocol_state(study, P, profile, run_manifests)
     print(f"protocol: {prereg_state}")
@@ -311,7 +312,7 @@ print(f"{len(animations)} animations under {P.figures / 'animations'}")
 # %%
 F = P.figures
 ledger, tables_read = [], []
-imbalance = claims.imbalance_claim2 if R.edition >= 2 else claims.imbalance_claim
+imbalance = claims.imbalance_by_construction_claim if registered_protocol else claims.imbalance_claim
 for nb, name, fn in (("03_mc_dropout", "table1_mc_dropout.csv", lambda t, s: claims.table1_claims(t, s)),
                      ("02_imitation", "il_metrics.csv", lambda t, s: claims.il_claims(t, s)),
                      ("01_data", "data_counts.csv", lambda t, s: [imbalance(t, s)])):
@@ -323,19 +324,19 @@ for nb, name, fn in (("03_mc_dropout", "table1_mc_dropout.csv", lambda t, s: cla
     ledger += fn(table, f"figures/{name}")
     tables_read.append(read)
 constant = st.matched_constant(study.conditions, treatment) if treatment else None
-if treatment and R.edition >= 2:  # the second edition's ledger: pre-registered tests, its corrections of the first study
+if treatment and registered_protocol:  # the registered ledger: pre-registered tests, its corrections of the first study
     by_control = {p["control"]: p for p in primaries}
     k_vs_b = ed.primary(per_seed, constant, ref, study.prereg, n_boot=R.n_boot, seed=study.seed) if constant else None
     detected = bool(pc["detected"].any()) if len(pc) and "detected" in pc else None
-    ledger += claims.headline_claims2(by_control.get(constant), by_control.get(ref), k_vs_b, "figures/study_per_seed.csv")
+    ledger += claims.registered_headline_claims(by_control.get(constant), by_control.get(ref), k_vs_b, "figures/study_per_seed.csv")
     fit_row = fit_check.set_index("condition").loc[constant] if constant in set(fit_check["condition"]) else None
     adj_row = next((a for a in adjusted if a["treatment"] == treatment), None)
-    ledger.append(claims.frontier_claim2(model, front, treatment, detected,
-                                         "figures/dose_model.csv; figures/study_frontier.csv; figures/dose_model_fit.csv",
-                                         {"control": constant, "fit": fit_row, "adjusted": adj_row}))
+    ledger.append(claims.frontier_model_claim(model, front, treatment, detected,
+                                            "figures/dose_model.csv; figures/study_frontier.csv; figures/dose_model_fit.csv",
+                                            {"control": constant, "fit": fit_row, "adjusted": adj_row}))
     ledger.append(claims.relative_bins_claim(collisions, treatment, ref, constant, "collisions.csv of the runs"))
-    ledger.append(claims.variance_rise_claim2(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
-    ledger.append(claims.low_variance_claim2(steps, treatment, "steps.parquet of the runs"))
+    ledger.append(claims.variance_rise_at_gap_claim(steps, treatment, "steps.parquet of the runs", n_boot=R.n_boot, seed=study.seed))
+    ledger.append(claims.low_variance_share_claim(steps, treatment, "steps.parquet of the runs"))
 elif treatment:
     ledger += claims.headline_claims(comp, treatment, constant, "figures/study_comparisons.csv")
     ledger.append(claims.frontier_claim(front, treatment, "figures/study_frontier.csv",
@@ -349,7 +350,7 @@ elif treatment:
         print(f"policy signals left out: {e}")
         pol = None
     ledger.append(claims.low_variance_claim(steps, treatment, pol, "steps.parquet; figures/risk_signal_policies.csv"))
-if R.edition >= 2 and treatment:  # interim until the treatment has its pre-registered seeds
+if registered_protocol and treatment:  # interim until the treatment has its pre-registered seeds
     have = int(per_seed.loc[per_seed["condition"] == treatment, "seed"].nunique())
     ledger = claims.mark_interim(ledger, have, len(study.seeds_of(by_name[treatment])))
     if have >= len(study.seeds_of(by_name[treatment])):  # the treatment complete, another condition short: said too
@@ -360,7 +361,7 @@ if R.edition >= 2 and treatment:  # interim until the treatment has its pre-regi
 else:
     ledger = claims.mark_interim(ledger, len(study.run.seeds), 10)  # the protocol's >= 10 paired seeds
 claims.write(ledger, F)
-if R.edition >= 2:  # a row per claim of the first study whose verdict this edition changes
+if registered_protocol:  # a row per claim of the first study whose verdict this analysis changes
     first = ROOT / "results" / "v1" / "figures" / "claims.csv"
     changed = claims.changes(pd.DataFrame(ledger), pd.read_csv(first)) if first.exists() else pd.DataFrame()
     artifacts.write_table(changed.set_index("claim") if len(changed) else pd.DataFrame({"claim": []}).set_index("claim"),

@@ -57,7 +57,7 @@ conditions:
   - {name: constant_high, l_risk: 0.04, risk: {estimator: constant}, role: dose}
 results:
   n_boot: 10000
-  edition: 1                  # the first study's analysis: its figures byte for byte
+  protocol: exploratory       # the first study's analysis (no pre-registration): its figures byte for byte
   # the primary comparison, fixed before the runs: mean collision speed, all of training
   primary_treatment: uncertainty_aware
   primary_controls: [constant, baseline]

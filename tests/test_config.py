@@ -285,3 +285,18 @@ def test_a_record_that_leaves_out_a_moved_default_means_its_old_value():
     assert "estimator" not in man["params"]["calibration"]  # written before the option existed
     made, paper = config.validate(man["params"], "04's manifest", recorded=True), config.load("paper")
     assert identity(made.calibration) == identity(paper.calibration) and identity(made.algo) == identity(paper.algo)
+
+
+def test_the_old_edition_option_reads_from_manifests_and_is_refused_in_new_parameters():
+    """``results.edition`` became ``results.protocol`` (an edition is its protocol, not a number): the manifests
+    written before (01-04's, read back by 07's ledger) mean what they meant; new parameters name the new option."""
+    from uarl import config
+
+    old = config.validate({"results": {"edition": 1}}, "manifest.json", recorded=True)
+    assert old.results.protocol == "exploratory"
+    assert config.validate({"results": {"edition": 2}}, "m", recorded=True).results.protocol == "registered"
+    with pytest.raises(config.ConfigError, match=r"params/x.yaml: results.edition is now results.protocol .*allowed: \['exploratory', 'registered'\]"):
+        config.validate({"results": {"edition": 1}}, "params/x.yaml")
+    with pytest.raises(config.ConfigError, match="results.edition=3: allowed"):
+        config.validate({"results": {"edition": 3}}, "m", recorded=True)
+    assert config.load("v1").results.protocol == "exploratory" and config.load("paper").results.protocol == "registered"

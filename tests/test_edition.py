@@ -199,21 +199,21 @@ def test_claim5_is_direction_only_when_the_constant_alone_does_as_much():
     pb = ed.primary(a, "treat", "control", PRE, n_boot=200)
     k = a.replace({"treat": "const"})
     kb = ed.primary(k, "const", "control", PRE, n_boot=200)
-    [row] = claims.headline_claims2(None, pb, kb, "src")
+    [row] = claims.registered_headline_claims(None, pb, kb, "src")
     assert row["verdict"].startswith("direction only") and "constant alone" in row["ours"]
     far = _pairs(0.1, seed=4).replace({"treat": "const"})
-    [row2] = claims.headline_claims2(None, pb, ed.primary(far, "const", "control", PRE, n_boot=200), "src")
+    [row2] = claims.registered_headline_claims(None, pb, ed.primary(far, "const", "control", PRE, n_boot=200), "src")
     assert row2["verdict"] == "reproduced"
 
 
 def test_claim6_verdict_reads_superiority_then_tost():
     eq = ed.primary(_pairs(0.0, noise=0.02), "treat", "control", PRE, n_boot=200)
-    [row] = claims.headline_claims2(eq, None, None, "src")
+    [row] = claims.registered_headline_claims(eq, None, None, "src")
     assert row["verdict"].startswith("not reproduced (equivalent")
     wide = ed.primary(_pairs(0.0, n=5, noise=0.3, seed=5), "treat", "control", PRE, n_boot=200)
-    [row] = claims.headline_claims2(wide, None, None, "src")
+    [row] = claims.registered_headline_claims(wide, None, None, "src")
     assert row["verdict"].startswith("inconclusive")
-    [row] = claims.headline_claims2(ed.primary(_pairs(-0.2), "treat", "control", PRE, n_boot=200), None, None, "src")
+    [row] = claims.registered_headline_claims(ed.primary(_pairs(-0.2), "treat", "control", PRE, n_boot=200), None, None, "src")
     assert row["verdict"] == "reproduced"
 
 
@@ -221,8 +221,8 @@ def test_claim7_is_untested_when_the_positive_control_is_not_detected():
     data = _dose_data({"aware": 1.0})
     model = ed.dose_model(data, ["aware"], ["baseline", "c1", "c2", "c3"], n_boot=200)
     empty = pd.DataFrame(columns=["treatment", "x", "y", "window", "curve", "relative_residual"])
-    assert claims.frontier_claim2(model, empty, "aware", False, "s")["verdict"].startswith("untested")
-    assert claims.frontier_claim2(model, empty, "aware", True, "s")["verdict"].startswith("not reproduced")
+    assert claims.frontier_model_claim(model, empty, "aware", False, "s")["verdict"].startswith("untested")
+    assert claims.frontier_model_claim(model, empty, "aware", True, "s")["verdict"].startswith("not reproduced")
 
 
 def test_claim7_reads_the_speed_adjusted_comparison_where_the_fitted_curve_misfits():
@@ -232,16 +232,16 @@ def test_claim7_reads_the_speed_adjusted_comparison_where_the_fitted_curve_misfi
     dose = ["baseline", "c1", "c2", "c3", "c4"]
     model = ed.dose_model(d, ["aware"], dose, n_boot=200)
     empty = pd.DataFrame(columns=["treatment", "x", "y", "window", "curve", "relative_residual"])
-    assert claims.frontier_claim2(model, empty, "aware", True, "s")["verdict"] == "reproduced"  # the bend, read as a signal
+    assert claims.frontier_model_claim(model, empty, "aware", True, "s")["verdict"] == "reproduced"  # the bend, read as a signal
     fit = ed.dose_fit_check(d, dose).set_index("condition")
     check = {"control": "c2", "fit": fit.loc["c2"], "adjusted": ed.speed_adjusted(d, "aware", "c2", float(model["b"].iloc[0]))}
-    row = claims.frontier_claim2(model, empty, "aware", True, "s", check)
+    row = claims.frontier_model_claim(model, empty, "aware", True, "s", check)
     assert row["verdict"].startswith("not reproduced (the interval includes no change) (post hoc: the fitted curve misfits")
     assert "speed-adjusted against it +0.0%" in row["ours"]
-    assert claims.frontier_claim2(model, empty, "aware", False, "s", check)["verdict"].startswith("untested")
+    assert claims.frontier_model_claim(model, empty, "aware", False, "s", check)["verdict"].startswith("untested")
     fine = {**check, "fit": fit.loc["c2"].copy()}
     fine["fit"]["misfit"] = False  # without a misfit the pre-registered reading stands
-    assert claims.frontier_claim2(model, empty, "aware", True, "s", fine)["verdict"] == "reproduced"
+    assert claims.frontier_model_claim(model, empty, "aware", True, "s", fine)["verdict"] == "reproduced"
 
 
 def test_claim8_on_bins_relative_to_the_controls_collision_speeds():
@@ -262,9 +262,9 @@ def test_claim10_needs_the_signal_to_beat_an_uninformative_score():
         frames.append(inf.assign(seed=seed, condition="inf"))
         frames.append(spd.assign(seed=seed, condition="spd"))
     s = pd.concat(frames, ignore_index=True)
-    assert claims.low_variance_claim2(s, "spd", "x")["verdict"].startswith("not reproduced (no better")
+    assert claims.low_variance_share_claim(s, "spd", "x")["verdict"].startswith("not reproduced (no better")
     # the informative signal ranks every collision state high: none below the median, nothing missed
-    assert not claims.low_variance_claim2(s, "inf", "x")["verdict"].startswith("reproduced")
+    assert not claims.low_variance_share_claim(s, "inf", "x")["verdict"].startswith("reproduced")
 
 
 def test_changed_verdicts_are_listed_against_the_first_study():

@@ -14,7 +14,7 @@ EXPECTED = {
     "07_results": ["fig4_collision_speed.png", "fig4_collision_speed.pdf", "headline.csv", "headline.md", "fig_tradeoff.png",
                    "fig_speed_bins.png", "study_comparisons.csv", "study_per_seed.csv", "study_flatness.md", "claims.md",
                    "fig6_variance_states.png", "fig5_variance_episode.png", "learning_curves.png", "study_frontier.csv", "answer.md", "study_cost.csv", "study_learned.csv", "manifest.json",
-                   # the second edition's (results.edition 2)
+                   # the registered analyses (results.protocol: registered)
                    "dose_model.csv", "positive_control.md", "positive_control.csv", "deployment.csv", "deployment_per_seed.csv",
                    "mechanism.csv", "mechanism_per_seed.csv", "on_policy_dose.csv", "secondary.md"],
     "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],

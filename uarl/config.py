@@ -602,10 +602,13 @@ class ResultsConfig(Section):
     flat_tolerance: Annotated[Real, Field(gt=0)] = 0.15
     """'Flat': the fitted change of distance per episode across that window is within this
     fraction of its mean (mean over the baseline's seeds)."""
-    edition: Literal[1, 2] = 2
-    """Which analysis 07 writes: 1, the first study's (profile v1, its figures byte for byte); 2, that
-    and the second edition's (``uarl.analysis.edition``: superiority and TOST, the fitted
-    dose-response, the positive control, deployment, the mechanism)."""
+    protocol: Literal["exploratory", "registered"] = "registered"
+    """Which analyses 07 writes and which claims ledger it keeps. ``exploratory``: the first study's (profile v1,
+    no pre-registration: its figures byte for byte). ``registered``: those and the pre-registered ones that the
+    profile's ``prereg`` section fixes (``uarl.analysis.edition``: superiority and TOST, the fitted dose-response,
+    the positive control, deployment, the mechanism), on the runs finished so far while the study is in
+    progress (every verdict then names the seeds it has), marked not final unless the parameters render to the
+    committed protocol."""
     mechanism_k: tuple[PosInt, ...] = (10, 25)
     """The mechanism analysis: g's AUROC for a collision within this many steps."""
 
@@ -790,6 +793,25 @@ def load(profile: str, overrides: dict[str, Any] | None = None) -> Study:
 
 LEGACY_SECTIONS = {"ddpg": "algo"}
 """Old section name -> new: manifests written before the rename stay readable."""
+LEGACY_OPTIONS = {("results", "edition"): ("protocol", {1: "exploratory", 2: "registered"})}
+"""(section, old option) -> (new option, old value -> new value): a manifest written before the rename reads as it
+meant; new parameters that use the old name are refused, naming the new one."""
+
+
+def _legacy_options(spec: dict, source: str, recorded: bool) -> dict:
+    for (section, old), (new, values) in LEGACY_OPTIONS.items():
+        sec = spec.get(section)
+        if not isinstance(sec, dict) or old not in sec:
+            continue
+        if not recorded:
+            raise ConfigError(f"{source}: {section}.{old} is now {section}.{new} "
+                              f"({', '.join(f'{k} -> {v}' for k, v in values.items())}); allowed: {sorted(values.values())}")
+        if sec[old] not in values:
+            raise ConfigError(f"{source}: {section}.{old}={sec[old]!r}: allowed {sorted(values)}")
+        sec = {k: v for k, v in sec.items() if k != old}
+        sec.setdefault(new, values[spec[section][old]])
+        spec = {**spec, section: sec}
+    return spec
 
 
 def _changed_defaults() -> dict[str, dict[str, Any]]:
@@ -827,6 +849,7 @@ def validate(spec: dict, source: str = "<parameters>", recorded: bool = False) -
                 if new in spec:
                     raise ConfigError(f"{source}: give {new!r} only ({old!r} is its old name), not both")
                 spec = {(new if k == old else k): v for k, v in spec.items()}
+        spec = _legacy_options(spec, source, recorded)
     try:
         return Study(**spec)
     except ValidationError as e:

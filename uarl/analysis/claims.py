@@ -269,14 +269,14 @@ def write(rows: list[dict], directory: str | Path, name: str = "claims") -> list
 
 
 # --------------------------------------------------------------------------------------
-# The second edition's ledger (results.edition 2): its corrections of the first study
+# The registered ledger (results.protocol: registered): its corrections of the first study
 # --------------------------------------------------------------------------------------
 def _cons(p: dict) -> str:
     lo, hi = p["conservative"]
     return f"{p['change']:+.1%} [{lo:+.1%}, {hi:+.1%}] (conservative: t union BCa)"
 
 
-def imbalance_claim2(counts: pd.DataFrame, source: str) -> dict:
+def imbalance_by_construction_claim(counts: pd.DataFrame, source: str) -> dict:
     """Claim 4 is true by construction of the balancing: said so, not scored as a finding."""
     row = imbalance_claim(counts, source)
     by_construction = row["verdict"] == "reproduced"
@@ -285,7 +285,7 @@ def imbalance_claim2(counts: pd.DataFrame, source: str) -> dict:
                    "that the raw histogram is dominated by driving straight is the only empirical part"}
 
 
-def headline_claims2(primary_constant: dict | None, primary_baseline: dict | None, constant_vs_baseline: dict | None,
+def registered_headline_claims(primary_constant: dict | None, primary_baseline: dict | None, constant_vs_baseline: dict | None,
                      source: str, effect: float = paper.HEADLINE["change"]) -> list[dict]:
     """Claims 5 and 6 from the pre-registered comparisons (``edition.primary``): verdicts on the
     conservative interval, equivalence by TOST, and claim 5 read beside what the information-free
@@ -334,7 +334,7 @@ def headline_claims2(primary_constant: dict | None, primary_baseline: dict | Non
     return rows
 
 
-def frontier_claim2(model: pd.DataFrame, front: pd.DataFrame, treatment: str, positive_detected: bool | None,
+def frontier_model_claim(model: pd.DataFrame, front: pd.DataFrame, treatment: str, positive_detected: bool | None,
                     source: str, check: dict | None = None) -> dict:
     """Claim 7 on the fitted dose-response (conservative interval) beside the interpolation, and
     conditional on the positive control: a null where the instrument detects nothing is no answer.
@@ -435,7 +435,7 @@ def _episode_rise(s: pd.DataFrame, ends: pd.DataFrame, column: str, horizon: int
     return per_seed
 
 
-def variance_rise_claim2(steps: pd.DataFrame, condition: str, source: str, horizon: int = 25, gap_bins: int = 10,
+def variance_rise_at_gap_claim(steps: pd.DataFrame, condition: str, source: str, horizon: int = 25, gap_bins: int = 10,
                          n_boot: int = 10_000, seed: int = 0) -> dict:
     """Claim 9 three ways: the raw rise of the signal before collisions (as the first study), the
     rise of what is left of it at a fixed gap ahead (the signal minus its mean in the gap's decile: how
@@ -489,7 +489,7 @@ def variance_rise_claim2(steps: pd.DataFrame, condition: str, source: str, horiz
             "source": source}
 
 
-def low_variance_claim2(steps: pd.DataFrame, condition: str, source: str) -> dict:
+def low_variance_share_claim(steps: pd.DataFrame, condition: str, source: str) -> dict:
     """Claim 10 with a criterion that can fail: an uninformative score puts half of the collision
     states below its median, a perfect one none. 'Low variance in some high-risk states' is borne out
     when the share is below one half (the signal is informative: t interval over seeds) and above 0."""

@@ -617,8 +617,8 @@ def reanalyse(profile: str, out=None, n_boot: int = 2000) -> str:
         k_vs_b = primary(per_seed, constant, ref, study.prereg, n_boot=n_boot, seed=study.seed) if constant else None
         rows += claims.headline_claims2(by.get(constant), by.get(ref), k_vs_b, "study_per_seed")
         rows.append(claims.relative_bins_claim(collisions, R.primary_treatment, ref, constant, "collisions"))
-        rows.append(claims.variance_rise_claim2(steps, R.primary_treatment, "steps", n_boot=n_boot, seed=study.seed))
-        rows.append(claims.low_variance_claim2(steps, R.primary_treatment, "steps"))
+        rows.append(claims.variance_rise_at_gap_claim(steps, R.primary_treatment, "steps", n_boot=n_boot, seed=study.seed))
+        rows.append(claims.low_variance_share_claim(steps, R.primary_treatment, "steps"))
     out.mkdir(parents=True, exist_ok=True)
     artifacts.write_table(model.set_index("treatment"), out, "dose_model")
     artifacts.write_table(mech.set_index("condition"), out, "mechanism")
