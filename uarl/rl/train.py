@@ -54,8 +54,6 @@ from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification l
 from uarl.rl.runlog import RunLogger, replay_diagnostics, write_csv  # noqa: F401 - the logger of one run
 
 
-
-
 # --------------------------------------------------------------------------------------
 # One run
 # --------------------------------------------------------------------------------------
@@ -214,6 +212,161 @@ def _load_state(staging: Path, key: str) -> dict | None:
     return state if state.get("key") == key else None
 
 
+class RunState:
+    """One run between its checkpoints: the model, its vector env and encoder, the logger, and where the run
+    stood when this sitting opened it (``resumed``: the checkpoint's ``state.json``, None for a fresh run).
+
+    ``open`` builds it fresh or from the last checkpoint (every random stream restored: ``uarl.rl.resume``),
+    ``learn`` trains in segments that end at the checkpoints, ``checkpoint`` writes one, ``finish`` writes what a
+    finished run keeps (evaluation, final model and actor, the manifest's facts)."""
+
+    def __init__(self, spec: RunSpec, staging: Path, facts: dict, resumed: dict | None, model, venv, encoder,
+                 logger: RunLogger, t0: float) -> None:
+        self.spec, self.staging, self.facts, self.resumed = spec, staging, facts, resumed
+        self.model, self.venv, self.encoder, self.logger = model, venv, encoder, logger
+        self.t0 = t0  # when this sitting started (its wall time: the manifest's seconds)
+        self.before = float((resumed or {}).get("seconds", 0.0))  # earlier segments' wall time, up to their checkpoint
+        self.start = model.num_timesteps
+        self.clock: dict = {}  # CPU time of this process once updates run (steady-state cost per transition)
+
+    @property
+    def ckpt(self) -> Path:
+        return self.staging / CHECKPOINT_DIR
+
+    @classmethod
+    def open(cls, spec: RunSpec, staging: Path, facts: dict, t0: float) -> "RunState":
+        from uarl.plumbing import device, seed_everything
+
+        state = _load_state(staging, spec.artifact.key)
+        if state is None:  # nothing to resume: start clean
+            for f in staging.iterdir():
+                shutil.rmtree(f) if f.is_dir() else f.unlink()
+        seed_everything(spec.seed)
+        encoder = make_encoder(spec)
+        venv = make_vec_env(spec, encoder, (state or {}).get("episode_seeds"))
+        ckpt = staging / CHECKPOINT_DIR
+        if state is None:
+            model = _new_model(spec, venv)
+            logger = RunLogger(spec, staging, [], [], 0, 0)
+            logger.diagnostics = []
+            return cls(spec, staging, facts, None, model, venv, encoder, logger, t0)
+        # an exact checkpoint goes on from the observation it stood at (its episodes are replayed below);
+        # stable-baselines3's default would reset every environment (new episodes: the seeds shift)
+        model = algos.get(spec.algo).load(ckpt / state["model"], env=venv, device=device(spec.study.run.device),
+                                          force_reset="resume" not in state)
+        model.load_replay_buffer(ckpt / state["replay"])
+        episodes = pd.read_csv(staging / EPISODES).to_dict("records") if state["episodes"] else []
+        collisions = pd.read_csv(staging / COLLISIONS).to_dict("records") if state["collisions"] else []
+        episodes, collisions = episodes[: state["episodes"]], collisions[: state["collisions"]]
+        diagnostics = pd.read_csv(staging / DIAGNOSTICS).to_dict("records")[: state.get("diagnostics", 0)] \
+            if state.get("diagnostics") else []
+        steps_log = read_steps(staging / STEPS, state["steps"])
+        if "resume" not in state:  # a checkpoint of before exact resumes: its episodes in flight restart
+            facts["resume"] = "episodes in flight restarted (not exact)"
+        for f in (staging / "recorded").glob("ep_*.npz"):  # recorded after the checkpoint: will be re-recorded
+            if int(f.stem[3:]) >= state["next_episode"]:
+                f.unlink()
+        logger = RunLogger(spec, staging, episodes, collisions, state["next_episode"], state["recorded"])
+        logger.diagnostics = diagnostics
+        logger.steps = steps_log
+        rs = cls(spec, staging, facts, state, model, venv, encoder, logger, t0)
+        if "resume" in state:  # where every stream and episode stood (uarl.rl.resume)
+            import pickle
+
+            from uarl.rl import resume
+
+            resume.restore(pickle.loads((ckpt / state["resume"]).read_bytes()), model, venv, _estimator_of(venv), logger)
+            facts["resume"] = "exact"
+        rs.start = model.num_timesteps
+        return rs
+
+    def checkpoint(self, step: int) -> None:
+        import pickle
+
+        from uarl.rl import crn, resume
+
+        model, ckpt = self.model, self.ckpt
+        self.logger.flush()
+        model_name, replay_name, resume_name = f"model_{step}.zip", f"replay_{step}.pkl", f"resume_{step}.pkl"
+        with artifacts.atomic_path(ckpt / model_name) as tmp:
+            model.save(tmp.with_suffix(".zip"))
+            os.replace(tmp.with_suffix(".zip"), tmp)
+        with artifacts.atomic_path(ckpt / replay_name) as tmp:
+            model.save_replay_buffer(tmp.with_suffix(".pkl"))
+            os.replace(tmp.with_suffix(".pkl"), tmp)
+        with artifacts.atomic_path(ckpt / resume_name) as tmp:
+            tmp.write_bytes(pickle.dumps(resume.capture(model, self.venv, _estimator_of(self.venv), self.logger)))
+        lg = self.logger
+        artifacts.write_json(ckpt / STATE, {
+            "key": self.spec.artifact.key, "step": step, "model": model_name, "replay": replay_name, "resume": resume_name,
+            "episodes": len(lg.episodes), "collisions": len(lg.collisions),
+            "diagnostics": len(lg.diagnostics), "next_episode": lg.next_episode, "recorded": lg.recorded,
+            "steps": len(lg.steps["step"]),
+            **({"episode_seeds": crn.counters(self.venv)} if self.spec.study.run.common_random_numbers else {}),
+            "seconds": self.before + time.perf_counter() - self.t0,  # wall time of every segment up to here
+        })
+        for f in ckpt.iterdir():  # older checkpoints
+            if f.name not in (model_name, replay_name, resume_name, STATE) and not f.name.startswith("."):
+                f.unlink()
+
+    def _callback(self, limit: int):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        rs, run_cfg = self, self.spec.study.run
+        n_envs, diag_every, total = run_cfg.n_envs, run_cfg.diagnostics_every, run_cfg.total_steps
+        learning_starts = self.spec.study.algo.learning_starts
+
+        class Callback(BaseCallback):
+            def _on_step(self) -> bool:
+                step = self.num_timesteps
+                if step >= learning_starts + n_envs and "cpu0" not in rs.clock:
+                    rs.clock.update(cpu0=time.process_time(), step0=step)
+                rs.logger.step(step, self.locals["actions"], self.locals["new_obs"], self.locals["dones"], self.locals["infos"])
+                if step // diag_every > (step - n_envs) // diag_every:
+                    rs.logger.diagnose(step, rs.model)
+                if step % (10 * n_envs) == 0:
+                    artifacts.write_json(rs.staging / PROGRESS, {**rs.logger.progress(step, total),
+                                                                 "sps": (step - rs.start) / (time.perf_counter() - rs.t0)})
+                return step < limit
+
+        return Callback()
+
+    def learn(self, limit: int) -> int:
+        """Train to ``limit`` transitions in segments that end at the checkpoints: between two calls of learn the
+        last transition is stored and its update done, so a checkpoint there is a state the run passes through
+        (exact resumes). Returns the transitions done."""
+        model, every, total = self.model, self.spec.study.run.checkpoint_every, self.spec.study.run.total_steps
+        while model.num_timesteps < limit:
+            target = min(limit, (model.num_timesteps // every + 1) * every)
+            model.learn(total_timesteps=target - model.num_timesteps, callback=self._callback(limit),
+                        reset_num_timesteps=False, progress_bar=False)
+            if model.num_timesteps < min(limit, total) and model.num_timesteps >= target:
+                self.checkpoint(model.num_timesteps)
+        return model.num_timesteps
+
+    def finish(self, step: int) -> None:
+        """What a finished run keeps: its logs, the final policy's evaluation, the final model and actor, and the
+        manifest's facts (the checkpoint folder is left out of the record by the artifact)."""
+        spec, staging, model, lg = self.spec, self.staging, self.model, self.logger
+        lg.flush()
+        if spec.study.run.eval_episodes_per_map > 0:  # the final policy, deterministic, on the fixed evaluation episodes
+            from uarl.rl.competence import evaluate_agent
+
+            write_csv(evaluate_agent(spec, model, self.encoder), staging / EVALUATION)
+        with artifacts.atomic_path(staging / "final_model.zip") as tmp:
+            model.save(tmp.with_suffix(".zip"))
+            os.replace(tmp.with_suffix(".zip"), tmp)
+        if spec.study.algo.encoder != "cnn":  # the final actor travels with the record (an MLP: tens of KB)
+            save_policy(model, spec, staging / POLICY)
+        total = spec.study.run.total_steps
+        artifacts.write_json(staging / PROGRESS, {k: v for k, v in lg.progress(step, total).items() if k != "pid"})
+        self.facts.update(steps=step, resumed_from=(self.resumed or {}).get("step"), episodes=len(lg.episodes),
+                          collisions=len(lg.collisions), seconds=self.before + time.perf_counter() - self.t0,
+                          segment_seconds=time.perf_counter() - self.t0)
+        if "cpu0" in self.clock and step > self.clock["step0"]:  # this sitting's steady state (after learning_starts)
+            self.facts["cpu_ms_per_transition"] = 1000 * (time.process_time() - self.clock["cpu0"]) / (step - self.clock["step0"])
+
+
 def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None) -> Path:
     """Train one run to ``total_steps``, resuming from its last checkpoint if there is one.
 
@@ -225,143 +378,22 @@ def run(spec: RunSpec, threads: int | None = None, stop_after: int | None = None
     steps, like a killed process, except that nothing after the last checkpoint is written.
     """
     import torch
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from uarl.plumbing import seed_everything
-    from uarl.plumbing import device
-    from uarl.rl import crn
 
     if threads:
         torch.set_num_threads(threads)
     art = spec.artifact
     if art.is_valid():
         return art.dir  # complete, same identity
-    run_cfg = spec.study.run
-    t0 = time.perf_counter()
-    facts: dict = {"env_maps": spec.env_maps}
+    t0, facts = time.perf_counter(), {"env_maps": spec.env_maps}
     try:
         with art.build(resume=True, exclude=(CHECKPOINT_DIR,), facts=facts) as staging:
-            state = _load_state(staging, art.key)
-            if state is None:  # nothing to resume: start clean
-                for f in staging.iterdir():
-                    shutil.rmtree(f) if f.is_dir() else f.unlink()
-            seed_everything(spec.seed)
-            encoder = make_encoder(spec)
-            venv = make_vec_env(spec, encoder, (state or {}).get("episode_seeds"))
-            ckpt = staging / CHECKPOINT_DIR
-            if state is None:
-                model = _new_model(spec, venv)
-                episodes, collisions, diagnostics, next_episode, recorded = [], [], [], 0, 0
-            else:
-                # an exact checkpoint goes on from the observation it stood at (its episodes are replayed below);
-                # stable-baselines3's default would reset every environment (new episodes: the seeds shift)
-                model = algos.get(spec.algo).load(ckpt / state["model"], env=venv, device=device(run_cfg.device),
-                                                  force_reset="resume" not in state)
-                model.load_replay_buffer(ckpt / state["replay"])
-                episodes = pd.read_csv(staging / EPISODES).to_dict("records") if state["episodes"] else []
-                collisions = pd.read_csv(staging / COLLISIONS).to_dict("records") if state["collisions"] else []
-                episodes, collisions = episodes[: state["episodes"]], collisions[: state["collisions"]]
-                diagnostics = pd.read_csv(staging / DIAGNOSTICS).to_dict("records")[: state.get("diagnostics", 0)] \
-                    if state.get("diagnostics") else []
-                next_episode, recorded = state["next_episode"], state["recorded"]
-                steps_log = read_steps(staging / STEPS, state["steps"])
-                if "resume" not in state:  # a checkpoint of before exact resumes: its episodes in flight restart
-                    facts["resume"] = "episodes in flight restarted (not exact)"
-                for f in (staging / "recorded").glob("ep_*.npz"):  # recorded after the checkpoint: will be re-recorded
-                    if int(f.stem[3:]) >= next_episode:
-                        f.unlink()
-            before = float((state or {}).get("seconds", 0.0))  # earlier segments' wall time, up to their checkpoint
-            logger = RunLogger(spec, staging, episodes, collisions, next_episode, recorded)
-            logger.diagnostics = diagnostics
-            if state is not None:
-                logger.steps = steps_log
-            if state is not None and "resume" in state:  # where every stream and episode stood (uarl.rl.resume)
-                import pickle
-
-                from uarl.rl import resume
-
-                resume.restore(pickle.loads((ckpt / state["resume"]).read_bytes()), model, venv, _estimator_of(venv), logger)
-                facts["resume"] = "exact"
-
-            def checkpoint(step: int) -> None:
-                logger.flush()
-                model_name, replay_name = f"model_{step}.zip", f"replay_{step}.pkl"
-                with artifacts.atomic_path(ckpt / model_name) as tmp:
-                    model.save(tmp.with_suffix(".zip"))
-                    os.replace(tmp.with_suffix(".zip"), tmp)
-                with artifacts.atomic_path(ckpt / replay_name) as tmp:
-                    model.save_replay_buffer(tmp.with_suffix(".pkl"))
-                    os.replace(tmp.with_suffix(".pkl"), tmp)
-                import pickle
-
-                from uarl.rl import resume
-
-                resume_name = f"resume_{step}.pkl"
-                with artifacts.atomic_path(ckpt / resume_name) as tmp:
-                    tmp.write_bytes(pickle.dumps(resume.capture(model, venv, _estimator_of(venv), logger)))
-                artifacts.write_json(ckpt / STATE, {
-                    "key": art.key, "step": step, "model": model_name, "replay": replay_name, "resume": resume_name,
-                    "episodes": len(logger.episodes), "collisions": len(logger.collisions),
-                    "diagnostics": len(logger.diagnostics), "next_episode": logger.next_episode, "recorded": logger.recorded,
-                    "steps": len(logger.steps["step"]),
-                    **({"episode_seeds": crn.counters(venv)} if spec.study.run.common_random_numbers else {}),
-                    "seconds": before + time.perf_counter() - t0,  # wall time of every segment up to here
-                })
-                for f in ckpt.iterdir():  # older checkpoints
-                    if f.name not in (model_name, replay_name, resume_name, STATE) and not f.name.startswith("."):
-                        f.unlink()
-
-            start = model.num_timesteps
-            total, n_envs, every = run_cfg.total_steps, run_cfg.n_envs, run_cfg.checkpoint_every
-            diag_every = run_cfg.diagnostics_every
-            limit = total if stop_after is None else min(total, start + stop_after)
-
-            learning_starts = spec.study.algo.learning_starts
-            clock: dict = {}  # CPU time of this process once updates run (steady-state cost per transition)
-
-            class Callback(BaseCallback):
-                def _on_step(self) -> bool:
-                    step = self.num_timesteps
-                    if step >= learning_starts + n_envs and "cpu0" not in clock:
-                        clock.update(cpu0=time.process_time(), step0=step)
-                    logger.step(step, self.locals["actions"], self.locals["new_obs"], self.locals["dones"], self.locals["infos"])
-                    if step // diag_every > (step - n_envs) // diag_every:
-                        logger.diagnose(step, model)
-                    if step % (10 * n_envs) == 0:
-                        artifacts.write_json(staging / PROGRESS, {**logger.progress(step, total),
-                                                                  "sps": (step - start) / (time.perf_counter() - t0)})
-                    return step < limit
-
-            # learn in segments that end at the checkpoints: between two calls of learn the last transition is
-            # stored and its update done, so a checkpoint there is a state the run passes through (exact resumes)
-            while model.num_timesteps < limit:
-                target = min(limit, (model.num_timesteps // every + 1) * every)
-                model.learn(total_timesteps=target - model.num_timesteps, callback=Callback(), reset_num_timesteps=False,
-                            progress_bar=False)
-                if model.num_timesteps < min(limit, total) and model.num_timesteps >= target:
-                    checkpoint(model.num_timesteps)
-            step = model.num_timesteps
-            venv.close()
+            rs = RunState.open(spec, staging, facts, t0)
+            total = spec.study.run.total_steps
+            step = rs.learn(total if stop_after is None else min(total, rs.start + stop_after))
+            rs.venv.close()
             if step < total:
                 raise _Stopped
-            logger.flush()
-            if run_cfg.eval_episodes_per_map > 0:  # the final policy, deterministic, on the fixed evaluation episodes
-                from uarl.rl.competence import evaluate_agent
-
-                write_csv(evaluate_agent(spec, model, encoder), staging / EVALUATION)
-            with artifacts.atomic_path(staging / "final_model.zip") as tmp:
-                model.save(tmp.with_suffix(".zip"))
-                os.replace(tmp.with_suffix(".zip"), tmp)
-            if spec.study.algo.encoder != "cnn":  # the final actor travels with the record (an MLP: tens of KB)
-                save_policy(model, spec, staging / POLICY)
-            artifacts.write_json(staging / PROGRESS, {k: v for k, v in logger.progress(step, total).items() if k != "pid"})
-            facts.update(steps=step, resumed_from=(state or {}).get("step"), episodes=len(logger.episodes),
-                         collisions=len(logger.collisions), seconds=before + time.perf_counter() - t0,
-                         segment_seconds=time.perf_counter() - t0)
-            if "cpu0" in clock and step > clock["step0"]:  # this sitting's steady state (after learning_starts)
-                facts["cpu_ms_per_transition"] = 1000 * (time.process_time() - clock["cpu0"]) / (step - clock["step0"])
+            rs.finish(step)
     except _Stopped:
         return art.staging
     return art.dir
-
-
