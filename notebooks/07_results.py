@@ -282,7 +282,7 @@ for rule, text in st.RULES.items():
 if "fig5" in examples:
     rec = examples["fig5"]
     n = len(rec["signal"])
-    rec["scored"] = logs.scored(np.arange(n), np.arange(n) == n - 1, study.run.risk_every)  # held values carry no mark
+    rec["scored"] = logs.recording_scored(rec, study.run.risk_every)  # held values carry no mark
     frames = np.flatnonzero(rec["scored"])
     marks = sorted({int(frames[np.abs(frames - m).argmin()]) for m in np.linspace(max(0, n - 40), n - 1, 4)})
     fig = plots.variance_episode(rec, marks, "mc_dropout")

@@ -141,6 +141,15 @@ def test_the_readers_mark_the_steps_the_aligned_schedule_scored(tmp_path):
         assert s[0] and s[-1] and (g[1:][~s[1:]] == g[:-1][~s[1:]]).all()
 
 
+def test_a_recording_is_marked_by_the_clock_its_schedule_kept():
+    """One reader for every recorded episode (07's Fig. 5 marks included): the aligned schedule's frames by the
+    vector env's clock, the episode schedule's by the episode's own."""
+    aligned = {"signal": np.zeros(6), "vector_step": np.arange(3, 9)}  # an episode that began at vector step 3
+    assert logs.recording_scored(aligned, 2).tolist() == [True, True, False, True, False, True]
+    own = {"signal": np.zeros(6)}
+    assert logs.recording_scored(own, 2).tolist() == [True, False, True, False, True, True]
+
+
 def test_risk_run_logs_g_and_signal_and_its_identity_follows_the_il_content(tmp_path):
     study = _study(run={"total_steps": 160})
     il, cal = _il_artifacts(tmp_path)

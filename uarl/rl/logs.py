@@ -67,6 +67,13 @@ def scored(t: np.ndarray, last: np.ndarray, every: int, vector_step: np.ndarray 
     return clock | np.asarray(last, dtype=bool)
 
 
+def recording_scored(rec: dict, every: int) -> np.ndarray:
+    """``scored`` for the frames of one recorded episode (``recorded/ep_*.npz``): by the episode's own clock, or the
+    vector env's where the recording holds ``vector_step`` (the aligned schedule)."""
+    n = len(rec["signal"])
+    return scored(np.arange(n), np.arange(n) == n - 1, every, rec.get("vector_step"))
+
+
 def load_steps(runs: list, columns: list[str] | None = None) -> pd.DataFrame:
     """The per-step logs of exactly these runs, with ``condition`` and ``seed`` columns, and
     ``scored`` (derived: did the estimator score this step, ``scored``) where ``t`` is read."""
@@ -129,7 +136,6 @@ def load_recordings(run_dir: str | os.PathLike, risk_every: int | None = None) -
             rec = {k: z[k] for k in z.files if k != "meta"}
             rec.update(json.loads(str(z["meta"])))
         if risk_every is not None:
-            n = len(rec["signal"])
-            rec["scored"] = scored(np.arange(n), np.arange(n) == n - 1, risk_every, rec.get("vector_step"))
+            rec["scored"] = recording_scored(rec, risk_every)
         out.append(rec)
     return out
