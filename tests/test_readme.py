@@ -169,3 +169,20 @@ def test_the_results_readmes_name_every_resumed_record_with_its_step():
             if man.get("resumed_from") is not None:
                 resumed[m.parent.name.rsplit("-", 1)[0]] = man["resumed_from"]
         assert listed == resumed, profile
+
+
+def test_the_readme_shows_the_best_perception_agent_of_each_algorithm():
+    import pandas as pd
+
+    from uarl import readme
+
+    t = pd.DataFrame([
+        {"round": "a", "config": "p1", "algo": "ddpg", "encoder": "perception", "seeds": 3, "rule": 2, "score": 0.5},
+        {"round": "b", "config": "p2", "algo": "ddpg", "encoder": "perception", "seeds": 3, "rule": 2, "score": 0.6},
+        {"round": "b", "config": "p3", "algo": "ddpg", "encoder": "perception", "seeds": 2, "rule": 2, "score": 0.9},
+        {"round": "b", "config": "s1", "algo": "sac", "encoder": "perception", "seeds": 3, "rule": 2, "score": 0.2},
+        {"round": "b", "config": "x", "algo": "sac", "encoder": "privileged", "seeds": 3, "rule": 2, "score": 0.9},
+    ])
+    assert readme.best_perception(t) == ["p2", "s1"]  # p3 has too few seeds; the privileged one is a reference
+    assert readme._drives("tuning p2 (ddpg)", ["p2"]) and not readme._drives("tuning p1 (ddpg)", ["p2"])
+    assert readme._drives("expert", []) and readme._drives("reference, privileged state: x (sac)", [])

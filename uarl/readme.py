@@ -175,11 +175,18 @@ def competence_block(figures: Path) -> str:
 DRIVE_REFERENCES = ("expert", "il", "random")
 
 
-def _drives(policy: str) -> bool:
+def best_perception(summary: pd.DataFrame) -> list[str]:
+    """Per algorithm, the perception configuration with the highest score of the tuning table (``RULE.md`` version 2,
+    at least 3 seeds): the agents the README shows; every other one is in ``results/tuning/README.md``."""
+    t = summary[(summary["encoder"] == "perception") & (summary["seeds"] >= 3) & (summary["rule"] >= 2)]
+    return [g.sort_values("score", ascending=False, kind="stable")["config"].iloc[0] for _, g in t.groupby("algo", sort=True)]
+
+
+def _drives(policy: str, agents: list[str]) -> bool:
     """The competence rows the README shows: the reference policies, the second edition's baseline, the old agent
-    (the tuning's first choice), the perception agents and the privileged-state reference."""
-    return (policy in DRIVE_REFERENCES or policy.startswith(("baseline (", "reference")) or "perception" in policy
-            or policy.startswith("tuning ddpg_v1_60k"))
+    (the tuning's first choice), the best perception agents (``agents``) and the privileged-state reference."""
+    return (policy in DRIVE_REFERENCES or policy.startswith(("baseline (", "reference"))
+            or policy.startswith(("tuning ddpg_v1_60k (", *(f"tuning {a} (" for a in agents))))
 
 
 def drive_block(figures: Path) -> str:
@@ -188,7 +195,8 @@ def drive_block(figures: Path) -> str:
     maps = list(dict.fromkeys(t["map"]))
     per = " / ".join(maps)
     lines = [f"| policy | seeds | success ({per}) | off road | collision |", "|---|---|---|---|---|"]
-    for policy, g in t[t["policy"].map(_drives)].groupby("policy", sort=False):
+    agents = best_perception(pd.read_csv(ROOT / "results" / "tuning" / "summary.csv"))
+    for policy, g in t[t["policy"].map(lambda p: _drives(p, agents))].groupby("policy", sort=False):
         g = g.set_index("map").reindex(maps)
         f = lambda c: " / ".join(f"{v:.2f}" for v in g[c])  # noqa: E731
         seeds = int(g["seeds"].iloc[0]) if g["seeds"].iloc[0] == g["seeds"].iloc[0] else 0
