@@ -93,14 +93,44 @@ def to_features(obs: dict, encoder: ILFeatures) -> dict:
     return out
 
 
-class FeatureObservation(VecEnvWrapper):
-    """A VecEnv of ``uarl/Town-v0`` seen through the frozen IL encoder.
+class FrameReadout(VecEnvWrapper):
+    """A VecEnv whose camera frame is replaced, in every observation, by what ``read`` makes of it: the frames
+    of one step (a finished episode's terminal frame included: it is the next state of the last transition in
+    the replay buffer) in one call. The frame stays available as ``info["camera"]`` (the terminal one for a
+    finished episode), for recordings. A subclass names the observation keys ``read`` takes (``READS``) and
+    gives ``read(stacked) -> values`` and ``view(obs, values) -> observation``."""
 
-    Observations become ``{"features": (n, dim), "speed": (n, 1)}``; the image of every
-    state stays available as ``info["camera"]`` (the terminal image for a finished
-    episode), for recordings. A finished episode's ``terminal_observation`` is mapped too
-    (it is the next state of the last transition in the replay buffer).
-    """
+    READS: tuple[str, ...] = ("image",)
+
+    def read(self, stacked: dict) -> np.ndarray:
+        raise NotImplementedError
+
+    def view(self, obs: dict, values) -> dict:
+        raise NotImplementedError
+
+    def reset(self):
+        obs = self.venv.reset()
+        return self.view(obs, self.read({k: obs[k] for k in self.READS}))
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        n = len(obs["image"])
+        terminal = [i for i, (d, info) in enumerate(zip(dones, infos)) if d and "terminal_observation" in info]
+        terms = [infos[i]["terminal_observation"] for i in terminal]
+        stacked = {k: np.concatenate([obs[k]] + [np.asarray(t[k])[None] for t in terms]) for k in self.READS}
+        values = self.read(stacked)  # every frame of this step in one call
+        out = self.view(obs, values[:n])
+        for j, i in enumerate(terminal):
+            infos[i]["camera"] = terms[j]["image"]
+            infos[i]["terminal_observation"] = self.view(terms[j], values[n + j])
+        for i, info in enumerate(infos):
+            info.setdefault("camera", obs["image"][i])
+        return out, rewards, dones, infos
+
+
+class FeatureObservation(FrameReadout):
+    """A VecEnv of ``uarl/Town-v0`` seen through the frozen IL encoder: observations become
+    ``{"features": (n, dim), "speed": (n, 1)}`` (``FrameReadout``)."""
 
     def __init__(self, venv, encoder: ILFeatures) -> None:
         spaces = dict(venv.observation_space.spaces)
@@ -109,25 +139,13 @@ class FeatureObservation(VecEnvWrapper):
         super().__init__(venv, observation_space=gym.spaces.Dict(spaces))
         self.encoder = encoder
 
-    def reset(self):
-        return to_features(self.venv.reset(), self.encoder)
+    def read(self, stacked: dict) -> np.ndarray:
+        return self.encoder(stacked["image"])
 
-    def step_wait(self):
-        obs, rewards, dones, infos = self.venv.step_wait()
-        images = obs["image"]
-        terminal = [i for i, (d, info) in enumerate(zip(dones, infos)) if d and "terminal_observation" in info]
-        stack = np.concatenate([images] + [infos[i]["terminal_observation"]["image"][None] for i in terminal])
-        feats = self.encoder(stack)  # every image of this step in one forward
+    def view(self, obs: dict, values) -> dict:
         out = {k: v for k, v in obs.items() if k != "image"}
-        out[FEATURES] = feats[: len(images)]
-        for j, i in enumerate(terminal):
-            term = infos[i]["terminal_observation"]
-            infos[i]["camera"] = term["image"]
-            infos[i]["terminal_observation"] = {**{k: v for k, v in term.items() if k != "image"},
-                                                FEATURES: feats[len(images) + j]}
-        for i, info in enumerate(infos):
-            info.setdefault("camera", images[i])
-        return out, rewards, dones, infos
+        out[FEATURES] = values
+        return out
 
 
 PREVIOUS_ACTION = "prev_action"
@@ -189,15 +207,14 @@ class SimulatorAffordances(gym.ObservationWrapper):
         return {**obs, AFFORDANCES: affordances(self.env)}
 
 
-class AffordanceObservation(VecEnvWrapper):
-    """A VecEnv of ``uarl/Town-v0`` seen as affordances + speed.
+class AffordanceObservation(FrameReadout):
+    """A VecEnv of ``uarl/Town-v0`` seen as affordances + speed (``FrameReadout``).
 
     ``encoder`` given (``algo.encoder: perception``): the perception network reads them from each
     frame and the speed (``uarl.perception.model.PerceptionEncoder``); the observation is a function of
     the frame and the speed only. ``encoder`` None (``privileged``): the simulator's values, which the
     envs' ``SimulatorAffordances`` put in the observation. Observations become ``{"affordances": (n, 23),
-    "speed": (n, 1)}``; the image stays available as ``info["camera"]`` for recordings, and a finished
-    episode's ``terminal_observation`` is mapped too (the next state of the last transition)."""
+    "speed": (n, 1)}``."""
 
     def __init__(self, venv, encoder=None) -> None:
         spaces = {k: v for k, v in venv.observation_space.spaces.items() if k not in ("image", AFFORDANCES)}
@@ -206,37 +223,15 @@ class AffordanceObservation(VecEnvWrapper):
         self.encoder = encoder
         if encoder is None and AFFORDANCES not in venv.observation_space.spaces:
             raise ValueError("the privileged observation needs the envs wrapped in SimulatorAffordances")
+        self.READS = ("image", "speed") if encoder is not None else ("image", AFFORDANCES)
 
-    def _read(self, images, speeds, given):
-        return given if self.encoder is None else self.encoder(images, speeds)
+    def read(self, stacked: dict) -> np.ndarray:
+        return stacked[AFFORDANCES] if self.encoder is None else self.encoder(stacked["image"], stacked["speed"])
 
-    def reset(self):
-        obs = self.venv.reset()
-        return self._view(obs, self._read(obs["image"], obs["speed"], obs.get(AFFORDANCES)))
-
-    @staticmethod
-    def _view(obs, values):
+    def view(self, obs: dict, values) -> dict:
         out = {k: v for k, v in obs.items() if k not in ("image", AFFORDANCES)}
         out[AFFORDANCES] = np.asarray(values, dtype=np.float32)
         return out
-
-    def step_wait(self):
-        obs, rewards, dones, infos = self.venv.step_wait()
-        n = len(obs["image"])
-        terminal = [i for i, (d, info) in enumerate(zip(dones, infos)) if d and "terminal_observation" in info]
-        terms = [infos[i]["terminal_observation"] for i in terminal]
-        images = np.concatenate([obs["image"]] + [t["image"][None] for t in terms])
-        speeds = np.concatenate([obs["speed"]] + [np.asarray(t["speed"]).reshape(1, -1) for t in terms])
-        given = None if self.encoder is not None else np.concatenate([obs[AFFORDANCES]] + [t[AFFORDANCES][None] for t in terms])
-        values = self._read(images, speeds, given)  # every frame of this step in one forward
-        out = self._view(obs, values[:n])
-        for j, i in enumerate(terminal):
-            term = infos[i]["terminal_observation"]
-            infos[i]["camera"] = term["image"]
-            infos[i]["terminal_observation"] = self._view(term, values[n + j])
-        for i, info in enumerate(infos):
-            info.setdefault("camera", obs["image"][i])
-        return out, rewards, dones, infos
 
 
 class AffordanceHistory(VecEnvWrapper):
