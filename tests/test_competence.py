@@ -130,3 +130,14 @@ def test_the_anatomy_summary_shares_add_up():
     assert t.loc["track", "hit a standing object ahead"] == 0.5 and t.loc["oval", "hit a moving vehicle ahead"] == 0.5
     assert t.loc["all", "collisions"] == 2 and t.loc["all", "collisions_braking_last_s"] == 0.5
     assert t.loc["all", "collision_impact_speed"] == pytest.approx(7.0)
+
+
+def test_the_anatomy_refuses_a_dirty_tree_and_bad_input(monkeypatch, capsys):
+    from uarl import artifacts
+    from uarl.procedures import anatomy
+
+    assert anatomy.main(["drive2", "x", "--episodes-per-map", "0"]) == 2
+    assert "--episodes-per-map=0" in capsys.readouterr().err
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: ["uarl/x.py"])
+    assert anatomy.main(["drive2", "perception_ddpg"]) == 2
+    assert "committed work tree only; uncommitted: uarl/x.py" in capsys.readouterr().err
