@@ -24,13 +24,13 @@ from uarl.rl import train as rl
 LOGS = ("episodes.csv", "collisions.csv", "steps.parquet", "diagnostics.csv", "evaluation.csv")
 
 
-def _study(checkpoint_every: int, algo: str = "ddpg"):
+def _study(checkpoint_every: int, algo: str = "ddpg", crn: bool = True, **algo_options):
     return config.validate({
         "run": {"total_steps": 300, "n_envs": 2, "duration": 8.0, "checkpoint_every": checkpoint_every, "record_every": 2,
-                "max_recorded": 4, "seeds": [5], "common_random_numbers": True, "eval_episodes_per_map": 1,
+                "max_recorded": 4, "seeds": [5], "common_random_numbers": crn, "eval_episodes_per_map": 1,
                 "diagnostics_every": 50, **config.EDITION2_NUMERICS["run"]},
         "algo": {"name": algo, "buffer_size": 1000, "learning_starts": 60, "batch_size": 16, "net_arch": [16],
-                 "previous_action": True, **config.EDITION2_NUMERICS["algo"]},
+                 "previous_action": True, **config.EDITION2_NUMERICS["algo"], **algo_options},
         "conditions": [{"name": "aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}}],
         "results": {"compare_to": "aware"}})
 
@@ -43,9 +43,9 @@ def il(tmp_path_factory):
     return a
 
 
-def _spec(tmp_path, il, checkpoint_every, algo="ddpg", where="rl"):
+def _spec(tmp_path, il, checkpoint_every, algo="ddpg", where="rl", **study):
     P = SimpleNamespace(profile="test", rl=tmp_path / where, require_clean=False)
-    return rl.specs(_study(checkpoint_every, algo), P, il)[0]
+    return rl.specs(_study(checkpoint_every, algo, **study), P, il)[0]
 
 
 def _logs(d):
@@ -67,9 +67,9 @@ def uninterrupted(tmp_path_factory, il):
     return rl.run(_spec(d, il, 10**6), threads=1)
 
 
-def _resumed(tmp_path, il, checkpoint_every, stops, algo="ddpg"):
+def _resumed(tmp_path, il, checkpoint_every, stops, algo="ddpg", **study):
     """Stopped (as a kill after its last checkpoint) after each of ``stops`` transitions, then run to the end."""
-    spec = _spec(tmp_path, il, checkpoint_every, algo)
+    spec = _spec(tmp_path, il, checkpoint_every, algo, **study)
     seen = []
     for k in stops:
         rl.run(spec, threads=1, stop_after=k)
@@ -129,3 +129,15 @@ def test_sac_resumes_exactly_too(tmp_path, il):
     out, _ = _resumed(tmp_path, il, 70, [80], "sac")
     _same(whole, out)
     shutil.rmtree(whole)
+
+
+@pytest.mark.parametrize("crn", [True, False])
+def test_correlated_exploration_noise_resumes_exactly(tmp_path, il, crn):
+    """``algo.noise_correlation``: each environment's AR(1) state travels with the checkpointed model (from the
+    run's own stream with common random numbers, else from numpy's global generator, which the resume restores)."""
+    whole = rl.run(_spec(tmp_path, il, 10**6, where="whole", crn=crn, noise_correlation=0.9), threads=1)
+    out, _ = _resumed(tmp_path, il, 70, [80], crn=crn, noise_correlation=0.9)
+    _same(whole, out)
+    plain = pd.read_parquet(rl.run(_spec(tmp_path, il, 10**6, where="white", crn=crn), threads=1) / "steps.parquet")
+    steps = pd.read_parquet(whole / "steps.parquet")
+    assert not steps["steering"].equals(plain["steering"])  # the option changes the exploration (another run)

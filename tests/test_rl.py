@@ -788,6 +788,46 @@ def test_stream_noise_depends_on_the_seed_alone_and_survives_a_checkpoint():
     assert np.array_equal(restored(), a()) and np.std(first) > 0.05
 
 
+@pytest.mark.parametrize("stream", [True, False])
+def test_correlated_noise_keeps_its_sd_lasts_its_correlation_and_runs_on_across_resets(stream):
+    import cloudpickle
+
+    from uarl.rl.crn import CorrelatedNoise, StreamNoise
+
+    sigma = np.array([0.15, 0.3])
+    white = StreamNoise(3, sigma)
+    np.random.seed(0)
+    noise = StreamNoise(3, sigma, rho=0.9) if stream else CorrelatedNoise(sigma, 0.9)
+    x = np.stack([noise() for _ in range(20_000)])
+    assert x.std(axis=0) == pytest.approx(sigma, rel=0.1)  # the stationary sd is action_noise's
+    lag1 = [np.corrcoef(x[:-1, j], x[1:, j])[0, 1] for j in range(2)]
+    assert lag1 == pytest.approx([0.9, 0.9], abs=0.03)
+    w = np.stack([white() for _ in range(20_000)])
+    assert abs(np.corrcoef(w[:-1, 0], w[1:, 0])[0, 1]) < 0.03  # rho 0: white, as every earlier run's
+    copy = cloudpickle.loads(cloudpickle.dumps(noise))  # the process state travels with the checkpoint (and
+    state = np.random.get_state()  # numpy's global generator with the resume's capture, uarl.rl.resume)
+    again = copy()
+    np.random.set_state(state)
+    assert np.array_equal(again, noise())
+    prev = noise.prev.copy()
+    noise.reset()  # an episode's end, or a learn call at a checkpoint: the process goes on where it stood
+    assert np.array_equal(noise.prev, prev)
+    with pytest.raises(ValueError, match="noise_correlation"):
+        CorrelatedNoise(sigma, 1.0)
+
+
+def test_noise_correlation_is_an_option_of_the_noisy_algorithms_and_neutral_at_0():
+    from uarl import behaviour
+
+    base = config.validate({"algo": {"name": "ddpg"}})
+    assert behaviour.identity(config.validate({"algo": {"noise_correlation": 0.0}}).algo) == behaviour.identity(base.algo)
+    assert behaviour.identity(config.validate({"algo": {"noise_correlation": 0.9}}).algo) != behaviour.identity(base.algo)
+    with pytest.raises(config.ConfigError, match="noise_correlation=0.9 is an option of ddpg and td3 only"):
+        config.validate({"algo": {"name": "sac", "noise_correlation": 0.9}})
+    with pytest.raises(config.ConfigError, match="noise_correlation"):
+        config.validate({"algo": {"noise_correlation": 1.0}})
+
+
 @pytest.mark.parametrize("estimator", ["mc_dropout", "mc_dropout_fast"])
 def test_an_estimator_in_a_private_torch_stream_leaves_the_global_stream_alone(tmp_path, estimator):
     import torch

@@ -318,6 +318,7 @@ class RewardConfig(Section):
 AlgoName = Literal["ddpg", "td3", "sac"]
 
 ALGO_ONLY = {"actor_warmup": ("ddpg",), "preact_l2": ("ddpg",), "action_noise": ("ddpg", "td3"),
+             "noise_correlation": ("ddpg", "td3"),
              "policy_delay": ("td3",), "target_policy_noise": ("td3",), "target_noise_clip": ("td3",),
              "ent_coef": ("sac",)}
 """Options that only some algorithms have (``AlgoConfig``): set for another one is an error, and they
@@ -360,6 +361,12 @@ class AlgoConfig(Section):
     """Gradient steps after each step of the parallel environments."""
     action_noise: NonNegReal = 0.15
     """Standard deviation of the Gaussian exploration noise (ddpg, td3; sac explores by its own policy)."""
+    noise_correlation: Annotated[Real, Field(ge=0, lt=1)] = neutral(0.0)
+    """The exploration noise's correlation from one step to the next (ddpg, td3): an AR(1) process
+    ``n_t = rho n_(t-1) + sqrt(1 - rho^2) e_t`` with the stationary sd ``action_noise``, so that at 0.9 a push
+    lasts about 10 steps (2 s): a sustained steer, as a lane change around a parked car needs, where white
+    noise (0, the default and every earlier run's) averages out within a step or two. Each environment's
+    process runs on across its episodes (``uarl.rl.crn.CorrelatedNoise``, ``StreamNoise``)."""
     actor_warmup: NonNegInt = 0
     """Gradient steps at the start that update only the critic (``uarl.rl.ddpg``; ddpg only), so that the
     actor does not start on an untrained critic. 0 by default: at 1000 it neither removed the dip

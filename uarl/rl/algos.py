@@ -38,7 +38,11 @@ def _noise(spec, venv):
     if spec.study.run.common_random_numbers:  # a stream of its own, seeded by the run's seed alone
         from uarl.rl.crn import StreamNoise
 
-        return StreamNoise(spec.seed, a.action_noise * np.ones(n_actions))
+        return StreamNoise(spec.seed, a.action_noise * np.ones(n_actions), a.noise_correlation)
+    if a.noise_correlation:
+        from uarl.rl.crn import CorrelatedNoise
+
+        return CorrelatedNoise(a.action_noise * np.ones(n_actions), a.noise_correlation)
     return NormalActionNoise(np.zeros(n_actions), a.action_noise * np.ones(n_actions))
 
 

@@ -69,26 +69,67 @@ def _noise_base():
     return ActionNoise
 
 
+def ar1_step(prev, e: np.ndarray, sigma: np.ndarray, rho: float) -> np.ndarray:
+    """One step of the AR(1) exploration noise with stationary sd ``sigma`` from standard normal draws ``e``: the
+    run's first (``prev`` None) from the stationary law."""
+    return sigma * e if prev is None else rho * prev + np.sqrt(1.0 - rho ** 2) * sigma * e
+
+
+class CorrelatedNoise(_noise_base()):
+    """The AR(1) exploration noise (``algo.noise_correlation``) drawn from numpy's global generator, as
+    stable-baselines3's ``NormalActionNoise`` is (the runs without common random numbers). A continuing process:
+    stable-baselines3 resets noise at an episode's end and at every call of learn, i.e. at every checkpoint of a
+    run (``uarl.rl.train.RunState.learn``), so a reset that restarted it would make the logs depend on where the
+    checkpoints fall; it goes on instead (its law is stationary, so an episode's first draw is as any other)."""
+
+    def __init__(self, sigma: np.ndarray, rho: float):
+        super().__init__()
+        self.sigma, self.rho = np.asarray(sigma, dtype=np.float64), float(rho)
+        if not 0.0 < self.rho < 1.0:
+            raise ValueError(f"noise_correlation={rho!r}: must be in (0, 1)")
+        self.prev = None
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self) -> np.ndarray:
+        self.prev = ar1_step(self.prev, np.random.normal(size=self.sigma.shape), self.sigma, self.rho)
+        return self.prev
+
+    def __repr__(self) -> str:
+        return f"CorrelatedNoise(sigma={self.sigma}, rho={self.rho})"
+
+
 class StreamNoise(_noise_base()):
     """Gaussian exploration noise N(0, sigma^2) per action dimension, from a generator seeded by the
     run's seed alone (one draw per vector step, added to every environment's action, as
-    stable-baselines3's ``NormalActionNoise`` is)."""
+    stable-baselines3's ``NormalActionNoise`` is). ``rho`` > 0: an AR(1) process of that correlation from one
+    draw to the next, ``n_t = rho n_(t-1) + sqrt(1 - rho^2) sigma e_t`` (stationary sd ``sigma``, a continuing
+    process as ``CorrelatedNoise``; its state travels with the model's checkpoint); 0: white noise, drawn exactly
+    as before the option existed."""
 
-    def __init__(self, seed: int, sigma: np.ndarray):
+    def __init__(self, seed: int, sigma: np.ndarray, rho: float = 0.0):
         super().__init__()
-        self.seed_, self.sigma = int(seed), np.asarray(sigma, dtype=np.float64)
+        self.seed_, self.sigma, self.rho = int(seed), np.asarray(sigma, dtype=np.float64), float(rho)
+        if not 0.0 <= self.rho < 1.0:
+            raise ValueError(f"noise_correlation={rho!r}: must be in [0, 1)")
         self.reset()
 
     def reset(self) -> None:
-        # an episode's end resets noise processes in stable-baselines3; a white-noise stream goes on
+        # stable-baselines3 resets noise processes at an episode's end and at every call of learn (the segments
+        # between checkpoints): the stream goes on, white or correlated (``CorrelatedNoise``)
         if not hasattr(self, "rng"):
             self.rng = np.random.default_rng([self.seed_, _NOISE_TAG])
+            self.prev = None
 
     def __call__(self) -> np.ndarray:
-        return self.rng.normal(0.0, self.sigma)
+        if getattr(self, "rho", 0.0) == 0.0:  # (a checkpoint pickled before the option: white)
+            return self.rng.normal(0.0, self.sigma)
+        self.prev = ar1_step(self.prev, self.rng.normal(0.0, 1.0, size=self.sigma.shape), self.sigma, self.rho)
+        return self.prev
 
     def __repr__(self) -> str:
-        return f"StreamNoise(seed={self.seed_}, sigma={self.sigma})"
+        return f"StreamNoise(seed={self.seed_}, sigma={self.sigma}, rho={self.rho})"
 
 
 class PrivateTorchStream:
