@@ -75,7 +75,8 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
     for k, c in zip(ENDINGS, colors):
         ax.bar(table["map"], table[k], bottom=bottom, color=c, label=k)
         bottom += table[k]
-    ax.set(ylabel="share of evaluation episodes", ylim=(0, 1), title=title)
+    ax.set(ylabel="share of evaluation episodes", ylim=(0, 1))
+    ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.tight_layout()
     with artifacts.atomic_path(path) as tmp:
@@ -125,7 +126,7 @@ def main(argv=None) -> int:
         with artifacts.atomic_path(out / f"{name}.csv") as tmp:
             episodes.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
         artifacts.write_table(table, out, f"{name}_summary")
-        plot(table, out / f"{name}.png", title=f"How {args.config}'s final policies end ({args.round}; "
+        plot(table, out / f"{name}.png", title=f"How {args.config}'s final policies end\n({args.round}; "
                                                 f"{len(policies)} seeds x {args.episodes_per_map} episodes per map)")
         artifacts.write_json(out / f"{name}.json", artifacts.manifest(
             "anatomy", {"round": args.round, "config": args.config, "episodes_per_map": args.episodes_per_map,
