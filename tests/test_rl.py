@@ -336,7 +336,13 @@ def test_ray_backend_gives_the_same_logs_as_the_local_pool(tmp_path):
     local = rl.specs(study, _paths(tmp_path / "local"), il, cal)
     remote = rl.specs(study, _paths(tmp_path / "ray"), il, cal)
     fanout.run_all(local, workers=2, progress=False)
-    out = fanout.run_all(remote, progress=False, backend="ray")
+    from ray.cluster_utils import Cluster
+
+    other = Cluster(initialize_head=True, connect=False, head_node_args={"num_cpus": 1})  # someone else's Ray here
+    try:  # no address: a local instance of its own, not the one that happens to run (Ray's default joins it)
+        out = fanout.run_all(remote, progress=False, backend="ray")
+    finally:
+        other.shutdown()
     assert [p.name for p in out] == [r.artifact.dir.name for r in local]  # same identities
     for a, b in zip(local, remote):
         for f in (rl.EPISODES, rl.COLLISIONS):

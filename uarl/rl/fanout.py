@@ -159,7 +159,9 @@ def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) 
             # the package travels to the workers through the working directory only on a cluster;
             # locally the workers import it from this environment like the notebook does
             local = {"_system_config": LOCAL_RAY_SYSTEM_CONFIG} if address is None else {}
-            ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False,
+            # address None: a local instance of its own ("local"), never one that happens to run on this machine
+            # (Ray's default would join any Ray found here: another study's, another test's cluster)
+            ray.init(address=address or "local", include_dashboard=False, log_to_driver=False, configure_logging=False,
                      runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}}, **local)
             if reaper is not None:
                 reaper.mark(ray._private.worker._global_node.get_session_dir_path())
