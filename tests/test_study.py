@@ -85,6 +85,24 @@ def test_iqm_and_probability_of_improvement():
     assert lo < 9.5 < hi
 
 
+def test_bootstrap_ci_is_the_row_by_row_percentile_bootstrap_to_the_last_bit():
+    """The vectorised resampling gives exactly the floats of drawing and scoring one resample at a time
+    (the committed tables were written by that loop and must stay byte-identical)."""
+    import scipy.stats as sps
+
+    def reference(x, statistic, n_boot, seed, level=0.95):
+        rng = np.random.default_rng(seed)
+        reps = np.array([statistic(x[rng.integers(len(x), size=len(x))]) for _ in range(n_boot)])
+        return tuple(float(v) for v in np.quantile(reps[np.isfinite(reps)], [(1 - level) / 2, (1 + level) / 2]))
+
+    for trial in range(10):
+        r = np.random.default_rng(trial)
+        x = r.lognormal(size=int(r.integers(2, 41))) * r.choice([1e-3, 1.0, 1e4])
+        for statistic in (st.iqm, np.mean, np.median, lambda v: float(sps.gmean(v))):
+            assert st.bootstrap_ci(x, statistic, 200, trial) == reference(x, statistic, 200, trial)
+    assert all(np.isnan(st.bootstrap_ci([np.nan, 1.0])))  # one finite value: no interval
+
+
 def test_flatness_measures_the_fitted_change_over_the_last_window():
     flat = pd.DataFrame({"condition": "b", "seed": 0, "end_step": np.arange(100, 1001, 10), "distance": 50.0})
     rising = flat.assign(seed=1, distance=flat["end_step"] / 10.0)

@@ -149,7 +149,16 @@ def bootstrap_ci(x, statistic=iqm, n_boot: int = 10_000, seed: int = 0, level: f
     if len(x) < 2:
         return (np.nan, np.nan)
     rng = np.random.default_rng(seed)
-    reps = np.array([statistic(x[rng.integers(len(x), size=len(x))]) for _ in range(n_boot)])
+    # one draw of every resample (the same numbers as n_boot draws of len(x) in turn) and, for the IQM and
+    # the mean, one vectorised statistic: the same floats as the row-by-row loop (tests/test_study.py),
+    # 60x faster (the loop over 640,000 resamples was 07's slowest cell at paper)
+    draws = x[rng.integers(len(x), size=(n_boot, len(x)))]
+    if statistic is iqm:
+        reps = sps.trim_mean(draws, 0.25, axis=1)
+    elif statistic is np.mean:
+        reps = draws.mean(axis=1)
+    else:
+        reps = np.array([statistic(row) for row in draws])
     a = (1 - level) / 2
     lo, hi = np.quantile(reps[np.isfinite(reps)], [a, 1 - a])
     return float(lo), float(hi)
