@@ -172,6 +172,23 @@ def test_publishing_is_a_declared_property_of_the_profile(tmp_path, monkeypatch)
         config.load("smoke", {"publish": True})
 
 
+def test_a_profiles_declarations_follow_its_file_when_it_changes(tmp_path, monkeypatch):
+    """The top level of a parameters file is parsed once per content, never kept past an edit."""
+    from uarl import paths
+
+    monkeypatch.setattr(paths, "ROOT", tmp_path)
+    (tmp_path / "params").mkdir()
+    f = tmp_path / "params" / "mine.yaml"
+    f.write_text("publish: true\nfigures_dir: out\n")
+    assert paths.publishes("mine") and paths.figures_dir("mine") == tmp_path / "out"
+    paths._top_level("mine")["publish"] = False  # a caller's copy: the cached parse is untouched
+    assert paths.publishes("mine")
+    f.write_text("publish: false\n")
+    assert not paths.publishes("mine") and paths.figures_dir("mine") == tmp_path / "figures"
+    f.unlink()
+    assert not paths.publishes("mine")
+
+
 def test_the_defaults_are_the_fast_path_and_every_committed_profile_pins_the_second_editions_numerics():
     """Issue 18 made the bench's fast path the defaults (bf16 compiled encoder, batched risk forwards, MC dropout in
     FastMC's operations, placebos calibrated with it). Every committed profile writes the second edition's numerics

@@ -322,3 +322,27 @@ def test_a_null_headline_says_whether_it_excludes_the_papers_effect():
     assert verdict(-0.15, 0.08).startswith("not reproduced (inconclusive")
     assert verdict(-0.05, 0.03) == "not reproduced (the interval includes no change and excludes the paper's -7.64%)"
     assert verdict(-0.15, -0.02) == "reproduced" and verdict(0.02, 0.1) == "contradicted"
+
+
+def test_vectorised_curve_residuals_are_the_per_replicate_ones_to_the_last_bit():
+    """Knots hit exactly, tied knots, points outside the curve and a dose with no damage (log curve: NaN)."""
+    rng = np.random.default_rng(1)
+    for trial in range(60):
+        k, B = int(rng.integers(2, 7)), 40
+        dx, dy = np.round(rng.uniform(0, 5, (k, B)), 1), rng.uniform(0.1, 3, (k, B))
+        if trial % 3 == 0:
+            dy[0] = 0.0
+        xt = np.where(rng.random(B) < 0.3, dx[rng.integers(k), np.arange(B)], rng.uniform(-0.5, 5.5, B))
+        yt = rng.uniform(0, 3, B)
+        for curve in st.CURVES:
+            ref = np.array([st._curve_residual(xt[i:i + 1], yt[i:i + 1], dx[:, i:i + 1], dy[:, i:i + 1], curve) for i in range(B)])
+            assert np.array_equal(st._curve_residuals(xt, yt, dx, dy, curve), ref, equal_nan=True)
+
+
+def test_probability_of_improvement_of_bootstrap_rows_is_the_per_row_one():
+    rng = np.random.default_rng(2)
+    t, c = np.round(rng.normal(size=12), 1), np.round(rng.normal(size=12), 1)  # ties included
+    idx = rng.integers(12, size=(300, 12))
+    for lower in (True, False):
+        ref = np.array([st.probability_of_improvement(t[i], c[i], lower) for i in idx])
+        assert np.array_equal(st._poi_rows(t[idx], c[idx], lower), ref)

@@ -9,6 +9,7 @@ smoke run never overwrites the paper's figures).
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,12 +21,23 @@ path, which ``uarl.notebook`` hands to the kernel (that runs in ``notebooks/``).
 
 
 def _top_level(profile: str) -> dict:
-    import yaml
-
     path = ROOT / "params" / f"{profile}.yaml"
     try:
-        spec = yaml.safe_load(path.read_text()) or {}
-    except (FileNotFoundError, yaml.YAMLError):
+        text = path.read_text()
+    except FileNotFoundError:
+        return {}
+    return dict(_parsed(text))  # a copy: the cached parse stays as read
+
+
+@functools.lru_cache(maxsize=32)
+def _parsed(text: str) -> dict:
+    """A parameters file's top level, parsed once per content (07 asked 343 times per study at paper:
+    30 s of PyYAML)."""
+    import yaml
+
+    try:
+        spec = yaml.safe_load(text) or {}
+    except yaml.YAMLError:
         return {}
     return spec if isinstance(spec, dict) else {}
 

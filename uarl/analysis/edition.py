@@ -201,11 +201,14 @@ def dose_model(per_seed: pd.DataFrame, treatments, dose, x: str = "mean_speed", 
             rows.append({**row, "error": f"{len(tp)} seeds with positive {x} and {y}"})
             continue
         lx_t, ly_t = np.log(tp[x].to_numpy()), np.log(tp[y].to_numpy())
+        # the dose conditions' logs once (the log of a resample is the resample of the logs, to the bit)
+        dose_lx = [np.log(d[x].to_numpy()) for d in dose_pts]
+        dose_ly = [np.log(d[y].to_numpy()) for d in dose_pts]
 
         def stat(*samples):  # samples: index arrays into the treatment and each dose condition
             ti, *di = samples
-            lx = np.concatenate([np.log(d[x].to_numpy()[i]) for d, i in zip(dose_pts, di)])
-            ly = np.concatenate([np.log(d[y].to_numpy()[i]) for d, i in zip(dose_pts, di)])
+            lx = np.concatenate([v[i] for v, i in zip(dose_lx, di)])
+            ly = np.concatenate([v[i] for v, i in zip(dose_ly, di)])
             b_, *_ = _fit(lx, ly)
             return float(np.mean(ly_t[ti] - b_[0] - b_[1] * lx_t[ti]))
 
@@ -435,14 +438,6 @@ def collision_ahead(steps: pd.DataFrame, k: int) -> np.ndarray:
     return add_labels(rows, [k])[f"collision_{k}"].to_numpy(bool)
 
 
-def _auroc(label: np.ndarray, score: np.ndarray) -> float:
-    if label.all() or not label.any():
-        return math.nan
-    from sklearn.metrics import roc_auc_score
-
-    return float(roc_auc_score(label, score))
-
-
 def mechanism(steps: pd.DataFrame, conditions, ks=(10, 25), strata: int = 10) -> pd.DataFrame:
     """Per signal condition and seed: how much g carries beyond speed on its own states.
 
@@ -464,12 +459,12 @@ def mechanism(steps: pd.DataFrame, conditions, ks=(10, 25), strata: int = 10) ->
         for k in ks:
             lab = collision_ahead(s, k)
             row[f"positives_k{k}"] = int(lab.sum())
-            row[f"auroc_g_k{k}"] = _auroc(lab, g)
-            row[f"auroc_speed_k{k}"] = _auroc(lab, v)
+            row[f"auroc_g_k{k}"] = stats.auroc_ranks(lab, g)
+            row[f"auroc_speed_k{k}"] = stats.auroc_ranks(lab, v)
             num = den = 0.0
             for b in np.unique(bins):
                 m = bins == b
-                a = _auroc(lab[m], g[m])
+                a = stats.auroc_ranks(lab[m], g[m])
                 if np.isfinite(a):
                     w = lab[m].sum()
                     num, den = num + w * a, den + w

@@ -125,3 +125,16 @@ def seeds_for(power_fn, target: float = 0.8, n_max: int = 1000, **kwargs) -> int
         if power_fn(n, **kwargs) >= target:
             return n
     return None
+
+
+def auroc_ranks(y: np.ndarray, s: np.ndarray) -> float:
+    """AUROC as the Mann-Whitney statistic on mid-ranks (``roc_auc_score``'s value, ties counting one half),
+    without sklearn's per-call checks: the risk-signal study's draw bootstrap and
+    07's mechanism table compute thousands (sklearn's validation cost 07 50 s at paper)."""
+    y = np.asarray(y).astype(bool)
+    n1 = int(y.sum())
+    n0 = len(y) - n1
+    if n1 == 0 or n0 == 0:
+        return float("nan")
+    r = sps.rankdata(s)
+    return float((r[y].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))

@@ -175,6 +175,14 @@ def probability_of_improvement(treat, control, lower_is_better: bool = True) -> 
     return float(better.mean() + 0.5 * (diff == 0).mean())
 
 
+def _poi_rows(t: np.ndarray, c: np.ndarray, lower_is_better: bool) -> np.ndarray:
+    """``probability_of_improvement`` of every row pair of two (resamples x seeds) arrays of finite values:
+    the same floats (counts of pairs over n^2), without a Python call per resample."""
+    diff = t[:, :, None] - c[:, None, :]
+    better = (diff < 0) if lower_is_better else (diff > 0)
+    return better.mean(axis=(1, 2)) + 0.5 * (diff == 0).mean(axis=(1, 2))
+
+
 def detectable_change(sd_difference: float, mean_control: float, n: int, level: float = 0.95,
                       power: float = 0.8) -> float:
     """The smallest relative change of the mean that a paired comparison on ``n`` seeds detects
@@ -224,7 +232,7 @@ def paired_comparison(treat: pd.Series, control: pd.Series, lower_is_better: boo
     with np.errstate(divide="ignore", invalid="ignore"):
         rel_reps = t[idx].mean(1) / c[idx].mean(1) - 1
     lib = lower_is_better if lower_is_better is not None else True
-    poi_reps = np.array([probability_of_improvement(t[i], c[i], lib) for i in idx[: min(n_boot, 2000)]])
+    poi_reps = _poi_rows(t[idx[: min(n_boot, 2000)]], c[idx[: min(n_boot, 2000)]], lib)
     a = (1 - level) / 2
 
     def q(r):
@@ -534,6 +542,42 @@ def _curve_residual(x: np.ndarray, y: np.ndarray, dose_x: np.ndarray, dose_y: np
     return yt - at, at
 
 
+def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """``np.interp(x[i], xp[i], fp[i])`` for every row i at once, by numpy's own rule (its segment, its
+    formula, its exact hits and its NaN fallbacks), for ``xp[i, 0] <= x[i] <= xp[i, -1]`` with ``xp`` rows sorted."""
+    k = xp.shape[1]
+    rows = np.arange(len(x))
+    j = np.clip((xp <= x[:, None]).sum(1) - 1, 0, k - 1)  # the last knot at or below x
+    j1 = np.minimum(j + 1, k - 1)
+    x0, x1, f0, f1 = xp[rows, j], xp[rows, j1], fp[rows, j], fp[rows, j1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = (f1 - f0) / (x1 - x0)
+        out = slope * (x - x0) + f0
+        out = np.where(np.isnan(out), slope * (x - x1) + f1, out)
+    out = np.where(np.isnan(out) & (f0 == f1), f0, out)
+    return np.where((j == k - 1) | (x0 == x), f0, out)
+
+
+def _curve_residuals(xt: np.ndarray, yt: np.ndarray, dose_x: np.ndarray, dose_y: np.ndarray,
+                     curve: str = "linear") -> np.ndarray:
+    """``_curve_residual`` of every bootstrap replicate at once: ``xt``, ``yt`` (replicates,) the treatment's
+    mean point, ``dose_x``, ``dose_y`` (dose conditions, replicates) theirs; (replicates, 2) of (residual,
+    curve's y), NaN where ``_curve_residual`` gives NaN. The same floats (tests/test_study.py)."""
+    order = np.argsort(dose_x.T, axis=1)
+    dx, dy = np.take_along_axis(dose_x.T, order, 1), np.take_along_axis(dose_y.T, order, 1)
+    ok = np.isfinite(xt) & np.isfinite(yt) & np.isfinite(dx).all(1)
+    ok[ok] &= (dx[ok, 0] <= xt[ok]) & (xt[ok] <= dx[ok, -1])
+    if curve == "log":
+        ok &= (dy > 0).all(1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            at = np.exp(_interp_rows(xt[ok], dx[ok], np.log(dy[ok])))
+    else:
+        at = _interp_rows(xt[ok], dx[ok], dy[ok])
+    out = np.full((len(xt), 2), np.nan)
+    out[ok, 0], out[ok, 1] = yt[ok] - at, at
+    return out
+
+
 def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], window: str = "all",
              axes=FRONTIER_AXES, n_boot: int = 10_000, seed: int = 0, level: float = 0.95,
              curves=CURVES) -> pd.DataFrame:
@@ -574,6 +618,11 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
         for xname, yname in axes:
             if usable:
                 X, Y = (np.array([by_cond[c][name].to_numpy(float) for c in conds]) for name in (xname, yname))
+                # every replicate's mean point of every condition (conditions x replicates); the treatment's
+                # from a 2-d and the doses' from a 3-d array, as the 1-d and 2-d means of the per-replicate
+                # loop summed them (numpy's pairwise sum groups a 3-d row's terms otherwise than a 1-d array's)
+                Xb = np.vstack([X[0][idx].mean(-1), X[1:][:, idx].mean(-1)])
+                Yb = np.vstack([Y[0][idx].mean(-1), Y[1:][:, idx].mean(-1)])
             for curve in curves:
                 row = {"treatment": treat, "x": xname, "y": yname, "curve": curve, "window": window,
                        "seeds": len(seeds), "dose_response": ",".join(dose)}
@@ -581,7 +630,7 @@ def frontier(metrics: pd.DataFrame, treatments: list[str], dose: list[str], wind
                     rows.append({**row, **nan_fields})
                     continue
                 res, at = _curve_residual(X[0], Y[0], X[1:], Y[1:], curve)
-                reps = np.array([_curve_residual(X[0, i], Y[0, i], X[1:, i], Y[1:, i], curve) for i in idx])
+                reps = _curve_residuals(Xb[0], Yb[0], Xb[1:], Yb[1:], curve)
                 ok = np.isfinite(reps[:, 0])
                 with np.errstate(divide="ignore", invalid="ignore"):  # a curve with no damage: no relative residual
                     r, rel = reps[ok, 0], reps[ok, 0] / reps[ok, 1]

@@ -27,6 +27,8 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from uarl.analysis.stats import auroc_ranks
+
 GROUND_TRUTH = ("speed", "gap", "ttc", "lateral_offset")
 """Signals from the simulator, evaluated beside the image-based estimators."""
 CLIP = {"gap": 100.0, "ttc": 100.0}
@@ -227,20 +229,6 @@ def load_draws(path) -> dict[str, np.ndarray]:
     frame = pd.read_csv(path)
     names = list(dict.fromkeys(c.rsplit("__", 1)[0] for c in frame.columns))
     return {n: np.stack([frame[c].to_numpy(float) for c in frame.columns if c.rsplit("__", 1)[0] == n]) for n in names}
-
-
-def auroc_ranks(y: np.ndarray, s: np.ndarray) -> float:
-    """AUROC as the Mann-Whitney statistic on mid-ranks (``roc_auc_score``'s value, ties counting one half),
-    without sklearn's per-call checks: the draw bootstrap computes tens of thousands."""
-    from scipy.stats import rankdata
-
-    y = np.asarray(y).astype(bool)
-    n1 = int(y.sum())
-    n0 = len(y) - n1
-    if n1 == 0 or n0 == 0:
-        return float("nan")
-    r = rankdata(s)
-    return float((r[y].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
 def draw_table(rows: pd.DataFrame, draws: dict[str, np.ndarray], horizons, folds: int | None = None) -> pd.DataFrame:
