@@ -193,6 +193,33 @@ def test_episode_animation_writes_a_gif_with_every_frame(tmp_path):
     assert not list((tmp_path / "a").glob(".*"))  # no temporary file left behind
 
 
+def test_the_animation_is_matplotlibs_pillow_gif_byte_for_byte(tmp_path):
+    """The one-draw-per-frame writer gives the bytes of FuncAnimation.save with PillowWriter."""
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from uarl.analysis import plots
+
+    def figure():
+        fig, ax = plt.subplots(figsize=(3, 2))
+        ax.plot(np.arange(7), np.arange(7) ** 2)
+        line = ax.axvline(0, color="k")
+        ax.set_title("cursor", fontsize=8)
+
+        def update(i):
+            line.set_xdata([i, i])
+            return [line]
+        return fig, update
+
+    fig, update = figure()
+    FuncAnimation(fig, update, frames=7, blit=False).save(tmp_path / "mpl.gif", writer=PillowWriter(fps=5))
+    plt.close(fig)
+    fig, update = figure()
+    plots._save_gif(fig, update, 7, tmp_path / "ours.gif", 5)
+    plt.close(fig)
+    assert (tmp_path / "ours.gif").read_bytes() == (tmp_path / "mpl.gif").read_bytes()
+
+
 def _tradeoff_metrics(points, seeds=8, noise=0.5, seed=3):
     """Per-seed rows: each condition at its (mean_speed, damage_per_km) plus noise."""
     rng = np.random.default_rng(seed)

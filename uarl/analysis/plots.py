@@ -290,8 +290,6 @@ def speed_bin_rates(rates, conditions) -> plt.Figure:
 def episode_animation(rec: dict, path, title: str, fps: int = 8) -> Path:
     """A recorded training episode as a GIF: camera view, and speed and g over time with the
     current frame and the collision marked. Written atomically."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
-
     n = len(rec["speed"])
     t = np.arange(n)
     fig = plt.figure(figsize=(7.5, 3.2))
@@ -320,14 +318,37 @@ def episode_animation(rec: dict, path, title: str, fps: int = 8) -> Path:
             c.set_xdata([i, i])
         return [img, *cursors]
 
-    anim = FuncAnimation(fig, update, frames=n, blit=False)
     path = Path(path)
     with atomic_path(path) as tmp:
         gif = tmp.with_suffix(".gif")
-        anim.save(gif, writer=PillowWriter(fps=fps))
+        _save_gif(fig, update, n, gif, fps)
         os.replace(gif, tmp)
     plt.close(fig)
     return path
+
+
+def _save_gif(fig, update, n: int, gif: Path, fps: int) -> None:
+    """``FuncAnimation(fig, update, frames=n).save(gif, writer=PillowWriter(fps=fps))``, frame for frame and
+    byte for byte (tests/test_plots.py), drawing each frame once: matplotlib draws it twice (``draw_idle``
+    after the update, then ``savefig``), which made the first study's eight animations 07's slowest cell."""
+    import io
+
+    import matplotlib as mpl
+    from PIL import Image
+
+    dpi = mpl.rcParams["savefig.dpi"]
+    dpi = fig.dpi if dpi == "figure" else dpi
+    w, h = fig.get_size_inches()
+    size = int(w * dpi + 1e-8), int(h * dpi + 1e-8)
+    update(0)  # FuncAnimation's initial draw
+    frames = []
+    for i in range(n):
+        update(i)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="rgba", dpi=dpi)
+        im = Image.frombuffer("RGBA", size, buf.getbuffer(), "raw", "RGBA", 0, 1)
+        frames.append(im if im.getextrema()[3][0] < 255 else im.convert("RGB"))
+    frames[0].save(gif, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
 
 
 def risk_signal_roc(curves: dict, table, k: int) -> plt.Figure:
