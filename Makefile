@@ -45,23 +45,13 @@ v1: $(foreach n,$(NOTEBOOKS),build/v1/notebooks/$(n).ipynb)
 smoke: $(foreach n,$(NOTEBOOKS),build/smoke/notebooks/$(n).ipynb)
 
 # The studies' results (07) and competence tables (08) from their committed records alone: minutes,
-# no data, networks or training. The first study (profile v1: results/v1/runs -> results/v1/figures),
-# then the second edition (profile paper: results/paper/runs -> figures/) once it has records; while it
+# no data, networks or training, the studies side by side (uarl.procedures.figures). The first study
+# (profile v1: results/v1/runs -> results/v1/figures), the second edition (profile paper:
+# results/paper/runs -> figures/) and SAC's (paper_sac) once they have records; while one
 # is in progress, 07 reads the runs recorded so far (an interim view: every verdict names the seeds it
 # has); SEEDS restricts it further (recorded in figures/manifests/07_results.json): make figures SEEDS="[0,1,2]"
 figures: | $(STAMP)
-	@t=$$(date +%s); $(BIN)/python -m uarl.notebook 07_results --profile v1 >/dev/null || exit 1; \
-	  echo "figures: 07_results at v1 ($$(( $$(date +%s) - t )) s)"
-	@for p in paper paper_sac; do \
-	  if ls results/$$p/runs/*/manifest.json >/dev/null 2>&1; then \
-	    for n in 07_results 08_competence; do \
-	      t=$$(date +%s); \
-	      if [ $$n = 07_results ]; then a='$(if $(SEEDS),-p run.seeds "$(SEEDS)")'; else a=; fi; \
-	      eval $(BIN)/python -m uarl.notebook $$n --profile $$p $$a >/dev/null || exit 1; \
-	      echo "figures: $$n at $$p ($$(( $$(date +%s) - t )) s)"; \
-	    done; \
-	  else echo "the second edition (profile $$p) has no committed run yet: its figures were not rebuilt"; fi; \
-	done
+	@$(BIN)/python -m uarl.procedures.figures $(if $(SEEDS),--seeds "$(SEEDS)")
 
 # --durations: the slowest tests in every log (CI's included), so the suite's cost stays in sight (limit 15 min)
 test: $(STAMP)
