@@ -42,6 +42,7 @@ from uarl.paths import ROOT
 from uarl.analysis import claims
 from uarl.rl import logs
 from uarl.analysis import plots
+from uarl.analysis import animation
 from uarl.rl import competence
 from uarl.analysis import study as st
 from uarl.analysis import edition as ed
@@ -300,7 +301,7 @@ for c in conditions:
     if ex is None:
         print(f"{c}: no recorded collision episode")
         continue
-    path = plots.episode_animation(ex, P.figures / "animations" / f"{c}.gif",
+    path = animation.episode_animation(ex, P.figures / "animations" / f"{c}.gif",
                                    f"{c}, seed {ex['seed']}, episode {ex['episode']} ({ex['map']}): impact at "
                                    f"{float(ex['speed'][-1]):.1f} m/s")
     animations.append(path)

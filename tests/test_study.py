@@ -181,13 +181,13 @@ def test_the_variance_rise_claim_reads_the_step_logs():
 def test_episode_animation_writes_a_gif_with_every_frame(tmp_path):
     from PIL import Image
 
-    from uarl.analysis import plots
+    from uarl.analysis import animation
 
     n = 6
     rng = np.random.default_rng(0)
     rec = {"images": (rng.random((n, 3, 16, 16)) * 255).astype(np.uint8), "speed": np.linspace(0, 5, n),
            "g": np.linspace(0, 0.2, n), "termination": "collision"}
-    path = plots.episode_animation(rec, tmp_path / "a" / "ep.gif", "test", fps=4)
+    path = animation.episode_animation(rec, tmp_path / "a" / "ep.gif", "test", fps=4)
     with Image.open(path) as im:
         assert im.format == "GIF" and im.n_frames == n
     assert not list((tmp_path / "a").glob(".*"))  # no temporary file left behind
@@ -198,7 +198,7 @@ def test_the_animation_is_matplotlibs_pillow_gif_byte_for_byte(tmp_path):
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from uarl.analysis import plots
+    from uarl.analysis import animation
 
     def figure():
         fig, ax = plt.subplots(figsize=(3, 2))
@@ -215,7 +215,7 @@ def test_the_animation_is_matplotlibs_pillow_gif_byte_for_byte(tmp_path):
     FuncAnimation(fig, update, frames=7, blit=False).save(tmp_path / "mpl.gif", writer=PillowWriter(fps=5))
     plt.close(fig)
     fig, update = figure()
-    plots._save_gif(fig, update, 7, tmp_path / "ours.gif", 5)
+    animation._save_gif(fig, update, 7, tmp_path / "ours.gif", 5)
     plt.close(fig)
     assert (tmp_path / "ours.gif").read_bytes() == (tmp_path / "mpl.gif").read_bytes()
 
