@@ -52,7 +52,10 @@ def test_05_trains_the_study_with_another_algorithm(algo):
     assert out.name.startswith("05_train.p-")
     P = paths("smoke")
     manifests = [json.loads(m.read_text()) for m in P.rl.glob("*/manifest.json")]
-    mine = [m for m in manifests if m["params"]["ddpg"].get("name") == algo]
+    from uarl.stages import Stages
+
+    keys = {r.artifact.key for r in Stages("smoke", overrides).runs}  # this study's runs (a build may hold older ones)
+    mine = [m for m in manifests if m["params"]["ddpg"].get("name") == algo and m["key"] in keys]
     assert sorted(m["params"]["condition"]["name"] for m in mine) == ["baseline", "constant", "uncertainty_aware"]
     assert all(f"algo.{algo}" in m["behaviour"] and "evaluation.csv" in m["files"] for m in mine)
     for m in mine:  # each recorded, with its evaluation
