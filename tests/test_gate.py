@@ -42,3 +42,15 @@ def test_an_unknown_signal_or_share_is_refused():
         gate.Signal("nope")
     with pytest.raises(ValueError, match="shares"):
         gate.sweep(FullThrottle(), {"speed": gate.Signal("speed")}, [0.0], ["track"], 1, 64, {"duration": 2.0})
+
+
+def test_the_gate_cli_writes_only_from_a_committed_tree_and_refuses_bad_counts(monkeypatch, capsys):
+    from uarl import artifacts
+    from uarl.procedures import deployment
+
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: ["uarl/x.py"])
+    assert deployment.main(["drive2", "perception_ddpg_h2_g99"]) == 2
+    assert "written from a committed work tree only; uncommitted: uarl/x.py" in capsys.readouterr().err
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: [])
+    assert deployment.main(["drive2", "perception_ddpg_h2_g99", "--episodes-per-map", "0"]) == 2
+    assert "--episodes-per-map=0: give at least 1" in capsys.readouterr().err

@@ -59,7 +59,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default=None, help="only these seeds' policies, e.g. 100,101")
     args = ap.parse_args(argv)
     try:
+        dirty = artifacts.dirty_files()
+        if dirty:  # its manifest names the commit that wrote it
+            raise artifacts.ArtifactError(f"results/tuning/gate is written from a committed work tree only; uncommitted: "
+                                          f"{', '.join(dirty[:5])}{' ...' if len(dirty) > 5 else ''}")
         shares = [float(x) for x in args.shares.split(",")]
+        if args.episodes_per_map < 1:
+            raise ValueError(f"--episodes-per-map={args.episodes_per_map}: give at least 1")
         policies = tuning_policies(args.round, args.config,
                                    None if args.seeds is None else [int(x) for x in args.seeds.split(",")])
         il = Stages(args.il_profile).il
@@ -76,7 +82,13 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         artifacts.write_table(table, out, f"{args.round}_{args.config}")
         plot(table, out / f"{args.round}_{args.config}.png",
-             title=f"Deployment gates on {args.config}'s final policies ({args.round}; {args.episodes_per_map} episodes per map)")
+             title=f"Deployment gates on {args.config}'s final policies\n({args.round}; {len(policies)} seeds x "
+                   f"{args.episodes_per_map} episodes per map)")
+        artifacts.write_json(out / f"{args.round}_{args.config}.json", artifacts.manifest(
+            "deployment_gate", {"round": args.round, "config": args.config, "shares": sorted(shares),
+                                "episodes_per_map": args.episodes_per_map, "il_profile": args.il_profile,
+                                "il_key": il.key, "seeds": sorted(int(s.seed) for _, _, s in policies)}, None,
+            runs=sorted(r for r, _, _ in policies)))
         print(table.to_string(index=False))
     except (ValueError, FileNotFoundError, artifacts.ArtifactError) as e:
         print(f"error: {e}", file=sys.stderr)
