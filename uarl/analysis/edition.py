@@ -379,7 +379,8 @@ def on_policy_dose(steps: pd.DataFrame, learning_starts: int) -> pd.DataFrame:
     of training (``c_risk`` summed over the km driven)."""
     from uarl.analysis.study import step_distance
 
-    s = steps.copy()
+    keep = ("condition", "seed", "episode", "distance", "step", "scored", "g", "c_risk", "speed")
+    s = steps[[c for c in keep if c in steps.columns]].copy()  # the columns read here: the same values, a smaller copy
     s["dist_step"] = step_distance(s)
     rows = []
     for (cond, seed), d in s.groupby(["condition", "seed"], observed=True):
@@ -448,7 +449,8 @@ def mechanism(steps: pd.DataFrame, conditions, ks=(10, 25), strata: int = 10) ->
     ``auroc_speed_k{k}``: speed's own AUROC, for scale."""
     rows = []
     names = [c.name for c in conditions if c.risk is not None]
-    for (cond, seed), s in steps[steps["condition"].isin(names)].groupby(["condition", "seed"], observed=True):
+    keep = [c for c in ("condition", "seed", "env", "episode", "t", "g", "speed", "termination") if c in steps.columns]
+    for (cond, seed), s in steps.loc[steps["condition"].isin(names), keep].groupby(["condition", "seed"], observed=True):
         s = s.reset_index(drop=True)
         g, v = s["g"].to_numpy(float), s["speed"].to_numpy(float)
         row = {"condition": cond, "seed": int(seed), "states": len(s), "mean_g": float(g.mean())}

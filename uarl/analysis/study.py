@@ -75,13 +75,17 @@ def _run_metrics(s: pd.DataFrame) -> dict:
     }
 
 
+PER_SEED_COLUMNS = ("condition", "seed", "step", "env", "episode", "distance", "termination", "c_coll", "speed")
+
+
 def per_seed_metrics(steps: pd.DataFrame, learning_starts: int) -> pd.DataFrame:
     """One row per (condition, seed, window) with every metric of ``METRICS``.
 
     ``steps`` is ``logs.load_steps(runs)``. ``common_distance`` cuts every run at the smallest
     total distance driven by any run in ``steps`` (whole steps, in the order they were driven).
     """
-    s = steps.copy()
+    # only the columns the metrics read: the same values in the same order, a tenth of the frame to sort and slice
+    s = steps[[c for c in PER_SEED_COLUMNS if c in steps.columns]].copy()
     s["dist_step"] = step_distance(s)
     order = s.sort_values(["condition", "seed", "step", "env"], kind="stable")
     totals = order.groupby(["condition", "seed"], observed=True)["dist_step"].sum()
