@@ -141,7 +141,8 @@ def run_round(round_name: str, workers: int = 0) -> None:
     named = specs_of(spec)
     write_index(round_name, named)
     runs = [s for _, s in named]
-    todo = records.plan(runs)
+    # seed-major: a round cut short (a sitting that ends) has every configuration on its first seeds
+    todo = sorted(records.plan(runs), key=lambda s: s.seed)
     print(f"round {round_name}: {len(runs)} runs, {len(runs) - len(todo)} recorded, {len(todo)} to train")
     fanout.train_and_record(todo, runs, workers=workers)
 

@@ -240,9 +240,9 @@ def evaluate_agent(spec, model, encoder=None, progress: Callable | None = None) 
                     study.env.env_kwargs(study.run.duration), progress)
 
 
-RULE_RATES = {1: "limit_rate", 2: "success_rate"}
+RULE_RATES = {1: "limit_rate", 2: "success_rate", 3: "success_rate"}
 """The rate each version of ``results/tuning/RULE.md`` scores and gates by (version 1: reached a limit, which
-counts a parked car; version 2: succeeded, ``success``)."""
+counts a parked car; version 2: succeeded, ``success``; version 3 tunes the multiplier and reports success)."""
 
 
 def goal(table: pd.DataFrame, train_maps, heldout_map: str, rule: int = 1) -> dict:
