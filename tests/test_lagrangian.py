@@ -102,3 +102,36 @@ def test_a_constrained_agent_trains_and_resumes_with_its_multiplier(tmp_path, al
     rl.run(s, threads=1, stop_after=130)
     out = rl.run(s, threads=1)
     assert (out / "episodes.csv").read_bytes() == (whole / "episodes.csv").read_bytes()
+    # RULE.md version 3 reads the run's own logs and manifest: its second half's damage per km against the budget
+    from uarl.procedures import tuning
+
+    m = tuning.run_summary(whole, 240)
+    half = ep[ep["end_step"] > 120]
+    assert m["budget"] == 10.0 and m["gains"] == 1
+    assert m["settled_cost_per_km"] == pytest.approx(1000 * half["c_coll"].sum() / half["distance"].clip(lower=0).sum())
+    assert m["tracking_error"] == pytest.approx(abs(m["settled_cost_per_km"] - 10.0) / 10.0)
+    assert m["multiplier_settled"] == pytest.approx(half["lagrange_multiplier"].mean())
+
+
+def test_the_gain_rule_as_written():
+    """RULE.md version 3: the lowest tracking score among constrained configurations with >= 3 seeds; within 0.10
+    of it the higher settled distance, then evaluation success, then fewer gains; a reference never wins."""
+    from uarl.procedures import constraint
+
+    row = {"round": "r", "seeds": 3, "budget": 25.0, "score": 0.4, "gains": 1}
+    t = pd.DataFrame([
+        {**row, "config": "ref", "budget": np.nan, "tracking_error": np.nan, "settled_distance": 300.0},
+        {**row, "config": "a", "tracking_error": 0.30, "settled_distance": 150.0},
+        {**row, "config": "b", "tracking_error": 0.38, "settled_distance": 170.0},
+        {**row, "config": "c", "tracking_error": 0.45, "settled_distance": 200.0},
+        {**row, "config": "d", "seeds": 2, "tracking_error": 0.01, "settled_distance": 250.0},
+    ])
+    w = constraint.winner(t, "r")  # d has too few seeds; a and b tie (c is 0.15 away): b drives further
+    assert w["config"] == "b" and w["tied"] == ["a"] and w["tracks"]
+    t.loc[t["config"] == "b", "settled_distance"] = 150.0  # equal distance: the higher success score
+    t.loc[t["config"] == "a", "score"] = 0.5
+    assert constraint.winner(t, "r")["config"] == "a"
+    t.loc[t["config"] != "ref", "tracking_error"] += 0.5
+    assert not constraint.winner(t, "r")["tracks"]
+    with pytest.raises(ValueError, match="no constrained configuration"):
+        constraint.winner(t, "other")

@@ -136,3 +136,44 @@ def test_the_study_procedures_stand_above_the_agent_and_the_analysis():
         assert f"procedures.{m}" in g
         r = subprocess.run([sys.executable, "-m", f"uarl.rl.{m}"], capture_output=True, text=True, cwd=ROOT)
         assert r.returncode != 0 and f"python -m uarl.procedures.{m}" in r.stderr
+
+
+REGISTRY_NAMES_MATCHED = {
+    ("analysis/claims.py", "mc_dropout"): "the Fig. 6 claim is about the paper's estimator: it reads that signal's row of the risk study",
+    ("bench.py", "mc_dropout"): "the benchmark times the named estimators against each other",
+    ("bench.py", "mc_dropout_fast"): "the benchmark times the named estimators against each other",
+    ("procedures/tuning.py", "ddpg"): "RULE.md's tie-break prefers the paper's algorithm by name",
+    ("risk/study.py", "ddpg"): "records from before the algorithm registry name no algorithm: DDPG, and only it leaves "
+                               "torch's generator unseeded (the committed risk-study tables depend on that)",
+}
+"""Where a name of the estimator or algorithm registry is compared outside its registry, and why that is not
+dispatch (a new name must declare what it does in its registry instead)."""
+
+
+def _compared_names(path, names: set[str]) -> set[str]:
+    """Registry names that ``path`` compares a value with (``==``, ``!=``, ``in`` a literal)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Compare):
+            for side in (node.left, *node.comparators):
+                elts = side.elts if isinstance(side, (ast.Tuple, ast.Set, ast.List)) else [side]
+                found |= {e.value for e in elts if isinstance(e, ast.Constant) and e.value in names}
+    return found
+
+
+def test_no_registry_name_is_matched_outside_its_registry():
+    from uarl.risk.estimators import REGISTRY
+    from uarl.rl.algos import ALGOS
+
+    names = set(REGISTRY) | set(ALGOS)
+    homes = {ROOT / "uarl" / "risk" / "estimators.py", ROOT / "uarl" / "rl" / "algos.py"}
+    found = {(str(p.relative_to(ROOT / "uarl")), n) for p in (ROOT / "uarl").rglob("*.py") if p not in homes
+             for n in _compared_names(p, names)}
+    assert found <= set(REGISTRY_NAMES_MATCHED), f"registry names matched outside their registry: {sorted(found - set(REGISTRY_NAMES_MATCHED))}"
+    assert set(REGISTRY_NAMES_MATCHED) <= found, f"stale entries: {sorted(set(REGISTRY_NAMES_MATCHED) - found)}"
+
+
+def test_the_registry_scan_finds_a_name_matched(tmp_path):
+    p = tmp_path / "m.py"
+    p.write_text("def f(e):\n    return e == 'oracle' or e in ('sac', 'other')\n")
+    assert _compared_names(p, {"oracle", "sac", "ddpg"}) == {"oracle", "sac"}

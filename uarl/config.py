@@ -215,20 +215,24 @@ class CalibrationConfig(Section):
     @model_validator(mode="after")
     def _precision(self) -> "CalibrationConfig":
         from uarl.precision import resolve_dtype
+        from uarl.risk.estimators import REGISTRY
 
-        if self.estimator == "mc_dropout":
-            if self.dtype == "bfloat16":
-                raise ValueError("dtype='bfloat16' is an option of estimator 'mc_dropout_fast' only (mc_dropout computes "
-                                 "in float32); allowed with mc_dropout: auto, float32")
-            object.__setattr__(self, "dtype", "float32")
+        precisions = REGISTRY[self.estimator].precisions
+        if len(precisions) == 1:  # it computes in one precision: auto is that one, and it stays out of the identity
+            if self.dtype not in ("auto", *precisions):
+                others = sorted(n for n, e in REGISTRY.items() if self.dtype in e.precisions)
+                raise ValueError(f"dtype={self.dtype!r} is an option of estimator {', '.join(map(repr, others))} only "
+                                 f"({self.estimator} computes in {precisions[0]}); allowed with {self.estimator}: auto, {precisions[0]}")
+            object.__setattr__(self, "dtype", precisions[0])
         else:
             object.__setattr__(self, "dtype", resolve_dtype(self.dtype))
         return self
 
     def __identity__(self) -> dict:
         from uarl.behaviour import fields_identity
+        from uarl.risk.estimators import REGISTRY
 
-        return fields_identity(self, exclude={"dtype"} if self.estimator == "mc_dropout" else set())
+        return fields_identity(self, exclude={"dtype"} if len(REGISTRY[self.estimator].precisions) == 1 else set())
 
 
 class RiskSpec(Section):

@@ -70,7 +70,9 @@ def calibration_params(study: Study) -> dict:
 
 def calibration_components(study: Study) -> tuple[str, ...]:
     """The behaviour components of the calibration: ``FastMC``'s too where it computes the bank."""
-    return (*B.CALIBRATION, *(("estimator.mc_dropout_fast",) if study.calibration.estimator == "mc_dropout_fast" else ()))
+    from uarl.risk.estimators import REGISTRY
+
+    return (*B.CALIBRATION, *REGISTRY[study.calibration.estimator].calibration_components)
 
 
 def upstream_key(study: Study) -> str:

@@ -603,7 +603,7 @@ def reanalyse(profile: str, out=None, n_boot: int = 2000) -> str:
     prim = [primary(per_seed, R.primary_treatment, c, study.prereg, n_boot=n_boot, seed=study.seed)
             for c in R.primary_controls] if R.primary_treatment else []
     dose = st.dose_response(study.conditions)
-    signals = [c.name for c in study.conditions if c.risk is not None and c.risk.estimator != "constant"]
+    signals = [c.name for c in study.conditions if c.risk is not None and c.kind != "dose"]  # the dose curve is the reference
     model = dose_model(per_seed, signals, dose, n_boot=n_boot, seed=study.seed)
     mech = mechanism_summary(mechanism(steps, [c for c in study.conditions if c.risk is not None], R.mechanism_k))
     doses = on_policy_dose(steps, study.algo.learning_starts).groupby("condition", observed=True, sort=False)[["mean_g", "risk_cost_per_km"]].mean()

@@ -27,6 +27,7 @@ from pathlib import Path
 from uarl import artifacts
 from uarl.artifacts import ArtifactError
 from uarl.paths import ROOT
+from uarl.rl import algos
 
 FILE = "prereg.md"
 
@@ -125,7 +126,7 @@ def render(study, profile: str) -> str:
               f"- algorithm {a.name}, encoder {a.encoder}, networks [{arch}], learning rate {a.learning_rate:g}, "
               f"gamma {a.gamma:g}, tau {a.tau:g}, batch {a.batch_size}, {a.gradient_steps} gradient step(s) per vector step, "
               f"buffer {a.buffer_size:,}, learning_starts {a.learning_starts:,}"
-              + (f", exploration noise {a.action_noise:g}" if a.name != "sac" else ", entropy coefficient " + str(a.ent_coef))
+              + (f", exploration noise {a.action_noise:g}" if algos.get(a.name).explores_by_noise else ", entropy coefficient " + str(a.ent_coef))
               + (f" (AR(1), correlation {a.noise_correlation:g} per step)" if a.noise_correlation else "")
               + (", previous action observed" if a.previous_action else ""),
               f"- {run.total_steps:,} transitions per run, {run.n_envs} environments (maps {', '.join(study.env.train_maps)}; "

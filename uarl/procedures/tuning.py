@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from uarl import artifacts
+from uarl.procedures import constraint
 from uarl.paths import BUILD, ROOT
 
 TUNING = ROOT / "results" / "tuning"
@@ -172,7 +173,8 @@ def run_summary(d: Path, total_steps: int) -> dict:
     ep = pd.read_csv(d / "episodes.csv")
     late = ep[ep["end_step"] > LATE * total_steps]
     man = artifacts.read_json(d / "manifest.json")
-    return {"late_episodes": len(late), "late_distance": late["distance"].mean(),
+    return {**constraint.summarise(ep, total_steps, man["params"]["ddpg"].get("lagrangian")),
+            "late_episodes": len(late), "late_distance": late["distance"].mean(),
             "late_off_road_rate": (late["termination"] == "off_road").mean(),
             "late_collision_rate": (late["termination"] == "collision").mean(),
             "late_limit_rate": late["termination"].isin(["distance", "time"]).mean(),
@@ -214,7 +216,8 @@ def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
         row = {"round": rnd, "config": cfg, "algo": g["algo"].iloc[0], "encoder": g["encoder"].iloc[0], "rule": rules[rnd],
                "seeds": len(g), "total_steps": g["total_steps"].iloc[0],
                **{c: g[c].mean() for c in ("late_distance", "late_off_road_rate", "late_collision_rate", "late_limit_rate",
-                                           "late_cost_per_km", "cpu_ms_per_transition")}}
+                                           "late_cost_per_km", "cpu_ms_per_transition", "settled_cost_per_km",
+                                           "settled_distance", "budget", "tracking_error", "multiplier_settled", "gains")}}
         ev = [e for e in evals if e["round"].iloc[0] == rnd and e["config"].iloc[0] == cfg]
         if ev:
             ev = pd.concat(ev)
@@ -287,6 +290,9 @@ def write_summary() -> pd.DataFrame:
     with artifacts.atomic_path(TUNING / "per_run.csv") as tmp:
         per_run.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
     learning_curves()
+    for rnd in table.loc[table["rule"] == 3, "round"].unique():
+        runs = recorded_runs()
+        constraint.curves(runs[runs["round"] == rnd], RUNS, rnd, TUNING / f"{rnd}.png")
     if (table["round"] == COMPARISON).any():
         learning_curves(rounds=[COMPARISON], out=TUNING / f"{COMPARISON}.png",
                         title=f"DDPG, TD3 and SAC at the chosen settings ({COMPARISON}: equal transitions, the same "

@@ -96,6 +96,10 @@ class Estimator:
     def needs_of(cls, params: dict) -> tuple[str, ...]:
         """The artifacts it reads with these parameters (its identity names exactly these)."""
         return cls.needs
+    precisions: ClassVar[tuple[str, ...]] = ("float32",)
+    """The precisions it can compute in (``calibration.dtype``): more than one, and ``auto`` picks by machine."""
+    calibration_components: ClassVar[tuple[str, ...]] = ()
+    """The behaviour components a calibration bank computed by it adds (``pipeline.calibration_components``)."""
     role: ClassVar[str] = "treatment"
     """A condition's role in the study when it uses this estimator and declares none (``Condition.role``)."""
     runs_network: ClassVar[bool] = False
@@ -215,6 +219,8 @@ class MCDropoutFast(Estimator):
 
     name = "mc_dropout_fast"
     components = ("il_network", "mc_dropout")
+    precisions = ("float32", "bfloat16")
+    calibration_components = ("estimator.mc_dropout_fast",)
     runs_network = True
     stochastic = True
     needs = ("imitation",)

@@ -18,7 +18,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-SIGNALS = ("speed", "mc_dropout", "oracle", "mahalanobis")
+SIGNALS = {"speed": None, "mc_dropout": {"p": 0.3, "N": 20}, "oracle": {}, "mahalanobis": {}}
+"""Each gate signal and the parameters of its risk estimator (``uarl.risk.estimators``; None: the speed alone)."""
 BRAKE = -1.0
 """The action's throttle while the gate fires (full braking; the steering is the policy's)."""
 
@@ -30,13 +31,13 @@ class Signal:
         if name not in SIGNALS:
             raise ValueError(f"signal={name!r}: allowed {list(SIGNALS)}")
         self.name, self.estimator = name, None
-        if name != "speed":
+        if SIGNALS[name] is not None:
             from uarl.rl.crn import private
             from uarl.risk.estimators import build
 
-            params = {"p": 0.3, "N": 20} if name == "mc_dropout" else {}
+            params = SIGNALS[name]
             # its dropout masks from a stream of its own: the policy's deterministic actions never depend on them
-            self.estimator = private(build(name, params, ctx), seed)
+            self.estimator = private(build(name, dict(params), ctx), seed)
 
     def __call__(self, obs, info) -> float:
         if self.name == "speed":
