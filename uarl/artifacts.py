@@ -134,14 +134,24 @@ def dirty_files() -> list[str]:
     return [line[3:] for line in out.splitlines() if line.strip()]
 
 
+def _listed(files: list[str], n: int = 5) -> str:
+    return ", ".join(files[:n]) + (" ..." if len(files) > n else "")
+
+
 def require_clean_tree(profile: str) -> None:
     """The paper profile writes only from a committed work tree (its manifests name a real commit)."""
     dirty = dirty_files()
     if dirty:
-        raise ArtifactError(
-            f"profile {profile!r} refuses to write from a dirty work tree ({', '.join(dirty[:5])}"
-            f"{' ...' if len(dirty) > 5 else ''}): commit or stash the change, or use another profile (e.g. smoke)"
-        )
+        raise ArtifactError(f"profile {profile!r} refuses to write from a dirty work tree ({_listed(dirty)}): commit or "
+                            "stash the change, or use another profile (e.g. smoke)")
+
+
+def require_committed(what: str) -> None:
+    """``what`` (a folder of committed results) is written from a committed work tree only: its manifest names
+    the commit that wrote it."""
+    dirty = dirty_files()
+    if dirty:
+        raise ArtifactError(f"{what} is written from a committed work tree only; uncommitted: {_listed(dirty)}")
 
 
 def package_versions() -> dict[str, str]:

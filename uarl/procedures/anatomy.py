@@ -104,10 +104,7 @@ def main(argv=None) -> int:
     try:
         if args.episodes_per_map < 1:
             raise ValueError(f"--episodes-per-map={args.episodes_per_map}: give at least 1")
-        dirty = artifacts.dirty_files()
-        if dirty:  # its manifest names the commit that wrote it
-            raise artifacts.ArtifactError(f"results/tuning/anatomy is written from a committed work tree only; uncommitted: "
-                                          f"{', '.join(dirty[:5])}{' ...' if len(dirty) > 5 else ''}")
+        artifacts.require_committed("results/tuning/anatomy")
         seeds = None if args.seeds is None else [int(x) for x in args.seeds.split(",")]
         policies = tuning_policies(args.round, args.config, seeds)
         rows = []

@@ -59,10 +59,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default=None, help="only these seeds' policies, e.g. 100,101")
     args = ap.parse_args(argv)
     try:
-        dirty = artifacts.dirty_files()
-        if dirty:  # its manifest names the commit that wrote it
-            raise artifacts.ArtifactError(f"results/tuning/gate is written from a committed work tree only; uncommitted: "
-                                          f"{', '.join(dirty[:5])}{' ...' if len(dirty) > 5 else ''}")
+        artifacts.require_committed("results/tuning/gate")
         shares = [float(x) for x in args.shares.split(",")]
         if args.episodes_per_map < 1:
             raise ValueError(f"--episodes-per-map={args.episodes_per_map}: give at least 1")

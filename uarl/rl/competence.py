@@ -194,8 +194,7 @@ the end (m/s; the first step's when the episode was shorter)."""
 
 
 def _anatomy(town, last, collided: bool) -> dict:
-    hit = town.hit_geometry() if collided else {"hit_forward": np.nan, "hit_lateral": np.nan, "hit_speed": np.nan,
-                                                "hit_where": ""}
+    hit = town.hit_geometry() if collided else dict(town.NO_HIT)
     return {**hit, "braking_steps": sum(a < 0 for a, _ in last), "speed_before": last[0][1] if last else np.nan}
 
 

@@ -503,6 +503,9 @@ class TownEnv(AbstractEnv):
         return "obstacle" if isinstance(nearest, Obstacle) else "vehicle"
 
 
+    NO_HIT = {"hit_forward": np.nan, "hit_lateral": np.nan, "hit_speed": np.nan, "hit_where": ""}
+    """``hit_geometry`` where there is nothing to describe (no object near, or no collision)."""
+
     def hit_geometry(self) -> dict:
         """Where the object nearest the ego stands in the ego's frame (the one ``hit`` names, once the ego has
         crashed): ``hit_forward`` and ``hit_lateral`` (m, its centre; forward positive ahead, lateral to the
@@ -511,7 +514,7 @@ class TownEnv(AbstractEnv):
         "alongside". Not part of ``info``: a diagnostic of how episodes end, read after the last step."""
         o, ego = self._nearest_other(), self.vehicle
         if o is None:
-            return {"hit_forward": np.nan, "hit_lateral": np.nan, "hit_speed": np.nan, "hit_where": ""}
+            return dict(self.NO_HIT)
         c, s = math.cos(ego.heading), math.sin(ego.heading)
         d = o.position - ego.position
         forward, lateral = float(d[0] * c + d[1] * s), float(-d[0] * s + d[1] * c)
