@@ -151,7 +151,9 @@ def test_the_goal_by_rule_version():
     assert competence.goal(t.assign(success_rate=[0.9, 0.7, 0.9]), ["track", "oval"], "large", rule=2)["meets_goal"] is False
     assert competence.goal(t.assign(success_rate=0.0), ["track", "oval"], "large", rule=1)["meets_goal"]  # version 1: limits
     with pytest.raises(ValueError, match="allowed RULE.md versions"):
-        competence.goal(t, ["track", "oval"], "large", rule=3)
+        competence.goal(t, ["track", "oval"], "large", rule=4)
+    # version 3 tunes the constrained agent's gains and reports competence as version 2 does
+    assert competence.goal(t, ["track", "oval"], "large", rule=3) == competence.goal(t, ["track", "oval"], "large", rule=2)
 
 
 def test_the_privileged_reference_never_wins_a_round():

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
+import pandas as pd
 
 from uarl.paths import ROOT
 
@@ -378,8 +379,6 @@ class Artifact:
 
 def markdown_table(df, floatfmt: str = ".4g") -> str:
     """A GitHub-flavoured Markdown table of a DataFrame (a named index becomes columns)."""
-    import pandas as pd
-
     def fmt(v):
         if isinstance(v, (float, np.floating)):
             return "" if pd.isna(v) else format(float(v), floatfmt)

@@ -8,10 +8,19 @@ from __future__ import annotations
 
 import json
 import os
+import platform
+import shutil
 import sys
+import tempfile
 import time
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
+
+from uarl import artifacts, config
+from uarl.rl import train as rl
 
 
 def _rate(n: int, seconds: float) -> float:
@@ -46,7 +55,6 @@ def bench_search_shortcuts(steps: int = 400, reps: int = 3) -> dict:
     """CPU ms per simulator step (physics and camera, the IDM expert driving) with highway-env's own lane
     and neighbour searches against the exact pruned ones (``uarl.scenario.fastroad``), interleaved, the
     profile paper's traffic, every map."""
-    from uarl import config
     from uarl.scenario.expert import IDMExpert
     from uarl.scenario.sim import make_env
 
@@ -74,9 +82,6 @@ def bench_search_shortcuts(steps: int = 400, reps: int = 3) -> dict:
 
 def bench_data(episodes_per_map: int = 4, profile: str = "paper") -> dict:
     """Expert samples per second, one process against one per core (the profile's scenario)."""
-    from dataclasses import replace
-
-    from uarl import config
     from uarl.scenario.data import CollectConfig, collect
 
     cores = os.cpu_count() or 1
@@ -130,8 +135,6 @@ REFERENCE = {"algo": {"encoder": "cnn", "actor_warmup": 0, "preact_l2": 0.0}, "r
 def default_numerics() -> dict:
     """The defaults of ``uarl.config`` for every option the second edition pins (``EDITION2_NUMERICS``):
     since the fast path became the default: the frozen encoder compiled and in bf16, the environments' risk forwards batched."""
-    from uarl import config
-
     d = config.Study()
     return {sec: {f: getattr(getattr(d, sec), f) for f in fields} for sec, fields in config.EDITION2_NUMERICS.items()
             if sec in ("algo", "run")}
@@ -139,8 +142,6 @@ def default_numerics() -> dict:
 
 def default_estimator(p: float, N: int) -> dict:
     """The default aware condition's estimator (``config.Study().conditions``) at the profile's p and N."""
-    from uarl import config
-
     risk = next(c.risk for c in config.Study().conditions if c.risk is not None)
     return {"estimator": risk.estimator, "params": {**risk.params, "p": p, "N": N}}
 
@@ -167,17 +168,10 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     ``new``: the same agent at the defaults' numerics (``default_numerics``, ``default_estimator``), whose
     ratios are the goals' ``rl_speedup_vs_reference`` and ``rl_aware_over_baseline``.
     """
-    import shutil
-    import tempfile
-    from pathlib import Path
-    from types import SimpleNamespace
-
     import torch
 
-    from uarl import artifacts, config
-    from uarl.rl import train as rl
-    from uarl.imitation.train import member_file, save_checkpoint
     from uarl.imitation.model import ResNet18Dropout
+    from uarl.imitation.train import member_file, save_checkpoint
 
     torch.set_num_threads(1)
     study_p = config.load(first)  # the first study's configuration
@@ -286,15 +280,11 @@ BENCH_JSON = "build/bench/bench.json"
 
 def main(argv: list[str]) -> int:
     """Run the sections (all by default), print them, and write ``build/bench/bench.json``."""
-    import json
-    import platform
-
     import torch
 
-    from uarl import artifacts
+    from uarl.paths import ROOT
     from uarl.plumbing import device
     from uarl.precision import native_bf16
-    from uarl.paths import ROOT
 
     names = argv or list(SECTIONS)
     unknown = [n for n in names if n not in SECTIONS]

@@ -27,17 +27,23 @@ agreed bit for bit.
 from __future__ import annotations
 
 import json
+import os
+import platform
 import shutil
 import sys
 import tempfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
+from tqdm import tqdm
 
-from uarl import artifacts, behaviour
+from uarl import artifacts, behaviour, config, pipeline
 from uarl.config import EDITION2_NUMERICS
 from uarl.paths import ROOT
+from uarl.risk import estimators as risk
+from uarl.rl import train as rl
 
 GOLDEN = ROOT / "tests" / "golden"
 LOGS = ("steps.parquet", "episodes.csv", "collisions.csv", "diagnostics.csv")
@@ -83,8 +89,6 @@ def case_study(case: str) -> dict:
 def machine_kind() -> str:
     """CPU vendor and the vector extensions that change floating-point results (e.g.
     ``GenuineIntel-avx2-avx512f``); ``UARL_MACHINE_KIND`` overrides it (tests of the cross-kind check)."""
-    import os
-
     if os.environ.get("UARL_MACHINE_KIND"):
         return os.environ["UARL_MACHINE_KIND"]
     vendor, flags = "unknown", set()
@@ -97,8 +101,6 @@ def machine_kind() -> str:
                 break
     except OSError:
         pass
-    import platform
-
     return "-".join([vendor or platform.machine(), *[f for f in ("avx2", "avx512f", "amx_bf16") if f in flags]])
 
 
@@ -107,9 +109,8 @@ def tiny_il(d: Path, members: int = 2, image_size: int = 64, seed: int = 0) -> P
     networks (width 8) and a risk calibration on random images (in ``d/calibration``)."""
     import torch
 
-    from uarl.imitation import train as imitation
-    from uarl.risk import estimators as risk
     from uarl.config import ILConfig
+    from uarl.imitation import train as imitation
     from uarl.imitation.model import ResNet18Dropout
 
     d.mkdir(parents=True, exist_ok=True)
@@ -139,8 +140,6 @@ def _inputs(work: Path):
 
 def study_of(params: dict):
     """The one-condition study that reproduces a run's recorded identity parameters."""
-    from uarl import config
-
     return config.validate({"env": params["env"], "reward": params["reward"], "algo": params["ddpg"],
                             "run": {**params["run"], "seeds": [params["seed"]]}, "conditions": [params["condition"]],
                             "results": {"compare_to": params["condition"]["name"]}}, "golden run parameters", recorded=True)
@@ -150,11 +149,6 @@ def train(case: str, work: Path, params: dict | None = None) -> tuple[Path, dict
     """Train one golden case from scratch in ``work`` (with recorded ``params``, or today's
     golden study); returns its run folder and its identity (parameters, behaviour versions)."""
     import torch
-
-    from types import SimpleNamespace
-
-    from uarl import config, pipeline
-    from uarl.rl import train as rl
 
     if params is None:
         spec = {**case_study(case), "conditions": [CASES[case]], "results": {"compare_to": CASES[case]["name"]}}
@@ -179,8 +173,6 @@ def read_logs(d: Path) -> dict[str, pd.DataFrame]:
 
 def write(kind: str | None = None, cases=None) -> Path:
     """(Re)write every golden case (or only ``cases``) of this machine's kind."""
-    from tqdm import tqdm
-
     target = GOLDEN / (kind or machine_kind())
     staging = target.parent / f".{target.name}.partial"
     shutil.rmtree(staging, ignore_errors=True)

@@ -18,6 +18,7 @@ import os
 import sys
 from pathlib import Path
 
+from uarl import artifacts, config
 from uarl import paths as paths_module
 from uarl.paths import ROOT, paths
 
@@ -50,8 +51,6 @@ name, such as a first-study manifest ``05_ddpg.json``, keep it)."""
 def run(name: str, profile: str, overrides: dict | None = None, log_output: bool = True) -> Path:
     import jupytext
     import papermill as pm
-
-    from uarl import artifacts, config
 
     source = NOTEBOOKS / f"{name}.py"
     if name in RENAMED:

@@ -14,6 +14,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = Path(os.environ.get("UARL_BUILD", ROOT / "build")).absolute()
 """Where builds go (``UARL_BUILD``, relative to the caller's directory, or ``build/``): one absolute
@@ -33,8 +35,6 @@ def _top_level(profile: str) -> dict:
 def _parsed(text: str) -> dict:
     """A parameters file's top level, parsed once per content (07 asked 343 times per study at paper:
     30 s of PyYAML)."""
-    import yaml
-
     try:
         spec = yaml.safe_load(text) or {}
     except yaml.YAMLError:

@@ -10,15 +10,16 @@ reads exactly what the parameters name, never a leftover of other parameters.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from uarl import artifacts
 from uarl import behaviour as B
 from uarl.artifacts import Artifact
 from uarl.behaviour import identity
 from uarl.config import Condition, Study
 from uarl.paths import Paths
-
 
 MADE_BY = {"dataset": "01_data", "imitation": "02_imitation", "mc_evaluation": "03_mc_dropout",
            "risk_calibration": "03_mc_dropout", "risk_signal_study": "04_risk_signals", "ddpg_run": "05_train",
@@ -182,8 +183,6 @@ def input_identity(a) -> str:
     input (the risk calibration: plain arrays and numbers) records its content hash. A committed
     run record (``uarl.records``) thus matches a rebuilt IL artifact exactly when its weights do.
     Cached next to the artifact, keyed by its content hash."""
-    from uarl import artifacts
-
     if not isinstance(a, Artifact):  # a record's input, known only by the identity it names
         return a.content_hash
     if a.kind not in ("imitation", "perception"):  # the perception network: by its weights too
@@ -196,8 +195,6 @@ def input_identity(a) -> str:
             return cached["identity"]
     except (FileNotFoundError, ValueError):
         pass
-    import hashlib
-
     import torch
 
     h = hashlib.sha256()

@@ -6,8 +6,13 @@ and the data collection import them from one place (torch is imported only by th
 
 from __future__ import annotations
 
+import ctypes
 import os
 import random
+import signal
+import sys
+
+import numpy as np
 
 
 def device(prefer: str = "auto"):
@@ -21,7 +26,6 @@ def device(prefer: str = "auto"):
 
 def seed_everything(seed: int) -> None:
     """Python's, numpy's global and torch's generators, from one seed."""
-    import numpy as np
     import torch
 
     random.seed(seed)
@@ -32,10 +36,6 @@ def seed_everything(seed: int) -> None:
 def die_with_parent() -> None:
     """Worker initializer: the kernel kills this process when its parent dies (Linux), so a
     killed notebook never leaves collection or training workers behind."""
-    import ctypes
-    import signal
-    import sys
-
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG

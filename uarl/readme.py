@@ -22,6 +22,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
+
+from uarl import config
+from uarl.analysis import prereg
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"(<!-- uarl:(?P<name>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /uarl:(?P=name) -->)", re.S)
@@ -114,8 +118,6 @@ def second_answer_block(figures: Path, profile: str = SECOND_ALGORITHM, root: Pa
     """The second algorithm's answer (``answer_block`` of its profile's figures) once it is final; until
     then where it stands, from the committed records alone, so that the interim answer ``make figures``
     writes meanwhile leaves the README as it is."""
-    from uarl import config
-
     study = config.load(profile)
     figs = root / study.figures_dir
     if final_answer(figs):
@@ -238,11 +240,6 @@ def progress_block(figures: Path) -> str:
     """Where the second edition stands, per profile (``paper``, ``paper_sac``): its pre-registration, its
     pilot's runs and its study's runs recorded per condition against the pre-registered seeds (from the
     committed files alone)."""
-    import yaml
-
-    from uarl import config
-    from uarl.analysis import prereg
-
     lines = []
     pilots = {}
     for f in sorted((ROOT / "results" / "pilot" / "rounds").glob("*.yaml")):

@@ -24,7 +24,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from uarl import artifacts
+from uarl import artifacts, behaviour, pipeline
 from uarl.artifacts import MANIFEST, ArtifactError
 
 RECORD_FILES = (MANIFEST, "episodes.csv", "collisions.csv", "diagnostics.csv", "steps.parquet", "progress.json")
@@ -45,8 +45,6 @@ def inputs_path(root) -> Path:
 
 def locked_inputs(study, root) -> dict | None:
     """The input identities the committed runs of ``study``'s upstream parameters read (None: none recorded)."""
-    from uarl import pipeline
-
     path = inputs_path(root)
     try:
         lock = artifacts.read_json(path)
@@ -62,8 +60,6 @@ def lock_inputs(study, root, inputs: dict) -> None:
     """Record (once) which input identities the runs of ``study``'s upstream parameters read. The
     first recorded identity of an input stays (another machine kind may rebuild other weights
     from the same parameters: its runs are other records, not this study's)."""
-    from uarl import pipeline
-
     if not inputs:
         return
     path = inputs_path(root)
@@ -237,8 +233,6 @@ def recorded_specs(study, P, say=print, partial: bool = False) -> list:
     Records of the same runs with other inputs are ignored (``say`` reports how many). A run
     without a valid record is an error that names it; with ``partial`` (a study in progress) a run
     with no record folder at all is left out, and one whose folder does not verify is still an error."""
-    from uarl import pipeline
-
     root = Path(P.records)
     named = locked_inputs(study, root)
     if named is None and any(pipeline.input_names(c, study.algo.encoder) for c in study.conditions):
@@ -302,8 +296,6 @@ def publish_upstream(study, root, *arts) -> list[Path]:
     the records (``<records>/../upstream/<name>-<key>/``, every file with its hash in the manifest),
     indexed by the study's upstream key: another machine, whose simulator rebuilds other data and
     weights from the same parameters, then reads these and reuses the records."""
-    from uarl import pipeline
-
     up = upstream_root(root)
     index_path = up / "index.json"
     try:
@@ -327,8 +319,6 @@ def _upstream_holding(study, root, kind: str):
     ``root``'s records first, else beside another profile's (``results/*/upstream``: the key names every
     parameter and behaviour version that determines the artifact, so a profile that shares the key, such
     as paper_sac with paper, reads the same networks instead of rebuilding other weights), else None."""
-    from uarl import pipeline
-
     key = pipeline.upstream_key(study)
     own = upstream_root(root)
     for up in [own, *sorted(p for p in Path(root).parent.parent.glob(f"*/{UPSTREAM}") if p != own)]:
@@ -345,7 +335,6 @@ def committed_upstream(study, root, kind: str):
     """The committed upstream artifact of ``kind`` for this study's upstream key (``_upstream_holding``),
     verified (same parameters and behaviour versions as this study's, every file as its manifest lists),
     or None."""
-    from uarl import behaviour, pipeline
     from uarl.artifacts import Artifact
 
     found = _upstream_holding(study, root, kind)
@@ -405,8 +394,6 @@ def competence_reference(study, P, il=None):
     committed copy where the build has none; without
     (a fresh clone's ``make figures``), its committed copy, found by the IL identity ``inputs.json`` names.
     Raises ``ArtifactError`` naming what is missing."""
-    from uarl import pipeline
-
     if il is not None:
         built = pipeline.competence_reference(study, P, il)
         if not built.is_valid() and getattr(P, "publish", False):  # its committed copy, verified, spares the episodes

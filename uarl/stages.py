@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from functools import cached_property
 
-from uarl import pipeline
+import pandas as pd
+
+from uarl import artifacts, config, pipeline, records
 from uarl.artifacts import Artifact
 
 
@@ -13,7 +15,6 @@ class Stages:
     access, each upstream artifact (so a notebook asks only for what exists by its turn)."""
 
     def __init__(self, profile: str, overrides: dict | None = None) -> None:
-        from uarl import config
         from uarl.paths import paths
 
         self.study = config.load(profile, overrides)  # validated before any work
@@ -28,7 +29,6 @@ class Stages:
         """The build's artifact where it is here; else the committed copy for this study's upstream
         parameters (``records.committed_upstream``: another machine's data and weights, verified);
         else the build's, to be made."""
-        from uarl import records
         from uarl.artifacts import ArtifactError
 
         try:
@@ -50,8 +50,6 @@ class Stages:
     def perception(self) -> Artifact:
         """The perception network: its committed copy (``results/perception/``) where there is one, so that
         every machine reads the same weights; else the build's (``python -m uarl.perception build``)."""
-        from uarl import records
-
         built = pipeline.perception(self.study, self.P)
         return records.committed_perception(built) or built
 
@@ -95,8 +93,6 @@ class Stages:
         """The runs whose logs the results read: the build's, where the IL artifact is here
         (each run from its folder or its record); else every run from its committed record
         (``make figures`` on a fresh clone: no build folder needed)."""
-        from uarl import records
-
         return self.runs if self._inputs_here() else records.recorded_specs(self.study, self.P)
 
     @cached_property
@@ -104,8 +100,6 @@ class Stages:
         """Like ``analysis_runs``, for a study in progress: the runs that are complete, built here or
         recorded (an interim view). A run not recorded yet is left out; a record that is there but does
         not verify is an error naming it."""
-        from uarl import records
-
         if not self._inputs_here():
             return records.some_recorded_specs(self.study, self.P)  # each one verified
         out = []
@@ -151,9 +145,6 @@ def published_table(study, P, notebook: str, filename: str):
     (``figures/manifests/<notebook>.json``) lists it with this file's hash and was made with this
     study's parameters in every section that determines it, without overrides. Returns
     ``(DataFrame, {"file", "sha256", "notebook"})``; raises ``ArtifactError`` saying why not."""
-    import pandas as pd
-
-    from uarl import artifacts, config
     from uarl.artifacts import ArtifactError
     from uarl.behaviour import identity
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from uarl import artifacts
 from uarl.analysis import paper
-
 
 
 def _fmt_ci(v, lo, hi, pct: bool = False) -> str:
@@ -260,8 +260,6 @@ def mark_short(rows: list[dict], have: dict, required: dict) -> list[dict]:
 
 
 def write(rows: list[dict], directory: str | Path, name: str = "claims") -> list[Path]:
-    from uarl import artifacts
-
     df = pd.DataFrame(rows, columns=["claim", "ours", "verdict", "why", "source"])
     df.index = np.arange(1, len(df) + 1)
     df.index.name = "#"

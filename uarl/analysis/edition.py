@@ -30,13 +30,18 @@ Everything here reads per-seed tables (``study.per_seed_metrics``), the runs' st
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from uarl.analysis import stats
+from uarl import artifacts, config, stages
+from uarl.analysis import claims, stats
+from uarl.rl import logs
 
 
 def _seed_values(per_seed: pd.DataFrame, condition: str, metric: str, window: str) -> pd.Series:
@@ -585,14 +590,8 @@ def reanalyse(profile: str, out=None, n_boot: int = 2000) -> str:
     """The second edition's instrument on any study's records (the first study's included), without
     touching its figures: the primary comparisons, the fitted dose-response, the mechanism, the doses
     and the corrected claims, written to ``out`` (default ``build/<profile>/edition2``)."""
-    from pathlib import Path
-
-    from uarl import artifacts, stages
-    from uarl.analysis import claims
     from uarl.analysis import study as st
     from uarl.paths import BUILD
-    from uarl.rl import logs
-
     S = stages.Stages(profile, {})
     study, runs = S.study, S.analysis_runs
     out = Path(out) if out else BUILD / profile / "edition2"
@@ -637,11 +636,6 @@ def reanalyse(profile: str, out=None, n_boot: int = 2000) -> str:
 
 
 def main(argv=None) -> int:
-    import argparse
-    import sys
-
-    from uarl import config
-
     ap = argparse.ArgumentParser(prog="python -m uarl.analysis.edition",
                                  description="the second edition's instrument on a study's records (figures untouched)")
     ap.add_argument("--profile", default="v1")

@@ -24,7 +24,9 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from uarl import artifacts
+import numpy as np
+
+from uarl import artifacts, config
 from uarl.artifacts import ArtifactError
 from uarl.paths import ROOT
 from uarl.rl import algos
@@ -72,8 +74,6 @@ def remaining_hours(study, manifests: list[dict]) -> dict | None:
     time on ``prereg.parallel_runs`` cores, each at the median ``cpu_ms_per_transition`` of the recorded runs of
     its kind (with or without an image network, ``runs_network``) on the machine of the latest record (all
     machines where that one has no run of the kind). None when nothing is recorded or nothing remains."""
-    import numpy as np
-
     by_name = {c.name: c for c in study.conditions}
     recs = [m for m in manifests if m.get("params", {}).get("condition", {}).get("name") in by_name
             and m.get("cpu_ms_per_transition") is not None]
@@ -275,7 +275,6 @@ def check_records(prereg_commit: str, manifests: list[dict]) -> list[str]:
 
 
 def main(argv=None) -> int:
-    from uarl import config
     from uarl.paths import paths
 
     ap = argparse.ArgumentParser(prog="python -m uarl.analysis.prereg", description=__doc__.split("\n")[0])

@@ -21,11 +21,16 @@ less).
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
+from uarl import artifacts
 from uarl.analysis import paper
+from uarl.rl import logs
 
 METRICS = {
     # name: (lower is better?, description)
@@ -336,7 +341,6 @@ def _lower_median(items: list, key) -> object:
 
 def select_examples(runs, treatment: str | None, seed: int) -> dict[str, dict]:
     """The recorded episodes and states the figures show, by ``RULES`` (reads the runs' recordings)."""
-    from uarl.rl import logs
     from uarl.scenario.sim import pixels_of_others
 
     recs: dict[str, list] = {}
@@ -383,8 +387,6 @@ def examples_home(P, overrides: dict, runs):
     profile's own study; for an experiment (any override: another dropout rate, a subset of the seeds) a build
     folder named by its runs' identities, so that it never re-selects, or is checked against, the examples every
     study of the profile shares."""
-    from pathlib import Path
-
     from uarl.artifacts import digest
 
     if not overrides:
@@ -394,11 +396,6 @@ def examples_home(P, overrides: dict, runs):
 
 def save_examples(examples: dict[str, dict], directory) -> None:
     """One reproducible ``.npz`` per example (arrays + a JSON ``meta``), written atomically."""
-    import json
-    from pathlib import Path
-
-    from uarl import artifacts
-
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     for old in d.glob("*.npz"):
@@ -412,9 +409,6 @@ def save_examples(examples: dict[str, dict], directory) -> None:
 
 def load_examples(directory, runs) -> dict[str, dict]:
     """The committed examples, each checked to come from one of ``runs`` (same run identity)."""
-    import json
-    from pathlib import Path
-
     from uarl.artifacts import ArtifactError
 
     keys = {r.artifact.key for r in runs}

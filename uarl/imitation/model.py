@@ -147,8 +147,6 @@ def fold_batchnorm(model: "ResNet18Dropout") -> "ResNet18Dropout":
     (``torch.nn.utils.fusion.fuse_conv_bn_eval``): the same function in eval mode up to float
     rounding, fewer passes over the activations. For inference only (MC dropout keeps working:
     the dropout layers sit after the blocks)."""
-    import copy
-
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
     out = copy.deepcopy(model).eval()
@@ -186,9 +184,6 @@ COMPILE_OFF = "algo.encoder_compile: false for the RL encoder, compile: false in
 
 def cpp_compiler() -> str | None:
     """The C++ compiler inductor would use on CPU (``$CXX``, else g++, c++ or clang++ on the PATH), or None."""
-    import os
-    import shutil
-
     for name in filter(None, (os.environ.get("CXX"), "g++", "c++", "clang++")):
         if shutil.which(name):
             return name
@@ -213,9 +208,6 @@ def compile_inference(fn, backend: str = "inductor"):
     hitting the limit anyway (a ninth input shape) raises instead of falling back. The callable returned
     runs it under inductor's ``freezing`` (weights as constants: compiled on first use, so every
     compilation sees it); ``.compiled`` is the ``torch.compile`` object."""
-    import functools
-    import types
-
     import torch._dynamo.config as dynamo
     import torch._inductor.config as inductor
 
@@ -268,5 +260,11 @@ def mc_dropout(model: nn.Module) -> Iterator[nn.Module]:
             m.mc = False
         model.train(was_training)
 
+
+import copy
+import functools
+import os
+import shutil
+import types
 
 from uarl.plumbing import device  # noqa: E402,F401 - where torch computes (uarl.plumbing)

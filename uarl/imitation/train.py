@@ -25,9 +25,9 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from uarl import artifacts
-from uarl.scenario.data import SteeringDataset
 from uarl.imitation.model import ResNet18Dropout
 from uarl.plumbing import device
+from uarl.scenario.data import SteeringDataset
 
 if TYPE_CHECKING:  # annotations only: the config imports the risk estimators, which load IL members
     from uarl.config import ILConfig
@@ -43,6 +43,8 @@ def member_file(k: int) -> str:
 def member_history(k: int) -> str:
     return f"history_{k}.csv"
 
+
+import multiprocessing as mp
 
 from uarl.plumbing import seed_everything  # noqa: E402,F401 - seeding (uarl.plumbing)
 
@@ -218,8 +220,6 @@ def train_ensemble(cfg: ILConfig, seed: int, demos_path: str | os.PathLike, spli
                    out_dir: str | os.PathLike, progress: bool = True) -> dict:
     """Train the ``cfg.ensemble_size`` members (seeds seed, seed+1, ...), up to ``cfg.workers``
     at a time in processes that die with their parent; returns each member's metrics."""
-    import multiprocessing as mp
-
     from uarl.plumbing import die_with_parent
 
     k = cfg.ensemble_size

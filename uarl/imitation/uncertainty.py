@@ -10,6 +10,7 @@ separate forward passes; both estimate the same distribution (tests).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -155,8 +156,6 @@ class FastMC:
     def __init__(self, model: ResNet18Dropout, p: float, N: int, dtype: str = "bfloat16", compile: bool = False) -> None:
         """``compile``: the N passes after the shared prefix through ``torch.compile`` (inductor, weights frozen;
         ``compile_inference``): the same function up to rounding, compiled per input shape on first use."""
-        import copy
-
         from uarl.imitation.model import BasicBlock, compile_inference, inference_copy
 
         check_dropout(p, "p")

@@ -11,9 +11,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from uarl import artifacts, config, records
+
 
 def main(argv=None) -> int:
-    from uarl import artifacts, config, records
     from uarl.artifacts import ArtifactError
 
     ap = argparse.ArgumentParser(prog="python -m uarl.perception", description=__doc__.split("\n")[0])

@@ -19,7 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from tqdm import tqdm
 
+from uarl import artifacts
 from uarl.scenario import affordances as A
 
 MODEL = "perception.pt"
@@ -92,8 +94,6 @@ def split(data: dict, train_maps, val_fraction: float, seed: int) -> dict[str, n
 def train(data: dict, idx: dict, cfg, seed: int, device: str = "cpu", progress: bool = True):
     """Train on ``idx["train"]``; keep the weights of the epoch with the best validation loss. -> (model, history)."""
     import torch
-    from tqdm import tqdm
-
     torch.manual_seed(seed)
     model = network(cfg.width).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
@@ -162,8 +162,6 @@ def metrics(model, data: dict, idx: dict, device: str = "cpu") -> pd.DataFrame:
 def save(model, path) -> None:
     import torch
 
-    from uarl import artifacts
-
     with artifacts.atomic_path(path) as tmp:
         torch.save({"width": model.width, "names": list(A.NAMES), "state_dict": model.state_dict()}, tmp)
 
@@ -205,9 +203,8 @@ def build(study, d, progress: bool = True) -> None:
     """The perception artifact's files in folder ``d``: rollouts -> network -> held-out metrics."""
     import torch
 
-    from uarl import artifacts
-    from uarl.plumbing import device as pick
     from uarl.perception.data import Rollouts, collect
+    from uarl.plumbing import device as pick
 
     p = study.perception
     data, summaries = collect(Rollouts.of(study), progress=progress)

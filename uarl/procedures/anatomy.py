@@ -12,8 +12,14 @@ before and at impact), ``<round>_<config>.png`` and ``<round>_<config>.json`` (t
 
 from __future__ import annotations
 
-import pandas as pd
+import argparse
+import sys
 
+import pandas as pd
+from tqdm.auto import tqdm
+
+from uarl import artifacts
+from uarl.procedures import tuning
 from uarl.rl import competence
 
 STANDING_SPEED = 0.5
@@ -67,8 +73,6 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from uarl import artifacts
-
     colors = ["#2a9d8f", "#e9c46a", "#8d6e63", "#d62828", "#f4a261", "#6d597a", "#b5838d", "#457b9d"]
     fig, ax = plt.subplots(figsize=(7, 3.8))
     bottom = pd.Series(0.0, index=table.index)
@@ -86,13 +90,6 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
 
 def main(argv=None) -> int:
     """``python -m uarl.procedures.anatomy ROUND CONFIG``: the anatomy of that configuration's evaluation episodes."""
-    import argparse
-    import sys
-
-    from tqdm.auto import tqdm
-
-    from uarl import artifacts
-    from uarl.procedures import tuning
     from uarl.procedures.deployment import tuning_policies
 
     ap = argparse.ArgumentParser(prog="python -m uarl.procedures.anatomy", description=__doc__.split("\n")[0])

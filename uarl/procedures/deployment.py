@@ -5,17 +5,21 @@
 
 from __future__ import annotations
 
+import argparse
+import sys
+
 import pandas as pd
 
+from uarl import artifacts
+from uarl.procedures import tuning
+from uarl.rl import algos
+from uarl.rl import train as rl
 from uarl.rl.gate import Signal, plot, sweep
 
 
 def tuning_policies(round_name: str, config_name: str, seeds=None):
     """(run name, competence.AgentPolicy) of a tuning configuration's runs: each final policy from its record's
     ``policy.pt``, else from this machine's build (``final_model.zip``)."""
-    from uarl.procedures import tuning
-    from uarl.rl import algos
-    from uarl.rl import train as rl
     from uarl.rl.competence import AgentPolicy
 
     out = []
@@ -42,12 +46,7 @@ def tuning_policies(round_name: str, config_name: str, seeds=None):
 def main(argv=None) -> int:
     """``python -m uarl.procedures.deployment ROUND CONFIG``: every gate on that tuning configuration's final policies, into
     ``results/tuning/gate/<round>_<config>.{csv,md,png}``."""
-    import argparse
-    import sys
-
-    from uarl import artifacts
     from uarl.risk.estimators import RiskContext
-    from uarl.procedures import tuning
     from uarl.stages import Stages
 
     ap = argparse.ArgumentParser(prog="python -m uarl.procedures.deployment", description=__doc__.split("\n")[0])

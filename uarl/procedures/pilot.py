@@ -27,9 +27,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
+import yaml
 
-from uarl import artifacts
+from uarl import artifacts, config, pipeline, records
 from uarl.paths import BUILD, ROOT
+from uarl.rl import fanout, logs
 
 PILOT = ROOT / "results" / "pilot"
 ROUNDS = PILOT / "rounds"
@@ -38,10 +40,6 @@ MIN_SEED = 200
 
 
 def load(name: str) -> dict:
-    import yaml
-
-    from uarl import config
-
     path = ROUNDS / f"{name}.yaml"
     if not path.exists():
         raise ValueError(f"pilot={name!r}: no {path}; known pilots: {sorted(p.stem for p in ROUNDS.glob('*.yaml'))}")
@@ -61,8 +59,6 @@ def load(name: str) -> dict:
 
 
 def study_of(spec: dict, source: str = "pilot"):
-    from uarl import config
-
     try:
         full = config.load(spec["profile"], dict(spec.get("overrides") or {}))
     except config.ConfigError as e:
@@ -72,7 +68,6 @@ def study_of(spec: dict, source: str = "pilot"):
 
 def specs_of(spec: dict, require_clean: bool = True) -> list:
     """The pilot's runs: the named conditions of the profile on the pilot's seeds."""
-    from uarl import pipeline
     from uarl.stages import Stages
 
     stages = Stages(spec["profile"], dict(spec.get("overrides") or {}))
@@ -93,15 +88,10 @@ def _pilot_study(study, spec: dict):
 
 def recorded_specs(spec: dict) -> list:
     """The pilot's runs that have a committed record, from the records alone (no build folder)."""
-    from uarl import records
-
     return records.some_recorded_specs(_pilot_study(study_of(spec), spec), _paths(False))
 
 
 def run(name: str, workers: int = 0) -> None:
-    from uarl import records
-    from uarl.rl import fanout
-
     runs = specs_of(load(name))
     todo = records.plan(runs)
     print(f"pilot {name}: {len(runs)} runs, {len(runs) - len(todo)} recorded, {len(todo)} to train")
@@ -113,8 +103,6 @@ def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     the paired spread of log(a / b) of the mean collision speed."""
     from uarl.analysis import study as st
     from uarl.analysis.edition import on_policy_g
-    from uarl.rl import logs
-
     spec = load(name)
     runs = recorded_specs(spec)
     if not runs:

@@ -29,10 +29,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
+import yaml
 
-from uarl import artifacts
-from uarl.procedures import constraint
+from uarl import artifacts, config, pipeline, records
 from uarl.paths import BUILD, ROOT
+from uarl.procedures import constraint
+from uarl.rl import fanout
 
 TUNING = ROOT / "results" / "tuning"
 ROUNDS = TUNING / "rounds"
@@ -52,10 +54,6 @@ def _fail(msg: str) -> None:
 
 def load_round(name: str) -> dict:
     """The round file, checked: seeds >= MIN_SEED, unique configuration names, overrides valid."""
-    import yaml
-
-    from uarl import config
-
     path = ROUNDS / f"{name}.yaml"
     if not path.exists():
         known = sorted(p.stem for p in ROUNDS.glob("*.yaml"))
@@ -95,8 +93,6 @@ def overrides_of(round_spec: dict, cfg: dict) -> dict:
 
 def study_of(round_spec: dict, cfg: dict, source: str = "round"):
     """The configuration's study (``overrides_of`` on the paper profile), validated."""
-    from uarl import config
-
     try:
         return config.load(BASE_PROFILE, overrides_of(round_spec, cfg))
     except config.ConfigError as e:
@@ -109,7 +105,6 @@ def tuning_paths(require_clean: bool = True) -> SimpleNamespace:
 
 def specs_of(round_spec: dict, require_clean: bool = True) -> list[tuple[str, object]]:
     """(config name, RunSpec) of every run of the round, reading the paper profile's IL networks."""
-    from uarl import pipeline
     from uarl.stages import Stages
 
     out = []
@@ -135,9 +130,6 @@ def write_index(round_name: str, named) -> None:
 
 
 def run_round(round_name: str, workers: int = 0) -> None:
-    from uarl import records
-    from uarl.rl import fanout
-
     spec = load_round(round_name)
     named = specs_of(spec)
     write_index(round_name, named)
@@ -153,8 +145,6 @@ def run_round(round_name: str, workers: int = 0) -> None:
 # --------------------------------------------------------------------------------------
 def recorded_runs() -> pd.DataFrame:
     """The index's runs that have a verified record (by their manifest's key and files' hashes)."""
-    from uarl import records
-
     if not INDEX.exists():
         return pd.DataFrame(columns=["round", "config", "seed", "run"])
     index = pd.read_csv(INDEX)
@@ -185,8 +175,6 @@ def run_summary(d: Path, total_steps: int) -> dict:
 
 def round_rule(name: str) -> int:
     """The ``RULE.md`` version a round is scored by (its file's ``rule``; 1 for the rounds before version 2)."""
-    import yaml
-
     path = ROUNDS / f"{name}.yaml"
     return int((yaml.safe_load(path.read_text()) or {}).get("rule", 1)) if path.exists() else 1
 

@@ -27,7 +27,9 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from uarl import artifacts
 from uarl.analysis.stats import auroc_ranks
+from uarl.rl import algos
 
 GROUND_TRUTH = ("speed", "gap", "ttc", "lateral_offset")
 """Signals from the simulator, evaluated beside the image-based estimators."""
@@ -85,8 +87,6 @@ class TrainedPolicy:
             _POLICIES[key] = (algos.get(algo).load(model_path, device="cpu"), ILFeatures(il_dir, "cpu", dtype=encoder_dtype)
                                 if il_dir else None)
         (self.model, self.encoder), self.noise, self.rng = _POLICIES[key], float(noise), rng
-        from uarl.rl import algos
-
         self.by_noise = algos.get(algo).explores_by_noise
         self.previous_action = bool(previous_action)
         self._prev = np.zeros(2, dtype=np.float32)
@@ -218,8 +218,6 @@ def compute_signal_draws(estimators: dict, images: np.ndarray, infos: list[dict]
 
 def save_draws(path, draws: dict[str, np.ndarray]) -> None:
     """The draws as a gzipped CSV, one column ``<signal>__<draw>`` per draw (byte-stable: no mtime)."""
-    from uarl import artifacts
-
     frame = pd.DataFrame({f"{name}__{d}": v[d] for name, v in draws.items() for d in range(len(v))})
     with artifacts.atomic_path(path) as tmp:
         frame.to_csv(tmp, index=False, float_format="%.6g", compression={"method": "gzip", "mtime": 0})

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from importlib import import_module
 from typing import Callable
 
+import numpy as np
+
 DEFAULT = "ddpg"
 
 
@@ -31,7 +33,6 @@ def _common(spec, venv, device) -> dict:
 
 
 def _noise(spec, venv):
-    import numpy as np
     from stable_baselines3.common.noise import NormalActionNoise
 
     a, n_actions = spec.study.algo, venv.action_space.shape[0]

@@ -23,6 +23,9 @@ from typing import Callable, Iterable
 
 import numpy as np
 import pandas as pd
+from tqdm import tqdm
+
+from uarl import artifacts, records
 
 EVAL_SEED = 900_000
 """Env seed of evaluation episode 0 (disjoint from every training seed: those are drawn by SB3 from the run seed)."""
@@ -263,8 +266,6 @@ def goal(table: pd.DataFrame, train_maps, heldout_map: str, rule: int = 1) -> di
 
 def reference(study, il_dir, progress: bool = True) -> pd.DataFrame:
     """The expert, the IL policy and the random policy on the study's fixed evaluation episodes."""
-    from tqdm import tqdm
-
     maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
     n = study.competence.episodes_per_map
     policies = [ExpertPolicy(), ILPolicy(il_dir), RandomPolicy()]
@@ -280,7 +281,6 @@ def reference_artifact(S, progress: bool = True):
     here where the IL networks are (reused while their weights and the parameters stay) and, for a publishing
     profile, committed beside its records (``results/<profile>/competence/``); without the IL networks (a
     fresh clone's ``make figures``) that committed copy. ``ArtifactError`` says what is missing."""
-    from uarl import artifacts, records
     from uarl.artifacts import ArtifactError
 
     study, P = S.study, S.P
@@ -306,8 +306,6 @@ def reference_artifact(S, progress: bool = True):
 def run_evaluations(sources: list[tuple[str, object]]) -> pd.DataFrame | None:
     """The ``evaluation.csv`` of each (label, run folder), relabelled ``policy=label`` with the run's ``seed``
     (None: no source)."""
-    from uarl import artifacts
-
     out = []
     for label, d in sources:
         ev = pd.read_csv(d / "evaluation.csv")
@@ -337,8 +335,6 @@ def plot(t: pd.DataFrame, path, title: str = "") -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from uarl import artifacts
 
     maps = list(dict.fromkeys(t["map"]))
     policies = list(dict.fromkeys(t["policy"]))

@@ -5,13 +5,18 @@ same identities, same logs; ``preflight`` refuses, before any run starts, what w
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing as mp
 import os
+import threading
 import time
+import warnings
 from pathlib import Path
 
-from uarl import artifacts
+from tqdm import tqdm
+
+from uarl import artifacts, records
 from uarl.pipeline import RunSpec
 from uarl.rl.logs import PROGRESS
 from uarl.rl.train import run
@@ -53,11 +58,8 @@ def bf16_params(spec: RunSpec) -> list[str]:
 def preflight(runs: list[RunSpec]) -> None:
     """What would fail every run a few seconds in, refused before any starts (one line naming the parameter);
     what would only make them slow (bf16 asked for on a device without bf16 units), said in one warning."""
-    import warnings
-
     import torch
 
-    from uarl import artifacts
     from uarl.imitation.model import require_compiler
     from uarl.precision import native_bf16
 
@@ -83,8 +85,6 @@ def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backen
     is retried (``max_retries``) and resumes from its run's last checkpoint. Both backends
     run the same ``run(spec)``: same identities, same logs.
     """
-    from tqdm import tqdm
-
     names = [r.artifact.dir.name for r in runs]
     if len(set(names)) != len(names):
         raise ValueError(f"runs must be distinct: {names}")
@@ -146,8 +146,6 @@ def _ray_job(spec: RunSpec) -> tuple[str, str]:
 
 
 def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) -> list[Path]:
-    import contextlib
-
     import ray
 
     from uarl.reaper import Reaper
@@ -198,10 +196,6 @@ def train_and_record(todo, runs, *, poll_s: float = 20.0, **run_all_kwargs) -> N
     """Train ``todo`` (``run_all``) and export every run of ``runs`` to its record as soon as
     it is complete (a watcher thread, every ``poll_s`` seconds, and once at the end), so that a
     study cut short (a session that ends, a machine taken back) keeps every run that finished."""
-    import threading
-
-    from uarl import records
-
     done: set[str] = set()  # exported in this call: not hashed again at every poll
 
     def export_finished() -> None:

@@ -17,6 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from tqdm import tqdm
+
+from uarl import artifacts
 
 SIGNALS = {"speed": None, "mc_dropout": {"p": 0.3, "N": 20}, "oracle": {}, "mahalanobis": {}}
 """Each gate signal and the parameters of its risk estimator (``uarl.risk.estimators``; None: the speed alone)."""
@@ -32,8 +35,8 @@ class Signal:
             raise ValueError(f"signal={name!r}: allowed {list(SIGNALS)}")
         self.name, self.estimator = name, None
         if SIGNALS[name] is not None:
-            from uarl.rl.crn import private
             from uarl.risk.estimators import build
+            from uarl.rl.crn import private
 
             params = SIGNALS[name]
             # its dropout masks from a stream of its own: the policy's deterministic actions never depend on them
@@ -85,8 +88,6 @@ def outcomes(episodes: pd.DataFrame) -> dict:
 def sweep(policy, signals: dict, shares, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
           progress: bool = True) -> pd.DataFrame:
     """Every signal's gate at every share: one row per (signal, share), share 0 the ungated policy."""
-    from tqdm import tqdm
-
     shares = sorted(float(s) for s in shares)
     if not shares or shares[0] <= 0 or shares[-1] >= 1:
         raise ValueError(f"shares={shares}: give shares of states in (0, 1) for the gates to fire on")
@@ -111,8 +112,6 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from uarl import artifacts
 
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     style = {"speed": ("k", "--"), "mc_dropout": ("#e76f51", "-"), "oracle": ("#d62828", ":"), "mahalanobis": ("#2a9d8f", "-.")}

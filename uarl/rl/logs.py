@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from uarl import artifacts
+from uarl import artifacts, records
 
 EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
 DIAGNOSTICS, STEPS = "diagnostics.csv", "steps.parquet"
@@ -113,8 +113,6 @@ def load_evaluations(runs: list) -> pd.DataFrame | None:
 
 def log_dirs(runs: list) -> list[Path]:
     """Where each run's verified logs are: its committed record, else its artifact folder (``records.source``)."""
-    from uarl import records
-
     if not runs:
         raise ValueError("no runs named: give at least one condition and one seed")
     dirs, missing = [], []

@@ -20,6 +20,7 @@ the model and its replay buffer:
 
 from __future__ import annotations
 
+import copy
 import random
 
 import gymnasium as gym
@@ -86,8 +87,6 @@ def _vec_layers(venv):
 
 def _stateful(obj) -> dict:
     """An object's declared resume state (``RESUME_STATE``: attribute names), copied."""
-    import copy
-
     return {k: copy.deepcopy(getattr(obj, k)) for k in getattr(type(obj), "RESUME_STATE", ())}
 
 

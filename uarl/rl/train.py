@@ -39,7 +39,9 @@ Files of a run, in its artifact folder ``build/<profile>/rl/<condition>_seed<k>-
 
 from __future__ import annotations
 
+import io
 import os
+import pickle
 import shutil
 import time
 from pathlib import Path
@@ -47,10 +49,10 @@ from pathlib import Path
 import pandas as pd
 
 from uarl import artifacts
+from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
 from uarl.rl import algos
 from uarl.rl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, EVALUATION, PROGRESS, STATE, STEP_COLUMNS,  # noqa: F401
-                       STEPS, read_steps, write_steps)
-from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
+                          STEPS, read_steps, write_steps)
 from uarl.rl.runlog import RunLogger, replay_diagnostics, write_csv  # noqa: F401 - the logger of one run
 
 
@@ -60,12 +62,10 @@ from uarl.rl.runlog import RunLogger, replay_diagnostics, write_csv  # noqa: F40
 def make_estimator(spec: RunSpec):
     if spec.condition.risk is None:
         return None
-    from pathlib import Path as _P
-
     from uarl.risk.estimators import RiskContext, build
 
-    ctx = RiskContext(il_dir=_P(spec.input_dirs["imitation"]) if "imitation" in spec.input_dirs else None,
-                      calibration_dir=_P(spec.input_dirs["calibration"]) if "calibration" in spec.input_dirs else None,
+    ctx = RiskContext(il_dir=Path(spec.input_dirs["imitation"]) if "imitation" in spec.input_dirs else None,
+                      calibration_dir=Path(spec.input_dirs["calibration"]) if "calibration" in spec.input_dirs else None,
                       seed=spec.seed, device=spec.study.run.device)
     return build(spec.condition.risk.estimator, spec.condition.risk.params, ctx)
 
@@ -158,8 +158,6 @@ POLICY = "policy.pt"
 def save_policy(model, spec: RunSpec, path: Path) -> None:
     """The actor's state dict as a torch archive written from memory (its bytes depend on the weights only, not
     on a temporary file's name)."""
-    import io
-
     import torch
 
     buf = io.BytesIO()
@@ -281,8 +279,6 @@ class RunState:
         return rs
 
     def checkpoint(self, step: int) -> None:
-        import pickle
-
         from uarl.rl import crn, resume
 
         model, ckpt = self.model, self.ckpt
