@@ -21,6 +21,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field
 
+from uarl.artifacts import canonical
+
 COMPONENTS: dict[str, tuple[int, str]] = {
     # component: (version, what it covers)
     "scenario": (1, "uarl/scenario/sim.py: maps, traffic, parked cars, vehicle physics, camera, waypoints, termination, info"),
@@ -126,8 +128,6 @@ def neutral(default, *, old=None, **field_kwargs):
     """A pydantic ``Field`` for an option added after records exist: while it holds ``old``
     (the value that reproduces the behaviour from before the option existed; its default if
     not given) it is left out of every identity, so adding it keeps every key."""
-    from uarl.artifacts import canonical
-
     return Field(default, json_schema_extra={NEUTRAL: canonical(default if old is None else old)}, **field_kwargs)
 
 
@@ -142,8 +142,6 @@ def identity(obj, exclude: frozenset | set = frozenset()):
     """``obj`` (a pydantic model, or a structure of them) as its identity sees it: its JSON
     dump without the fields that hold their neutral value (``neutral``). A model may define
     ``__identity__()`` to say how its parts enter (e.g. an estimator's validated parameters)."""
-    from uarl.artifacts import canonical
-
     if isinstance(obj, BaseModel):
         if hasattr(obj, "__identity__") and not exclude:
             return obj.__identity__()
@@ -157,8 +155,6 @@ def identity(obj, exclude: frozenset | set = frozenset()):
 
 def fields_identity(obj, exclude: frozenset | set = frozenset()) -> dict:
     """A pydantic model's fields as ``identity`` sees them (without ``exclude`` and neutral values)."""
-    from uarl.artifacts import canonical
-
     out = {}
     for name, f in type(obj).model_fields.items():
         if name in exclude:

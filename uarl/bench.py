@@ -20,6 +20,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from uarl import artifacts, config
+from uarl.plumbing import device
 from uarl.rl import train as rl
 
 
@@ -283,7 +284,6 @@ def main(argv: list[str]) -> int:
     import torch
 
     from uarl.paths import ROOT
-    from uarl.plumbing import device
     from uarl.precision import native_bf16
 
     names = argv or list(SECTIONS)

@@ -34,9 +34,12 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from uarl.behaviour import neutral  # noqa: F401 - options added after records exist (see uarl.behaviour)
+from uarl.artifacts import canonical
+from uarl.behaviour import (fields_identity, identity,  # noqa: F401 - options added after records exist (see uarl.behaviour)
+                            neutral, neutral_old)
 from uarl.numbers import DropoutP, Int, NonNegInt, NonNegReal, PosInt, PosReal, Prob, Real
 from uarl.paths import ROOT
+from uarl.precision import resolve_dtype
 from uarl.scenario import MAP_NAMES, MIN_IMAGE_SIZE, SCENARIO
 
 PARAMS = ROOT / "params"
@@ -101,8 +104,6 @@ class EnvConfig(Section):
 
     def env_kwargs(self, duration: float) -> dict:
         """The scenario's keys of ``uarl/Town-v0`` (options at their neutral value left to the env's same default)."""
-        from uarl.behaviour import identity
-
         mine = identity(self)
         return {"duration": float(duration), **{k: mine[k] for k in SCENARIO if k in mine and k != "duration"}}
 
@@ -214,7 +215,6 @@ class CalibrationConfig(Section):
 
     @model_validator(mode="after")
     def _precision(self) -> "CalibrationConfig":
-        from uarl.precision import resolve_dtype
         from uarl.risk.estimators import REGISTRY
 
         precisions = REGISTRY[self.estimator].precisions
@@ -229,7 +229,6 @@ class CalibrationConfig(Section):
         return self
 
     def __identity__(self) -> dict:
-        from uarl.behaviour import fields_identity
         from uarl.risk.estimators import REGISTRY
 
         return fields_identity(self, exclude={"dtype"} if len(REGISTRY[self.estimator].precisions) == 1 else set())
@@ -257,7 +256,6 @@ class RiskSpec(Section):
 
     def __identity__(self) -> dict:
         """In an identity: the estimator and its parameters without options at their neutral value."""
-        from uarl.behaviour import identity
         from uarl.risk.estimators import REGISTRY
 
         return {"estimator": self.estimator, "params": identity(REGISTRY[self.estimator].Params(**self.params))}
@@ -295,8 +293,6 @@ class Condition(Section):
         return REGISTRY[self.risk.estimator].role
 
     def __identity__(self) -> dict:
-        from uarl.behaviour import identity
-
         return {"name": self.name, "risk": identity(self.risk), "l_risk": self.l_risk}
 
     @model_validator(mode="after")
@@ -424,8 +420,6 @@ class AlgoConfig(Section):
 
     @model_validator(mode="after")
     def _applies(self) -> "AlgoConfig":
-        from uarl.precision import resolve_dtype
-
         if self.encoder_dtype == "auto":  # this machine's precision (CNN encoders: not used, the old value)
             object.__setattr__(self, "encoder_dtype", resolve_dtype("auto") if self.encoder == "il_features" else _old_value(
                 type(self).model_fields["encoder_dtype"]))
@@ -444,8 +438,6 @@ class AlgoConfig(Section):
         return self
 
     def __identity__(self) -> dict:
-        from uarl.behaviour import fields_identity
-
         return fields_identity(self, exclude={f for f, a in ALGO_ONLY.items() if self.name not in a}
                                | (set(IL_FEATURES_ONLY) if self.encoder != "il_features" else set()))
 
@@ -456,8 +448,6 @@ IL_FEATURES_ONLY = ("encoder_compile", "encoder_dtype")
 
 def _old_value(field):
     """An option's value from before it existed (``neutral``'s ``old``), else its default."""
-    from uarl.behaviour import neutral_old
-
     declared, old = neutral_old(field)
     return old if declared else field.default
 
@@ -828,9 +818,6 @@ def _legacy_options(spec: dict, source: str, recorded: bool) -> dict:
 def _changed_defaults() -> dict[str, dict[str, Any]]:
     """Section -> {option: old value} for every option whose default moved away from the value that reproduces the
     behaviour from before (``neutral(new, old=...)``): what a record written before the move means by leaving it out."""
-    from uarl.artifacts import canonical
-    from uarl.behaviour import neutral_old
-
     out: dict[str, dict[str, Any]] = {}
     for section, f in Study.model_fields.items():
         model = f.annotation

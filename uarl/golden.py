@@ -40,7 +40,8 @@ import pandas as pd
 from tqdm import tqdm
 
 from uarl import artifacts, behaviour, config, pipeline
-from uarl.config import EDITION2_NUMERICS
+from uarl.artifacts import Artifact
+from uarl.config import EDITION2_NUMERICS, ILConfig
 from uarl.paths import ROOT
 from uarl.risk import estimators as risk
 from uarl.rl import train as rl
@@ -109,7 +110,6 @@ def tiny_il(d: Path, members: int = 2, image_size: int = 64, seed: int = 0) -> P
     networks (width 8) and a risk calibration on random images (in ``d/calibration``)."""
     import torch
 
-    from uarl.config import ILConfig
     from uarl.imitation import train as imitation
     from uarl.imitation.model import ResNet18Dropout
 
@@ -129,8 +129,6 @@ def tiny_il(d: Path, members: int = 2, image_size: int = 64, seed: int = 0) -> P
 
 
 def _inputs(work: Path):
-    from uarl.artifacts import Artifact
-
     il = Artifact(root=work / "il", name="il", kind="imitation", params={"seed": 0}, behaviour=behaviour.versions(["il_network"]))
     il.ensure(lambda d: tiny_il(d, members=1) and None)
     cal = Artifact(root=work / "cal", name="calibration", kind="risk_calibration", params={"seed": 0})

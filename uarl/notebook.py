@@ -20,6 +20,8 @@ from pathlib import Path
 
 from uarl import artifacts, config
 from uarl import paths as paths_module
+from uarl.artifacts import ArtifactError
+from uarl.config import ConfigError, parse_override
 from uarl.paths import ROOT, paths
 
 NOTEBOOKS = ROOT / "notebooks"
@@ -133,9 +135,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from nbclient.exceptions import DeadKernelError
     from papermill.exceptions import PapermillExecutionError
-
-    from uarl.artifacts import ArtifactError
-    from uarl.config import ConfigError, parse_override
 
     names = [k for k, _ in args.param]
     twice = sorted({k for k in names if names.count(k) > 1})

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from uarl import artifacts
 from uarl import behaviour as B
-from uarl.artifacts import Artifact
+from uarl.artifacts import Artifact, digest
 from uarl.behaviour import identity
 from uarl.config import Condition, Study
 from uarl.paths import Paths
@@ -80,8 +80,6 @@ def upstream_key(study: Study) -> str:
     """What the study's parameters say of the artifacts its runs read (data, IL networks,
     calibration): their parameters and behaviour versions, not their content, so the same on
     every machine. ``uarl.records`` maps it to the inputs' identities the committed runs used."""
-    from uarl.artifacts import digest
-
     return digest({"dataset": [dataset_params(study), B.versions(B.DATASET)],
                    "imitation": [imitation_params(study), B.versions(B.IMITATION)],
                    "calibration": [calibration_params(study), B.versions(calibration_components(study))]})[:12]

@@ -26,6 +26,7 @@ import yaml
 
 from uarl import config
 from uarl.analysis import prereg
+from uarl.artifacts import atomic_path
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"(<!-- uarl:(?P<name>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /uarl:(?P=name) -->)", re.S)
@@ -319,8 +320,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     docs = ({args.readme: args.figures or lead_figures()} if args.readme else
             {ROOT / d: (ROOT / f if f else lead_figures()) for d, f in DOCUMENTS.items()})
-    from uarl.artifacts import atomic_path
-
     bad = 0
     for doc, figures in docs.items():
         if args.check:

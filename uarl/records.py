@@ -25,7 +25,7 @@ import shutil
 from pathlib import Path
 
 from uarl import artifacts, behaviour, pipeline
-from uarl.artifacts import MANIFEST, ArtifactError
+from uarl.artifacts import MANIFEST, Artifact, ArtifactError
 
 RECORD_FILES = (MANIFEST, "episodes.csv", "collisions.csv", "diagnostics.csv", "steps.parquet", "progress.json")
 OPTIONAL_RECORD_FILES = ("evaluation.csv", "policy.pt")
@@ -335,8 +335,6 @@ def committed_upstream(study, root, kind: str):
     """The committed upstream artifact of ``kind`` for this study's upstream key (``_upstream_holding``),
     verified (same parameters and behaviour versions as this study's, every file as its manifest lists),
     or None."""
-    from uarl.artifacts import Artifact
-
     found = _upstream_holding(study, root, kind)
     if found is None:
         return None
@@ -366,8 +364,6 @@ def perception_root() -> Path:
 def committed_perception(art):
     """The committed copy of the perception artifact ``art`` (same key: the key names its parameters and
     behaviour versions only), verified; None if there is none."""
-    from uarl.artifacts import Artifact
-
     target = perception_root() / art.dir.name
     if not (target / MANIFEST).exists():
         return None

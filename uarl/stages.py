@@ -7,7 +7,10 @@ from functools import cached_property
 import pandas as pd
 
 from uarl import artifacts, config, pipeline, records
-from uarl.artifacts import Artifact
+from uarl.artifacts import Artifact, ArtifactError
+from uarl.behaviour import identity
+from uarl.paths import paths
+from uarl.risk.estimators import RiskContext
 
 
 class Stages:
@@ -15,8 +18,6 @@ class Stages:
     access, each upstream artifact (so a notebook asks only for what exists by its turn)."""
 
     def __init__(self, profile: str, overrides: dict | None = None) -> None:
-        from uarl.paths import paths
-
         self.study = config.load(profile, overrides)  # validated before any work
         self.P = paths(profile)
         self.P.figures.mkdir(parents=True, exist_ok=True)
@@ -29,8 +30,6 @@ class Stages:
         """The build's artifact where it is here; else the committed copy for this study's upstream
         parameters (``records.committed_upstream``: another machine's data and weights, verified);
         else the build's, to be made."""
-        from uarl.artifacts import ArtifactError
-
         try:
             built = build()
             if built.is_valid():
@@ -65,8 +64,6 @@ class Stages:
 
     def signal_context(self):
         """What the risk study's estimators read (04, 06): the IL networks, the calibration, the dataset where needed."""
-        from uarl.risk.estimators import RiskContext
-
         data = self.signal_data
         return RiskContext(il_dir=self.il.dir, calibration_dir=self.calib.dir, dataset_dir=data.dir if data else None,
                            seed=self.study.seed, device=self.study.il.device)
@@ -113,8 +110,6 @@ class Stages:
 
     def _inputs_here(self) -> bool:
         """The runs' upstream artifacts are here (built, or committed beside the records)."""
-        from uarl.artifacts import ArtifactError
-
         try:
             return (("imitation" not in self.needs and "calibration" not in self.needs or self.il.is_valid())
                     and ("calibration" not in self.needs or self.calib.is_valid())
@@ -145,9 +140,6 @@ def published_table(study, P, notebook: str, filename: str):
     (``figures/manifests/<notebook>.json``) lists it with this file's hash and was made with this
     study's parameters in every section that determines it, without overrides. Returns
     ``(DataFrame, {"file", "sha256", "notebook"})``; raises ``ArtifactError`` saying why not."""
-    from uarl.artifacts import ArtifactError
-    from uarl.behaviour import identity
-
     path, man_path = P.figures / filename, P.figures / "manifests" / f"{notebook}.json"
     if not path.exists() or not man_path.exists():
         raise ArtifactError(f"{path}: not published (run notebooks/{notebook} first)")

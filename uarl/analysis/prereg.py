@@ -28,7 +28,7 @@ import numpy as np
 
 from uarl import artifacts, config
 from uarl.artifacts import ArtifactError
-from uarl.paths import ROOT
+from uarl.paths import ROOT, paths
 from uarl.rl import algos
 
 FILE = "prereg.md"
@@ -275,8 +275,6 @@ def check_records(prereg_commit: str, manifests: list[dict]) -> list[str]:
 
 
 def main(argv=None) -> int:
-    from uarl.paths import paths
-
     ap = argparse.ArgumentParser(prog="python -m uarl.analysis.prereg", description=__doc__.split("\n")[0])
     ap.add_argument("--profile", default="paper")
     ap.add_argument("--check", action="store_true", help="0 when the file is today's protocol and committed")

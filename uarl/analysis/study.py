@@ -30,6 +30,7 @@ from scipy import stats as sps
 
 from uarl import artifacts
 from uarl.analysis import paper
+from uarl.artifacts import ArtifactError, digest
 from uarl.rl import logs
 
 METRICS = {
@@ -387,8 +388,6 @@ def examples_home(P, overrides: dict, runs):
     profile's own study; for an experiment (any override: another dropout rate, a subset of the seeds) a build
     folder named by its runs' identities, so that it never re-selects, or is checked against, the examples every
     study of the profile shares."""
-    from uarl.artifacts import digest
-
     if not overrides:
         return Path(P.records).parent / "examples"
     return Path(P.root) / "examples" / digest(sorted(r.artifact.key for r in runs))[:12]
@@ -409,8 +408,6 @@ def save_examples(examples: dict[str, dict], directory) -> None:
 
 def load_examples(directory, runs) -> dict[str, dict]:
     """The committed examples, each checked to come from one of ``runs`` (same run identity)."""
-    from uarl.artifacts import ArtifactError
-
     keys = {r.artifact.key for r in runs}
     out = {}
     for f in sorted(Path(directory).glob("*.npz")):

@@ -46,7 +46,7 @@ def member_history(k: int) -> str:
 
 import multiprocessing as mp
 
-from uarl.plumbing import seed_everything  # noqa: E402,F401 - seeding (uarl.plumbing)
+from uarl.plumbing import die_with_parent, seed_everything  # noqa: E402,F401 - seeding (uarl.plumbing)
 
 
 def split_by_episode(samples: pd.DataFrame, kept: np.ndarray, heldout_map: str, val_fraction: float, seed: int) -> dict[str, np.ndarray]:
@@ -220,8 +220,6 @@ def train_ensemble(cfg: ILConfig, seed: int, demos_path: str | os.PathLike, spli
                    out_dir: str | os.PathLike, progress: bool = True) -> dict:
     """Train the ``cfg.ensemble_size`` members (seeds seed, seed+1, ...), up to ``cfg.workers``
     at a time in processes that die with their parent; returns each member's metrics."""
-    from uarl.plumbing import die_with_parent
-
     k = cfg.ensemble_size
     workers = min(cfg.workers or os.cpu_count() or 1, k)
     jobs = [(cfg, seed + m, str(demos_path), splits, str(out_dir), m, progress and workers == 1) for m in range(k)]

@@ -12,11 +12,10 @@ import argparse
 import sys
 
 from uarl import artifacts, config, records
+from uarl.artifacts import ArtifactError
 
 
 def main(argv=None) -> int:
-    from uarl.artifacts import ArtifactError
-
     ap = argparse.ArgumentParser(prog="python -m uarl.perception", description=__doc__.split("\n")[0])
     ap.add_argument("cmd", choices=["build"])
     ap.add_argument("--profile", default="smoke")

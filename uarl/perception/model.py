@@ -22,6 +22,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from uarl import artifacts
+from uarl.plumbing import device as pick
 from uarl.scenario import affordances as A
 
 MODEL = "perception.pt"
@@ -184,8 +185,6 @@ class PerceptionEncoder:
     def __init__(self, perception_dir, device: str = "auto") -> None:
         import torch
 
-        from uarl.plumbing import device as pick
-
         self.device = pick(device)
         self.model = load(Path(perception_dir) / MODEL, self.device)
         self.dim = len(A.NAMES)
@@ -204,8 +203,6 @@ def build(study, d, progress: bool = True) -> None:
     import torch
 
     from uarl.perception.data import Rollouts, collect
-    from uarl.plumbing import device as pick
-
     p = study.perception
     data, summaries = collect(Rollouts.of(study), progress=progress)
     idx = split(data, study.env.train_maps, p.val_fraction, study.seed)

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from uarl import artifacts
 from uarl.procedures import tuning
+from uarl.procedures.deployment import tuning_policies
 from uarl.rl import competence
 
 STANDING_SPEED = 0.5
@@ -90,8 +91,6 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
 
 def main(argv=None) -> int:
     """``python -m uarl.procedures.anatomy ROUND CONFIG``: the anatomy of that configuration's evaluation episodes."""
-    from uarl.procedures.deployment import tuning_policies
-
     ap = argparse.ArgumentParser(prog="python -m uarl.procedures.anatomy", description=__doc__.split("\n")[0])
     ap.add_argument("round")
     ap.add_argument("config")

@@ -12,16 +12,17 @@ import pandas as pd
 
 from uarl import artifacts
 from uarl.procedures import tuning
+from uarl.risk.estimators import RiskContext
 from uarl.rl import algos
 from uarl.rl import train as rl
+from uarl.rl.competence import AgentPolicy
 from uarl.rl.gate import Signal, plot, sweep
+from uarl.stages import Stages
 
 
 def tuning_policies(round_name: str, config_name: str, seeds=None):
     """(run name, competence.AgentPolicy) of a tuning configuration's runs: each final policy from its record's
     ``policy.pt``, else from this machine's build (``final_model.zip``)."""
-    from uarl.rl.competence import AgentPolicy
-
     out = []
     for name, spec in tuning.specs_of(tuning.load_round(round_name), require_clean=False):
         if name != config_name or (seeds is not None and spec.seed not in seeds):
@@ -46,9 +47,6 @@ def tuning_policies(round_name: str, config_name: str, seeds=None):
 def main(argv=None) -> int:
     """``python -m uarl.procedures.deployment ROUND CONFIG``: every gate on that tuning configuration's final policies, into
     ``results/tuning/gate/<round>_<config>.{csv,md,png}``."""
-    from uarl.risk.estimators import RiskContext
-    from uarl.stages import Stages
-
     ap = argparse.ArgumentParser(prog="python -m uarl.procedures.deployment", description=__doc__.split("\n")[0])
     ap.add_argument("round")
     ap.add_argument("config")

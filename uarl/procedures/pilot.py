@@ -32,6 +32,7 @@ import yaml
 from uarl import artifacts, config, pipeline, records
 from uarl.paths import BUILD, ROOT
 from uarl.rl import fanout, logs
+from uarl.stages import Stages
 
 PILOT = ROOT / "results" / "pilot"
 ROUNDS = PILOT / "rounds"
@@ -68,8 +69,6 @@ def study_of(spec: dict, source: str = "pilot"):
 
 def specs_of(spec: dict, require_clean: bool = True) -> list:
     """The pilot's runs: the named conditions of the profile on the pilot's seeds."""
-    from uarl.stages import Stages
-
     stages = Stages(spec["profile"], dict(spec.get("overrides") or {}))
     study = _pilot_study(stages.study, spec)
     needs_calib = any("calibration" in pipeline.input_names(c, study.algo.encoder) for c in study.conditions)

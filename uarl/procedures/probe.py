@@ -30,6 +30,7 @@ import pandas as pd
 
 from uarl import artifacts
 from uarl.paths import ROOT
+from uarl.stages import Stages
 
 OUT = ROOT / "results" / "tuning"
 NAME = "feature_probe"
@@ -147,8 +148,6 @@ def run(profile: str, episodes_per_map: int, folds: int = 5, workers: int = 0, o
     (from a committed work tree only where ``require_clean``: the manifest names the commit). ``il``: the IL
     artifact whose features are read (default: the profile's, built)."""
     from uarl.risk import study as riskstudy
-    from uarl.stages import Stages
-
     if episodes_per_map < 1:
         raise ValueError(f"episodes_per_map={episodes_per_map}: allowed >= 1")
     if folds < 2:

@@ -35,6 +35,8 @@ from uarl import artifacts, config, pipeline, records
 from uarl.paths import BUILD, ROOT
 from uarl.procedures import constraint
 from uarl.rl import fanout
+from uarl.rl.competence import goal, success, summarise
+from uarl.stages import Stages
 
 TUNING = ROOT / "results" / "tuning"
 ROUNDS = TUNING / "rounds"
@@ -105,8 +107,6 @@ def tuning_paths(require_clean: bool = True) -> SimpleNamespace:
 
 def specs_of(round_spec: dict, require_clean: bool = True) -> list[tuple[str, object]]:
     """(config name, RunSpec) of every run of the round, reading the paper profile's IL networks."""
-    from uarl.stages import Stages
-
     out = []
     for cfg in round_spec["configs"]:
         # the paper profile's IL networks (their key does not depend on the algo or run sections), or the
@@ -181,8 +181,6 @@ def round_rule(name: str) -> int:
 
 def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per (round, config): seeds, the evaluation's competence per map (pooled over seeds) and late-training rates."""
-    from uarl.rl.competence import goal, success, summarise
-
     runs = recorded_runs()
     if runs.empty:
         raise ValueError(f"no recorded tuning run under {RUNS} (python -m uarl.procedures.tuning run <round>)")

@@ -46,6 +46,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from uarl.behaviour import neutral
 from uarl.numbers import DropoutP, Int, PosInt, PosReal
+from uarl.plumbing import device
+from uarl.plumbing import device as pick
+from uarl.precision import resolve_dtype
 
 CALIBRATION, BANK = "calibration.json", "bank.npz"
 
@@ -148,8 +151,6 @@ def g_of_variance(var: np.ndarray) -> np.ndarray:
 
 def _load_il(ctx: RiskContext, member: int = 0):
     from uarl.imitation.train import load_member
-    from uarl.plumbing import device
-
     if ctx.il_dir is None:
         raise ValueError("this estimator needs the IL networks (made by 02_imitation)")
     return load_member(ctx.il_dir, member, device=device(ctx.device))[0]
@@ -205,8 +206,6 @@ class _MCFast(_Params):
 
     @model_validator(mode="after")
     def _resolved(self) -> "_MCFast":
-        from uarl.precision import resolve_dtype
-
         object.__setattr__(self, "dtype", resolve_dtype(self.dtype))
         return self
 
@@ -336,8 +335,6 @@ def untrained_network(architecture: dict, seed: int, device: str = "auto"):
     import torch
 
     from uarl.imitation.model import ResNet18Dropout
-    from uarl.plumbing import device as pick
-
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         model = ResNet18Dropout(architecture["dropout"], in_channels=architecture["in_channels"],

@@ -26,6 +26,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from uarl import artifacts, records
+from uarl.artifacts import ArtifactError
 
 EVAL_SEED = 900_000
 """Env seed of evaluation episode 0 (disjoint from every training seed: those are drawn by SB3 from the run seed)."""
@@ -281,8 +282,6 @@ def reference_artifact(S, progress: bool = True):
     here where the IL networks are (reused while their weights and the parameters stay) and, for a publishing
     profile, committed beside its records (``results/<profile>/competence/``); without the IL networks (a
     fresh clone's ``make figures``) that committed copy. ``ArtifactError`` says what is missing."""
-    from uarl.artifacts import ArtifactError
-
     study, P = S.study, S.P
     try:
         il = S.il if S.il.is_valid() else None

@@ -23,6 +23,9 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from uarl.plumbing import device as pick
+from uarl.scenario.affordances import affordances
+
 FEATURES = "features"
 
 
@@ -39,10 +42,8 @@ class ILFeatures:
         convolution, in bf16 and channels-last (other numerics: features within ~0.5% of float32's)."""
         import torch
 
-        from uarl.imitation.train import load_member
         from uarl.imitation.model import as_input, compile_inference, inference_copy
-        from uarl.plumbing import device as pick
-
+        from uarl.imitation.train import load_member
         if dtype not in self.DTYPES:
             raise ValueError(f"dtype={dtype!r}: allowed {list(self.DTYPES)} (algo.encoder_dtype)")
         self.device = pick(device)
@@ -202,8 +203,6 @@ class SimulatorAffordances(gym.ObservationWrapper):
         self.observation_space = gym.spaces.Dict({**env.observation_space.spaces, AFFORDANCES: affordance_space()})
 
     def observation(self, obs):
-        from uarl.scenario.affordances import affordances
-
         return {**obs, AFFORDANCES: affordances(self.env)}
 
 

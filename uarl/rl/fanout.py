@@ -18,6 +18,8 @@ from tqdm import tqdm
 
 from uarl import artifacts, records
 from uarl.pipeline import RunSpec
+from uarl.plumbing import device, die_with_parent
+from uarl.reaper import Reaper
 from uarl.rl.logs import PROGRESS
 from uarl.rl.train import run
 
@@ -107,8 +109,6 @@ def run_all(runs: list[RunSpec], workers: int = 0, progress: bool = True, backen
 
 
 def _run_all_local(runs, bars, total: int, workers: int) -> list[Path]:
-    from uarl.plumbing import die_with_parent
-
     cores = os.cpu_count() or 1
     workers = min(workers or cores, len(runs))
     threads = max(1, cores // workers)
@@ -139,16 +139,12 @@ RAY_NODES: dict[str, str] = {}
 def _ray_job(spec: RunSpec) -> tuple[str, str]:
     import ray
 
-    from uarl.plumbing import die_with_parent
-
     die_with_parent()
     return str(run(spec, threads=1)), ray.get_runtime_context().get_node_id()
 
 
 def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) -> list[Path]:
     import ray
-
-    from uarl.reaper import Reaper
 
     started = not ray.is_initialized()
     # a local Ray instance's daemons would outlive a kill -9 of this process: a watchdog reaps them
@@ -167,8 +163,6 @@ def _run_all_ray(runs, bars, total: int, address: str | None, max_retries: int) 
 
 
 def _ray_tasks(ray, runs, bars, total: int, max_retries: int, started: bool) -> list[Path]:
-    from uarl.plumbing import device
-
     try:
         gpus = 1 if device(runs[0].study.run.device).type == "cuda" else 0
         task = ray.remote(num_cpus=1, num_gpus=gpus, max_retries=max_retries)(_ray_job)

@@ -20,6 +20,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from uarl import artifacts
+from uarl.rl.competence import evaluate, success
 
 SIGNALS = {"speed": None, "mc_dropout": {"p": 0.3, "N": 20}, "oracle": {}, "mahalanobis": {}}
 """Each gate signal and the parameters of its risk estimator (``uarl.risk.estimators``; None: the speed alone)."""
@@ -69,15 +70,11 @@ def drive(policy, signal: Signal, maps, episodes_per_map: int, image_size: int, 
           threshold: float = np.inf) -> tuple[pd.DataFrame, np.ndarray]:
     """``policy`` on the fixed evaluation episodes (``competence.evaluate``), braking while ``signal`` > ``threshold``
     (inf: never). Returns one row per episode (with ``fired``) and every state's signal value."""
-    from uarl.rl.competence import evaluate
-
     gate = Gate(signal, threshold)
     return evaluate(policy, maps, episodes_per_map, image_size, env_kwargs, gate=gate), np.asarray(gate.values, dtype=np.float64)
 
 
 def outcomes(episodes: pd.DataFrame) -> dict:
-    from uarl.rl.competence import success
-
     km = max(float(episodes["distance"].clip(lower=0).sum()), 1e-9) / 1000.0
     return {"episodes": len(episodes), "collisions_per_km": float(episodes["collision"].sum()) / km,
             "damage_per_km": float(episodes["cost"].sum()) / km, "distance_per_episode": float(episodes["distance"].mean()),

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from uarl import artifacts, records
+from uarl.rl.competence import run_evaluations
 
 EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
 DIAGNOSTICS, STEPS = "diagnostics.csv", "steps.parquet"
@@ -106,8 +107,6 @@ def load_evaluations(runs: list) -> pd.DataFrame | None:
         missing = [r.name for r, p in have if not p.exists()]
         raise ValueError(f"evaluation.csv: missing for {len(missing)} of {len(have)} runs ({', '.join(missing[:5])}): "
                          "every run of one study evaluates itself or none does (run.eval_episodes_per_map)")
-    from uarl.rl.competence import run_evaluations
-
     return run_evaluations([(r.condition.name, p.parent) for r, p in present]).rename(columns={"policy": "condition"})
 
 

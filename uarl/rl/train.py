@@ -50,9 +50,11 @@ import pandas as pd
 
 from uarl import artifacts
 from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
+from uarl.plumbing import device, seed_everything
+from uarl.risk.estimators import RiskContext, build
 from uarl.rl import algos
-from uarl.rl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, EVALUATION, PROGRESS, STATE, STEP_COLUMNS,  # noqa: F401
-                          STEPS, read_steps, write_steps)
+from uarl.rl.logs import (CHECKPOINT_DIR, COLLISIONS, DIAGNOSTICS, EPISODES, EVALUATION, PROGRESS, STATE,  # noqa: F401
+                          STEP_COLUMNS, STEPS, read_steps, write_steps)
 from uarl.rl.runlog import RunLogger, replay_diagnostics, write_csv  # noqa: F401 - the logger of one run
 
 
@@ -62,8 +64,6 @@ from uarl.rl.runlog import RunLogger, replay_diagnostics, write_csv  # noqa: F40
 def make_estimator(spec: RunSpec):
     if spec.condition.risk is None:
         return None
-    from uarl.risk.estimators import RiskContext, build
-
     ctx = RiskContext(il_dir=Path(spec.input_dirs["imitation"]) if "imitation" in spec.input_dirs else None,
                       calibration_dir=Path(spec.input_dirs["calibration"]) if "calibration" in spec.input_dirs else None,
                       seed=spec.seed, device=spec.study.run.device)
@@ -193,8 +193,6 @@ def _estimator_of(venv):
 
 
 def _new_model(spec: RunSpec, venv):
-    from uarl.plumbing import device
-
     return algos.get(spec.algo).build(spec, venv, device(spec.study.run.device))
 
 
@@ -233,8 +231,6 @@ class RunState:
 
     @classmethod
     def open(cls, spec: RunSpec, staging: Path, facts: dict, t0: float) -> "RunState":
-        from uarl.plumbing import device, seed_everything
-
         state = _load_state(staging, spec.artifact.key)
         if state is None:  # nothing to resume: start clean
             for f in staging.iterdir():
