@@ -37,6 +37,23 @@ def test_a_gate_brakes_while_its_signal_is_high_and_the_sweep_matches_the_shares
     assert (tmp_path / "gate.png").stat().st_size > 1000
 
 
+def test_the_threshold_fires_on_the_share_asked_for_also_where_the_signal_ties():
+    rng = np.random.default_rng(0)
+    speeds = rng.uniform(0, 12, 1000)
+    tied = np.where(rng.random(1000) < 0.9, 0.0, rng.random(1000))  # 0 on 90% of the states, as the oracle's risk
+    for values in (tied, rng.random(1000)):
+        for share in (0.05, 0.1, 0.2, 0.5):
+            thr = gate.threshold(values, speeds, share)
+            fires = [(v, s) > thr for v, s in zip(values, speeds)]
+            assert sum(fires) == round(share * 1000), (share, thr)
+    # a plain quantile of the tied signal fires on 10% at any share above it: the 10% and 20% gates coincide
+    assert gate.threshold(tied, speeds, 0.1) != gate.threshold(tied, speeds, 0.2)
+    assert gate.threshold(tied, speeds, 0.0) == gate.NEVER and gate.threshold(tied, speeds, 1.0) == (-np.inf, -np.inf)
+    # among equal signals, the faster states brake first
+    thr = gate.threshold(tied, speeds, 0.2)
+    assert thr[0] == 0.0 and ((tied == 0) & (speeds > thr[1])).sum() == 200 - (tied > 0).sum()
+
+
 def test_an_unknown_signal_or_share_is_refused():
     with pytest.raises(ValueError, match="allowed"):
         gate.Signal("nope")

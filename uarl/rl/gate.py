@@ -6,9 +6,10 @@ threshold its action is replaced by braking (throttle at its minimum, its steeri
 (``SIGNALS``): the IL network's MC-dropout risk factor (``mc_dropout``: the paper's, ``tanh(sqrt(Var))``),
 the speed alone (``speed``: the placebo: braking when fast), the ground-truth time-to-collision risk
 (``oracle``: the positive control) and, where the IL training states are here, the single-pass Mahalanobis
-signal (``mahalanobis``). Each signal's thresholds are its quantiles on the ungated policy's own states, so
-that every gate fires on the same share of those states (``shares``); the share it then fires on while gated
-is reported beside. Outcomes per (signal, share): collisions and damage (the sum of v_impact^2) per km,
+signal (``mahalanobis``). Each signal's thresholds are set on the ungated policy's own states so that
+every gate fires on the same share of those states (``shares``; ``threshold``: states are ordered by the signal,
+ties broken by speed, so that a signal that is 0 on most states, as the oracle's is, still fires on the share
+asked for, its faster states first); the share it then fires on while gated is reported beside. Outcomes per (signal, share): collisions and damage (the sum of v_impact^2) per km,
 distance per episode, success rate (``competence.success``). A signal helps only where its curve of damage
 per km against distance lies below the speed gate's.
 """
@@ -49,17 +50,36 @@ class Signal:
         return float(np.asarray(self.estimator(obs["image"][None], [info]).g)[0])
 
 
-class Gate:
-    """Brakes (throttle ``BRAKE``, the steering kept) while ``signal`` > ``threshold``; keeps every state's signal
-    value and counts the steps it fired (``competence.evaluate``'s ``gate``)."""
+NEVER = (np.inf, np.inf)
+"""The threshold of a gate that never fires."""
 
-    def __init__(self, signal: Signal, threshold: float = np.inf) -> None:
-        self.signal, self.threshold, self.values, self.fired = signal, float(threshold), [], 0
+
+def threshold(values, speeds, share: float) -> tuple[float, float]:
+    """The (signal, speed) pair above which ``round(share * n)`` of the ``n`` states lie, ordered by the signal and,
+    among equal signals, by speed (``Gate`` fires on (signal, speed) > threshold, compared in that order)."""
+    values, speeds = np.asarray(values, dtype=np.float64), np.asarray(speeds, dtype=np.float64)
+    n, k = len(values), int(round(share * len(values)))
+    if k <= 0:
+        return NEVER
+    if k >= n:
+        return (-np.inf, -np.inf)
+    i = np.lexsort((speeds, values))[n - k - 1]
+    return (float(values[i]), float(speeds[i]))
+
+
+class Gate:
+    """Brakes (throttle ``BRAKE``, the steering kept) while (signal, speed) > ``threshold`` (the signal first, the
+    speed breaking its ties); keeps every state's signal value and speed and counts the steps it fired
+    (``competence.evaluate``'s ``gate``)."""
+
+    def __init__(self, signal: Signal, threshold: tuple[float, float] = NEVER) -> None:
+        self.signal, self.threshold, self.values, self.speeds, self.fired = signal, tuple(map(float, threshold)), [], [], 0
 
     def __call__(self, obs, info, action):
-        v = self.signal(obs, info)
+        v, speed = self.signal(obs, info), float(obs["speed"][0])
         self.values.append(v)
-        if v > self.threshold:
+        self.speeds.append(speed)
+        if (v, speed) > self.threshold:
             action = np.array(action, dtype=np.float32, copy=True)
             action[0] = BRAKE
             self.fired += 1
@@ -67,11 +87,12 @@ class Gate:
 
 
 def drive(policy, signal: Signal, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
-          threshold: float = np.inf) -> tuple[pd.DataFrame, np.ndarray]:
-    """``policy`` on the fixed evaluation episodes (``competence.evaluate``), braking while ``signal`` > ``threshold``
-    (inf: never). Returns one row per episode (with ``fired``) and every state's signal value."""
+          threshold: tuple[float, float] = NEVER) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
+    """``policy`` on the fixed evaluation episodes (``competence.evaluate``), braking while (signal, speed) >
+    ``threshold``. Returns one row per episode (with ``fired``), every state's signal value and its speed."""
     gate = Gate(signal, threshold)
-    return evaluate(policy, maps, episodes_per_map, image_size, env_kwargs, gate=gate), np.asarray(gate.values, dtype=np.float64)
+    rows = evaluate(policy, maps, episodes_per_map, image_size, env_kwargs, gate=gate)
+    return rows, np.asarray(gate.values, dtype=np.float64), np.asarray(gate.speeds, dtype=np.float64)
 
 
 def outcomes(episodes: pd.DataFrame) -> dict:
@@ -91,13 +112,13 @@ def sweep(policy, signals: dict, shares, maps, episodes_per_map: int, image_size
     rows = []
     bar = tqdm(total=len(signals) * (1 + len(shares)), desc="deployment gates", unit="sweep", disable=not progress)
     for name, sig in signals.items():
-        ungated, values = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs)
-        rows.append({"signal": name, "share": 0.0, "threshold": np.inf, **outcomes(ungated)})
+        ungated, values, speeds = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs)
+        rows.append({"signal": name, "share": 0.0, "threshold": np.inf, "threshold_speed": np.inf, **outcomes(ungated)})
         bar.update()
         for q in shares:
-            thr = float(np.quantile(values, 1.0 - q))
-            gated, _ = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs, threshold=thr)
-            rows.append({"signal": name, "share": q, "threshold": thr, **outcomes(gated)})
+            thr = threshold(values, speeds, q)
+            gated, _, _ = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs, threshold=thr)
+            rows.append({"signal": name, "share": q, "threshold": thr[0], "threshold_speed": thr[1], **outcomes(gated)})
             bar.update()
     bar.close()
     return pd.DataFrame(rows)
