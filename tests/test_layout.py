@@ -177,3 +177,79 @@ def test_the_registry_scan_finds_a_name_matched(tmp_path):
     p = tmp_path / "m.py"
     p.write_text("def f(e):\n    return e == 'oracle' or e in ('sac', 'other')\n")
     assert _compared_names(p, {"oracle", "sac", "ddpg"}) == {"oracle", "sac"}
+
+
+HEAVY = {"torch", "stable_baselines3", "highway_env", "pygame", "matplotlib", "sklearn", "scipy", "pyarrow", "ray",
+         "papermill", "jupytext", "nbformat", "nbclient", "rliable", "arch", "PIL", "imageio", "psutil"}
+"""Libraries slow to import (or that pull the simulator, torch or a GUI in): a module that needs one may import it
+inside the function that uses it, so that the analysis and the command-line tools stay light."""
+LIGHT = {"numpy", "pandas", "yaml", "pydantic", "tqdm"}
+LOCAL_LIGHT_IMPORTS = {
+    ("config.py", "uarl.risk.estimators"): "the configuration validates names through the registry when asked, and "
+                                           "loading it never imports the estimators",
+    ("rl/gate.py", "uarl.risk.estimators"): "inside the branch of a signal that has an estimator",
+    ("analysis/edition.py", "uarl.paths"): "BUILD read when called (tests point it elsewhere)",
+    ("bench.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",
+    ("records.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",
+    ("report.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",
+    ("bench.py", "uarl.precision"): "native_bf16 read when called (tests replace it)",
+    ("rl/fanout.py", "uarl.precision"): "native_bf16 read when called (tests replace it)",
+    ("artifacts.py", "dataclasses"): "inside a branch for dataclass values only",
+    ("risk/estimators.py", "uarl"): "inside the branch that reads a committed calibration",
+    ("risk/study.py", "uarl.rl"): "inside the branch for a recorded agent's policy",
+    ("rl/competence.py", "uarl.scenario.affordances"): "inside the branch of the privileged encoder",
+    ("rl/train.py", "uarl.perception.model"): "inside the branch of the perception encoder",
+    ("rl/train.py", "uarl.plumbing"): "inside the branch that picks the device",
+    ("rl/train.py", "pickle"): "inside the checkpoint's branch for the replay buffer",
+    ("rl/train.py", "uarl.rl.competence"): "inside the branch of a run's final evaluation",
+    ("bench.py", "uarl.perception"): "inside the perception benchmark",
+    ("perception/__main__.py", "pandas"): "the command line answers --help before it imports anything",
+    ("perception/__main__.py", "uarl.perception.model"): "the command line answers --help before it imports anything",
+    ("perception/__main__.py", "uarl.stages"): "the command line answers --help before it imports anything",
+}
+"""The function-local imports of light modules, each with its reason (every other one sits at the module's top)."""
+
+
+def _module_file(dotted: str):
+    p = ROOT / dotted.replace(".", "/")
+    return p / "__init__.py" if (p / "__init__.py").exists() else (p.with_suffix(".py") if p.with_suffix(".py").exists() else None)
+
+
+def _heavy(dotted: str, seen: frozenset = frozenset()) -> bool:
+    """Does importing ``dotted`` import a ``HEAVY`` library (through the top-level imports of uarl modules)?"""
+    root = dotted.split(".")[0]
+    if root != "uarl":
+        return root in HEAVY or not (root in LIGHT or root in sys.stdlib_module_names or root == "__future__")
+    f = _module_file(dotted)
+    if f is None or dotted in seen:
+        return f is None
+    deps = {".".join(dotted.split(".")[:i]) for i in range(1, dotted.count(".") + 1)}
+    for node in ast.parse(f.read_text()).body:
+        if isinstance(node, ast.Import):
+            deps |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            deps |= {node.module} | {f"{node.module}.{a.name}" for a in node.names if _module_file(f"{node.module}.{a.name}")}
+    return any(_heavy(d, seen | {dotted}) for d in deps)
+
+
+def test_function_local_imports_are_of_heavy_modules_or_have_their_reason():
+    found = set()
+    for p in (ROOT / "uarl").rglob("*.py"):
+        tree, seen = ast.parse(p.read_text()), set()
+        for f in ast.walk(tree):
+            if not isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(f):
+                if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in seen:
+                    seen.add(id(node))
+                    m = node.names[0].name if isinstance(node, ast.Import) else node.module
+                    subs = [f"{m}.{a.name}" for a in node.names if _module_file(f"{m}.{a.name}")] if m.startswith("uarl") else []
+                    if not (_heavy(m) or any(_heavy(s) for s in subs)):
+                        found.add((str(p.relative_to(ROOT / "uarl")), m))
+    assert found <= set(LOCAL_LIGHT_IMPORTS), f"light modules imported inside functions: {sorted(found - set(LOCAL_LIGHT_IMPORTS))}"
+    assert set(LOCAL_LIGHT_IMPORTS) <= found, f"stale entries: {sorted(set(LOCAL_LIGHT_IMPORTS) - found)}"
+
+
+def test_the_import_weigher_knows_light_from_heavy():
+    assert _heavy("torch") and _heavy("uarl.scenario.sim") and _heavy("uarl.rl.ddpg")
+    assert not _heavy("json") and not _heavy("pandas") and not _heavy("uarl.artifacts") and not _heavy("uarl.config")

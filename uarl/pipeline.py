@@ -20,6 +20,7 @@ from uarl.artifacts import Artifact, digest
 from uarl.behaviour import identity
 from uarl.config import Condition, Study
 from uarl.paths import Paths
+from uarl.risk.estimators import REGISTRY
 
 MADE_BY = {"dataset": "01_data", "imitation": "02_imitation", "mc_evaluation": "03_mc_dropout",
            "risk_calibration": "03_mc_dropout", "risk_signal_study": "04_risk_signals", "ddpg_run": "05_train",
@@ -71,8 +72,6 @@ def calibration_params(study: Study) -> dict:
 
 def calibration_components(study: Study) -> tuple[str, ...]:
     """The behaviour components of the calibration: ``FastMC``'s too where it computes the bank."""
-    from uarl.risk.estimators import REGISTRY
-
     return (*B.CALIBRATION, *REGISTRY[study.calibration.estimator].calibration_components)
 
 
@@ -107,8 +106,6 @@ def calibration(study: Study, P: Paths, data: Artifact, il: Artifact) -> Artifac
 
 def signal_needs(signals) -> set[str]:
     """The artifacts the risk study's signals read beyond the IL networks and the calibration ("dataset")."""
-    from uarl.risk.estimators import REGISTRY
-
     return {n for s in signals for n in REGISTRY[s.estimator].needs_of(s.params)} - {"imitation", "calibration"}
 
 
@@ -154,8 +151,6 @@ def competence_reference(study: Study, P: Paths, il, root: Path | None = None) -
 def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:
     """The artifacts a run reads: its risk estimator's, the IL networks for ``encoder: il_features``, the
     perception network for ``encoder: perception``."""
-    from uarl.risk.estimators import REGISTRY
-
     needs = set(REGISTRY[condition.risk.estimator].needs_of(condition.risk.params)) if condition.risk is not None else set()
     if encoder == "il_features":
         needs.add("imitation")
@@ -216,8 +211,6 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
     """One DDPG run: (condition, seed) and every parameter that changes what it logs."""
     params = rl_run_params(study, condition, seed)
     hashes = {k: input_identity(a) for k, a in sorted(inputs.items())}
-    from uarl.risk.estimators import REGISTRY
-
     est = condition.risk.estimator if condition.risk is not None else None
     components = B.rl_run(est, study.algo.encoder, study.algo.name,
                           estimator_components=REGISTRY[est].components if est is not None else (),

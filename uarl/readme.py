@@ -27,6 +27,7 @@ import yaml
 from uarl import config
 from uarl.analysis import prereg
 from uarl.artifacts import atomic_path
+from uarl.procedures.tuning import COMPARISON
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"(<!-- uarl:(?P<name>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /uarl:(?P=name) -->)", re.S)
@@ -223,8 +224,6 @@ def tuning_block(figures: Path) -> str:
 
 def algorithms_block(figures: Path) -> str:
     """The learning comparison at the chosen settings: the tuning table's rows of its comparison round."""
-    from uarl.procedures.tuning import COMPARISON
-
     t = pd.read_csv(ROOT / "results" / "tuning" / "summary.csv")
     t = t[t["round"] == COMPARISON]
     lines = ["| algorithm | config | seeds | transitions | score | limit rate track / oval / large | off road track / oval "

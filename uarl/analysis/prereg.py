@@ -29,6 +29,7 @@ import numpy as np
 from uarl import artifacts, config
 from uarl.artifacts import ArtifactError
 from uarl.paths import ROOT, paths
+from uarl.risk.estimators import REGISTRY
 from uarl.rl import algos
 
 FILE = "prereg.md"
@@ -53,8 +54,6 @@ LONG_HOURS = 60
 
 def runs_network(condition) -> bool:
     """The condition's estimator runs an image network on its states (the costlier transition)."""
-    from uarl.risk.estimators import REGISTRY
-
     return condition.risk is not None and REGISTRY[condition.risk.estimator].runs_network
 
 

@@ -35,7 +35,7 @@ from uarl import artifacts, config, pipeline, records
 from uarl.paths import BUILD, ROOT
 from uarl.procedures import constraint
 from uarl.rl import fanout
-from uarl.rl.competence import goal, success, summarise
+from uarl.rl.competence import RULE_RATES, goal, success, summarise
 from uarl.stages import Stages
 
 TUNING = ROOT / "results" / "tuning"
@@ -67,8 +67,6 @@ def load_round(name: str) -> dict:
     seeds = spec.get("seeds")
     if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < MIN_SEED for s in seeds):
         _fail(f"{path}: seeds={seeds!r}: give integer seeds >= {MIN_SEED} (disjoint from the study's)")
-    from uarl.rl.competence import RULE_RATES
-
     if spec.get("rule", 1) not in RULE_RATES:
         _fail(f"{path}: rule={spec.get('rule')!r}: the RULE.md version the round is scored by; allowed {sorted(RULE_RATES)}")
     names = [c.get("name") for c in spec.get("configs", [])]

@@ -24,7 +24,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from uarl.plumbing import device as pick
-from uarl.scenario.affordances import affordances
+from uarl.scenario.affordances import NAMES, affordances
 
 FEATURES = "features"
 
@@ -189,8 +189,6 @@ AFFORDANCES = "affordances"
 
 
 def affordance_space():
-    from uarl.scenario.affordances import NAMES
-
     return gym.spaces.Box(low=-np.inf, high=np.inf, shape=(len(NAMES),), dtype=np.float32)
 
 
