@@ -113,7 +113,7 @@ def test_a_constrained_agent_trains_and_resumes_with_its_multiplier(tmp_path, al
     assert m["multiplier_settled"] == pytest.approx(half["lagrange_multiplier"].mean())
 
 
-def test_the_gain_rule_as_written():
+def test_the_gain_rule_as_written(tmp_path):
     """RULE.md version 3: the lowest tracking score among constrained configurations with >= 3 seeds; within 0.10
     of it the higher settled distance, then evaluation success, then fewer gains; a reference never wins."""
     from uarl.procedures import constraint
@@ -135,3 +135,8 @@ def test_the_gain_rule_as_written():
     assert not constraint.winner(t, "r")["tracks"]
     with pytest.raises(ValueError, match="no constrained configuration"):
         constraint.winner(t, "other")
+    per_run = t.drop(columns=["seeds", "score"]).assign(seed=100)
+    line = constraint.report(t, per_run, "r", tmp_path / "r.md")
+    assert "picks `a`" in line and "does NOT track" in line and line.endswith("tied within 0.1: b")
+    text = (tmp_path / "r.md").read_text()
+    assert line in text and text.count("| ref |") == 2 and "| b | 100 |" in text

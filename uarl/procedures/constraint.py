@@ -107,3 +107,29 @@ def curves(runs: pd.DataFrame, runs_dir: Path, round_name: str, out: Path, bin_s
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
     return out
+
+
+COLUMNS = ["config", "seeds", "budget", "tracking_error", "settled_cost_per_km", "settled_distance", "multiplier_settled",
+           "score", "gains"]
+"""What a constrained round's report shows per configuration (and, without ``seeds`` and ``score``, per run)."""
+
+
+def report(table: pd.DataFrame, per_run: pd.DataFrame, round_name: str, out: Path) -> str:
+    """``<round>.md``: RULE.md version 3's verdict on a round, its configurations and its runs (``summary()``'s
+    tables); returns the verdict line."""
+    t = table[table["round"] == round_name]
+    r = per_run[per_run["round"] == round_name]
+    w = winner(table, round_name)
+    verdict = (f"RULE.md version 3 picks `{w['config']}`: tracking score {w['tracking_error']:.2f} (mean |damage per km - "
+               f"budget| / budget over its seeds; {'tracks' if w['tracks'] else 'does NOT track'} the budget, limit "
+               f"{TRACKS}); tied within {TIE}: {', '.join(w['tied']) or 'none'}")
+    text = (f"# Round {round_name}: the constrained agent's gains (written by python -m uarl.procedures.tuning summary)\n\n"
+            f"{verdict}\n\nSecond half of training (episodes ending after {SETTLED:.0%} of the transitions); `score` is "
+            f"version 2's evaluation score (reported, selects nothing here).\n\n"
+            + artifacts.markdown_table(t[[c for c in COLUMNS if c in t]].set_index("config"), floatfmt=".3g")
+            + "\n\nPer run:\n\n"
+            + artifacts.markdown_table(r[[c for c in ["config", "seed", *COLUMNS[2:7], "multiplier_final"] if c in r]]
+                                       .set_index(["config", "seed"]), floatfmt=".3g") + "\n")
+    with artifacts.atomic_path(out) as tmp:
+        tmp.write_text(text)
+    return verdict

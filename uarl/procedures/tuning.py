@@ -277,6 +277,8 @@ def write_summary() -> pd.DataFrame:
     for rnd in table.loc[table["rule"] == 3, "round"].unique():
         runs = recorded_runs()
         constraint.curves(runs[runs["round"] == rnd], RUNS, rnd, TUNING / f"{rnd}.png")
+        if (table.loc[table["round"] == rnd, "seeds"] >= 3).any():
+            print(constraint.report(table, per_run, rnd, TUNING / f"{rnd}.md"))
     if (table["round"] == COMPARISON).any():
         learning_curves(rounds=[COMPARISON], out=TUNING / f"{COMPARISON}.png",
                         title=f"DDPG, TD3 and SAC at the chosen settings ({COMPARISON}: equal transitions, the same "
