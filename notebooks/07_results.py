@@ -47,6 +47,7 @@ from uarl.rl import competence
 from uarl.analysis import study as st
 from uarl.analysis import edition as ed
 from uarl.analysis import prereg
+from uarl.analysis import answer as answer_md
 
 S = stages.Stages(profile, overrides)  # the validated study
 study, P = S.study, S.P
@@ -188,9 +189,7 @@ by_name = {c.name: c for c in study.conditions}
 others = ([c for c in signals if c != R.primary_treatment and by_name[c].l_risk == by_name[R.primary_treatment].l_risk]
           if R.primary_treatment else [])
 answer = st.answer(comp, front, R.primary_treatment, R.primary_controls, others)
-with artifacts.atomic_path(P.figures / "answer.md") as tmp:
-    tmp.write_text("# The study's answer (written by notebooks/07_results.py)\n\n"
-                   + "\n".join(f"- {line}" for line in answer.splitlines()) + "\n")
+registered_answer = None  # the pre-registered answer, below, where the protocol asks for it
 print(answer)
 front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_treatment", "y_treatment", "y_curve",
                                  "relative_residual", "relative_ci_low", "relative_ci_high", "p_below"]].round(3)
@@ -201,8 +200,8 @@ front[front["window"] == "all"][["treatment", "x", "y", "curve", "seeds", "x_tre
 # pair's superiority (the conservative interval: t union BCa) and equivalence (TOST at the margin) with
 # the resolution these seeds give; the positive control against the fitted dose-response; the
 # secondary family with Holm; the doses on the agents' own states; the final policies at deployment
-# with the competence gate; and what g carries beyond speed (the mechanism). `answer.md` is rewritten
-# with all of it.
+# with the competence gate; and what g carries beyond speed (the mechanism). `answer.md` holds
+# all of it (written once, below, by what the protocol asks: `uarl.analysis.answer`).
 
 # %%
 if registered_protocol:
@@ -231,15 +230,17 @@ if registered_protocol:
         artifacts.write_table(mech_seed.set_index(["condition", "seed"]), P.figures, "mechanism_per_seed")
         artifacts.write_table(mech.set_index("condition"), P.figures, "mechanism")
     interp = [t for t in answer.splitlines() if t.startswith("collision damage per km of")]
-    text = ed.answer(study=study, primaries=primaries, model=model, pc_lines=pc_lines, second=second, doses=doses,
-                     deploy=deploy, per_run_deploy=per_run_deploy, mech=mech, prereg_state=prereg_state,
-                     interp_lines=interp, planned=prereg.planned_seeds(study), fit_lines=ed.fit_check_lines(fit_check, adjusted))
-    with artifacts.atomic_path(P.figures / "answer.md") as tmp:
-        tmp.write_text(text)
+    registered_answer = ed.answer(study=study, primaries=primaries, model=model, pc_lines=pc_lines, second=second,
+                                  doses=doses, deploy=deploy, per_run_deploy=per_run_deploy, mech=mech,
+                                  prereg_state=prereg_state, interp_lines=interp, planned=prereg.planned_seeds(study),
+                                  fit_lines=ed.fit_check_lines(fit_check, adjusted))
     with artifacts.atomic_path(P.figures / "positive_control.md") as tmp:
         tmp.write_text("# Positive control (written by notebooks/07_results.py)\n\n" + "\n".join(f"- {t}" for t in pc_lines or
                        ["no condition with role positive_control"]) + "\n")
-    print(text)
+
+# %%
+# answer.md, once: what the protocol asks for (uarl.analysis.answer)
+print(answer_md.write(P.figures, R.protocol, answer, registered_answer))
 
 # %% [markdown]
 # ## Fig. 4: collision speed per condition (same bins and axes)

@@ -307,3 +307,17 @@ def test_the_readme_leads_with_the_primary_verdicts_and_the_positive_control(tmp
     assert not any("Holm" in s for s in shown)  # the secondary family stays in answer.md, counted
     n_rest = sum(1 for s in text.splitlines() if s.startswith("- ")) - (len(shown) - 1)
     assert shown[-1].startswith(f"- ... {n_rest} more (the secondary tests") and n_rest > 0
+
+
+def test_answer_md_is_written_once_by_what_the_protocol_asks(tmp_path):
+    from uarl.analysis import answer
+
+    text = answer.write(tmp_path, "exploratory", "first line\nsecond line")
+    assert text == (tmp_path / "answer.md").read_text() and text.splitlines()[2:] == ["- first line", "- second line"]
+    assert answer.write(tmp_path, "registered", "ignored", "# registered\n") == "# registered\n"
+    assert (tmp_path / "answer.md").read_text() == "# registered\n"
+    with pytest.raises(ValueError, match="registered answer is given exactly when"):
+        answer.write(tmp_path, "registered", "lines")
+    with pytest.raises(ValueError, match="allowed"):
+        answer.write(tmp_path, "edition2", "lines")
+    assert (tmp_path / "answer.md").read_text() == "# registered\n"  # a refused call leaves the file as it was

@@ -108,8 +108,8 @@ def test_an_estimator_declares_the_components_its_runs_depend_on():
 
 LONG_MODULES = {
     "config": "the schema of every section, its loader, the override parser and the migration of old records",
-    "analysis.study": "the first study's metrics, intervals, frontier, example selection and answer",
-    "analysis.edition": "the second edition's analyses and answer (to become one answer writer read from a protocol)",
+    "analysis.study": "the first study's metrics, intervals, frontier, example selection and its answer's lines",
+    "analysis.edition": "the registered protocol's analyses and the sections of its answer (analysis.answer writes it)",
     "analysis.claims": "every claim of the ledger (to become one ledger read from a protocol)",
     "scenario.sim": "the environment, its vehicles and its camera: highway-env's layout of one env per module",
     "risk.study": "the risk-signal study: rollouts, scoring, AUROC, gain, cost",
