@@ -71,6 +71,25 @@ def test_the_pid_terms_react_at_once():
     assert lq[0] == pytest.approx(0.01 * 400 + 0.001 * 400 + 0.01 * 400) and lq[0] > lp[0] == pytest.approx(0.4)
 
 
+def test_the_relative_error_is_bounded_so_the_integral_unwinds_as_fast_as_it_winds():
+    # 10 episodes at 100x the budget, then 10 without a collision: +1 per episode up, -1 per episode down
+    w = LagrangianPenalty(Scripted([5000.0] * 10 + [0.0] * 30), budget=50.0, lr=0.01, window=1, relative=True)
+    w.reset()
+    lams, _ = _drive(w, 30)
+    assert lams[:10] == pytest.approx([0.01 * k for k in range(1, 11)])
+    assert lams[10:20] == pytest.approx([0.01 * k for k in range(9, -1, -1)]) and lams[20:] == [0.0] * 10
+    plain = LagrangianPenalty(Scripted([5000.0] * 10 + [0.0] * 30), budget=50.0, lr=0.01, window=1)
+    plain.reset()
+    assert _drive(plain, 30)[0][-1] > 100  # the absolute error winds up 500x and cannot unwind in 20 episodes
+    with pytest.raises(config.ConfigError, match="relative.*budget > 0"):
+        config.validate({"algo": {"lagrangian": {"budget": 0.0, "error": "relative"}}})
+    # the option at its default stays out of every identity: the committed lagrange1 runs keep their keys
+    a = config.validate({"algo": {"lagrangian": {"budget": 25.0, "lr": 1e-5}}})
+    b = config.validate({"algo": {"lagrangian": {"budget": 25.0, "lr": 1e-5, "error": "absolute"}}})
+    from uarl.behaviour import identity
+    assert identity(a.algo) == identity(b.algo) and "error" not in str(identity(a.algo))
+
+
 def test_bad_parameters_fail_by_name():
     with pytest.raises(config.ConfigError, match="budget"):
         config.validate({"algo": {"lagrangian": {"lr": 0.1}}})

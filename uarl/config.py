@@ -340,6 +340,16 @@ class LagrangianConfig(Section):
     """Derivative gain on rises of the excess (0: none)."""
     window: PosInt = 20
     """The last this-many finished episodes (of every environment) enter each update."""
+    error: Literal["absolute", "relative"] = neutral("absolute")
+    """What the gains multiply: ``absolute``, the window's damage per km minus the budget; ``relative``, that
+    excess over the budget, bounded to [-1, 1] (the gains then do not depend on the budget's scale, and the
+    integral unwinds as fast as it winds up; round ``lagrange2``)."""
+
+    @model_validator(mode="after")
+    def _relative_needs_a_budget(self) -> "LagrangianConfig":
+        if self.error == "relative" and self.budget <= 0:
+            raise ValueError(f"error='relative' divides by the budget: give budget > 0 (got {self.budget})")
+        return self
 
 
 class AlgoConfig(Section):

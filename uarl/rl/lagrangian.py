@@ -7,6 +7,7 @@ from how far the cost lies above the budget; the PID Lagrangian (Stooke, Achiam 
 proportional and a derivative term to damp the plain (integral) update's oscillation:
 
     e_k      = damage per km of the last ``window`` finished episodes - budget
+               (``relative``: that excess / budget, bounded to [-1, 1])
     I_k      = max(0, I_{k-1} + e_k)
     lambda_k = max(0, kp e_k + lr I_k + kd max(0, e_k - e_{k-1}))
 
@@ -30,11 +31,14 @@ MULTIPLIER = "lagrange_multiplier"
 class LagrangianPenalty(VecEnvWrapper):
     RESUME_STATE = ("lam", "integral", "previous", "costs", "distances", "_cost", "updates")
 
-    def __init__(self, venv, budget: float, lr: float, kp: float = 0.0, kd: float = 0.0, window: int = 20) -> None:
+    def __init__(self, venv, budget: float, lr: float, kp: float = 0.0, kd: float = 0.0, window: int = 20,
+                 relative: bool = False) -> None:
         super().__init__(venv)
-        if not (np.isfinite(budget) and budget >= 0) or lr <= 0 or kp < 0 or kd < 0 or int(window) < 1:
-            raise ValueError(f"budget={budget!r} (>= 0), lr={lr!r} (> 0), kp={kp!r}, kd={kd!r} (>= 0), window={window!r} (>= 1)")
-        self.budget, self.lr, self.kp, self.kd = float(budget), float(lr), float(kp), float(kd)
+        if (not (np.isfinite(budget) and budget >= 0) or lr <= 0 or kp < 0 or kd < 0 or int(window) < 1
+                or (relative and budget <= 0)):
+            raise ValueError(f"budget={budget!r} (>= 0; > 0 when relative), lr={lr!r} (> 0), kp={kp!r}, kd={kd!r} (>= 0), "
+                             f"window={window!r} (>= 1)")
+        self.budget, self.lr, self.kp, self.kd, self.relative = float(budget), float(lr), float(kp), float(kd), bool(relative)
         self.lam, self.integral, self.previous, self.updates = 0.0, 0.0, 0.0, 0
         self.costs: deque = deque(maxlen=int(window))
         self.distances: deque = deque(maxlen=int(window))
@@ -45,9 +49,10 @@ class LagrangianPenalty(VecEnvWrapper):
         return self.venv.reset()
 
     def excess(self) -> float:
-        """The window's damage per km minus the budget."""
+        """The window's damage per km minus the budget (``relative``: over the budget, bounded to [-1, 1])."""
         km = max(sum(self.distances), 1e-6) / 1000.0
-        return sum(self.costs) / km - self.budget
+        e = sum(self.costs) / km - self.budget
+        return float(np.clip(e / self.budget, -1.0, 1.0)) if self.relative else e
 
     def update(self) -> None:
         e = self.excess()
@@ -76,4 +81,4 @@ def wrap(venv, cfg):
     """``venv`` under the constraint of ``cfg`` (an ``algo.lagrangian`` section), or as it is for None."""
     if cfg is None:
         return venv
-    return LagrangianPenalty(venv, cfg.budget, cfg.lr, cfg.kp, cfg.kd, cfg.window)
+    return LagrangianPenalty(venv, cfg.budget, cfg.lr, cfg.kp, cfg.kd, cfg.window, relative=cfg.error == "relative")
