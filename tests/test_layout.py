@@ -196,11 +196,8 @@ LOCAL_LIGHT_IMPORTS = {
     ("rl/fanout.py", "uarl.precision"): "native_bf16 read when called (tests replace it)",
     ("artifacts.py", "dataclasses"): "inside a branch for dataclass values only",
     ("risk/estimators.py", "uarl"): "inside the branch that reads a committed calibration",
-    ("risk/study.py", "uarl.rl"): "inside the branch for a recorded agent's policy",
     ("rl/competence.py", "uarl.scenario.affordances"): "inside the branch of the privileged encoder",
     ("rl/train.py", "uarl.perception.model"): "inside the branch of the perception encoder",
-    ("rl/train.py", "uarl.plumbing"): "inside the branch that picks the device",
-    ("rl/train.py", "pickle"): "inside the checkpoint's branch for the replay buffer",
     ("rl/train.py", "uarl.rl.competence"): "inside the branch of a run's final evaluation",
     ("bench.py", "uarl.perception"): "inside the perception benchmark",
     ("perception/__main__.py", "pandas"): "the command line answers --help before it imports anything",
@@ -253,3 +250,28 @@ def test_function_local_imports_are_of_heavy_modules_or_have_their_reason():
 def test_the_import_weigher_knows_light_from_heavy():
     assert _heavy("torch") and _heavy("uarl.scenario.sim") and _heavy("uarl.rl.ddpg")
     assert not _heavy("json") and not _heavy("pandas") and not _heavy("uarl.artifacts") and not _heavy("uarl.config")
+
+
+def _reimported(tree) -> list[str]:
+    """Names a function imports again that its module already imports at the top: the function's import makes the
+    name local to all of it, so a use outside the importing branch raises UnboundLocalError."""
+    top = {a.asname or a.name.split(".")[0] for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom)) for a in n.names}
+    found = []
+    for f in ast.walk(tree):
+        if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            stack = list(f.body)
+            while stack:
+                n = stack.pop()
+                if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Lambda)):
+                    continue
+                if isinstance(n, (ast.Import, ast.ImportFrom)):
+                    found += [f"{f.name}:{n.lineno} {a.asname or a.name}" for a in n.names if (a.asname or a.name.split(".")[0]) in top]
+                stack.extend(ast.iter_child_nodes(n))
+    return found
+
+
+def test_no_function_imports_again_what_its_module_imports():
+    found = {str(p.relative_to(ROOT)): r for p in (ROOT / "uarl").rglob("*.py") if (r := _reimported(ast.parse(p.read_text())))}
+    assert found == {}, found
+    bad = ast.parse("from uarl.rl import algos\ndef f(k):\n    if k:\n        from uarl.rl import algos\n    return algos\n")
+    assert _reimported(bad) == ["f:4 algos"]

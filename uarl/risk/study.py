@@ -80,7 +80,6 @@ class TrainedPolicy:
         if key not in _POLICIES:
             import torch
 
-            from uarl.rl import algos
             from uarl.rl.encoder import ILFeatures
 
             torch.set_num_threads(1)

@@ -122,7 +122,6 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
     venv = DummyVecEnv([factory(m, i) for i, m in enumerate(spec.env_maps)])
     estimator = make_estimator(spec)
     if crn:  # its dropout masks from a torch stream of its own: the algorithm's stream is the paired runs'
-        from uarl.plumbing import device
         from uarl.rl.crn import private
 
         estimator = private(estimator, spec.seed, cuda=device(spec.study.run.device).type == "cuda")
@@ -265,8 +264,6 @@ class RunState:
         logger.steps = steps_log
         rs = cls(spec, staging, facts, state, model, venv, encoder, logger, t0)
         if "resume" in state:  # where every stream and episode stood (uarl.rl.resume)
-            import pickle
-
             from uarl.rl import resume
 
             resume.restore(pickle.loads((ckpt / state["resume"]).read_bytes()), model, venv, _estimator_of(venv), logger)
