@@ -80,7 +80,7 @@ def curves(runs: pd.DataFrame, runs_dir: Path, round_name: str, out: Path, bin_s
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     budgets = set()
     for cfg, g in runs.groupby("config", sort=False):
-        curves = []
+        per_run = []
         for _, r in g.iterrows():
             ep = pd.read_csv(runs_dir / r["run"] / "episodes.csv")
             lag = artifacts.read_json(runs_dir / r["run"] / "manifest.json")["params"]["ddpg"].get("lagrangian")
@@ -88,10 +88,10 @@ def curves(runs: pd.DataFrame, runs_dir: Path, round_name: str, out: Path, bin_s
                 budgets.add(float(lag["budget"]))
             b = (ep["end_step"] // bin_steps) * bin_steps + bin_steps / 2
             grouped = ep.assign(distance=ep["distance"].clip(lower=0)).groupby(b)
-            curves.append(pd.DataFrame({"damage": 1000 * grouped["c_coll"].sum() / grouped["distance"].sum().clip(lower=1e-9),
+            per_run.append(pd.DataFrame({"damage": 1000 * grouped["c_coll"].sum() / grouped["distance"].sum().clip(lower=1e-9),
                                         "multiplier": grouped["lagrange_multiplier"].mean() if "lagrange_multiplier" in ep else 0.0,
                                         "distance": ep.groupby(b)["distance"].mean()}))
-        c = pd.concat(curves).groupby(level=0).mean()
+        c = pd.concat(per_run).groupby(level=0).mean()
         label = f"{cfg} ({len(g)} seeds)"
         for ax, col in zip(axes, ("damage", "multiplier", "distance")):
             ax.plot(c.index, c[col], label=label)

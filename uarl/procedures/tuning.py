@@ -166,7 +166,7 @@ def run_summary(d: Path, total_steps: int) -> dict:
             "late_off_road_rate": (late["termination"] == "off_road").mean(),
             "late_collision_rate": (late["termination"] == "collision").mean(),
             "late_limit_rate": late["termination"].isin(["distance", "time"]).mean(),
-            "late_cost_per_km": 1000 * late["c_coll"].sum() / max(late["distance"].clip(lower=0).sum(), 1e-9),
+            "late_cost_per_km": constraint.damage_per_km(late),
             "cpu_ms_per_transition": man.get("cpu_ms_per_transition", np.nan),
             "algo": man["params"]["ddpg"].get("name", "ddpg"), "encoder": man["params"]["ddpg"].get("encoder", "il_features")}
 
