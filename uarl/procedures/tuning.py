@@ -274,8 +274,9 @@ def write_summary() -> pd.DataFrame:
     with artifacts.atomic_path(TUNING / "per_run.csv") as tmp:
         per_run.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
     learning_curves()
-    for rnd in table.loc[table["rule"] == 3, "round"].unique():
-        runs = recorded_runs()
+    constrained = table.loc[table["rule"] == 3, "round"].unique()
+    runs = recorded_runs() if len(constrained) else None  # verified once, not once per round
+    for rnd in constrained:
         constraint.curves(runs[runs["round"] == rnd], RUNS, rnd, TUNING / f"{rnd}.png")
         if (table.loc[table["round"] == rnd, "seeds"] >= 3).any():
             print(constraint.report(table, per_run, rnd, TUNING / f"{rnd}.md"))

@@ -9,7 +9,8 @@ the speed alone (``speed``: the placebo: braking when fast), the ground-truth ti
 signal (``mahalanobis``). Each signal's thresholds are set on the ungated policy's own states so that
 every gate fires on the same share of those states (``shares``; ``threshold``: states are ordered by the signal,
 ties broken by speed, so that a signal that is 0 on most states, as the oracle's is, still fires on the share
-asked for, its faster states first); the share it then fires on while gated is reported beside. Outcomes per (signal, share): collisions and damage (the sum of v_impact^2) per km,
+asked for, its faster states first); the share it then fires on while gated is reported beside. Outcomes per
+(signal, share): collisions and damage (the sum of v_impact^2) per km,
 distance per episode, success rate (``competence.success``). A signal helps only where its curve of damage
 per km against distance lies below the speed gate's.
 """
