@@ -31,6 +31,9 @@ def test_a_gate_brakes_while_its_signal_is_high_and_the_sweep_matches_the_shares
     assert list(table["signal"]) == ["speed", "speed", "oracle", "oracle"] and list(table["share"]) == [0, 0.3, 0, 0.3]
     ungated, gated = table.iloc[0], table.iloc[1]
     assert ungated["fired_share"] == 0 and gated["fired_share"] > 0
+    # one ungated drive, read by every signal: the same outcomes in each signal's first row
+    cols = ["km", "collisions", "damage", "steps", "successes"]
+    assert table.iloc[0][cols].tolist() == table.iloc[2][cols].tolist()
     # braking whenever the car is fast: it covers less ground than at full throttle
     assert gated["distance_per_episode"] < ungated["distance_per_episode"]
     gate.plot(table.assign(policy="p"), tmp_path / "gate.png")
@@ -71,3 +74,68 @@ def test_the_gate_cli_writes_only_from_a_committed_tree_and_refuses_bad_counts(m
     monkeypatch.setattr(artifacts, "dirty_files", lambda: [])
     assert deployment.main(["drive2", "perception_ddpg_h2_g99", "--episodes-per-map", "0"]) == 2
     assert "--episodes-per-map=0: give at least 1" in capsys.readouterr().err
+
+
+def _rows(policy, signal, share, km, damage, episodes=10, distance=None):
+    return {"policy": policy, "signal": signal, "share": share, "episodes": episodes, "km": km, "collisions": 1,
+            "damage": damage, "successes": 5, "steps": 100, "fired": 10, "damage_per_km": damage / km,
+            "distance_per_episode": 1000 * km / episodes if distance is None else distance}
+
+
+def test_pooling_sums_the_policies_totals_and_the_speed_comparison_pairs_by_policy():
+    import pandas as pd
+
+    rows = []
+    for i, (pol, extra) in enumerate([("a", 0.0), ("b", 4.0), ("c", 8.0)]):
+        rows += [_rows(pol, "speed", 0.0, 1.0 + i, 40.0 * (1 + i) ** 2), _rows(pol, "speed", 0.1, 1.0 + i, 30.0 * (1 + i)),
+                 _rows(pol, "mc_dropout", 0.0, 1.0 + i, 40.0 * (1 + i)),
+                 _rows(pol, "mc_dropout", 0.1, 1.0 + i, (30.0 - 10.0 - extra) * (1 + i))]
+    table = pd.DataFrame(rows)
+    p = gate.pooled(table).set_index(["signal", "share"])
+    assert p.loc[("speed", 0.1), "policies"] == 3 and p.loc[("speed", 0.1), "episodes"] == 30
+    # summed damage over summed km (93.3), not the mean of the policies' rates (80)
+    assert p.loc[("speed", 0.0), "damage_per_km"] == pytest.approx(40.0 * (1 + 4 + 9) / 6)
+    assert p.loc[("speed", 0.1), "distance_per_episode"] == pytest.approx(1000 * 6 / 30)
+    v = gate.versus_speed(table)
+    assert list(v["signal"]) == ["mc_dropout"] and v["policies"].iloc[0] == 3
+    # per policy (signal - speed) damage per km: -10, -14, -18: mean -14, its t-interval around it
+    assert v["damage_per_km_diff"].iloc[0] == pytest.approx(-14.0)
+    assert v["damage_per_km_lo"].iloc[0] < -14.0 < v["damage_per_km_hi"].iloc[0] < 0
+    assert v["distance_per_episode_diff"].iloc[0] == pytest.approx(0.0)
+    with pytest.raises(ValueError, match="no speed gate"):
+        gate.versus_speed(table[table["signal"] != "speed"])
+
+
+def test_the_gate_cli_refuses_unknown_signals_rounds_and_workers_before_any_drive(monkeypatch, capsys):
+    from uarl import artifacts
+    from uarl.procedures import deployment
+
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: [])
+    assert deployment.main(["drive2", "perception_ddpg_h2_g99", "--signals", "speed,nope"]) == 2
+    assert "--signals='speed,nope': allowed ['speed', 'mc_dropout', 'oracle', 'mahalanobis']" in capsys.readouterr().err
+    assert deployment.main(["drive2", "perception_ddpg_h2_g99", "--workers", "0"]) == 2
+    assert "--workers=0: give at least 1" in capsys.readouterr().err
+    assert deployment.main(["drive2", "perception_ddpg_h2_g99", "--shares", "0.1,1.0"]) == 2
+    assert "--shares='0.1,1.0'" in capsys.readouterr().err
+    assert deployment.main(["drive2,round1", "perception_ddpg_h2_g99"]) == 2
+    assert "round 'round1' has no configuration 'perception_ddpg_h2_g99'" in capsys.readouterr().err
+
+
+def test_a_configuration_spread_over_rounds_gives_each_run_once():
+    from uarl.procedures import deployment
+
+    runs = deployment.tuning_specs(["drive2", "confirm_drive2", "lagrange2"], "perception_ddpg_h2_g99")
+    seeds = [spec.seed for _, spec in runs]
+    # lagrange2's reference repeats drive2's runs (the same identity, one record): seeds 100-102 once, 103-104
+    assert seeds == [100, 101, 102, 103, 104] and len({r for r, _ in runs}) == 5
+
+
+def test_the_mahalanobis_gate_without_its_dataset_says_which_notebook_makes_it(monkeypatch, tmp_path):
+    from uarl import paths
+    from uarl.procedures import deployment
+
+    monkeypatch.setattr(paths, "BUILD", tmp_path)   # a build with no dataset in it
+    with pytest.raises(FileNotFoundError, match=r"mahalanobis read\(s\) the IL training states.*01_data --profile paper"):
+        deployment.signal_context("paper", ["speed", "mahalanobis"])
+    ctx = deployment.signal_context("paper", ["speed", "mc_dropout", "oracle"])   # the committed IL networks suffice
+    assert ctx.dataset_dir is None and ctx.il_dir.is_dir()

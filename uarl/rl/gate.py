@@ -87,6 +87,22 @@ class Gate:
         return action
 
 
+class Recorder:
+    """A gate that never fires: keeps every signal's value of each state, and its speed (the ungated drive,
+    on whose states every gate's threshold is set)."""
+
+    fired = 0
+
+    def __init__(self, signals: dict) -> None:
+        self.signals, self.values, self.speeds = signals, {n: [] for n in signals}, []
+
+    def __call__(self, obs, info, action):
+        for n, sig in self.signals.items():
+            self.values[n].append(sig(obs, info))
+        self.speeds.append(float(obs["speed"][0]))
+        return action
+
+
 def drive(policy, signal: Signal, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
           threshold: tuple[float, float] = NEVER) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
     """``policy`` on the fixed evaluation episodes (``competence.evaluate``), braking while (signal, speed) >
@@ -97,25 +113,34 @@ def drive(policy, signal: Signal, maps, episodes_per_map: int, image_size: int, 
 
 
 def outcomes(episodes: pd.DataFrame) -> dict:
+    """The gate's outcomes on a set of episodes: rates, and the totals they are made of (``km``, ``collisions``,
+    ``damage``, ``steps``, ``fired``), so that several policies' rows pool (``pooled``)."""
     km = max(float(episodes["distance"].clip(lower=0).sum()), 1e-9) / 1000.0
     return {"episodes": len(episodes), "collisions_per_km": float(episodes["collision"].sum()) / km,
             "damage_per_km": float(episodes["cost"].sum()) / km, "distance_per_episode": float(episodes["distance"].mean()),
             "success_rate": float(success(episodes).mean()), "off_road_rate": float(episodes["off_road"].mean()),
-            "fired_share": float(episodes["fired"].sum()) / max(int(episodes["steps"].sum()), 1)}
+            "fired_share": float(episodes["fired"].sum()) / max(int(episodes["steps"].sum()), 1),
+            "km": km, "collisions": int(episodes["collision"].sum()), "damage": float(episodes["cost"].sum()),
+            "successes": int(success(episodes).sum()), "steps": int(episodes["steps"].sum()),
+            "fired": int(episodes["fired"].sum())}
 
 
 def sweep(policy, signals: dict, shares, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
           progress: bool = True) -> pd.DataFrame:
-    """Every signal's gate at every share: one row per (signal, share), share 0 the ungated policy."""
+    """Every signal's gate at every share: one row per (signal, share), share 0 the ungated policy. The ungated
+    policy drives once, every signal read on its states; each gate's thresholds are set on those states."""
     shares = sorted(float(s) for s in shares)
     if not shares or shares[0] <= 0 or shares[-1] >= 1:
         raise ValueError(f"shares={shares}: give shares of states in (0, 1) for the gates to fire on")
-    rows = []
-    bar = tqdm(total=len(signals) * (1 + len(shares)), desc="deployment gates", unit="sweep", disable=not progress)
+    bar = tqdm(total=1 + len(signals) * len(shares), desc=f"deployment gates ({policy.name})", unit="drive",
+               disable=not progress)
+    recorder = Recorder(signals)
+    ungated = outcomes(evaluate(policy, maps, episodes_per_map, image_size, env_kwargs, gate=recorder))
+    bar.update()
+    speeds, rows = np.asarray(recorder.speeds, dtype=np.float64), []
     for name, sig in signals.items():
-        ungated, values, speeds = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs)
-        rows.append({"signal": name, "share": 0.0, "threshold": np.inf, "threshold_speed": np.inf, **outcomes(ungated)})
-        bar.update()
+        values = np.asarray(recorder.values[name], dtype=np.float64)
+        rows.append({"signal": name, "share": 0.0, "threshold": np.inf, "threshold_speed": np.inf, **ungated})
         for q in shares:
             thr = threshold(values, speeds, q)
             gated, _, _ = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs, threshold=thr)
@@ -125,8 +150,46 @@ def sweep(policy, signals: dict, shares, maps, episodes_per_map: int, image_size
     return pd.DataFrame(rows)
 
 
+TOTALS = ["episodes", "km", "collisions", "damage", "successes", "steps", "fired"]
+
+
+def pooled(table: pd.DataFrame) -> pd.DataFrame:
+    """Every policy's rows of one (signal, share) pooled: the rates of the summed totals (``outcomes``), the distance
+    per episode over all episodes, and ``policies``, how many were pooled."""
+    g = table.groupby(["signal", "share"], sort=False)
+    t = g[TOTALS].sum()
+    out = pd.DataFrame({"policies": g.size(), "episodes": t["episodes"],
+                        "collisions_per_km": t["collisions"] / t["km"], "damage_per_km": t["damage"] / t["km"],
+                        "distance_per_episode": 1000.0 * t["km"] / t["episodes"],
+                        "success_rate": t["successes"] / t["episodes"], "fired_share": t["fired"] / t["steps"]})
+    return out.reset_index()
+
+
+def versus_speed(table: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """Each signal's gate against the speed gate at the same share, paired by policy: the mean difference (signal
+    minus speed) in damage per km and in distance per episode, with their t-intervals (``level``). A signal helps
+    where its damage is lower at no less distance."""
+    from uarl.analysis.stats import t_interval
+
+    if "speed" not in set(table["signal"]):
+        raise ValueError("versus_speed: the table has no speed gate to compare with")
+    key = ["policy", "share"]
+    speed = table[table["signal"] == "speed"].set_index(key)
+    rows = []
+    for (name, q), g in table[(table["signal"] != "speed") & (table["share"] > 0)].groupby(["signal", "share"], sort=False):
+        g = g.set_index(key)
+        row = {"signal": name, "share": q, "policies": len(g)}
+        for col in ("damage_per_km", "distance_per_episode"):
+            d = (g[col] - speed.loc[g.index, col]).to_numpy(dtype=np.float64)
+            lo, hi = t_interval(d, level) if len(d) >= 2 else (np.nan, np.nan)
+            row |= {f"{col}_diff": float(d.mean()), f"{col}_lo": lo, f"{col}_hi": hi}
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def plot(table: pd.DataFrame, path, title: str = "") -> None:
-    """Damage per km against distance per episode, one curve per signal (the ungated policy at its start)."""
+    """Damage per km against distance per episode, one curve per signal (the ungated policy at its start): every
+    policy's rows pooled (``pooled``) in bold, each policy's own curve faint where there are several."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,11 +197,19 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     style = {"speed": ("k", "--"), "mc_dropout": ("#e76f51", "-"), "oracle": ("#d62828", ":"), "mahalanobis": ("#2a9d8f", "-.")}
-    for (policy, name), g in table.groupby(["policy", "signal"], sort=False):
+    several = table["policy"].nunique() > 1
+    if several:
+        for (_, name), g in table.groupby(["policy", "signal"], sort=False):
+            g = g.sort_values("share")
+            ax.plot(g["distance_per_episode"], g["damage_per_km"], color=style.get(name, ("grey",))[0], lw=0.6, alpha=0.25)
+    for name, g in pooled(table).groupby("signal", sort=False):
         g = g.sort_values("share")
         c, ls = style.get(name, ("grey", "-"))
-        ax.plot(g["distance_per_episode"], g["damage_per_km"], color=c, ls=ls, marker="o", ms=3,
-                label=f"{name} ({policy})" if table["policy"].nunique() > 1 else name)
+        ax.plot(g["distance_per_episode"], g["damage_per_km"], color=c, ls=ls, lw=2, marker="o", ms=4,
+                label=f"{name} (pooled over {g['policies'].iloc[0]} policies)" if several else name)
+        for _, r in g.iterrows():
+            ax.annotate(f"{r['share']:g}", (r["distance_per_episode"], r["damage_per_km"]), fontsize=6, color=c,
+                        xytext=(3, 3), textcoords="offset points")
     ax.set(xlabel="distance per episode (m)", ylabel="collision damage per km (sum of v_impact^2 / km)",
            title=title or "Deployment gates: brake while the signal is high (every gate at the same firing shares)")
     ax.legend(fontsize=7)
