@@ -139,3 +139,34 @@ def test_the_mahalanobis_gate_without_its_dataset_says_which_notebook_makes_it(m
         deployment.signal_context("paper", ["speed", "mahalanobis"])
     ctx = deployment.signal_context("paper", ["speed", "mc_dropout", "oracle"])   # the committed IL networks suffice
     assert ctx.dataset_dir is None and ctx.il_dir.is_dir()
+
+
+def test_replot_remakes_the_derived_tables_and_figure_from_the_committed_table_only(monkeypatch, tmp_path, capsys):
+    import pandas as pd
+
+    from uarl import artifacts
+    from uarl.procedures import deployment, tuning
+
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: [])
+    monkeypatch.setattr(tuning, "TUNING", tmp_path)
+    assert deployment.main(["r1,r2", "cfg", "--replot"]) == 2
+    assert "--replot: no " in capsys.readouterr().err
+    rows = [_rows(pol, sig, q, 1.0 + i, 30.0 + 5 * i - 20 * q * (sig != "speed"))
+            for i, pol in enumerate("abc") for sig in ("speed", "oracle") for q in (0.0, 0.1)]
+    out = tmp_path / "gate"
+    out.mkdir()
+    artifacts.write_table(pd.DataFrame(rows), out, "r1+r2_cfg")
+    artifacts.write_json(out / "r1+r2_cfg.json", {"params": {"rounds": ["r1", "r2"], "config": "cfg", "episodes_per_map": 6},
+                                                  "runs": ["a", "b", "c"], "git_commit": "drives"})
+    assert deployment.main(["r1,r2", "cfg", "--replot"]) == 0
+    man = artifacts.read_json(out / "r1+r2_cfg.json")
+    assert man["git_commit"] == "drives" and "git_commit" in man["replotted"] and len(man["table_sha256"]) == 64
+    v = pd.read_csv(out / "r1+r2_cfg_vs_speed.csv", index_col=0)
+    # the oracle's gate takes 2 of each policy's damage over its 1, 2, 3 km: -(2 + 1 + 2/3) / 3 per km, paired
+    assert v["damage_per_km_diff"].iloc[0] == pytest.approx(-(2 + 1 + 2 / 3) / 3) and (out / "r1+r2_cfg.png").stat().st_size > 1000
+    assert deployment.main(["r1", "cfg", "--replot"]) == 2
+    assert "--replot: no " in capsys.readouterr().err
+    csv = out / "r1+r2_cfg.csv"
+    csv.write_text(csv.read_text().replace("30", "31", 1))
+    assert deployment.main(["r1,r2", "cfg", "--replot"]) == 2
+    assert "is not the table its manifest" in capsys.readouterr().err

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import sys
+from datetime import datetime, timezone
 
 import pandas as pd
 from tqdm.auto import tqdm
@@ -100,6 +101,25 @@ def gate_one(job) -> pd.DataFrame:
     return t.assign(policy=policy.name, run=run)
 
 
+def replotted(out, name: str, rounds: list, config_name: str) -> tuple[pd.DataFrame, dict]:
+    """The committed table ``<name>.csv`` of these rounds and configuration and its manifest, which gains
+    ``replotted`` (this commit and time: the derived tables and the figure; the drives stay the manifest's own)."""
+    path = out / f"{name}.json"
+    if not path.exists():
+        raise FileNotFoundError(f"--replot: no {path}: drive the gates first (without --replot)")
+    man = artifacts.read_json(path)
+    if man["params"].get("rounds", [man["params"].get("round")]) != rounds or man["params"]["config"] != config_name:
+        raise ValueError(f"--replot: {path} is of rounds {man['params'].get('rounds')} and config "
+                         f"{man['params']['config']!r}, not {rounds} and {config_name!r}")
+    table = pd.read_csv(out / f"{name}.csv", index_col=0)
+    sha = artifacts.sha256_file(out / f"{name}.csv")
+    if man.setdefault("table_sha256", sha) != sha:
+        raise ValueError(f"--replot: {out / f'{name}.csv'} is not the table its manifest {path} records")
+    man["replotted"] = {"git_commit": artifacts.git_commit(),
+                        "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    return table, man
+
+
 def main(argv=None) -> int:
     """``python -m uarl.procedures.deployment ROUND[,ROUND] CONFIG``: every gate on that tuning configuration's final
     policies, into ``results/tuning/gate/``."""
@@ -112,6 +132,8 @@ def main(argv=None) -> int:
     ap.add_argument("--il-profile", default="paper", help="whose IL networks give the MC-dropout and Mahalanobis signals")
     ap.add_argument("--seeds", default=None, help="only these seeds' policies, e.g. 100,101")
     ap.add_argument("--workers", type=int, default=1, help="policies driven at once (one process and torch thread each)")
+    ap.add_argument("--replot", action="store_true",
+                    help="no drives: the pooled and paired tables and the figure again from the committed table")
     args = ap.parse_args(argv)
     try:
         artifacts.require_committed("results/tuning/gate")
@@ -126,34 +148,43 @@ def main(argv=None) -> int:
         if not shares or min(shares) <= 0 or max(shares) >= 1:
             raise ValueError(f"--shares={args.shares!r}: give shares of states in (0, 1) for the gates to fire on")
         rounds = [r for r in args.round.split(",") if r]
-        specs = tuning_specs(rounds, args.config, None if args.seeds is None else [int(x) for x in args.seeds.split(",")])
-        for _, spec in specs:  # every policy rebuilds here, before any drive
-            policy_of(spec, args.config)
-        ctx = signal_context(args.il_profile, names)
-        jobs = [(run, spec, args.config, names, ctx, shares, args.episodes_per_map, args.workers == 1) for run, spec in specs]
-        if args.workers == 1:
-            tables = [gate_one(j) for j in jobs]
-        else:
-            with mp.get_context("spawn").Pool(min(args.workers, len(jobs)), initializer=die_with_parent) as pool:
-                tables = list(tqdm(pool.imap(gate_one, jobs), total=len(jobs), desc="deployment gates", unit="policy"))
-        table = pd.concat(tables, ignore_index=True)
         name = f"{'+'.join(rounds)}_{args.config}"
         out = tuning.TUNING / "gate"
-        out.mkdir(parents=True, exist_ok=True)
-        artifacts.write_table(table, out, name)
+        if args.replot:
+            table, man = replotted(out, name, rounds, args.config)
+            specs = [(r, None) for r in man["runs"]]
+            episodes_per_map = man["params"]["episodes_per_map"]
+        else:
+            specs = tuning_specs(rounds, args.config,
+                                 None if args.seeds is None else [int(x) for x in args.seeds.split(",")])
+            for _, spec in specs:  # every policy rebuilds here, before any drive
+                policy_of(spec, args.config)
+            ctx = signal_context(args.il_profile, names)
+            jobs = [(run, spec, args.config, names, ctx, shares, args.episodes_per_map, args.workers == 1)
+                    for run, spec in specs]
+            if args.workers == 1:
+                tables = [gate_one(j) for j in jobs]
+            else:
+                with mp.get_context("spawn").Pool(min(args.workers, len(jobs)), initializer=die_with_parent) as pool:
+                    tables = list(tqdm(pool.imap(gate_one, jobs), total=len(jobs), desc="deployment gates", unit="policy"))
+            table = pd.concat(tables, ignore_index=True)
+            episodes_per_map = args.episodes_per_map
+            out.mkdir(parents=True, exist_ok=True)
+            artifacts.write_table(table, out, name)
+            man = artifacts.manifest(
+                "deployment_gate", {"rounds": rounds, "config": args.config, "shares": sorted(shares), "signals": names,
+                                    "signal_params": {n: SIGNALS[n] for n in names},
+                                    "episodes_per_map": args.episodes_per_map, "il_profile": args.il_profile,
+                                    "il_key": Stages(args.il_profile).il.key,
+                                    "dataset_key": None if ctx.dataset_dir is None else Stages(args.il_profile).dataset.key,
+                                    "seeds": sorted(int(s.seed) for _, s in specs)}, None,
+                runs=sorted(r for r, _ in specs), table_sha256=artifacts.sha256_file(out / f"{name}.csv"))
         artifacts.write_table(pooled(table), out, f"{name}_pooled")
         artifacts.write_table(versus_speed(table), out, f"{name}_vs_speed")
         plot(table, out / f"{name}.png",
-             title=f"Deployment gates on {args.config}'s final policies\n({', '.join(rounds)}; {len(specs)} seeds x "
-                   f"{args.episodes_per_map} episodes per map; labels: the share of states each gate fires on)")
-        artifacts.write_json(out / f"{name}.json", artifacts.manifest(
-            "deployment_gate", {"rounds": rounds, "config": args.config, "shares": sorted(shares), "signals": names,
-                                "signal_params": {n: SIGNALS[n] for n in names},
-                                "episodes_per_map": args.episodes_per_map, "il_profile": args.il_profile,
-                                "il_key": Stages(args.il_profile).il.key,
-                                "dataset_key": None if ctx.dataset_dir is None else Stages(args.il_profile).dataset.key,
-                                "seeds": sorted(int(s.seed) for _, s in specs)}, None,
-            runs=sorted(r for r, _ in specs)))
+             title=f"Deployment gates on {args.config}'s final policies ({', '.join(rounds)}: {len(specs)} seeds x "
+                   f"{episodes_per_map} episodes per map)")
+        artifacts.write_json(out / f"{name}.json", man)
         print(pooled(table).to_string(index=False))
     except (ValueError, FileNotFoundError, artifacts.ArtifactError) as e:
         print(f"error: {e}", file=sys.stderr)

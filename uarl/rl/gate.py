@@ -188,31 +188,50 @@ def versus_speed(table: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
 
 
 def plot(table: pd.DataFrame, path, title: str = "") -> None:
-    """Damage per km against distance per episode, one curve per signal (the ungated policy at its start): every
-    policy's rows pooled (``pooled``) in bold, each policy's own curve faint where there are several."""
+    """Left: damage per km against distance per episode, one curve per signal from the ungated policy (share 0)
+    through each firing share, every policy's rows pooled (``pooled``). Right, where there are several policies:
+    each signal's damage per km minus the speed gate's at the same share, paired by policy, with its 95%
+    t-interval (``versus_speed``): below 0, less damage than braking when fast."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
     style = {"speed": ("k", "--"), "mc_dropout": ("#e76f51", "-"), "oracle": ("#d62828", ":"), "mahalanobis": ("#2a9d8f", "-.")}
-    several = table["policy"].nunique() > 1
-    if several:
-        for (_, name), g in table.groupby(["policy", "signal"], sort=False):
-            g = g.sort_values("share")
-            ax.plot(g["distance_per_episode"], g["damage_per_km"], color=style.get(name, ("grey",))[0], lw=0.6, alpha=0.25)
+    paired = table["policy"].nunique() > 2 and "speed" in set(table["signal"])
+    fig, axes = plt.subplots(1, 2 if paired else 1, figsize=(11.5 if paired else 6.5, 4.6), squeeze=False)
+    ax = axes[0, 0]
     for name, g in pooled(table).groupby("signal", sort=False):
         g = g.sort_values("share")
         c, ls = style.get(name, ("grey", "-"))
-        ax.plot(g["distance_per_episode"], g["damage_per_km"], color=c, ls=ls, lw=2, marker="o", ms=4,
-                label=f"{name} (pooled over {g['policies'].iloc[0]} policies)" if several else name)
-        for _, r in g.iterrows():
-            ax.annotate(f"{r['share']:g}", (r["distance_per_episode"], r["damage_per_km"]), fontsize=6, color=c,
+        ax.plot(g["distance_per_episode"], g["damage_per_km"], color=c, ls=ls, lw=2, marker="o", ms=4, label=name)
+        for _, r in g[g["share"] > 0].iterrows():
+            ax.annotate(f"{r['share']:g}", (r["distance_per_episode"], r["damage_per_km"]), fontsize=7, color=c,
                         xytext=(3, 3), textcoords="offset points")
+    n = table["policy"].nunique()
     ax.set(xlabel="distance per episode (m)", ylabel="collision damage per km (sum of v_impact^2 / km)",
-           title=title or "Deployment gates: brake while the signal is high (every gate at the same firing shares)")
-    ax.legend(fontsize=7)
+           title=f"every gate from the ungated policy (top right) on; labels: share fired on" + (f"\n({n} policies pooled)" if n > 1 else ""))
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=8)
+    if paired:
+        ax = axes[0, 1]
+        v = versus_speed(table)
+        names = list(dict.fromkeys(v["signal"]))
+        for i, (name, g) in enumerate(v.groupby("signal", sort=False)):
+            x = g["share"].to_numpy() * (1 + 0.06 * (i - (len(names) - 1) / 2))
+            y = g["damage_per_km_diff"].to_numpy()
+            err = [y - g["damage_per_km_lo"].to_numpy(), g["damage_per_km_hi"].to_numpy() - y]
+            ax.errorbar(x, y, yerr=err, color=style.get(name, ("grey",))[0], marker="o", ms=4, capsize=3, lw=1.2, label=name)
+        ax.axhline(0, color="k", ls="--", lw=1, label="the speed gate")
+        ax.set_xscale("log")
+        ax.set_xticks(sorted(v["share"].unique()), [f"{q:g}" for q in sorted(v["share"].unique())])
+        ax.minorticks_off()
+        ax.set(xlabel="share of the ungated policy's states the gate fires on",
+               ylabel="damage per km minus the speed gate's",
+               title=f"against the speed gate at the same share, paired by policy\n(mean and 95% t-interval over {n} policies)")
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=8)
+    fig.suptitle(title or "Deployment gates: brake while the signal is high", fontsize=10)
     fig.tight_layout()
     with artifacts.atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
