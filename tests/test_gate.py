@@ -170,3 +170,21 @@ def test_replot_remakes_the_derived_tables_and_figure_from_the_committed_table_o
     csv.write_text(csv.read_text().replace("30", "31", 1))
     assert deployment.main(["r1,r2", "cfg", "--replot"]) == 2
     assert "is not the table its manifest" in capsys.readouterr().err
+
+
+def test_the_mc_dropout_gate_draws_its_masks_from_the_run_seed_alone():
+    """Two sweeps of one policy with the paper's MC-dropout signal at one seed give the same table; another seed
+    draws other masks (the signal's values differ), and the policy's own actions never read them."""
+    from uarl.procedures import deployment
+
+    ctx = deployment.signal_context("paper", ["speed", "mc_dropout"])   # the committed IL networks
+    kw = {"duration": 3.0}
+
+    def values(seed):
+        g = gate.Gate(gate.Signal("mc_dropout", ctx, seed=seed))
+        rows = gate.evaluate(FullThrottle(), ["track"], 1, 64, kw, gate=g)
+        return rows, np.asarray(g.values)
+
+    (r1, v1), (r2, v2), (r3, v3) = values(7), values(7), values(8)
+    assert len(v1) > 5 and np.array_equal(v1, v2) and r1.equals(r2)
+    assert not np.array_equal(v1, v3) and r1.drop(columns=["fired"]).equals(r3.drop(columns=["fired"]))
