@@ -36,7 +36,7 @@ import pandas as pd
 
 from uarl import artifacts, records, stages
 from uarl.rl import competence
-from uarl.procedures import tuning
+from uarl.procedures import deployment, tuning
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P
@@ -58,8 +58,8 @@ competence.summarise(reference)
 # tuning runs (paper profile; each configuration pooled over its seeds).
 
 # %%
-sources = []
-for r in S.finished_runs:  # a study in progress: the runs finished so far
+sources, finished = [], S.finished_runs  # a study in progress: the runs finished so far
+for r in finished:
     d = records.source(r)
     if d is not None and (d / "evaluation.csv").exists():
         sources.append((f"{r.condition.name} ({study.algo.name}, this study)", d))
@@ -85,3 +85,28 @@ for policy, t in table.groupby("policy", sort=False):
     if set(maps) <= set(t["map"]):
         rows.append({"policy": policy, "seeds": int(t["seeds"].iloc[0]), **competence.goal(t, study.env.train_maps, study.env.heldout_map)})
 pd.DataFrame(rows)
+
+
+# %% [markdown]
+# ## The deployment gate: the uncertainty as a brake, no training (issue 44, `uarl.rl.gate`)
+# Each final policy drives the fixed evaluation episodes again: once ungated, where every signal is read on
+# its states, then once per signal and share, braking (throttle at its minimum, its steering kept) while the
+# signal is above a threshold set on those ungated states, so that every gate fires on the same share
+# (`gate.shares`). Signals: the IL network's MC-dropout risk, the speed alone (the placebo), the oracle's
+# time-to-collision risk (the positive control) and the Mahalanobis single-pass signal (where the IL dataset is
+# here). The policies: this study's finished runs whose final policy can be rebuilt here (the record's
+# `policy.pt`, or the build's), in run order, at most `gate.max_policies`. A signal helps only where its damage
+# per km lies below the speed gate's at no less distance (right panel: paired by policy, 95% t-intervals).
+
+# %%
+gates = deployment.study_gate(S, finished)
+if gates is None:
+    print("No final policy of this study can be rebuilt here (its records keep no policy.pt): no gate drives.")
+    for f in sorted((tuning.TUNING / "gate").glob("*_vs_speed.md")) if P.publish else []:
+        print(f"\nThe tuning runs' gates, {f.relative_to(tuning.TUNING.parent.parent)} "
+              "(python -m uarl.procedures.deployment):\n" + f.read_text())
+else:
+    n = gates["policy"].nunique()
+    deployment.write(gates, P.figures, "gate", title=f"Deployment gates on {profile}'s final policies ({n} policies)")
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(deployment.pooled(gates).to_string(index=False))

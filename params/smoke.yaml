@@ -51,6 +51,9 @@ run:
   record_every: 1
   max_recorded: 12
   eval_episodes_per_map: 1       # the final policies' evaluation (uarl.rl.competence) runs at smoke scale
+gate:
+  max_policies: 1               # 08's deployment gate on one final policy, at one share
+  shares: [0.2]
 # every kind of condition of the paper profile's study, once
 conditions:
   - {name: baseline, role: control}

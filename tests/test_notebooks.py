@@ -18,7 +18,9 @@ EXPECTED = {
                    "dose_model.csv", "positive_control.md", "positive_control.csv", "deployment.csv", "deployment_per_seed.csv",
                    "mechanism.csv", "mechanism_per_seed.csv", "on_policy_dose.csv", "secondary.md"],
     "06_policy_signals": ["risk_signal_policies.csv", "risk_signal_policies.md"],
-    "08_competence": ["competence.csv", "competence.md", "competence.png"],
+    "08_competence": ["competence.csv", "competence.md", "competence.png",
+                      # the deployment gate on one final policy (gate.max_policies: 1)
+                      "gate.csv", "gate_pooled.md", "gate_vs_speed.md", "gate.png"],
 }
 
 
@@ -33,6 +35,15 @@ def test_notebook_runs_at_smoke_scale(name):
 
     record = json.loads((figures / "manifests" / f"{name}.json").read_text())  # what this run wrote, with hashes
     assert set(EXPECTED[name]) <= set(record["figures"]) and record["notebook"] == name and record["git_commit"]
+    if name == "08_competence":  # every signal (the smoke dataset is here), read on one ungated drive
+        import pandas as pd
+
+        from uarl.rl.gate import SIGNALS
+
+        g = pd.read_csv(figures / "gate.csv")
+        assert set(g["signal"]) == set(SIGNALS) and g["policy"].nunique() == 1
+        assert g.loc[g["share"] == 0, ["km", "damage", "steps"]].nunique().max() == 1
+        assert (g.loc[(g["signal"] == "speed") & (g["share"] > 0), "fired"] > 0).all()
     if name == "07_results":  # the smoke scenario collides, so every figure path runs
         assert list((figures / "animations").glob("*.gif")), "no animation at smoke scale"
 

@@ -598,6 +598,23 @@ class CompetenceConfig(Section):
     training episodes' limits (``run.duration``, the scenario's distance)."""
 
 
+class GateConfig(Section):
+    """The deployment gate on the study's final policies (08_competence, ``uarl.rl.gate``): no training."""
+
+    shares: tuple[Annotated[Real, Field(gt=0, lt=1)], ...] = (0.05, 0.1, 0.2)
+    """Each gate fires on these shares of the ungated policy's states (its thresholds set on them)."""
+    episodes_per_map: PosInt | None = None
+    """The fixed evaluation episodes per map of each drive (None: ``run.eval_episodes_per_map``)."""
+    max_policies: PosInt | None = None
+    """At most this many final policies (the finished runs in their order; None: every one that can be rebuilt)."""
+
+    @model_validator(mode="after")
+    def _shares(self) -> "GateConfig":
+        if not self.shares:
+            raise ValueError("gate.shares: give at least one share in (0, 1)")
+        return self
+
+
 class ResultsConfig(Section):
     compare_to: Name = "baseline"
     """The condition every other one is compared with."""
@@ -644,6 +661,7 @@ class Study(Section):
     algo: AlgoConfig = AlgoConfig()
     run: RunConfig = RunConfig()
     competence: CompetenceConfig = CompetenceConfig()
+    gate: GateConfig = GateConfig()
     prereg: PreregConfig = PreregConfig()
     conditions: tuple[Condition, ...] = (
         Condition(name="baseline"),

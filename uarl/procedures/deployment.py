@@ -19,7 +19,7 @@ from datetime import datetime, timezone
 import pandas as pd
 from tqdm.auto import tqdm
 
-from uarl import artifacts
+from uarl import artifacts, records
 from uarl.plumbing import die_with_parent
 from uarl.procedures import tuning
 from uarl.risk.estimators import REGISTRY, RiskContext
@@ -50,16 +50,24 @@ def tuning_specs(rounds, config_name: str, seeds=None) -> list:
     return out
 
 
-def policy_of(spec, config_name: str) -> AgentPolicy:
-    """The run's final policy: from its record's ``policy.pt``, else from this machine's build (``final_model.zip``)."""
-    record = tuning.RUNS / spec.artifact.dir.name
-    if (record / rl.POLICY).exists():
-        model = rl.load_policy(spec, record / rl.POLICY)
-    elif (spec.artifact.dir / "final_model.zip").exists():
-        model = algos.get(spec.algo).load(spec.artifact.dir / "final_model.zip", device="cpu")
-    else:
-        raise FileNotFoundError(f"{spec.artifact.dir.name}: neither {record / rl.POLICY} nor a final model in "
+def final_policy_file(spec, record=None):
+    """Where the run's final policy is: its record's ``policy.pt``, its build folder's, or the build's
+    ``final_model.zip``; None where it cannot be rebuilt without re-training."""
+    for f in ([] if record is None else [record / rl.POLICY]) + [spec.artifact.dir / rl.POLICY,
+                                                                  spec.artifact.dir / "final_model.zip"]:
+        if f.exists():
+            return f
+    return None
+
+
+def policy_of(spec, config_name: str, record=None) -> AgentPolicy:
+    """The run's final policy (``final_policy_file``; a tuning run's record by default)."""
+    record = tuning.RUNS / spec.artifact.dir.name if record is None else record
+    f = final_policy_file(spec, record)
+    if f is None:
+        raise FileNotFoundError(f"{spec.artifact.dir.name}: neither {record / rl.POLICY} nor a final policy in "
                                 f"{spec.artifact.dir}: its final policy cannot be rebuilt without re-training it")
+    model = rl.load_policy(spec, f) if f.name == rl.POLICY else algos.get(spec.algo).load(f, device="cpu")
     a = spec.study.algo
     return AgentPolicy(model, f"{config_name} seed {spec.seed}", rl.make_encoder(spec), a.previous_action, a.encoder,
                        a.history)
@@ -70,29 +78,67 @@ def tuning_policies(rounds, config_name: str, seeds=None):
     return [(run, policy_of(spec, config_name), spec) for run, spec in tuning_specs(rounds, config_name, seeds)]
 
 
-def signal_context(il_profile: str, signals) -> RiskContext:
-    """What the signals read: the IL networks of ``il_profile`` and, where a signal's estimator needs it (its
-    registry's ``needs``: ``mahalanobis``'s Gaussian of the IL training states), their dataset, checked here before
-    any drive."""
-    stages = Stages(il_profile)
+def signal_context(il_profile, signals) -> RiskContext:
+    """What the signals read: the IL networks of ``il_profile`` (a profile name or a ``Stages``) and, where a
+    signal's estimator needs it (its registry's ``needs``: ``mahalanobis``'s Gaussian of the IL training states),
+    their dataset, checked here before any drive."""
+    stages = Stages(il_profile) if isinstance(il_profile, str) else il_profile
     data = None
-    wants = [n for n in signals if SIGNALS[n] is not None and "dataset" in REGISTRY[n].needs]
+    wants = needing_dataset(signals)
     if wants:
         data = stages.dataset
         if not data.is_valid():
             raise FileNotFoundError(f"--signals: {', '.join(wants)} read(s) the IL training states, and profile "
-                                    f"{il_profile!r} has no dataset here ({data.dir}): run `python -m uarl.notebook "
-                                    f"01_data --profile {il_profile}` first, or leave {', '.join(wants)} out of --signals")
+                                    f"{stages.P.profile!r} has no dataset here ({data.dir}): run `python -m uarl.notebook "
+                                    f"01_data --profile {stages.P.profile}` first, or leave {', '.join(wants)} out of --signals")
     return RiskContext(il_dir=stages.il.dir, dataset_dir=None if data is None else data.dir, seed=0, device="cpu")
+
+
+def needing_dataset(signals) -> list[str]:
+    """The signals whose estimator reads the IL dataset (its registry's ``needs``)."""
+    return [n for n in signals if SIGNALS[n] is not None and "dataset" in REGISTRY[n].needs]
+
+
+def study_gate(S, runs, progress: bool = True):
+    """The gates (``S.study.gate``) on a study's final policies (``Stages`` ``S``; 08): those of ``runs`` (its
+    finished runs) whose final policy can be rebuilt here (``final_policy_file``: the record's or the build's), in
+    order, at most ``gate.max_policies``; every signal whose inputs are here (``mahalanobis`` where the dataset
+    is). None where no final policy is."""
+    g, study = S.study.gate, S.study
+    found = [(r, records.source(r)) for r in runs]
+    found = [(r, d) for r, d in found if d is not None and final_policy_file(r, d) is not None][:g.max_policies]
+    if not found:
+        return None
+    data_here = S.dataset.is_valid()
+    names = [n for n in SIGNALS if data_here or not needing_dataset([n])]
+    ctx = signal_context(S, names)
+    episodes = g.episodes_per_map or study.run.eval_episodes_per_map or study.competence.episodes_per_map
+    tables = [gate_one((r.artifact.dir.name, r, r.condition.name, names, ctx, list(g.shares), episodes, progress, d))
+              for r, d in found]
+    return pd.concat(tables, ignore_index=True)
+
+
+def write(table: pd.DataFrame, out, name: str, title: str) -> None:
+    """``<name>.{csv,md}`` and what ``derived`` writes, into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    artifacts.write_table(table, out, name)
+    derived(table, out, name, title)
+
+
+def derived(table: pd.DataFrame, out, name: str, title: str) -> None:
+    """``<name>_pooled.{csv,md}``, ``<name>_vs_speed.{csv,md}`` and ``<name>.png`` of a gate table, into ``out``."""
+    artifacts.write_table(pooled(table), out, f"{name}_pooled")
+    artifacts.write_table(versus_speed(table), out, f"{name}_vs_speed")
+    plot(table, out / f"{name}.png", title=title)
 
 
 def gate_one(job) -> pd.DataFrame:
     """One final policy's sweep (a worker's job): its signals seeded by the run's seed, one torch thread."""
     import torch
 
-    run, spec, config_name, signal_names, ctx, shares, episodes_per_map, progress = job
+    run, spec, config_name, signal_names, ctx, shares, episodes_per_map, progress, *record = job
     torch.set_num_threads(1)
-    policy = policy_of(spec, config_name)
+    policy = policy_of(spec, config_name, *record)
     signals = {n: Signal(n, ctx, seed=spec.seed) for n in signal_names}
     s = spec.study
     maps = list(dict.fromkeys([*s.env.train_maps, s.env.heldout_map]))
@@ -179,11 +225,9 @@ def main(argv=None) -> int:
                                     "dataset_key": None if ctx.dataset_dir is None else Stages(args.il_profile).dataset.key,
                                     "seeds": sorted(int(s.seed) for _, s in specs)}, None,
                 runs=sorted(r for r, _ in specs), table_sha256=artifacts.sha256_file(out / f"{name}.csv"))
-        artifacts.write_table(pooled(table), out, f"{name}_pooled")
-        artifacts.write_table(versus_speed(table), out, f"{name}_vs_speed")
-        plot(table, out / f"{name}.png",
-             title=f"Deployment gates on {args.config}'s final policies ({', '.join(rounds)}: {len(specs)} seeds x "
-                   f"{episodes_per_map} episodes per map)")
+        derived(table, out, name,
+                title=f"Deployment gates on {args.config}'s final policies ({', '.join(rounds)}: {len(specs)} seeds x "
+                      f"{episodes_per_map} episodes per map)")
         artifacts.write_json(out / f"{name}.json", man)
         print(pooled(table).to_string(index=False))
     except (ValueError, FileNotFoundError, artifacts.ArtifactError) as e:
