@@ -136,9 +136,9 @@ def gate_one(job) -> pd.DataFrame:
     """One final policy's sweep (a worker's job): its signals seeded by the run's seed, one torch thread."""
     import torch
 
-    run, spec, config_name, signal_names, ctx, shares, episodes_per_map, progress, *record = job
+    run, spec, config_name, signal_names, ctx, shares, episodes_per_map, progress, record = job
     torch.set_num_threads(1)
-    policy = policy_of(spec, config_name, *record)
+    policy = policy_of(spec, config_name, record)
     signals = {n: Signal(n, ctx, seed=spec.seed) for n in signal_names}
     s = spec.study
     maps = list(dict.fromkeys([*s.env.train_maps, s.env.heldout_map]))
@@ -164,6 +164,11 @@ def replotted(out, name: str, rounds: list, config_name: str) -> tuple[pd.DataFr
     man["replotted"] = {"git_commit": artifacts.git_commit(),
                         "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     return table, man
+
+
+def title_of(config_name: str, rounds: list, policies: int, episodes_per_map: int) -> str:
+    return (f"Deployment gates on {config_name}'s final policies ({', '.join(rounds)}: {policies} seeds x "
+            f"{episodes_per_map} episodes per map)")
 
 
 def main(argv=None) -> int:
@@ -198,15 +203,15 @@ def main(argv=None) -> int:
         out = tuning.TUNING / "gate"
         if args.replot:
             table, man = replotted(out, name, rounds, args.config)
-            specs = [(r, None) for r in man["runs"]]
-            episodes_per_map = man["params"]["episodes_per_map"]
+            derived(table, out, name, title_of(args.config, rounds, len(man["runs"]), man["params"]["episodes_per_map"]))
         else:
             specs = tuning_specs(rounds, args.config,
                                  None if args.seeds is None else [int(x) for x in args.seeds.split(",")])
             for _, spec in specs:  # every policy rebuilds here, before any drive
                 policy_of(spec, args.config)
-            ctx = signal_context(args.il_profile, names)
-            jobs = [(run, spec, args.config, names, ctx, shares, args.episodes_per_map, args.workers == 1)
+            stages = Stages(args.il_profile)
+            ctx = signal_context(stages, names)
+            jobs = [(run, spec, args.config, names, ctx, shares, args.episodes_per_map, args.workers == 1, None)
                     for run, spec in specs]
             if args.workers == 1:
                 tables = [gate_one(j) for j in jobs]
@@ -214,20 +219,15 @@ def main(argv=None) -> int:
                 with mp.get_context("spawn").Pool(min(args.workers, len(jobs)), initializer=die_with_parent) as pool:
                     tables = list(tqdm(pool.imap(gate_one, jobs), total=len(jobs), desc="deployment gates", unit="policy"))
             table = pd.concat(tables, ignore_index=True)
-            episodes_per_map = args.episodes_per_map
-            out.mkdir(parents=True, exist_ok=True)
-            artifacts.write_table(table, out, name)
+            write(table, out, name, title_of(args.config, rounds, len(specs), args.episodes_per_map))
             man = artifacts.manifest(
                 "deployment_gate", {"rounds": rounds, "config": args.config, "shares": sorted(shares), "signals": names,
                                     "signal_params": {n: SIGNALS[n] for n in names},
                                     "episodes_per_map": args.episodes_per_map, "il_profile": args.il_profile,
-                                    "il_key": Stages(args.il_profile).il.key,
-                                    "dataset_key": None if ctx.dataset_dir is None else Stages(args.il_profile).dataset.key,
+                                    "il_key": stages.il.key,
+                                    "dataset_key": None if ctx.dataset_dir is None else stages.dataset.key,
                                     "seeds": sorted(int(s.seed) for _, s in specs)}, None,
                 runs=sorted(r for r, _ in specs), table_sha256=artifacts.sha256_file(out / f"{name}.csv"))
-        derived(table, out, name,
-                title=f"Deployment gates on {args.config}'s final policies ({', '.join(rounds)}: {len(specs)} seeds x "
-                      f"{episodes_per_map} episodes per map)")
         artifacts.write_json(out / f"{name}.json", man)
         print(pooled(table).to_string(index=False))
     except (ValueError, FileNotFoundError, artifacts.ArtifactError) as e:

@@ -104,24 +104,23 @@ class Recorder:
 
 
 def drive(policy, signal: Signal, maps, episodes_per_map: int, image_size: int, env_kwargs: dict,
-          threshold: tuple[float, float] = NEVER) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
+          threshold: tuple[float, float] = NEVER) -> pd.DataFrame:
     """``policy`` on the fixed evaluation episodes (``competence.evaluate``), braking while (signal, speed) >
-    ``threshold``. Returns one row per episode (with ``fired``), every state's signal value and its speed."""
-    gate = Gate(signal, threshold)
-    rows = evaluate(policy, maps, episodes_per_map, image_size, env_kwargs, gate=gate)
-    return rows, np.asarray(gate.values, dtype=np.float64), np.asarray(gate.speeds, dtype=np.float64)
+    ``threshold``: one row per episode (with ``fired``)."""
+    return evaluate(policy, maps, episodes_per_map, image_size, env_kwargs, gate=Gate(signal, threshold))
 
 
 def outcomes(episodes: pd.DataFrame) -> dict:
     """The gate's outcomes on a set of episodes: rates, and the totals they are made of (``km``, ``collisions``,
     ``damage``, ``steps``, ``fired``), so that several policies' rows pool (``pooled``)."""
     km = max(float(episodes["distance"].clip(lower=0).sum()), 1e-9) / 1000.0
+    ok = success(episodes)
     return {"episodes": len(episodes), "collisions_per_km": float(episodes["collision"].sum()) / km,
             "damage_per_km": float(episodes["cost"].sum()) / km, "distance_per_episode": float(episodes["distance"].mean()),
-            "success_rate": float(success(episodes).mean()), "off_road_rate": float(episodes["off_road"].mean()),
+            "success_rate": float(ok.mean()), "off_road_rate": float(episodes["off_road"].mean()),
             "fired_share": float(episodes["fired"].sum()) / max(int(episodes["steps"].sum()), 1),
             "km": km, "collisions": int(episodes["collision"].sum()), "damage": float(episodes["cost"].sum()),
-            "successes": int(success(episodes).sum()), "steps": int(episodes["steps"].sum()),
+            "successes": int(ok.sum()), "steps": int(episodes["steps"].sum()),
             "fired": int(episodes["fired"].sum())}
 
 
@@ -143,7 +142,7 @@ def sweep(policy, signals: dict, shares, maps, episodes_per_map: int, image_size
         rows.append({"signal": name, "share": 0.0, "threshold": np.inf, "threshold_speed": np.inf, **ungated})
         for q in shares:
             thr = threshold(values, speeds, q)
-            gated, _, _ = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs, threshold=thr)
+            gated = drive(policy, sig, maps, episodes_per_map, image_size, env_kwargs, threshold=thr)
             rows.append({"signal": name, "share": q, "threshold": thr[0], "threshold_speed": thr[1], **outcomes(gated)})
             bar.update()
     bar.close()
@@ -210,7 +209,7 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
                         xytext=(3, 3), textcoords="offset points")
     n = table["policy"].nunique()
     ax.set(xlabel="distance per episode (m)", ylabel="collision damage per km (sum of v_impact^2 / km)",
-           title=f"every gate from the ungated policy (top right) on; labels: share fired on" + (f"\n({n} policies pooled)" if n > 1 else ""))
+           title="every gate from the ungated policy (top right) on; labels: share fired on" + (f"\n({n} policies pooled)" if n > 1 else ""))
     ax.title.set_fontsize(9)
     ax.legend(fontsize=8)
     if paired:
