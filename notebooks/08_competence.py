@@ -33,6 +33,7 @@ overrides = {}
 
 # %%
 import pandas as pd
+from IPython.display import Image, display
 
 from uarl import artifacts, records, stages
 from uarl.rl import competence
@@ -73,6 +74,7 @@ episodes = pd.concat([reference.assign(seed=pd.NA), *([] if trained is None else
 table = competence.table(episodes, maps)
 artifacts.write_table(table.set_index(["policy", "seeds", "map"]), P.figures, "competence")
 competence.plot(table, P.figures / "competence.png")
+display(Image(filename=P.figures / "competence.png"))
 with pd.option_context("display.width", 200, "display.max_columns", 20):
     print(table.to_string(index=False))
 
@@ -105,8 +107,10 @@ if gates is None:
     for f in sorted((tuning.TUNING / "gate").glob("*_vs_speed.md")) if P.publish else []:
         print(f"\nThe tuning runs' gates, {f.relative_to(tuning.TUNING.parent.parent)} "
               "(python -m uarl.procedures.deployment):\n" + f.read_text())
+        display(Image(filename=f.with_name(f.name.replace("_vs_speed.md", ".png"))))
 else:
     n = gates["policy"].nunique()
     deployment.write(gates, P.figures, "gate", title=f"Deployment gates on {profile}'s final policies ({n} policies)")
+    display(Image(filename=P.figures / "gate.png"))
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print(deployment.pooled(gates).to_string(index=False))

@@ -177,6 +177,6 @@ def test_the_report_is_a_page_per_executed_notebook_showing_its_figures():
     for name in notebook_names():
         page = index.parent / f"{name}.html"
         assert f'href="{name}.html"' in text and page.exists()
-    for name in ("01_data", "03_mc_dropout", "07_results"):  # notebooks that draw figures: embedded, self-contained
+    for name in ("01_data", "03_mc_dropout", "07_results", "08_competence"):  # notebooks that draw figures: embedded, self-contained
         page = (index.parent / f"{name}.html").read_text()
         assert page.count('src="data:image/png;base64,') >= 1, name
