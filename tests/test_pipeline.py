@@ -87,3 +87,19 @@ def test_the_risk_study_names_the_dataset_exactly_where_a_signal_reads_it(tmp_pa
     assert pipeline.policy_signals(dens, P, il, cal, runs, d1).key != pipeline.policy_signals(dens, P, il, cal, runs, d2).key
     with pytest.raises(ValueError, match="reads the dataset"):
         pipeline.policy_signals(dens, P, il, cal, runs)
+
+
+def test_the_affordance_set_enters_the_perception_and_privileged_identities_and_ego_keeps_every_key(tmp_path):
+    P = _P(tmp_path)
+    P.root = tmp_path
+    ego, lane = config.load("smoke"), config.load("smoke", {"perception.affordances": "lane"})
+    assert "affordances" not in pipeline.perception_params(ego)  # every committed perception key unchanged
+    assert pipeline.perception(ego, P).key != pipeline.perception(lane, P).key
+    assert "affordances.lane" in pipeline.perception(lane, P).behaviour
+    priv = {"algo.encoder": "privileged"}
+    a, b = config.load("smoke", priv), config.load("smoke", {**priv, "perception.affordances": "lane"})
+    c = a.conditions[0]
+    assert "affordances" not in pipeline.rl_run_params(a, c, 0)
+    assert pipeline.rl_run(a, P, c, 0, {}).key != pipeline.rl_run(b, P, c, 0, {}).key
+    with pytest.raises(Exception, match="affordances"):
+        config.load("smoke", {"perception.affordances": "world"})

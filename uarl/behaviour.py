@@ -48,6 +48,8 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "estimator.mahalanobis": (1, "uarl/risk/estimators.py Mahalanobis and fit_feature_gaussian (the training states drawn, "
                                  "the Ledoit-Wolf fit, d2 -> g)"),
     "affordances": (1, "uarl/scenario/affordances.py: the road and object quantities the simulator labels (names, scales, clips)"),
+    "affordances.lane": (1, "uarl/scenario/affordances.py raw_lane / route / along_lane: the lane-frame set (objects "
+                            "along the ego's lane, their offset from it, the in-lane gap)"),
     "perception": (1, "uarl/perception/: the noise-injected expert rollouts, the CNN, its training, split and metrics"),
     "encoder.perception": (1, "uarl/rl/encoder.py PerceptionObservation: the perception network's predictions + speed"),
     "encoder.privileged": (1, "uarl/rl/encoder.py AffordanceObservation: the simulator's affordances + speed (reference)"),
@@ -90,10 +92,15 @@ CALIBRATION = ("il_network", "mc_dropout", "calibration", "estimator.mc_dropout"
 PERCEPTION = ("scenario", "expert", "affordances", "perception")
 
 
+def perception(affordances: str = "ego") -> tuple[str, ...]:
+    """The perception network's components: those of ``PERCEPTION`` and the lane-frame set's where it reads it."""
+    return PERCEPTION + ((f"affordances.{affordances}",) if affordances != "ego" else ())
+
+
 def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, estimator_components: tuple[str, ...] = (),
            previous_action: bool = False,
            evaluation: bool = False, common_random_numbers: bool = False, history: int = 1,
-           lagrangian: bool = False) -> tuple[str, ...]:
+           lagrangian: bool = False, affordances: str = "ego") -> tuple[str, ...]:
     """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
     encoder, the algorithm and the training loop (which also fixes what it logs); the previous
     action in the observation and the final policy's evaluation where the run has them."""
@@ -115,6 +122,8 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, esti
         out.append("il_network")
     if encoder in ("perception", "privileged"):
         out.append("affordances")
+        if affordances != "ego":
+            out.append(f"affordances.{affordances}")
     return tuple(sorted(set(out)))
 
 

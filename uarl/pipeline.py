@@ -62,8 +62,8 @@ def perception_params(study: Study) -> dict:
 
 def perception(study: Study, P: Paths) -> Artifact:
     """The perception network (``uarl.perception``): its rollouts, weights and held-out metrics."""
-    return _artifact(P, P.root / "perception", "perception", "perception", perception_params(study), {}, B.PERCEPTION,
-                     study.seed)
+    return _artifact(P, P.root / "perception", "perception", "perception", perception_params(study), {},
+                     B.perception(study.perception.affordances), study.seed)
 
 
 def calibration_params(study: Study) -> dict:
@@ -217,7 +217,7 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
                           previous_action=study.algo.previous_action,
                           evaluation=study.run.eval_episodes_per_map > 0,
                           common_random_numbers=study.run.common_random_numbers, history=study.algo.history,
-                          lagrangian=study.algo.lagrangian is not None)
+                          lagrangian=study.algo.lagrangian is not None, affordances=study.perception.affordances)
     return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, components, int(seed))
 
 
@@ -228,9 +228,12 @@ RUN_NOT_IN_IDENTITY = frozenset({"seeds", "workers", "device", "backend", "ray_a
 
 def rl_run_params(study: Study, condition: Condition, seed: int) -> dict:
     """The effective parameters of one run, as its identity sees them."""
-    return {"seed": int(seed), "condition": identity(condition), "env": identity(study.env),
-            "reward": identity(study.reward), "ddpg": identity(study.algo),  # the section's first name, kept: same keys
-            "run": identity(study.run, exclude=RUN_NOT_IN_IDENTITY)}
+    out = {"seed": int(seed), "condition": identity(condition), "env": identity(study.env),
+           "reward": identity(study.reward), "ddpg": identity(study.algo),  # the section's first name, kept: same keys
+           "run": identity(study.run, exclude=RUN_NOT_IN_IDENTITY)}
+    if study.algo.encoder == "privileged" and study.perception.affordances != "ego":
+        out["affordances"] = study.perception.affordances  # the set it observes (perception: the network's identity)
+    return out
 
 
 @dataclass(frozen=True)

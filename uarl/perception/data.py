@@ -35,6 +35,8 @@ class Rollouts:
     seed: int
     env_kwargs: dict
     workers: int = 0
+    affordances: str = A.DEFAULT_SET
+    """The affordance set that labels every frame (``uarl.scenario.affordances.SETS``)."""
 
     @classmethod
     def of(cls, study) -> "Rollouts":
@@ -42,7 +44,7 @@ class Rollouts:
         maps = tuple(study.env.train_maps) + (study.env.heldout_map,)
         return cls(maps=maps, episodes_per_map=(p.episodes_per_map,) * len(study.env.train_maps) + (p.heldout_episodes,),
                    noise=tuple(p.noise), rho=p.rho, image_size=study.env.image_size, seed=study.seed,
-                   env_kwargs=study.env.env_kwargs(p.duration), workers=p.workers)
+                   env_kwargs=study.env.env_kwargs(p.duration), workers=p.workers, affordances=p.affordances)
 
     def jobs(self) -> list[tuple]:
         return [(m, i, e, self) for i, (m, n) in enumerate(zip(self.maps, self.episodes_per_map)) for e in range(n)]
@@ -59,6 +61,7 @@ def drive(job: tuple) -> dict:
     rng = np.random.default_rng(seed)
     env = make_env(map_name, cfg.image_size, **cfg.env_kwargs)
     expert = IDMExpert()
+    label = A.get(cfg.affordances)
     obs, info = env.reset(seed=seed)
     images, speeds, labels, commands = [], [], [], []
     noise = np.zeros(2)
@@ -68,7 +71,7 @@ def drive(job: tuple) -> dict:
         command = expert(env)
         images.append(obs["image"])
         speeds.append(float(obs["speed"][0]))
-        labels.append(A.affordances(env))
+        labels.append(label(env))
         commands.append(command)
         noise = cfg.rho * noise + innovation * rng.standard_normal(2)
         obs, _, terminated, truncated, info = env.step(np.clip(command + noise, -1.0, 1.0))

@@ -31,12 +31,12 @@ HISTORY = "history.csv"
 EPISODES = "episodes.csv"
 
 
-def network(width: int = 32):
+def network(width: int = 32, outputs: int = len(A.NAMES)):
     import torch
     from torch import nn
 
     class Perception(nn.Module):
-        def __init__(self, width: int) -> None:
+        def __init__(self, width: int, outputs: int) -> None:
             super().__init__()
             w = width
             self.conv = nn.Sequential(
@@ -45,14 +45,14 @@ def network(width: int = 32):
                 nn.Conv2d(2 * w, 2 * w, 3, stride=2, padding=1), nn.ReLU(),
                 nn.Conv2d(2 * w, 4 * w, 3, stride=2, padding=1), nn.ReLU(),
                 nn.AdaptiveAvgPool2d(4), nn.Flatten())
-            self.fc = nn.Sequential(nn.Linear(4 * w * 16 + 1, 256), nn.ReLU(), nn.Linear(256, len(A.NAMES)))
+            self.fc = nn.Sequential(nn.Linear(4 * w * 16 + 1, 256), nn.ReLU(), nn.Linear(256, outputs))
             self.width = width
 
         def forward(self, images, speed):
             """``images`` float (B, 3, H, W) in [0, 1], ``speed`` (B, 1) in m/s -> (B, len(NAMES))."""
             return self.fc(torch.cat([self.conv(images), speed / 10.0], dim=1))
 
-    return Perception(width)
+    return Perception(width, outputs)
 
 
 def _batch(images: np.ndarray, speed: np.ndarray, idx, device):
@@ -72,7 +72,7 @@ def predict(model, images: np.ndarray, speed: np.ndarray, batch: int = 512, devi
         for i in range(0, len(images), batch):
             x, v = _batch(images, speed, np.arange(i, min(i + batch, len(images))), device)
             out.append(model(x, v).float().cpu().numpy())
-    return np.concatenate(out) if out else np.zeros((0, len(A.NAMES)), np.float32)
+    return np.concatenate(out) if out else np.zeros((0, model.fc[-1].out_features), np.float32)
 
 
 def split(data: dict, train_maps, val_fraction: float, seed: int) -> dict[str, np.ndarray]:
@@ -96,7 +96,7 @@ def train(data: dict, idx: dict, cfg, seed: int, device: str = "cpu", progress: 
     """Train on ``idx["train"]``; keep the weights of the epoch with the best validation loss. -> (model, history)."""
     import torch
     torch.manual_seed(seed)
-    model = network(cfg.width).to(device)
+    model = network(cfg.width, data["labels"].shape[1]).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
     loss_fn = torch.nn.SmoothL1Loss()
     y_all = torch.from_numpy(data["labels"])
@@ -126,14 +126,14 @@ def train(data: dict, idx: dict, cfg, seed: int, device: str = "cpu", progress: 
     return model.eval(), pd.DataFrame(history)
 
 
-def scores(pred: np.ndarray, labels: np.ndarray) -> dict[str, float]:
-    """Per affordance: R^2 (continuous) or AUROC (the presence flags; NaN where one class is absent)."""
+def scores(pred: np.ndarray, labels: np.ndarray, kind: str = A.DEFAULT_SET) -> dict[str, float]:
+    """Per affordance of set ``kind``: R^2 (continuous) or AUROC (the presence flags; NaN where one class is absent)."""
     from sklearn.metrics import roc_auc_score
 
-    out = {}
-    for j, n in enumerate(A.NAMES):
+    out, aff = {}, A.get(kind)
+    for j, n in enumerate(aff.names):
         y, p = labels[:, j].astype(np.float64), pred[:, j].astype(np.float64)
-        if n in A.EVENTS:
+        if n in aff.events:
             out[n] = float(roc_auc_score(y > 0.5, p)) if 0 < (y > 0.5).sum() < len(y) else np.nan
         else:
             var = np.var(y)
@@ -141,40 +141,44 @@ def scores(pred: np.ndarray, labels: np.ndarray) -> dict[str, float]:
     return out
 
 
-def metrics(model, data: dict, idx: dict, device: str = "cpu") -> pd.DataFrame:
-    """One row per affordance: its metric (R^2 or AUROC) on the validation episodes and on the held-out map,
-    and the RMSE in SI units."""
-    rows = {}
+def metrics(model, data: dict, idx: dict, device: str = "cpu", kind: str = A.DEFAULT_SET) -> pd.DataFrame:
+    """One row per affordance (of set ``kind``): its metric (R^2 or AUROC) on the validation episodes and on the
+    held-out map, and the RMSE in SI units."""
+    rows, aff = {}, A.get(kind)
     for part in ("val", "heldout"):
         i = idx[part]
         if not len(i):
             continue
         pred = predict(model, data["images"][i], data["speed"][i], device=device)
-        sc = scores(pred, data["labels"][i])
-        rmse = np.sqrt(np.mean((A.to_si(pred) - A.to_si(data["labels"][i])) ** 2, axis=0))
-        for j, n in enumerate(A.NAMES):
-            rows.setdefault(n, {"affordance": n, "metric": "AUROC" if n in A.EVENTS else "R2"})
+        sc = scores(pred, data["labels"][i], kind)
+        rmse = np.sqrt(np.mean((aff.to_si(pred) - aff.to_si(data["labels"][i])) ** 2, axis=0))
+        for j, n in enumerate(aff.names):
+            rows.setdefault(n, {"affordance": n, "metric": "AUROC" if n in aff.events else "R2"})
             rows[n][f"{part}"] = sc[n]
             rows[n][f"{part}_rmse_si"] = float(rmse[j])
-            rows[n][f"{part}_label_sd_si"] = float(np.std(A.to_si(data["labels"][i])[:, j]))
+            rows[n][f"{part}_label_sd_si"] = float(np.std(aff.to_si(data["labels"][i])[:, j]))
     return pd.DataFrame(list(rows.values()))
 
 
-def save(model, path) -> None:
+def save(model, path, kind: str = A.DEFAULT_SET) -> None:
     import torch
 
     with artifacts.atomic_path(path) as tmp:
-        torch.save({"width": model.width, "names": list(A.NAMES), "state_dict": model.state_dict()}, tmp)
+        torch.save({"width": model.width, "names": list(A.get(kind).names), "state_dict": model.state_dict()}, tmp)
 
 
 def load(path, device: str = "cpu"):
+    """The network of ``path`` (it predicts one of the affordance sets, ``names`` in its file)."""
     import torch
 
     blob = torch.load(path, map_location=device, weights_only=False)
-    if list(blob["names"]) != list(A.NAMES):
-        raise ValueError(f"{path}: predicts {blob['names']}, this code's affordances are {list(A.NAMES)}: rebuild it")
-    model = network(blob["width"]).to(device)
+    sets = {tuple(s.names): s.name for s in A.SETS.values()}
+    if tuple(blob["names"]) not in sets:
+        raise ValueError(f"{path}: predicts {blob['names']}, which is none of this code's affordance sets "
+                         f"{sorted(A.SETS)}: rebuild it")
+    model = network(blob["width"], len(blob["names"])).to(device)
     model.load_state_dict(blob["state_dict"])
+    model.affordances = sets[tuple(blob["names"])]
     return model.eval()
 
 
@@ -187,7 +191,9 @@ class PerceptionEncoder:
 
         self.device = pick(device)
         self.model = load(Path(perception_dir) / MODEL, self.device)
-        self.dim = len(A.NAMES)
+        self.affordances = self.model.affordances
+        """The affordance set it predicts (``uarl.scenario.affordances.SETS``)."""
+        self.dim = len(A.get(self.affordances))
         self._torch = torch
 
     def __call__(self, images: np.ndarray, speed: np.ndarray) -> np.ndarray:
@@ -210,8 +216,8 @@ def build(study, d, progress: bool = True) -> None:
     if dev.type == "cpu" and p.threads:
         torch.set_num_threads(p.threads)
     model, history = train(data, idx, p, study.seed, device=dev, progress=progress)
-    save(model, d / MODEL)
-    met = metrics(model, data, idx, device=dev)
+    save(model, d / MODEL, p.affordances)
+    met = metrics(model, data, idx, device=dev, kind=p.affordances)
     for name, df in ((METRICS, met), (HISTORY, history), (EPISODES, pd.DataFrame(summaries))):
         with artifacts.atomic_path(d / name) as tmp:
             df.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)

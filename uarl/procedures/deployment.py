@@ -70,7 +70,7 @@ def policy_of(spec, config_name: str, record=None) -> AgentPolicy:
     model = rl.load_policy(spec, f) if f.name == rl.POLICY else algos.get(spec.algo).load(f, device="cpu")
     a = spec.study.algo
     return AgentPolicy(model, f"{config_name} seed {spec.seed}", rl.make_encoder(spec), a.previous_action, a.encoder,
-                       a.history)
+                       a.history, spec.study.perception.affordances)
 
 
 def tuning_policies(rounds, config_name: str, seeds=None):

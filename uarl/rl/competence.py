@@ -106,11 +106,12 @@ class AgentPolicy:
     trained with: IL features in place of the image (``encoder``), its previous action if it had it."""
 
     def __init__(self, model, name: str, encoder=None, previous_action: bool = False, view: str = "il_features",
-                 history: int = 1) -> None:
+                 history: int = 1, affordances: str = "ego") -> None:
         """``view``: the run's ``algo.encoder`` (``perception``: ``encoder`` reads the affordances from the frame
         and the speed; ``privileged``: the simulator's, the reference); ``history``: its ``algo.history``."""
         self.model, self.name, self.encoder, self.previous_action, self.view = model, name, encoder, previous_action, view
         self.history = int(history)
+        self.affordances = affordances  # privileged: the set the simulator labels (``perception.affordances``)
 
     def reset(self, env_seed: int) -> None:
         self._prev = np.zeros(2, dtype=np.float32)
@@ -124,7 +125,7 @@ class AgentPolicy:
         elif self.view == "privileged":
             from uarl.scenario.affordances import affordances
 
-            o = {"speed": obs["speed"], AFFORDANCES: affordances(env)}
+            o = {"speed": obs["speed"], AFFORDANCES: affordances(env, self.affordances)}
         else:
             o = to_features(obs, self.encoder) if self.encoder is not None else dict(obs)
         if self.history > 1:  # as AffordanceHistory builds it: the episode's first vector stands in for earlier ones
@@ -237,7 +238,7 @@ def evaluate_agent(spec, model, encoder=None, progress: Callable | None = None) 
     """A run's final policy on the study's evaluation episodes (training maps and the held-out map)."""
     study = spec.study
     policy = AgentPolicy(model, spec.condition.name, encoder, study.algo.previous_action, study.algo.encoder,
-                         study.algo.history)
+                         study.algo.history, study.perception.affordances)
     maps = list(dict.fromkeys([*study.env.train_maps, study.env.heldout_map]))
     return evaluate(policy, maps, study.run.eval_episodes_per_map, study.env.image_size,
                     study.env.env_kwargs(study.run.duration), progress)

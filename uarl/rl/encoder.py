@@ -188,20 +188,25 @@ class PreviousAction(VecEnvWrapper):
 AFFORDANCES = "affordances"
 
 
-def affordance_space():
-    return gym.spaces.Box(low=-np.inf, high=np.inf, shape=(len(NAMES),), dtype=np.float32)
+def affordance_space(dim: int = len(NAMES)):
+    return gym.spaces.Box(low=-np.inf, high=np.inf, shape=(int(dim),), dtype=np.float32)
 
 
 class SimulatorAffordances(gym.ObservationWrapper):
     """One env's observation plus the simulator's affordances (``uarl.scenario.affordances``): the
     privileged reference (``algo.encoder: privileged``) reads them; no other encoder is given them."""
 
-    def __init__(self, env) -> None:
+    def __init__(self, env, kind: str = "ego") -> None:
+        """``kind``: the affordance set (``uarl.scenario.affordances.SETS``; ``perception.affordances``)."""
+        from uarl.scenario.affordances import get
+
         super().__init__(env)
-        self.observation_space = gym.spaces.Dict({**env.observation_space.spaces, AFFORDANCES: affordance_space()})
+        self.label = get(kind)
+        self.observation_space = gym.spaces.Dict({**env.observation_space.spaces,
+                                                  AFFORDANCES: affordance_space(len(self.label))})
 
     def observation(self, obs):
-        return {**obs, AFFORDANCES: affordances(self.env)}
+        return {**obs, AFFORDANCES: self.label(self.env)}
 
 
 class AffordanceObservation(FrameReadout):
@@ -215,7 +220,9 @@ class AffordanceObservation(FrameReadout):
 
     def __init__(self, venv, encoder=None) -> None:
         spaces = {k: v for k, v in venv.observation_space.spaces.items() if k not in ("image", AFFORDANCES)}
-        spaces[AFFORDANCES] = affordance_space()
+        dim = encoder.dim if encoder is not None else venv.observation_space.spaces[AFFORDANCES].shape[0] \
+            if AFFORDANCES in venv.observation_space.spaces else len(NAMES)
+        spaces[AFFORDANCES] = affordance_space(dim)
         super().__init__(venv, observation_space=gym.spaces.Dict(spaces))
         self.encoder = encoder
         if encoder is None and AFFORDANCES not in venv.observation_space.spaces:

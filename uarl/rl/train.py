@@ -111,7 +111,7 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
             if privileged:  # the reference: the simulator's affordances in the observation
                 from uarl.rl.encoder import SimulatorAffordances
 
-                e = SimulatorAffordances(e)
+                e = SimulatorAffordances(e, spec.study.perception.affordances)
             if crn:  # common random numbers: episode k of env i has the same seed in every run of this seed
                 from uarl.rl.crn import EpisodeSeeds
 

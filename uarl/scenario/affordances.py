@@ -26,6 +26,21 @@ privileged``: a reference, never a study condition).
 
 Every quantity is one the camera shows (or, for closing speeds, the camera and the speedometer
 together); ``uarl.perception`` learns to read them, the agent that uses it never sees these values.
+
+Two sets (``SETS``; a study names one with ``perception.affordances``):
+
+* ``ego`` (above; every record before the lane-frame set): objects in the **ego's frame**. On a bend
+  a car 20 m ahead in the ego's own lane stands about d^2 / 2R = 10 m (R = 20 m) to the side of the
+  straight line ahead, so the set cannot say which lane a parked car is in, and the straight
+  "path" leaves the lane in every curve.
+* ``lane``: objects in the **lane's frame**. The road entries are the same; ``gap``, ``closing`` and
+  ``inv_ttc`` come from the nearest object *in the ego's lane along the lane* (its centre within
+  half the lane's width of the ego lane's centre line), and ``objN_present``, ``objN_along`` (m,
+  arc length along the ego's lane from the ego to the object, across segments; negative behind),
+  ``objN_offset`` (m, the object's lateral offset from the ego lane's centre: ~0 in the ego's lane,
+  about one lane width in the next), ``objN_closing`` (m/s, the ego's speed along the road minus
+  the object's) for the N = 1..3 objects nearest along the road from ``BEHIND_M`` behind to
+  ``AHEAD_M`` ahead (the camera shows both). Absent: 0, ``AHEAD_M``, 0, 0.
 """
 
 from __future__ import annotations
@@ -121,12 +136,137 @@ def raw(env) -> dict[str, float]:
     return out
 
 
-def affordances(env) -> np.ndarray:
-    """``raw(env)`` as the scaled float32 vector of ``NAMES``."""
+# --------------------------------------------------------------------------------------
+# The lane-frame set
+# --------------------------------------------------------------------------------------
+BEHIND_M = 6.0
+"""[m] how far behind the ego (along its lane) the lane-frame set still lists an object (the camera shows 12 m)."""
+LANE_FIELDS = ("present", "along", "offset", "closing")
+LANE_OBJECTS = tuple(f"obj{k}_{f}" for k in range(1, N_OBJECTS + 1) for f in LANE_FIELDS)
+LANE_NAMES = ROAD + PATH + LANE_OBJECTS
+_LANE_SCALE = {**{n: _SCALE[n] for n in ROAD + PATH}}
+for _k in range(1, N_OBJECTS + 1):
+    _LANE_SCALE.update({f"obj{_k}_present": 1.0, f"obj{_k}_along": AHEAD_M, f"obj{_k}_offset": 5.0,
+                        f"obj{_k}_closing": 10.0})
+LANE_SCALE = np.array([_LANE_SCALE[n] for n in LANE_NAMES], dtype=np.float32)
+
+
+def route(network, index, lane, s: float, ahead: float) -> list[tuple[object, float]]:
+    """The ego's lane and the lanes it leads to, to ``ahead`` metres past ``s``: (lane, arc length from the ego
+    to the lane's start) each (the first one's is ``-s``). The next lane is highway-env's ``next_lane`` (the same
+    lane index on the next segment where it exists)."""
+    out, start, idx, ln = [], -float(s), index, lane
+    for _ in range(20):  # a road segment is never shorter than ~1 m and ``ahead`` is tens of m: bounded walk
+        out.append((ln, start))
+        start += ln.length
+        if start >= ahead:
+            break
+        idx = network.next_lane(idx, position=ln.position(ln.length, 0.0))
+        ln = network.get_lane(idx)
+    return out
+
+
+def along_lane(lanes: list[tuple[object, float]], position, behind: float = BEHIND_M) -> tuple[float, float, object, float] | None:
+    """Where ``position`` stands in the frame of the route ``lanes`` (``route``): (arc length from the ego along
+    the route, lateral offset from the route's centre line, the lane it projects onto, its longitudinal coordinate
+    there), taking the segment it is laterally nearest to among those whose extent it projects into; None if it
+    projects into none of them (or stands more than ``SIDE_M`` to the side)."""
+    best = None
+    for i, (ln, start) in enumerate(lanes):
+        so, ro = ln.local_coordinates(position)
+        lo = -behind - start if i == 0 else 0.0  # the first lane extends backwards past its start (behind the ego)
+        if lo <= so <= ln.length and abs(ro) <= SIDE_M and (best is None or abs(ro) < abs(best[1])):
+            best = (start + so, float(ro), ln, so)
+    return best
+
+
+def raw_lane(env) -> dict[str, float]:
+    """The lane-frame affordances (``LANE_NAMES``) of the ego of ``env`` in SI units."""
+    town = env.unwrapped
+    ego, road = town.vehicle, town.road
+    network = road.network
+    lane, index = ego.lane, ego.lane_index
+    base = raw_road(env)
+    s, _ = lane.local_coordinates(ego.position)
+    lanes = route(network, index, lane, s, max(AHEAD_M, GAP_CLIP) + 10.0)
+    half = lane.width_at(s) / 2
+    ego_along = float(ego.speed) * math.cos(ego.heading - lane.heading_at(s))
+    path_gap, path_closing, near = math.inf, 0.0, []
+    for o in list(road.vehicles) + list(road.objects):
+        if o is ego:
+            continue
+        where = along_lane(lanes, o.position)
+        if where is None:
+            continue
+        d, off, ln, so = where
+        closing = ego_along - float(getattr(o, "speed", 0.0)) * math.cos(getattr(o, "heading", 0.0) - ln.heading_at(so))
+        if d > 0 and abs(off) <= half:
+            g = max(d - (ego.LENGTH + getattr(o, "LENGTH", 4.5)) / 2, 0.0)
+            if g < path_gap:
+                path_gap, path_closing = g, closing
+        if -BEHIND_M <= d <= AHEAD_M:
+            near.append((abs(d), d, off, closing))
+    out = dict(base)
+    out["gap"] = float(min(path_gap, GAP_CLIP))
+    out["closing"] = float(path_closing) if math.isfinite(path_gap) else 0.0
+    out["inv_ttc"] = float(np.clip(out["closing"] / max(path_gap, 0.1), 0.0, INV_TTC_CLIP)) if math.isfinite(path_gap) else 0.0
+    near.sort()
+    for k in range(1, N_OBJECTS + 1):
+        _, d, off, cl = near[k - 1] if k <= len(near) else (0.0, AHEAD_M, 0.0, 0.0)
+        out.update({f"obj{k}_present": float(k <= len(near)), f"obj{k}_along": float(d), f"obj{k}_offset": float(off),
+                    f"obj{k}_closing": float(cl)})
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# The sets
+# --------------------------------------------------------------------------------------
+class AffordanceSet:
+    """One set of affordances: its entries' names in order, their scales, its binary entries and how the simulator
+    labels them (``raw``: SI units)."""
+
+    def __init__(self, name: str, names: tuple[str, ...], scale: np.ndarray, raw, component: str) -> None:
+        self.name, self.names, self.scale, self.raw, self.component = name, names, scale, raw, component
+        self.events = tuple(n for n in names if n.endswith("_present"))
+
+    def __call__(self, env) -> np.ndarray:
+        """The scaled float32 vector of ``names`` for the ego of ``env``."""
+        r = self.raw(env)
+        return (np.array([r[n] for n in self.names], dtype=np.float64) / self.scale).astype(np.float32)
+
+    def to_si(self, vectors: np.ndarray) -> np.ndarray:
+        """Scaled vectors (..., len(names)) back to SI units."""
+        return np.asarray(vectors, dtype=np.float64) * self.scale
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+
+def raw_road(env) -> dict[str, float]:
+    """The road entries (``ROAD``) alone, in SI units (shared by both sets)."""
     r = raw(env)
-    return (np.array([r[n] for n in NAMES], dtype=np.float64) / SCALE).astype(np.float32)
+    return {n: r[n] for n in ROAD}
 
 
-def to_si(vectors: np.ndarray) -> np.ndarray:
-    """Scaled vectors (..., len(NAMES)) back to SI units."""
-    return np.asarray(vectors, dtype=np.float64) * SCALE
+SETS: dict[str, AffordanceSet] = {
+    "ego": AffordanceSet("ego", NAMES, SCALE, raw, "affordances"),
+    "lane": AffordanceSet("lane", LANE_NAMES, LANE_SCALE, raw_lane, "affordances.lane"),
+}
+"""The affordance sets by name (``perception.affordances``); ``ego`` is every record's before the lane-frame set."""
+DEFAULT_SET = "ego"
+
+
+def get(name: str = DEFAULT_SET) -> AffordanceSet:
+    if name not in SETS:
+        raise ValueError(f"perception.affordances={name!r} is not an affordance set; allowed: {sorted(SETS)}")
+    return SETS[name]
+
+
+def affordances(env, kind: str = DEFAULT_SET) -> np.ndarray:
+    """The scaled float32 vector of set ``kind``'s names (``ego``: ``NAMES``)."""
+    return get(kind)(env)
+
+
+def to_si(vectors: np.ndarray, kind: str = DEFAULT_SET) -> np.ndarray:
+    """Scaled vectors (..., len(names)) of set ``kind`` back to SI units."""
+    return get(kind).to_si(vectors)
