@@ -65,11 +65,11 @@ def test_golden_runs_replay(replayed):
     assert not lines, "\n".join(lines)
     here = golden.machine_kind()
     if any(r["golden_kind"] == here for r in replayed):
-        assert all(r["exact"] for r in replayed)  # on the goldens' own machine kind: bit for bit
+        assert all(r["exact"] for r in replayed if not r.get("skipped"))  # on the goldens' own machine kind: bit for bit
 
 
 def test_every_component_of_a_run_is_exercised_by_a_golden():
-    kinds = {golden.golden_kind(case) for case in golden.CASES}  # the goldens this machine replays
+    kinds = {golden.golden_kind(case) for case in golden.CASES if case not in golden.NATIVE_ONLY}  # what this machine replays
     assert len(kinds) == 1, kinds  # every case from one kind's set
     kind = kinds.pop()
     used = set()
@@ -78,6 +78,9 @@ def test_every_component_of_a_run_is_exercised_by_a_golden():
     assert {"scenario", "reward", "algo.ddpg", "algo.td3", "algo.sac", "training_loop", "encoder.il_features",
             "estimator.mc_dropout", "estimator.constant", "estimator.oracle", "observation.previous_action",
             "evaluation"} <= used
+    demos = [json.loads(d.read_text())["behaviour"] for d in golden.GOLDEN.glob("*/demos/golden.json")]
+    assert demos and all({"algo.demonstrations", "demonstrations.rl", "affordances.lane", "observation.history",
+                          "encoder.privileged"} <= set(b) for b in demos)
     assert set(golden.CASES) == {d.parent.name for d in golden.GOLDEN.glob(f"{kind}/*/golden.json")}
 
 

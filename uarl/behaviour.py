@@ -57,6 +57,11 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "encoder.cnn": (1, "stable-baselines3's CombinedExtractor CNN, as configured in uarl/rl/train.py"),
     "algo.ddpg": (1, "uarl/rl/ddpg.py and its construction in uarl/rl/algos.py: SB3 DDPG, actor warm-up, pre-tanh penalty, noise"),
     "algo.td3": (1, "uarl/rl/algos.py: stable-baselines3's TD3 as constructed there (noise, policy delay, target smoothing)"),
+    "algo.demonstrations": (1, "uarl/rl/ddpg.py's demonstration options (cloning, critic warm-up, the batch's share, "
+                               "the scaled actor loss with its cloning term and Q-filter, acting with the clone from "
+                               "the first step) and their use in uarl/rl/train.py"),
+    "demonstrations.rl": (1, "uarl/rl/demos.py: the expert's demonstrations through the run's observation (episode "
+                             "seeds, DART, Minari episodes, the reward's parts)"),
     "algo.lagrangian": (1, "uarl/rl/lagrangian.py: the collision-cost multiplier, its PID update and the shaped reward"),
     "algo.sac": (1, "uarl/rl/algos.py: stable-baselines3's SAC as constructed there (entropy coefficient, policy)"),
     "observation.history": (1, "uarl/rl/encoder.py AffordanceHistory: the last k affordance vectors in the observation"),
@@ -100,7 +105,7 @@ def perception(affordances: str = "ego") -> tuple[str, ...]:
 def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, estimator_components: tuple[str, ...] = (),
            previous_action: bool = False,
            evaluation: bool = False, common_random_numbers: bool = False, history: int = 1,
-           lagrangian: bool = False, affordances: str = "ego") -> tuple[str, ...]:
+           lagrangian: bool = False, affordances: str = "ego", demonstrations: bool = False) -> tuple[str, ...]:
     """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
     encoder, the algorithm and the training loop (which also fixes what it logs); the previous
     action in the observation and the final policy's evaluation where the run has them."""
@@ -111,6 +116,8 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, esti
         out.append("observation.history")
     if lagrangian:
         out.append("algo.lagrangian")
+    if demonstrations:  # the run reads them (their identity follows from its own parameters: uarl.rl.demos.params)
+        out += ["algo.demonstrations", "demonstrations.rl", "expert"]
     if common_random_numbers:
         out.append("common_random_numbers")
     if evaluation:

@@ -322,7 +322,7 @@ class RewardConfig(Section):
 
 AlgoName = Literal["ddpg", "td3", "sac"]
 
-ALGO_ONLY = {"actor_warmup": ("ddpg",), "preact_l2": ("ddpg",), "action_noise": ("ddpg", "td3"),
+ALGO_ONLY = {"actor_warmup": ("ddpg",), "preact_l2": ("ddpg",), "demonstrations": ("ddpg",), "action_noise": ("ddpg", "td3"),
              "noise_correlation": ("ddpg", "td3"),
              "policy_delay": ("td3",), "target_policy_noise": ("td3",), "target_noise_clip": ("td3",),
              "ent_coef": ("sac",)}
@@ -354,6 +354,58 @@ class LagrangianConfig(Section):
     def _relative_needs_a_budget(self) -> "LagrangianConfig":
         if self.error == "relative" and self.budget <= 0:
             raise ValueError(f"error='relative' divides by the budget: give budget > 0 (got {self.budget})")
+        return self
+
+
+class DemonstrationData(Section):
+    """The expert's demonstrations an agent learns from (``algo.demonstrations.data``; ``uarl.rl.demos``): the
+    IDM/MOBIL expert on the training maps, seen through the run's own observation (encoder, history, previous
+    action), a ``dart_fraction`` of its episodes with the executed action perturbed (DART: AR(1) noise of
+    stationary sd ``dart_sd``, step correlation ``dart_rho``), the expert's own command the cloning label."""
+
+    transitions: PosInt = 20_000
+    """At least this many transitions, in whole episodes (the first episodes to finish, in a fixed order)."""
+    dart_fraction: Annotated[Real, Field(ge=0, le=1)] = 0.5
+    """The share of episodes driven with DART noise on the executed action (the rest: the expert's command)."""
+    dart_sd: NonNegReal = 0.3
+    dart_rho: Annotated[Real, Field(ge=0, lt=1)] = 0.8
+    seed: NonNegInt = 0
+    """The demonstrations' own seed: every episode's env seed and noise come from it (``uarl.rl.demos.demo_seed``;
+    disjoint from the evaluation episodes' and from every run's)."""
+
+
+class DemonstrationsConfig(Section):
+    """An agent that learns from the expert's demonstrations (``algo.demonstrations``; ddpg; ``uarl.rl.ddpg``):
+    DDPGfD (Vecerik et al. 2017), the Q-filter (Nair et al. 2018), TD3+BC's scaled actor loss (Fujimoto and Gu
+    2021), RLPD's symmetric sampling (Ball et al. 2023). With it the agent acts with its (cloned) actor from the
+    first step, not at random before ``learning_starts``."""
+
+    data: DemonstrationData = DemonstrationData()
+    clone_epochs: NonNegInt = 0
+    """Epochs of behaviour cloning of the actor on the labels (the expert's commands) before any RL step; the
+    target actor is copied. 0: the actor starts untrained."""
+    clone_lr: PosReal = 1e-3
+    clone_batch: PosInt = 256
+    critic_warmup: NonNegInt = 0
+    """Gradient steps of the critic alone on the demonstrations before any RL step (TD targets of the target
+    actor: the value of the cloned actor)."""
+    share: Annotated[Real, Field(ge=0, lt=1)] = 0.0
+    """The fraction of every batch drawn from the demonstrations (never evicted; 0: none)."""
+    bc_weight: NonNegReal = 0.0
+    """lambda of the actor loss ``-lambda Q / mean|Q| + |pi(s) - a_expert|^2`` (the cloning error on the batch's
+    demonstrations; TD3+BC's alpha 2.5). 0: DDPG's actor loss ``-Q`` (no cloning term)."""
+    q_filter: bool = False
+    """The cloning error only where the critic prefers the expert's command: Q(s, a_expert) > Q(s, pi(s))."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "DemonstrationsConfig":
+        if self.bc_weight > 0 and self.share == 0:
+            raise ValueError(f"bc_weight={self.bc_weight}: the cloning term needs demonstrations in the batch "
+                             "(give share > 0)")
+        if self.q_filter and self.bc_weight == 0:
+            raise ValueError("q_filter=true masks the cloning term: give bc_weight > 0")
+        if not (self.clone_epochs or self.critic_warmup or self.share):
+            raise ValueError("demonstrations: give at least one of clone_epochs, critic_warmup, share > 0")
         return self
 
 
@@ -408,6 +460,8 @@ class AlgoConfig(Section):
     """Output size of the CNN (``encoder: cnn`` only)."""
     share_features_extractor: bool = False
     """One CNN for actor and critic (``encoder: cnn``; in SB3 2.9 trained by the actor loss only)."""
+    demonstrations: DemonstrationsConfig | None = neutral(None)
+    """Learning from the expert's demonstrations (``DemonstrationsConfig``; ddpg); None: none (every record before it)."""
     lagrangian: LagrangianConfig | None = neutral(None)
     """A collision-cost budget enforced by an adaptive multiplier (``LagrangianConfig``); None: the paper's fixed
     reward. Any algorithm of the registry (a reward wrapper, ``uarl.rl.lagrangian``)."""
@@ -442,6 +496,9 @@ class AlgoConfig(Section):
             if f in self.model_fields_set and self.name not in algos and getattr(self, f) != type(self).model_fields[f].default:
                 raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "
                                  f"(name={self.name!r}); allowed algorithms: ddpg, td3, sac")
+        if self.demonstrations is not None and self.encoder == "cnn":
+            raise ValueError("demonstrations: an option of the encoders il_features, perception and privileged "
+                             "(encoder='cnn' would store every frame)")
         if self.history != 1 and self.encoder not in ("perception", "privileged"):
             raise ValueError(f"history={self.history!r} is an option of the encoders perception and privileged only "
                              f"(encoder={self.encoder!r})")

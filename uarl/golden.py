@@ -20,7 +20,7 @@ compares the warm-up steps (before ``learning_starts``: random actions, so physi
 estimator and reward alone) within a relative tolerance and reports whether the logs also
 agreed bit for bit.
 
-    python -m uarl.golden write     # (re)write the goldens of this machine's kind
+    python -m uarl.golden write     # (re)write the goldens of this machine's kind (or: write CASE ...)
     python -m uarl.golden check     # replay them here and report
 """
 
@@ -70,13 +70,22 @@ CASES = {
     "td3": {"name": "baseline"},
     "sac_aware": {"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4, "fold_bn": True}}},
     "crn_aware": {"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}},
+    "demos": {"name": "baseline"},
 }
 """Golden case -> its condition; together they exercise every component of an RL run."""
 CASE_STUDY = {
     "td3": {"algo": {"name": "td3", "previous_action": True}, "run": {"eval_episodes_per_map": 1}},
     "sac_aware": {"algo": {"name": "sac"}, "run": {"risk_schedule": "aligned"}},
     "crn_aware": {"run": {"common_random_numbers": True}},
+    "demos": {"algo": {"encoder": "privileged", "history": 2,
+                       "demonstrations": {"data": {"transitions": 200}, "clone_epochs": 5, "critic_warmup": 20, "share": 0.5,
+                                          "bc_weight": 2.5, "q_filter": True}},
+              "perception": {"affordances": "lane"}},
 }
+NATIVE_ONLY = ("demos",)
+"""Cases compared only on a machine kind with their own golden: their warm-up is the cloned actor's, not random
+actions, so another kind's rounding (6th digit) is amplified by the cloning before the first step; on another
+kind they are reported as not replayed."""
 """Golden case -> what its study sets beside ``STUDY`` (the other algorithms and options)."""
 
 
@@ -139,6 +148,7 @@ def _inputs(work: Path):
 def study_of(params: dict):
     """The one-condition study that reproduces a run's recorded identity parameters."""
     return config.validate({"env": params["env"], "reward": params["reward"], "algo": params["ddpg"],
+                            **({"perception": {"affordances": params["affordances"]}} if "affordances" in params else {}),
                             "run": {**params["run"], "seeds": [params["seed"]]}, "conditions": [params["condition"]],
                             "results": {"compare_to": params["condition"]["name"]}}, "golden run parameters", recorded=True)
 
@@ -182,6 +192,10 @@ def write(kind: str | None = None, cases=None) -> Path:
                 shutil.copyfile(out / n, staging / case / n)
             artifacts.write_json(staging / case / "golden.json", {**ident, "case": case, "machine": artifacts.machine(),
                                                                   "machine_kind": machine_kind()})
+    if cases and target.exists():  # the other cases of this kind stay as they are
+        for other in target.iterdir():
+            if other.is_dir() and not (staging / other.name).exists():
+                shutil.copytree(other, staging / other.name)
     shutil.rmtree(target, ignore_errors=True)
     staging.rename(target)
     return target
@@ -239,6 +253,9 @@ def replay(case: str, work: Path, kind: str | None = None) -> dict:
     components whose version changed since the golden was written."""
     here = kind or machine_kind()
     gkind = golden_kind(case, here)
+    if case in NATIVE_ONLY and gkind != here:
+        return {"case": case, "exact": False, "difference": None, "declared": [], "kind": here, "golden_kind": gkind,
+                "components": [], "skipped": f"not replayed: no golden of kind {here} (python -m uarl.golden write {case})"}
     gdir = GOLDEN / gkind / case
     meta = artifacts.read_json(gdir / "golden.json")
     out, ident = train(case, work, meta["params"])
@@ -284,11 +301,14 @@ def check(cases=None) -> list[dict]:
 def main(argv: list[str]) -> int:
     cmd = argv[0] if argv else "check"
     if cmd == "write":
-        print(f"wrote {write()}")
+        print(f"wrote {write(cases=argv[1:] or None)}")
         return 0
     if cmd == "check":
         results = check(argv[1:] or None)
         for r in results:
+            if r.get("skipped"):
+                print(f"{r['case']}: {r['skipped']}")
+                continue
             print(f"{r['case']}: {'bit for bit' if r['exact'] else 'NOT bit for bit'} against the {r['golden_kind']} golden "
                   f"on {r['kind']}" + ("" if r["difference"] is None else f"; FAILS: {r['difference']}"))
         lines = verdict(results)

@@ -217,7 +217,8 @@ def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict
                           previous_action=study.algo.previous_action,
                           evaluation=study.run.eval_episodes_per_map > 0,
                           common_random_numbers=study.run.common_random_numbers, history=study.algo.history,
-                          lagrangian=study.algo.lagrangian is not None, affordances=study.perception.affordances)
+                          lagrangian=study.algo.lagrangian is not None, affordances=study.perception.affordances,
+                          demonstrations=study.algo.demonstrations is not None)
     return _artifact(P, P.rl, f"{condition.name}_seed{seed}", "ddpg_run", params, hashes, components, int(seed))
 
 

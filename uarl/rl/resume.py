@@ -115,6 +115,7 @@ def capture(model, venv, estimator, logger) -> dict:
         "numpy": np.random.get_state(), "python": random.getstate(), "torch": torch.get_rng_state(),
         "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
         "action_space": _generator_state(getattr(model.action_space, "_np_random", None)),
+        "demonstrations": _generator_state(getattr(model, "demo_rng", None)),
         "estimator": _estimator_state(estimator) if estimator is not None else {},
         "envs": envs, "vec": [_stateful(w) for w in _vec_layers(venv)],
         "logger": {k: getattr(logger, k) for k in LOGGER_STATE},
@@ -146,6 +147,8 @@ def restore(state: dict, model, venv, estimator, logger) -> None:
         estimator.stream._cpu, estimator.stream._cuda = est["stream"]
     if est.get("rng") is not None:
         getattr(estimator, "inner", estimator).rng = _generator(est["rng"])
+    if state.get("demonstrations") is not None:  # the batches' demonstration rows (uarl.rl.ddpg)
+        model.demo_rng = _generator(state["demonstrations"])
     if state["action_space"] is not None:
         model.action_space._np_random = _generator(state["action_space"])
     np.random.set_state(state["numpy"])

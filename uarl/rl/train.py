@@ -85,8 +85,9 @@ def make_encoder(spec: RunSpec):
                       dtype=spec.study.algo.encoder_dtype)
 
 
-def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None = None):
-    """n_envs environments; env i drives ``train_maps[i % len(train_maps)]`` (every map equally).
+def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None = None, wrap=None):
+    """n_envs environments; env i drives ``train_maps[i % len(train_maps)]`` (every map equally). ``wrap(env, i)``:
+    an outermost gym wrapper of env i (the demonstrations' episode seeds, ``uarl.rl.demos``).
 
     Reward: the risk-aware reward of the run's condition (its estimator reads the images);
     then, with ``encoder: il_features``, the images are replaced by the IL features.
@@ -116,7 +117,7 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
                 from uarl.rl.crn import EpisodeSeeds
 
                 e = EpisodeSeeds(e, spec.seed, i, starts[i])
-            return e
+            return wrap(e, i) if wrap is not None else e
         return env
 
     venv = DummyVecEnv([factory(m, i) for i, m in enumerate(spec.env_maps)])
@@ -182,6 +183,32 @@ def load_policy(spec: RunSpec, path: Path, venv=None):
     return model
 
 
+PRETRAINING = "pretraining.csv"
+"""With demonstrations: the cloning loss of every epoch and the critic's loss of every warm-up step."""
+
+
+def attach(spec: RunSpec, model, encoder, facts: dict):
+    """The run's demonstrations (built if they are not there: ``uarl.rl.demos``) attached to ``model``."""
+    from uarl.rl import demos
+
+    art = demos.demonstrations(spec, encoder)
+    facts["demonstrations"] = art.dir.name
+    o = spec.study.algo.demonstrations
+    model.attach_demonstrations(demos.load(art.dir), spec.coefficients(), o, spec.seed)
+    return art
+
+
+def pretrain(spec: RunSpec, model, encoder, staging: Path, facts: dict) -> None:
+    """Before the first RL step: attach the demonstrations, clone the actor, warm the critic (``uarl.rl.ddpg``)."""
+    attach(spec, model, encoder, facts)
+    o = spec.study.algo.demonstrations
+    clone = model.clone(o.clone_epochs, o.clone_lr, o.clone_batch, spec.seed) if o.clone_epochs else []
+    critic = model.warm_critic(o.critic_warmup)
+    rows = [{"phase": "clone", "step": i + 1, "loss": v} for i, v in enumerate(clone)]
+    rows += [{"phase": "critic_warmup", "step": i + 1, "loss": v} for i, v in enumerate(critic)]
+    write_csv(pd.DataFrame(rows, columns=["phase", "step", "loss"]), staging / PRETRAINING)
+
+
 def _estimator_of(venv):
     """The risk estimator inside a run's vector env (None without one)."""
     while venv is not None:
@@ -240,6 +267,8 @@ class RunState:
         ckpt = staging / CHECKPOINT_DIR
         if state is None:
             model = _new_model(spec, venv)
+            if spec.study.algo.demonstrations is not None:  # cloned and its critic warmed before any RL step
+                pretrain(spec, model, encoder, staging, facts)
             logger = RunLogger(spec, staging, [], [], 0, 0)
             logger.diagnostics = []
             return cls(spec, staging, facts, None, model, venv, encoder, logger, t0)
@@ -248,6 +277,8 @@ class RunState:
         model = algos.get(spec.algo).load(ckpt / state["model"], env=venv, device=device(spec.study.run.device),
                                           force_reset="resume" not in state)
         model.load_replay_buffer(ckpt / state["replay"])
+        if spec.study.algo.demonstrations is not None:  # the buffer again; its generator's state from the checkpoint
+            attach(spec, model, encoder, facts)
         episodes = pd.read_csv(staging / EPISODES).to_dict("records") if state["episodes"] else []
         collisions = pd.read_csv(staging / COLLISIONS).to_dict("records") if state["collisions"] else []
         episodes, collisions = episodes[: state["episodes"]], collisions[: state["collisions"]]
