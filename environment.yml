@@ -29,3 +29,4 @@ dependencies:
       - ray==2.61.0
       - pyarrow==26.0.1
       - psutil==7.2.2
+      - minari==0.5.4
