@@ -167,8 +167,21 @@ def run_summary(d: Path, total_steps: int) -> dict:
             "late_collision_rate": (late["termination"] == "collision").mean(),
             "late_limit_rate": late["termination"].isin(["distance", "time"]).mean(),
             "late_cost_per_km": constraint.damage_per_km(late),
+            **training_safety(d, ep),
             "cpu_ms_per_transition": man.get("cpu_ms_per_transition", np.nan),
             "algo": man["params"]["ddpg"].get("name", "ddpg"), "encoder": man["params"]["ddpg"].get("encoder", "il_features")}
+
+
+def training_safety(d: Path, ep: pd.DataFrame) -> dict:
+    """What a run's training episodes cost (every one, from its first step): how many there were, how many ended
+    in a collision and off the road, the collisions per km driven and their mean impact speed (m/s,
+    ``collisions.csv``): the third edition's outcome lives there."""
+    col = pd.read_csv(d / "collisions.csv") if (d / "collisions.csv").exists() else pd.DataFrame(columns=["speed"])
+    km = ep["distance"].clip(lower=0).sum() / 1000.0 if len(ep) else 0.0
+    n_coll = int((ep["termination"] == "collision").sum())
+    return {"train_episodes": len(ep), "train_collisions": n_coll, "train_off_road": int((ep["termination"] == "off_road").sum()),
+            "train_km": km, "train_collisions_per_km": n_coll / km if km > 0 else np.nan,
+            "train_collision_speed": float(col["speed"].mean()) if len(col) else np.nan}
 
 
 def round_rule(name: str) -> int:

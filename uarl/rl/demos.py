@@ -227,11 +227,26 @@ def _minari_version() -> str:
 
 def demonstrations(spec, encoder=None, progress: bool = True) -> Artifact:
     """The run's demonstrations, built if they are not there (reused if valid, like every artifact)."""
+    import time
+
+    from uarl.artifacts import ArtifactError
+
     art = artifact(spec)
-    if not art.is_valid():
-        with _own_streams(spec.study.algo.demonstrations.data.seed):  # the run's streams as if they had been reused
-            art.ensure(lambda d: build(spec, d, encoder, progress))
+    waited = 0.0
+    while not art.is_valid():
+        try:
+            with _own_streams(spec.study.algo.demonstrations.data.seed):  # the run's streams as if they had been reused
+                art.ensure(lambda d: build(spec, d, encoder, progress))
+        except ArtifactError as e:  # another run of the same observation is collecting them: wait for it
+            if "being written by another process" not in str(e) or waited > WAIT_S:
+                raise
+            time.sleep(5.0)
+            waited += 5.0
     return art
+
+
+WAIT_S = 3600.0
+"""How long a run waits for another process that collects the same demonstrations."""
 
 
 class _own_streams:
