@@ -197,7 +197,7 @@ LOCAL_LIGHT_IMPORTS = {
     ("artifacts.py", "dataclasses"): "inside a branch for dataclass values only",
     ("risk/estimators.py", "uarl"): "inside the branch that reads a committed calibration",
     ("rl/competence.py", "uarl.scenario.affordances"): "inside the branch of the privileged encoder",
-    ("rl/train.py", "uarl.perception.model"): "inside the branch of the perception encoder",
+    ("rl/envs.py", "uarl.perception.model"): "inside the branch of the perception encoder",
     ("rl/train.py", "uarl.rl.competence"): "inside the branch of a run's final evaluation",
     ("bench.py", "uarl.perception"): "inside the perception benchmark",
     ("perception/__main__.py", "pandas"): "the command line answers --help before it imports anything",

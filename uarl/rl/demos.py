@@ -28,13 +28,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import random
+import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from tqdm import tqdm
 
 from uarl import artifacts
-from uarl.artifacts import Artifact
+from uarl import behaviour as B
+from uarl.artifacts import Artifact, ArtifactError
 from uarl.behaviour import identity
+from uarl.plumbing import seed_everything
+from uarl.rl.envs import make_vec_env
 
 MINARI_DIR = "minari"
 EPISODES = "episodes.csv"
@@ -77,8 +84,6 @@ def params(spec) -> dict:
 
 def artifact(spec) -> Artifact:
     """The demonstrations' artifact for a run (its inputs: the artifacts its observation and reward read)."""
-    from uarl import behaviour as B
-
     run = spec.artifact
     comps = ["scenario", "expert", "demonstrations.rl", "reward"]
     comps += [k for k in run.behaviour if k.startswith(("affordances", "encoder.", "estimator.", "il_network",
@@ -125,9 +130,7 @@ class _Seeds:
 def collect(spec, encoder=None, progress: bool = True) -> list:
     """The demonstrations as Minari episode buffers (``minari.data_collector.EpisodeBuffer``) and their summary rows."""
     from minari.data_collector import EpisodeBuffer
-    from tqdm import tqdm
 
-    from uarl.rl.train import make_vec_env
     from uarl.scenario.expert import IDMExpert
 
     d = spec.study.algo.demonstrations.data
@@ -201,10 +204,7 @@ def _append_obs(b: dict, o: dict) -> None:
 
 def build(spec, d: Path, encoder=None, progress: bool = True) -> None:
     """Collect the demonstrations and write them (Minari's arrow format) and their episode table into ``d``."""
-    import pandas as pd
     from minari.dataset.minari_storage import MinariStorage
-
-    from uarl.rl.train import make_vec_env
 
     eps = collect(spec, encoder, progress)
     venv = make_vec_env(collection_spec(spec), encoder, wrap=_Seeds(spec.study.algo.demonstrations.data.seed))
@@ -227,10 +227,6 @@ def _minari_version() -> str:
 
 def demonstrations(spec, encoder=None, progress: bool = True) -> Artifact:
     """The run's demonstrations, built if they are not there (reused if valid, like every artifact)."""
-    import time
-
-    from uarl.artifacts import ArtifactError
-
     art = artifact(spec)
     waited = 0.0
     while not art.is_valid():
@@ -256,18 +252,12 @@ class _own_streams:
         self.seed = int(seed)
 
     def __enter__(self):
-        import random
-
         import torch
 
         self.saved = (np.random.get_state(), random.getstate(), torch.get_rng_state())
-        from uarl.plumbing import seed_everything
-
         seed_everything(self.seed)
 
     def __exit__(self, *exc):
-        import random
-
         import torch
 
         np.random.set_state(self.saved[0])

@@ -24,7 +24,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from uarl.plumbing import device as pick
-from uarl.scenario.affordances import NAMES, affordances
+from uarl.scenario.affordances import NAMES, affordances, get
 
 FEATURES = "features"
 
@@ -198,8 +198,6 @@ class SimulatorAffordances(gym.ObservationWrapper):
 
     def __init__(self, env, kind: str = "ego") -> None:
         """``kind``: the affordance set (``uarl.scenario.affordances.SETS``; ``perception.affordances``)."""
-        from uarl.scenario.affordances import get
-
         super().__init__(env)
         self.label = get(kind)
         self.observation_space = gym.spaces.Dict({**env.observation_space.spaces,
