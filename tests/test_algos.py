@@ -53,7 +53,12 @@ def _paths_of():
 
 
 @pytest.mark.parametrize("name", ["td3", "sac"])
-def test_td3_and_sac_train_resume_through_the_registry_and_evaluate_their_final_policy(tmp_path, name):
+def test_td3_and_sac_train_resume_through_the_registry_and_evaluate_their_final_policy(tmp_path, name, monkeypatch):
+    import tempfile
+
+    sys_tmp = tmp_path / "system_tmp"
+    sys_tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(sys_tmp))  # where stable-baselines3's default logger writes
     il, cal = _il_artifacts(tmp_path)
     study = _study(algo={"encoder": "il_features", "name": name, "previous_action": True},
                    run={"total_steps": 160, "eval_episodes_per_map": 1, "diagnostics_every": 40, "checkpoint_every": 80},
@@ -62,6 +67,7 @@ def test_td3_and_sac_train_resume_through_the_registry_and_evaluate_their_final_
     assert spec.algo == name
     assert rl.run(spec, threads=1, stop_after=100) == spec.artifact.staging  # stopped after its checkpoint at 80
     out = rl.run(spec, threads=1)  # resumed: the model loaded through the registry
+    assert not list(sys_tmp.glob("SB3-*"))  # no empty folder of stable-baselines3's default logger per learn call
     man = spec.artifact.manifest()
     assert man["resumed_from"] == 80 and {f"algo.{name}", "observation.previous_action", "evaluation"} <= set(man["behaviour"])
     assert type(algos.get(name).load(out / "final_model.zip")).__name__ == name.upper()

@@ -70,6 +70,16 @@ def _sac(spec, venv, device):
     return SAC(**_common(spec, venv, device), ent_coef=a.ent_coef if a.ent_coef == "auto" else float(a.ent_coef))
 
 
+def quiet(model):
+    """``model`` with a logger that writes nowhere: stable-baselines3's default makes an empty ``SB3-<time>`` folder in
+    the system's temporary folder at every ``learn`` call (one per training chunk of a run); the run's own logs are
+    its files (``uarl.rl.runlog``)."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
 def _deterministic_actor(model, obs):
     """DDPG/TD3: the actor's pre-tanh output (its ``mu`` ends with the tanh)."""
     actor = model.actor
@@ -99,12 +109,16 @@ class Algorithm:
     def component(self) -> str:
         return f"algo.{self.name}"
 
+    def new(self, spec, venv, device):
+        """A new agent for one run, logging nowhere outside the run's folder (``quiet``)."""
+        return quiet(self.build(spec, venv, device))
+
     def cls(self):
         module, name = self.cls_path.split(":")
         return getattr(import_module(module), name)
 
     def load(self, path, **kwargs):
-        return self.cls().load(path, **kwargs)
+        return quiet(self.cls().load(path, **kwargs))
 
 
 ALGOS: dict[str, Algorithm] = {

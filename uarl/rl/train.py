@@ -127,7 +127,7 @@ def _estimator_of(venv):
 
 
 def _new_model(spec: RunSpec, venv):
-    return algos.get(spec.algo).build(spec, venv, device(spec.study.run.device))
+    return algos.get(spec.algo).new(spec, venv, device(spec.study.run.device))
 
 
 class _Stopped(Exception):
