@@ -9,18 +9,44 @@ import subprocess
 from uarl.paths import ROOT
 
 
+import pytest
+
+
+@pytest.fixture(autouse=True)
+def runner_tmp(tmp_path, monkeypatch):
+    """The tests' own lock, logs and worktrees: never the real runner's of this checkout."""
+    d = tmp_path / "runner"
+    monkeypatch.setenv("UARL_RUNNER_TMP", str(d))
+    return d
+
+
 def _script(*args, env=None):
     return subprocess.run(["bash", str(ROOT / "scripts" / "study_in_worktree.sh"), *args], capture_output=True, text=True,
                           timeout=120, env={**os.environ, **(env or {})})
 
 
-def test_a_second_runner_of_a_profile_is_refused_naming_the_first():
-    with open("/tmp/uarl-paper_sac.runner.lock", "w") as held:
+def test_a_second_runner_of_a_profile_is_refused_naming_the_first(runner_tmp):
+    runner_tmp.mkdir()
+    with open(runner_tmp / "paper_sac.runner.lock", "w") as held:
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        with open("/tmp/uarl-paper_sac.runner.lock.pid", "w") as f:
+        with open(runner_tmp / "paper_sac.runner.lock.pid", "w") as f:
             f.write("4242")
         r = _script("sync", "paper_sac", "/nonexistent", env={"ONCE": "1"})
     assert r.returncode == 2 and "already has a runner (pid 4242)" in r.stderr, r.stderr
+
+
+def test_the_runners_lock_is_this_checkouts_and_no_child_inherits_it(runner_tmp):
+    """Another checkout's runner (another UARL_RUNNER_TMP) does not block this one; the training never holds the lock."""
+    other = runner_tmp.parent / "other"
+    other.mkdir()
+    with open(other / "paper_sac.runner.lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        r = _script("sync", "paper_sac", "/nonexistent", env={"ONCE": "1"})
+    assert r.returncode == 0, r.stderr
+    for name in ("study_in_worktree.sh", "tuning_in_worktree.sh"):
+        text = (ROOT / "scripts" / name).read_text()
+        assert "/tmp/uarl-$profile" not in text and "/tmp/uarl-tune-$round" not in text
+        assert text.count("exec 9>&-") == (2 if name.startswith("study") else 1)  # children never inherit the lock
 
 
 def test_a_record_that_does_not_verify_is_never_copied_under_its_name(tmp_path):

@@ -1,10 +1,12 @@
 """Tuning rounds: the baseline only, seeds disjoint from the study's, every run recorded and summarised."""
 
+import shutil
+
 import pandas as pd
 import pytest
 from test_rl import _il_artifacts, _paths, _study
 
-from uarl import pipeline, records
+from uarl import artifacts, pipeline, records
 from uarl.rl import train as rl
 from uarl.procedures import tuning
 
@@ -69,15 +71,44 @@ def test_the_summary_scores_each_configuration_from_its_recorded_evaluations(tmp
     labels = {d.name: label for label, d in tuning.evaluation_sources()}
     assert {labels[s.artifact.dir.name] for c, s in named if c == "ddpg_small"} == {"tuning ddpg_small (ddpg)"}
     assert {labels[s.artifact.dir.name] for c, s in named if c == "td3_small"} == {"tuning td3_small (td3)"}
-    # a record that no longer verifies leaves the summary
+    # what training cost, per run: every training episode, its collisions and off-road ends, their impact speed
+    for _, r in per_run.iterrows():
+        d = tuning.RUNS / next(s.artifact.dir.name for c, s in named if c == r["config"] and s.seed == r["seed"])
+        ep = pd.read_csv(d / "episodes.csv")
+        assert r["train_episodes"] == len(ep) and r["train_collisions"] == (ep["termination"] == "collision").sum()
+        assert r["train_off_road"] == (ep["termination"] == "off_road").sum()
+    # a policy is verified against its record before it drives
+    from uarl.procedures import deployment
+
+    spec1 = named[2][1]
+    rec = tuning.RUNS / spec1.artifact.dir.name
+    assert deployment.policy_of(spec1, "td3_small", rec).name == "td3_small seed 100"
+    pol = (rec / rl.POLICY).read_bytes()
+    (rec / rl.POLICY).write_bytes(pol[:100] + bytes([pol[100] ^ 1]) + pol[101:])
+    with pytest.raises(artifacts.ArtifactError, match="policy.pt"):
+        deployment.policy_of(spec1, "td3_small", rec)
+    (rec / rl.POLICY).write_bytes(pol)
+    # a record that no longer verifies, or is gone, is an error naming it; --interim leaves it out, saying so
     victim = tuning.RUNS / named[0][1].artifact.dir.name / "episodes.csv"
-    victim.write_text("changed")
-    assert tuning.summary()[0].set_index("config").loc["ddpg_small", "seeds"] == 1
-    assert tuning.learning_curves(out=tmp_path / "curves.png").stat().st_size > 1000
+    good = victim.read_bytes()
+    victim.write_bytes(good[:-2] + bytes([good[-2] ^ 1]) + good[-1:])
+    for read in (tuning.summary, tuning.evaluation_sources, lambda: tuning.learning_curves(out=tmp_path / "c.png")):
+        with pytest.raises(artifacts.ArtifactError, match=f"{named[0][1].artifact.dir.name}.*ddpg_small, seed 100"):
+            read()
+    assert tuning.main(["summary"]) == 2
+    table, _ = tuning.summary(interim=True)
+    assert table.set_index("config").loc["ddpg_small", "seeds"] == 1 and len(table.attrs["missing"]) == 1
+    monkeypatch.setattr(tuning, "TUNING", tmp_path)
+    tuning.write_summary(interim=True)
+    assert (tmp_path / "summary.md").read_text().startswith("**INTERIM**: 1 run(s)")
+    assert tuning.learning_curves(out=tmp_path / "curves.png", interim=True).stat().st_size > 1000
+    shutil.rmtree(victim.parent)
+    with pytest.raises(artifacts.ArtifactError, match=named[0][1].artifact.dir.name):
+        tuning.summary()
     # a later round that keeps a configuration as its reference names the same runs: each counted once
     tuning.write_index("r2", [(c, s) for c, s in named if c == "td3_small"])
-    sources = [d.name for _, d in tuning.evaluation_sources()]
-    assert len(sources) == len(set(sources)) == 3  # the victim's record no longer verifies
+    sources = [d.name for _, d in tuning.evaluation_sources(interim=True)]
+    assert len(sources) == len(set(sources)) == 3  # the victim's record is gone
 
 
 def test_the_winner_rule_as_written():

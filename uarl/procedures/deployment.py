@@ -67,6 +67,8 @@ def policy_of(spec, config_name: str, record=None) -> AgentPolicy:
     if f is None:
         raise FileNotFoundError(f"{spec.artifact.dir.name}: neither {record / rl.POLICY} nor a final policy in "
                                 f"{spec.artifact.dir}: its final policy cannot be rebuilt without re-training it")
+    # verified before it drives: a changed byte in a record's (or a build's) files is an error naming it
+    records.verify(record, spec.artifact.key) if f.parent == record else spec.artifact.manifest()
     model = rl.load_policy(spec, f) if f.name == rl.POLICY else algos.get(spec.algo).load(f, device="cpu")
     a = spec.study.algo
     return AgentPolicy(model, f"{config_name} seed {spec.seed}", rl.make_encoder(spec), a.previous_action, a.encoder,

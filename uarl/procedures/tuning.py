@@ -141,20 +141,29 @@ def run_round(round_name: str, workers: int = 0) -> None:
 # --------------------------------------------------------------------------------------
 # Summary
 # --------------------------------------------------------------------------------------
-def recorded_runs() -> pd.DataFrame:
-    """The index's runs that have a verified record (by their manifest's key and files' hashes)."""
+def recorded_runs(interim: bool = False) -> pd.DataFrame:
+    """The index's runs, each verified against its record (its manifest's key and every file's hash). A run the
+    index names whose record is missing or does not verify is an error naming it; ``interim``: such runs are left
+    out instead (a round in progress) and named in ``attrs["missing"]``, so that every output says it is interim."""
     if not INDEX.exists():
         return pd.DataFrame(columns=["round", "config", "seed", "run"])
     index = pd.read_csv(INDEX)
-    keep = []
+    keep, missing = [], []
     for _, r in index.iterrows():
         d = RUNS / r["run"]
         try:
             records.verify(d, r["run"].rsplit("-", 1)[1])
             keep.append(True)
-        except artifacts.ArtifactError:
+        except artifacts.ArtifactError as e:
+            if not interim:
+                raise artifacts.ArtifactError(f"{e} (round {r['round']}, config {r['config']}, seed {r['seed']}, listed in "
+                                              f"{INDEX}); restore it (git checkout), train it again, or summarise "
+                                              "the recorded runs only with --interim") from None
             keep.append(False)
-    return index[keep].reset_index(drop=True)
+            missing.append(f"{r['round']}/{r['config']} seed {r['seed']} ({r['run']})")
+    out = index[keep].reset_index(drop=True)
+    out.attrs["missing"] = missing
+    return out
 
 
 def run_summary(d: Path, total_steps: int) -> dict:
@@ -190,9 +199,10 @@ def round_rule(name: str) -> int:
     return int((yaml.safe_load(path.read_text()) or {}).get("rule", 1)) if path.exists() else 1
 
 
-def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Per (round, config): seeds, the evaluation's competence per map (pooled over seeds) and late-training rates."""
-    runs = recorded_runs()
+def summary(interim: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per (round, config): seeds, the evaluation's competence per map (pooled over seeds), late-training rates and
+    what training cost in collisions (``training_safety``). ``interim``: ``recorded_runs``'s."""
+    runs = recorded_runs(interim)
     if runs.empty:
         raise ValueError(f"no recorded tuning run under {RUNS} (python -m uarl.procedures.tuning run <round>)")
     rules = {r: round_rule(r) for r in runs["round"].unique()}
@@ -214,7 +224,9 @@ def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
                "seeds": len(g), "total_steps": g["total_steps"].iloc[0],
                **{c: g[c].mean() for c in ("late_distance", "late_off_road_rate", "late_collision_rate", "late_limit_rate",
                                            "late_cost_per_km", "cpu_ms_per_transition", "settled_cost_per_km",
-                                           "settled_distance", "budget", "tracking_error", "multiplier_settled", "gains")}}
+                                           "settled_distance", "budget", "tracking_error", "multiplier_settled", "gains",
+                                           "train_episodes", "train_collisions", "train_off_road", "train_collisions_per_km",
+                                           "train_collision_speed")}}
         ev = [e for e in evals if e["round"].iloc[0] == rnd and e["config"].iloc[0] == cfg]
         if ev:
             ev = pd.concat(ev)
@@ -235,7 +247,9 @@ def summary() -> tuple[pd.DataFrame, pd.DataFrame]:
             row["score"] = per_seed.mean()
             row["score_sd"] = per_seed.std(ddof=1) if len(per_seed) > 1 else np.nan
         rows.append(row)
-    return pd.DataFrame(rows), per_run
+    table = pd.DataFrame(rows)
+    table.attrs["missing"] = per_run.attrs["missing"] = runs.attrs.get("missing", [])
+    return table, per_run
 
 
 COMPARISON = "compare60k"
@@ -243,7 +257,7 @@ COMPARISON = "compare60k"
 
 
 def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, out: Path | None = None,
-                    rounds: list[str] | None = None, title: str | None = None) -> Path:
+                    rounds: list[str] | None = None, title: str | None = None, interim: bool = False) -> Path:
     """Distance per episode and the off-road share against training transitions, mean over seeds, per config
     (of ``rounds`` only, where given)."""
     import matplotlib
@@ -251,7 +265,7 @@ def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    runs = recorded_runs()
+    runs = recorded_runs(interim)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for (rnd, cfg), g in runs.groupby(["round", "config"], sort=False):
         if (per_config and cfg not in per_config) or (rounds and rnd not in rounds):
@@ -281,20 +295,27 @@ def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, 
     return out
 
 
-def write_summary() -> pd.DataFrame:
-    table, per_run = summary()
+def write_summary(interim: bool = False) -> pd.DataFrame:
+    """``summary.{csv,md}``, ``per_run.csv`` and the figures; ``interim`` (runs the index names not recorded yet):
+    the summary's Markdown says so first, naming them."""
+    table, per_run = summary(interim)
     artifacts.write_table(table, TUNING, "summary")
+    if table.attrs.get("missing"):
+        md = TUNING / "summary.md"
+        with artifacts.atomic_path(md) as tmp:
+            tmp.write_text(f"**INTERIM**: {len(table.attrs['missing'])} run(s) of the index have no record yet and are "
+                           f"left out: {', '.join(table.attrs['missing'])}.\n\n" + md.read_text())
     with artifacts.atomic_path(TUNING / "per_run.csv") as tmp:
         per_run.to_csv(tmp, index=False, float_format=artifacts.CSV_FLOAT)
-    learning_curves()
+    learning_curves(interim=interim)
     constrained = table.loc[table["rule"] == 3, "round"].unique()
-    runs = recorded_runs() if len(constrained) else None  # verified once, not once per round
+    runs = recorded_runs(interim) if len(constrained) else None  # verified once, not once per round
     for rnd in constrained:
         constraint.curves(runs[runs["round"] == rnd], RUNS, rnd, TUNING / f"{rnd}.png")
         if (table.loc[table["round"] == rnd, "seeds"] >= 3).any():
             print(constraint.report(table, per_run, rnd, TUNING / f"{rnd}.md"))
     if (table["round"] == COMPARISON).any():
-        learning_curves(rounds=[COMPARISON], out=TUNING / f"{COMPARISON}.png",
+        learning_curves(rounds=[COMPARISON], out=TUNING / f"{COMPARISON}.png", interim=interim,
                         title=f"DDPG, TD3 and SAC at the chosen settings ({COMPARISON}: equal transitions, the same "
                               f"seeds; mean over seeds, bins of 2000)")
     return table
@@ -306,12 +327,14 @@ def main(argv=None) -> int:
     r = sub.add_parser("run", help="train a round's runs without a record")
     r.add_argument("round")
     r.add_argument("--workers", type=int, default=0)
-    sub.add_parser("summary", help="results/tuning/summary.{csv,md} and learning_curves.png")
+    sm = sub.add_parser("summary", help="results/tuning/summary.{csv,md} and learning_curves.png")
+    sm.add_argument("--interim", action="store_true",
+                    help="leave out the index's runs that have no record yet (a round in progress), saying so")
     args = ap.parse_args(argv)
     try:
         if args.cmd == "run":
             run_round(args.round, args.workers)
-        table = write_summary()
+        table = write_summary(getattr(args, "interim", False))
         with pd.option_context("display.width", 200, "display.max_columns", 40):
             print(table.to_string(index=False))
     except (ValueError, artifacts.ArtifactError) as e:
@@ -321,12 +344,13 @@ def main(argv=None) -> int:
 
 
 
-def evaluation_sources() -> list[tuple[str, Path]]:
+def evaluation_sources(interim: bool = False) -> list[tuple[str, Path]]:
     """(label, record folder) of every recorded tuning run with an evaluation, labelled
     ``tuning <config> (<algo>)``: a configuration's runs pool across rounds (a confirmation round
     adds seeds) where every parameter but the seed is the same, else ``tuning <round>/<config>``. A run
-    that several rounds name (a reference kept in a later round) appears once."""
-    runs = recorded_runs()
+    that several rounds name (a reference kept in a later round) appears once. A run the index names without a
+    verified record is an error (``recorded_runs``; ``interim``: left out)."""
+    runs = recorded_runs(interim)
     found, seen = [], set()
     for _, r in runs.iterrows():
         d = RUNS / r["run"]
