@@ -35,6 +35,28 @@ def test_the_protocol_check_cannot_be_switched_off_from_the_command_line():
     assert spec == {"prereg": {"required": True}}
 
 
+def test_a_section_given_whole_merges_onto_the_profiles():
+    base = config.load("v1")
+    s = config.load("v1", {"run.total_steps": 600, "run": {"checkpoint_every": 300}})
+    assert (s.run.total_steps, s.run.checkpoint_every, s.run.seeds) == (600, 300, base.run.seeds)
+    s = config.load("smoke", {"prereg": {"notes": ["x"]}})
+    assert s.prereg.notes == ("x",) or list(s.prereg.notes) == ["x"]
+    assert s.prereg.required == config.load("smoke").prereg.required
+
+
+def test_an_optional_section_takes_dotted_names_and_names_a_typo_in_one_line():
+    assert config.load("v1", {"algo.lagrangian.budget": 25}).algo.lagrangian.budget == 25
+    with pytest.raises(config.ConfigError) as e:
+        config.load("v1", {"algo.lagrangian": {"budget": 25, "budjet": 30}})
+    msg = str(e.value)
+    assert "algo.lagrangian.budjet=30: unknown parameter (parameters of algo.lagrangian: ['budget'," in msg
+    assert len(msg.splitlines()) == 1 and "UnionType" not in msg
+    with pytest.raises(config.ConfigError, match="algo.lagrangian.budjet' is not a parameter; parameters of algo.lagrangian"):
+        config.load("v1", {"algo.lagrangian.budjet": 25})
+    with pytest.raises(config.ConfigError, match="seed.x'.*seed has no sub-parameters"):
+        config.load("v1", {"seed.x": 1})
+
+
 def test_a_parameter_given_twice_on_the_command_line_is_refused(capsys):
     assert notebook.main(["01_data", "--profile", "smoke", "-p", "seed", "1", "-p", "seed", "2"]) == 2
     err = capsys.readouterr().err
@@ -77,7 +99,10 @@ def test_07_marks_an_analysis_whose_parameters_are_not_the_registered_protocol()
     study, P = config.load("paper_sac"), paths("paper_sac")
     text, final = prereg.protocol_state(study, P, "paper_sac", [])
     assert final and "committed in" in text
-    changed = config.load("paper_sac", {"prereg.equivalence_margin": 0.2})
+    for name, value in (("prereg.equivalence_margin", 0.2), ("prereg", {"equivalence_margin": 0.2}), ("prereg", {"notes": ["x"]})):
+        with pytest.raises(config.ConfigError, match="registered profile's protocol .* cannot be overridden"):
+            config.load("paper_sac", {name: value})  # by -p never; only by its params file (then NOT FINAL)
+    changed = study.model_copy(update={"prereg": study.prereg.model_copy(update={"equivalence_margin": 0.2})})
     text, final = prereg.protocol_state(changed, P, "paper_sac", [])
     assert not final and text.startswith(prereg.NOT_FINAL) and "--check" in text
 

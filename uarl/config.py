@@ -29,6 +29,7 @@ before any work starts.
 from __future__ import annotations
 
 import re
+import typing
 from typing import Annotated, Any, Literal
 
 import yaml
@@ -806,14 +807,30 @@ def _allowed(model: type[BaseModel]) -> list[str]:
     return sorted(model.model_fields)
 
 
+def _model_of(annotation) -> type[BaseModel] | None:
+    """The section model an annotation holds: itself, or the model of an optional one (``LagrangianConfig | None``)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    models = [a for a in typing.get_args(annotation) if isinstance(a, type) and issubclass(a, BaseModel)]
+    return models[0] if len(models) == 1 else None
+
+
 def _section_model(path: list[str]) -> type[BaseModel] | None:
     model: Any = Study
     for part in path:
-        field = model.model_fields.get(part) if isinstance(model, type) and issubclass(model, BaseModel) else None
+        field = model.model_fields.get(part) if model is not None else None
         if field is None:
             return None
-        model = field.annotation
+        model = _model_of(field.annotation)
     return model
+
+
+def _merge(into: dict, value: dict) -> dict:
+    """``value`` merged onto ``into``, section by section (a section given whole keeps what it does not name)."""
+    out = dict(into)
+    for k, v in value.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
@@ -825,21 +842,28 @@ def set_dotted(spec: dict, name: str, value: Any, source: str) -> None:
     if off:  # the protocol check is a property of the profile: an override may ask for it, never switch it off
         raise ConfigError(f"{source}: {name!r}: the protocol check cannot be switched off by an override "
                           "(a profile's prereg.required is set in its params file); allowed: true")
+    if name.split(".")[0] == "prereg" and isinstance(spec.get("prereg"), dict) and spec["prereg"].get("required") is True:
+        raise ConfigError(f"{source}: {name!r}: a registered profile's protocol (prereg) is its committed "
+                          "pre-registration and cannot be overridden; allowed: no prereg override")
     parts = name.split(".")
     model: Any = Study
     for i, part in enumerate(parts):
-        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+        if model is None:
             raise ConfigError(f"{source}: {name!r}: {'.'.join(parts[:i])} has no sub-parameters")
         if part not in model.model_fields:
             where = ".".join(parts[:i]) or "the study"
             raise ConfigError(f"{source}: {name!r} is not a parameter; parameters of {where}: {_allowed(model)}")
-        model = model.model_fields[part].annotation
+        model = _model_of(model.model_fields[part].annotation)
     node = spec
     for part in parts[:-1]:
-        node = node.setdefault(part, {})
+        if node.get(part) is None:
+            node[part] = {}
+        node = node[part]
         if not isinstance(node, dict):
             raise ConfigError(f"{source}: {name!r}: {part} is not a section")
-    node[parts[-1]] = value
+    old = node.get(parts[-1])
+    # a section given whole merges onto the profile's: what it does not name keeps the profile's (or the earlier -p's) value
+    node[parts[-1]] = _merge(old, value) if isinstance(value, dict) and isinstance(old, dict) else value
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
