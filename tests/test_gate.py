@@ -118,7 +118,28 @@ def test_the_gate_cli_refuses_unknown_signals_rounds_and_workers_before_any_driv
     assert deployment.main(["drive2", "perception_ddpg_h2_g99", "--shares", "0.1,1.0"]) == 2
     assert "--shares='0.1,1.0'" in capsys.readouterr().err
     assert deployment.main(["drive2,round1", "perception_ddpg_h2_g99"]) == 2
-    assert "round 'round1' has no configuration 'perception_ddpg_h2_g99'" in capsys.readouterr().err
+    assert "round 'round1' has no configuration 'perception_ddpg_h2_g99'; its configurations: ['ddpg_v1'," in capsys.readouterr().err
+    for option, value, says in (("--shares", "nan", "'nan' is not a finite number"),
+                                ("--shares", "0.1,abc", "'abc' is not a number"),
+                                ("--seeds", "100,x", "'x' is not an integer")):
+        assert deployment.main(["drive2", "perception_ddpg_h2_g99", option, value]) == 2
+        err = capsys.readouterr().err
+        assert f"{option}={value!r}: {says}" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_truncated_tuning_index_is_an_error_naming_its_line(tmp_path, monkeypatch):
+    from uarl import artifacts
+    from uarl.procedures import tuning
+
+    text = tuning.INDEX.read_text().splitlines()
+    bad = tmp_path / "index.csv"
+    bad.write_text("\n".join(text[:5]) + "\n" + text[5][: len(text[5]) // 3] + "\n")
+    monkeypatch.setattr(tuning, "INDEX", bad)
+    with pytest.raises(artifacts.ArtifactError, match=f"{bad}: line 6 is incomplete"):
+        tuning.recorded_runs()
+    bad.write_text("")
+    with pytest.raises(artifacts.ArtifactError, match="not a readable index"):
+        tuning.recorded_runs()
 
 
 def test_a_configuration_spread_over_rounds_gives_each_run_once():

@@ -12,6 +12,7 @@ same share, paired by policy (mean difference with its t-interval); the figure; 
 from __future__ import annotations
 
 import argparse
+import math
 import multiprocessing as mp
 import sys
 from datetime import datetime, timezone
@@ -44,7 +45,8 @@ def tuning_specs(rounds, config_name: str, seeds=None) -> list:
                 seen.add(spec.artifact.dir.name)
                 out.append((spec.artifact.dir.name, spec))
         if not found:
-            raise ValueError(f"round {round_name!r} has no configuration {config_name!r}")
+            names = [c["name"] for c in tuning.load_round(round_name)["configs"]]
+            raise ValueError(f"round {round_name!r} has no configuration {config_name!r}; its configurations: {names}")
     if not out:
         raise ValueError(f"rounds {rounds!r}: no run of {config_name!r} at seeds {seeds}")
     return out
@@ -159,10 +161,11 @@ def replotted(out, name: str, rounds: list, config_name: str) -> tuple[pd.DataFr
     if man["params"].get("rounds", [man["params"].get("round")]) != rounds or man["params"]["config"] != config_name:
         raise ValueError(f"--replot: {path} is of rounds {man['params'].get('rounds')} and config "
                          f"{man['params']['config']!r}, not {rounds} and {config_name!r}")
+    sha = artifacts.sha256_file(out / f"{name}.csv") if (out / f"{name}.csv").exists() else None
+    if "table_sha256" not in man or man["table_sha256"] != sha:
+        raise ValueError(f"--replot: {out / f'{name}.csv'} is not the table its manifest {path} records "
+                         "(missing, changed, or a manifest without the table's hash): drive the gates again")
     table = pd.read_csv(out / f"{name}.csv", index_col=0)
-    sha = artifacts.sha256_file(out / f"{name}.csv")
-    if man.setdefault("table_sha256", sha) != sha:
-        raise ValueError(f"--replot: {out / f'{name}.csv'} is not the table its manifest {path} records")
     man["replotted"] = {"git_commit": artifacts.git_commit(),
                         "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     return table, man
@@ -171,6 +174,21 @@ def replotted(out, name: str, rounds: list, config_name: str) -> tuple[pd.DataFr
 def title_of(config_name: str, rounds: list, policies: int, episodes_per_map: int) -> str:
     return (f"Deployment gates on {config_name}'s final policies ({', '.join(rounds)}: {policies} seeds x "
             f"{episodes_per_map} episodes per map)")
+
+
+def numbers(option: str, text: str, kind=float) -> list:
+    """A comma-separated option's values (``kind``: float or int), or an error naming the option and the bad value."""
+    out = []
+    for x in (t.strip() for t in str(text).split(",")):
+        try:
+            v = kind(x)
+        except ValueError:
+            raise ValueError(f"{option}={text!r}: {x!r} is not {'an integer' if kind is int else 'a number'}; "
+                             f"give {'integers' if kind is int else 'numbers'} joined by commas") from None
+        if kind is float and not math.isfinite(v):
+            raise ValueError(f"{option}={text!r}: {x!r} is not a finite number")
+        out.append(v)
+    return out
 
 
 def main(argv=None) -> int:
@@ -189,8 +207,8 @@ def main(argv=None) -> int:
                     help="no drives: the pooled and paired tables and the figure again from the committed table")
     args = ap.parse_args(argv)
     try:
-        artifacts.require_committed("results/tuning/gate")
-        shares = [float(x) for x in args.shares.split(",")]
+        shares = numbers("--shares", args.shares)
+        seeds = None if args.seeds is None else numbers("--seeds", args.seeds, int)
         if args.episodes_per_map < 1:
             raise ValueError(f"--episodes-per-map={args.episodes_per_map}: give at least 1")
         if args.workers < 1:
@@ -200,6 +218,7 @@ def main(argv=None) -> int:
             raise ValueError(f"--signals={args.signals!r}: allowed {list(SIGNALS)}")
         if not shares or min(shares) <= 0 or max(shares) >= 1:
             raise ValueError(f"--shares={args.shares!r}: give shares of states in (0, 1) for the gates to fire on")
+        artifacts.require_committed("results/tuning/gate")  # the options first: bad input fails before this
         rounds = [r for r in args.round.split(",") if r]
         name = f"{'+'.join(rounds)}_{args.config}"
         out = tuning.TUNING / "gate"
@@ -207,8 +226,7 @@ def main(argv=None) -> int:
             table, man = replotted(out, name, rounds, args.config)
             derived(table, out, name, title_of(args.config, rounds, len(man["runs"]), man["params"]["episodes_per_map"]))
         else:
-            specs = tuning_specs(rounds, args.config,
-                                 None if args.seeds is None else [int(x) for x in args.seeds.split(",")])
+            specs = tuning_specs(rounds, args.config, seeds)
             for _, spec in specs:  # every policy rebuilds here, before any drive
                 policy_of(spec, args.config)
             stages = Stages(args.il_profile)

@@ -119,7 +119,7 @@ def specs_of(round_spec: dict, require_clean: bool = True) -> list[tuple[str, ob
 
 def write_index(round_name: str, named) -> None:
     rows = [{"round": round_name, "config": name, "seed": s.seed, "run": s.artifact.dir.name} for name, s in named]
-    old = pd.read_csv(INDEX) if INDEX.exists() else pd.DataFrame(columns=["round", "config", "seed", "run"])
+    old = read_index() if INDEX.exists() else pd.DataFrame(columns=INDEX_COLUMNS)
     old = old[old["round"] != round_name]
     new = pd.concat([old, pd.DataFrame(rows)], ignore_index=True)
     INDEX.parent.mkdir(parents=True, exist_ok=True)
@@ -141,13 +141,38 @@ def run_round(round_name: str, workers: int = 0) -> None:
 # --------------------------------------------------------------------------------------
 # Summary
 # --------------------------------------------------------------------------------------
+INDEX_COLUMNS = ["round", "config", "seed", "run"]
+
+
+def read_index() -> pd.DataFrame:
+    """``index.csv``, every row complete (round, config, integer seed, a run name ending in its key), or an error
+    naming the file and the first bad line."""
+    try:
+        index = pd.read_csv(INDEX, dtype={"round": str, "config": str, "run": str})
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise artifacts.ArtifactError(f"{INDEX}: not a readable index ({str(e).splitlines()[0]}); restore it "
+                                      "(git checkout)") from None
+    if list(index.columns) != INDEX_COLUMNS:
+        raise artifacts.ArtifactError(f"{INDEX}: columns {list(index.columns)}, expected {INDEX_COLUMNS}; restore it")
+    for i, r in index.iterrows():
+        ok = all(isinstance(r[c], str) and r[c] for c in ("round", "config", "run")) and "-" in r["run"]
+        try:
+            ok = ok and float(r["seed"]).is_integer()
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise artifacts.ArtifactError(f"{INDEX}: line {i + 2} is incomplete or malformed ({r.to_dict()}); restore it "
+                                          "(git checkout)")
+    return index.astype({"seed": int})
+
+
 def recorded_runs(interim: bool = False) -> pd.DataFrame:
     """The index's runs, each verified against its record (its manifest's key and every file's hash). A run the
     index names whose record is missing or does not verify is an error naming it; ``interim``: such runs are left
     out instead (a round in progress) and named in ``attrs["missing"]``, so that every output says it is interim."""
     if not INDEX.exists():
         return pd.DataFrame(columns=["round", "config", "seed", "run"])
-    index = pd.read_csv(INDEX)
+    index = read_index()
     keep, missing = [], []
     for _, r in index.iterrows():
         d = RUNS / r["run"]
