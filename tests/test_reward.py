@@ -166,3 +166,67 @@ def test_folded_batchnorm_is_the_same_network_up_to_rounding():
     assert m.training is False and any(isinstance(x, torch.nn.BatchNorm2d) for x in m.modules())  # the original untouched
     with mc_dropout(f):
         pass
+
+
+class _ScriptedVec:
+    """A vector env of ``n`` environments whose episodes end where ``dones`` says (no simulator)."""
+
+    def __init__(self, dones):
+        import gymnasium as gym
+
+        self.dones, self.k = np.asarray(dones, bool), 0
+        self.num_envs = self.dones.shape[1]
+        self.observation_space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (3, 2, 2), np.uint8)})
+        self.action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+        self.render_mode = None
+
+    def reset(self):
+        return {"image": np.zeros((self.num_envs, 3, 2, 2), np.uint8)}
+
+    def step_async(self, actions):
+        pass
+
+    def step_wait(self):
+        d = self.dones[self.k]
+        self.k += 1
+        infos = [{"waypoints": 0, "crashed": False, "impact_speed": 0.0, "speed": 1.0, "env": i, "step": self.k - 1}
+                 for i in range(self.num_envs)]
+        return self.reset(), np.zeros(self.num_envs), d.copy(), infos
+
+
+@pytest.mark.parametrize("every,aligned", [(1, False), (3, False), (4, True), (2, True)])
+def test_the_reward_scores_the_steps_the_log_reader_says_it_scored(every, aligned):
+    """One rule (``uarl.rl.schedule.scored``): on a trace of random episode ends, the states the reward wrapper sends
+    to its estimator are exactly those ``uarl.rl.logs.scored`` reads from each episode's steps."""
+    from uarl.rl import logs
+
+    rng = np.random.default_rng(every)
+    dones = rng.random((200, 3)) < 0.08
+
+    seen = set()
+
+    def recorder(images, infos):
+        from uarl.risk.estimators import RiskOutput
+
+        seen.update((i["step"], i["env"]) for i in infos)
+        return RiskOutput(np.zeros(len(images)), np.zeros(len(images)))
+
+    venv = RiskAwareVecReward(_ScriptedVec(dones), RewardCoefficients(l_risk=0.05), recorder, every=every, aligned=aligned)
+    venv.reset()
+    for _ in range(len(dones)):
+        venv.step_wait()
+    want = set()
+    for i in range(3):
+        ends = np.flatnonzero(dones[:, i])
+        start = 0
+        for end in [*ends, len(dones) - 1]:
+            steps = np.arange(start, end + 1)
+            t, last = steps - start, steps == end
+            if end == len(dones) - 1 and not dones[end, i]:
+                last = np.zeros_like(last)  # the trace ends in mid-episode
+            for k in steps[logs.scored(t, last, every, steps + 1 if aligned else None)]:
+                want.add((int(k), i))
+            start = end + 1
+            if start >= len(dones):
+                break
+    assert seen == want

@@ -15,6 +15,7 @@ import pandas as pd
 
 from uarl import artifacts, records
 from uarl.rl.competence import run_evaluations
+from uarl.rl.schedule import scored  # noqa: F401 - which steps the estimator scored (one rule)
 
 EPISODES, COLLISIONS, STATE, PROGRESS = "episodes.csv", "collisions.csv", "state.json", "progress.json"
 DIAGNOSTICS, STEPS = "diagnostics.csv", "steps.parquet"
@@ -57,15 +58,6 @@ def load_logs(runs: list) -> tuple[pd.DataFrame, pd.DataFrame]:
     episodes = pd.concat([pd.read_csv(d / EPISODES) for d in dirs], ignore_index=True)
     collisions = pd.concat([pd.read_csv(d / COLLISIONS) for d in dirs], ignore_index=True)
     return episodes, collisions
-
-
-def scored(t: np.ndarray, last: np.ndarray, every: int, vector_step: np.ndarray | None = None) -> np.ndarray:
-    """Which steps the risk estimator scored (``uarl.rl.reward.RiskAwareVecReward``): an episode's
-    first and last step, and every ``every``-th step of the episode (``t`` from 0) or, with the
-    aligned schedule, of the vector env (``vector_step`` from 1); the others hold the last value."""
-    t = np.asarray(t)
-    clock = (t % int(every) == 0) if vector_step is None else (np.asarray(vector_step) % int(every) == 0) | (t == 0)
-    return clock | np.asarray(last, dtype=bool)
 
 
 def recording_scored(rec: dict, every: int) -> np.ndarray:

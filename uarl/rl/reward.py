@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from uarl.config import Condition, RewardConfig
 from uarl.numbers import NonNegReal
+from uarl.rl.schedule import scored
 
 
 class RewardCoefficients(BaseModel):
@@ -105,7 +106,7 @@ class RiskAwareVecReward(VecEnvWrapper):
     forwards run at batch 1.
     """
 
-    RESUME_STATE = ("_t", "_age", "_g", "_signal")
+    RESUME_STATE = ("_t", "_t_ep", "_g", "_signal")
     """What a checkpoint keeps (``uarl.rl.resume``): the schedule's clocks and the values held."""
 
     def __init__(self, venv, coefficients: RewardCoefficients, estimator=None, every: int = 1, aligned: bool = False):
@@ -116,11 +117,11 @@ class RiskAwareVecReward(VecEnvWrapper):
         self.k, self.estimator, self.every, self.aligned = coefficients, estimator, int(every), bool(aligned)
         self._t = 0  # vector steps so far (the aligned schedule's clock)
         n = venv.num_envs
-        self._age = np.full(n, -1)  # steps since env i's risk was computed (-1: new episode)
+        self._t_ep = np.zeros(n, dtype=np.int64)  # the index in its episode of env i's next step
         self._g, self._signal = np.full(n, np.nan), np.full(n, np.nan)
 
     def reset(self):
-        self._age[:] = -1
+        self._t_ep[:] = 0
         return self.venv.reset()
 
     def step_wait(self):
@@ -128,11 +129,7 @@ class RiskAwareVecReward(VecEnvWrapper):
         n = len(infos)
         self._t += 1
         if self.estimator is not None:
-            if self.aligned:
-                on_clock = self._t % self.every == 0
-                due = [i for i in range(n) if dones[i] or self._age[i] < 0 or on_clock]
-            else:
-                due = [i for i in range(n) if dones[i] or self._age[i] < 0 or self._age[i] + 1 >= self.every]
+            due = np.flatnonzero(scored(self._t_ep, dones, self.every, self._t if self.aligned else None)).tolist()
             if due:
                 images = np.stack(
                     [infos[i]["terminal_observation"]["image"] if dones[i] and "terminal_observation" in infos[i] else obs["image"][i]
@@ -141,9 +138,8 @@ class RiskAwareVecReward(VecEnvWrapper):
                 out = self.estimator(images, [infos[i] for i in due])
                 self._g[due] = np.asarray(out.g, dtype=np.float64)
                 self._signal[due] = np.asarray(out.signal, dtype=np.float64)
-            self._age += 1
-            self._age[due] = 0
-            self._age[np.asarray(dones, dtype=bool)] = -1
+        self._t_ep += 1
+        self._t_ep[np.asarray(dones, dtype=bool)] = 0
         g, signal = self._g.copy(), self._signal.copy()
         rewards = np.zeros(n, dtype=np.float32)
         for i, info in enumerate(infos):
