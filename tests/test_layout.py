@@ -116,6 +116,8 @@ LONG_MODULES = {
     "risk.estimators": "the estimator registry and every estimator (each a short class)",
     "records": "committed run records, their verification, upstream artifacts and the competence reference",
     "artifacts": "atomic files, manifests, identities and the artifact class",
+    "procedures.tuning": "the tuning rounds: their files, runs, index, the records read back and verified, the summary "
+                         "and the winner rule (RULE.md), one reading of the same records",
 }
 """Modules above 400 lines, each with the reason it is one module (a new long module needs its reason here)."""
 
