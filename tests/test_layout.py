@@ -4,6 +4,9 @@ imports neither the simulator nor pygame."""
 import ast
 import subprocess
 import sys
+import typing
+
+import pytest
 
 from uarl.paths import ROOT
 
@@ -145,6 +148,10 @@ REGISTRY_NAMES_MATCHED = {
     ("bench.py", "mc_dropout"): "the benchmark times the named estimators against each other",
     ("bench.py", "mc_dropout_fast"): "the benchmark times the named estimators against each other",
     ("procedures/tuning.py", "ddpg"): "RULE.md's tie-break prefers the paper's algorithm by name",
+    ("pipeline.py", "perception"): "the perception network's artifact kind (what made it, how its weights hash), not the encoder",
+    ("stages.py", "perception"): "the perception artifact among the runs' needs (an artifact's name), not the encoder",
+    ("procedures/tuning.py", "perception"): "the perception artifact among the runs' needs (an artifact's name), not the encoder",
+    ("readme.py", "perception"): "the README's older competence rows: tuning labels that name a perception configuration",
     ("risk/study.py", "ddpg"): "records from before the algorithm registry name no algorithm: DDPG, and only it leaves "
                                "torch's generator unseeded (the committed risk-study tables depend on that)",
 }
@@ -164,11 +171,12 @@ def _compared_names(path, names: set[str]) -> set[str]:
 
 
 def test_no_registry_name_is_matched_outside_its_registry():
+    from uarl.encoders import ENCODERS
     from uarl.risk.estimators import REGISTRY
     from uarl.rl.algos import ALGOS
 
-    names = set(REGISTRY) | set(ALGOS)
-    homes = {ROOT / "uarl" / "risk" / "estimators.py", ROOT / "uarl" / "rl" / "algos.py"}
+    names = set(REGISTRY) | set(ALGOS) | set(ENCODERS)
+    homes = {ROOT / "uarl" / "risk" / "estimators.py", ROOT / "uarl" / "rl" / "algos.py", ROOT / "uarl" / "encoders.py"}
     found = {(str(p.relative_to(ROOT / "uarl")), n) for p in (ROOT / "uarl").rglob("*.py") if p not in homes
              for n in _compared_names(p, names)}
     assert found <= set(REGISTRY_NAMES_MATCHED), f"registry names matched outside their registry: {sorted(found - set(REGISTRY_NAMES_MATCHED))}"
@@ -199,7 +207,6 @@ LOCAL_LIGHT_IMPORTS = {
     ("artifacts.py", "dataclasses"): "inside a branch for dataclass values only",
     ("risk/estimators.py", "uarl"): "inside the branch that reads a committed calibration",
     ("rl/competence.py", "uarl.scenario.affordances"): "inside the branch of the privileged encoder",
-    ("rl/envs.py", "uarl.perception.model"): "inside the branch of the perception encoder",
     ("rl/train.py", "uarl.rl.competence"): "inside the branch of a run's final evaluation",
     ("bench.py", "uarl.perception"): "inside the perception benchmark",
     ("perception/__main__.py", "pandas"): "the command line answers --help before it imports anything",
@@ -277,3 +284,21 @@ def test_no_function_imports_again_what_its_module_imports():
     assert found == {}, found
     bad = ast.parse("from uarl.rl import algos\ndef f(k):\n    if k:\n        from uarl.rl import algos\n    return algos\n")
     assert _reimported(bad) == ["f:4 algos"]
+
+
+def test_every_encoder_declares_what_it_needs_and_every_declaration_resolves():
+    from importlib import import_module
+
+    from uarl import behaviour, config, encoders
+
+    assert set(typing.get_args(config.AlgoConfig.model_fields["encoder"].annotation)) == set(encoders.ENCODERS)
+    for e in encoders.ENCODERS.values():
+        assert e.component in behaviour.COMPONENTS and set(e.components) <= set(behaviour.COMPONENTS), e.name
+        assert set(e.needs) <= {"imitation", "perception"} and set(e.options) <= set(config.AlgoConfig.model_fields)
+        if e.frozen:
+            module, attr = e.frozen.split(":")
+            owner, fn = attr.split(".")
+            assert callable(getattr(getattr(import_module(module), owner), fn)), e.frozen
+        assert not (e.simulator and not e.affordances) and not (e.image_policy and e.affordances)
+    with pytest.raises(ValueError, match=r"algo.encoder='nope' is not an encoder; allowed: \['il_features'"):
+        encoders.get("nope")

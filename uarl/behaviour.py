@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field
 
+from uarl import encoders
 from uarl.artifacts import canonical
 
 COMPONENTS: dict[str, tuple[int, str]] = {
@@ -109,7 +110,7 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, esti
     """What one RL run does depends on: the scenario, the reward, its estimator (if any), the
     encoder, the algorithm and the training loop (which also fixes what it logs); the previous
     action in the observation and the final policy's evaluation where the run has them."""
-    out = ["scenario", "reward", f"encoder.{encoder}", f"algo.{algo}", "training_loop"]
+    out = ["scenario", "reward", encoders.get(encoder).component, f"algo.{algo}", "training_loop"]
     if previous_action:
         out.append("observation.previous_action")
     if history > 1:
@@ -125,12 +126,10 @@ def rl_run(estimator_name: str | None, encoder: str, algo: str = "ddpg", *, esti
     if estimator_name is not None:  # its own component and those it declares (``Estimator.components``)
         out.append(estimator(estimator_name))
         out += list(estimator_components)
-    if encoder == "il_features":
-        out.append("il_network")
-    if encoder in ("perception", "privileged"):
-        out.append("affordances")
-        if affordances != "ego":
-            out.append(f"affordances.{affordances}")
+    enc = encoders.get(encoder)
+    out += list(enc.components)
+    if enc.affordances and affordances != "ego":
+        out.append(f"affordances.{affordances}")
     return tuple(sorted(set(out)))
 
 

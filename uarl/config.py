@@ -35,6 +35,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from uarl import encoders
 from uarl.artifacts import canonical
 from uarl.behaviour import (fields_identity, identity,  # noqa: F401 - options added after records exist (see uarl.behaviour)
                             neutral, neutral_old)
@@ -321,6 +322,7 @@ class RewardConfig(Section):
     l_coll: NonNegReal = 0.1
 
 
+EncoderName = Literal[tuple(encoders.ENCODERS)]  # type: ignore[valid-type] - the registry's names (uarl.encoders)
 AlgoName = Literal["ddpg", "td3", "sac"]
 
 ALGO_ONLY = {"actor_warmup": ("ddpg",), "preact_l2": ("ddpg",), "demonstrations": ("ddpg",), "action_noise": ("ddpg", "td3"),
@@ -449,7 +451,7 @@ class AlgoConfig(Section):
     """td3: clip of that noise."""
     ent_coef: Literal["auto"] | PosReal = "auto"
     """sac: the entropy coefficient ("auto": learned, stable-baselines3's default)."""
-    encoder: Literal["il_features", "cnn", "perception", "privileged"] = "il_features"
+    encoder: EncoderName = encoders.DEFAULT
     """How actor and critic see the camera. ``il_features``: the frozen IL network's pooled
     features (computed once per step; MLPs on features + speed; ``uarl.rl.encoder``).
     ``cnn``: the reference, an SB3 CNN on the image trained end to end by the RL losses.
@@ -490,33 +492,30 @@ class AlgoConfig(Section):
 
     @model_validator(mode="after")
     def _applies(self) -> "AlgoConfig":
-        if self.encoder_dtype == "auto":  # this machine's precision (CNN encoders: not used, the old value)
-            object.__setattr__(self, "encoder_dtype", resolve_dtype("auto") if self.encoder == "il_features" else _old_value(
+        enc, only = encoders.get(self.encoder), encoders.options_of_one()
+        if self.encoder_dtype == "auto":  # this machine's precision (encoders without the option: the old value)
+            object.__setattr__(self, "encoder_dtype", resolve_dtype("auto") if "encoder_dtype" in enc.options else _old_value(
                 type(self).model_fields["encoder_dtype"]))
         for f, algos in ALGO_ONLY.items():
             if f in self.model_fields_set and self.name not in algos and getattr(self, f) != type(self).model_fields[f].default:
                 raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "
                                  f"(name={self.name!r}); allowed algorithms: ddpg, td3, sac")
-        if self.demonstrations is not None and self.encoder == "cnn":
-            raise ValueError("demonstrations: an option of the encoders il_features, perception and privileged "
-                             "(encoder='cnn' would store every frame)")
-        if self.history != 1 and self.encoder not in ("perception", "privileged"):
-            raise ValueError(f"history={self.history!r} is an option of the encoders perception and privileged only "
-                             f"(encoder={self.encoder!r})")
-        if self.encoder != "il_features":
-            for f in IL_FEATURES_ONLY:  # unset, or set to the value a profile pins (the old default): not applicable
-                if f in self.model_fields_set and getattr(self, f) != _old_value(type(self).model_fields[f]):
-                    raise ValueError(f"{f}={getattr(self, f)!r} is an option of encoder 'il_features' only "
-                                     f"(encoder={self.encoder!r}); allowed encoders: il_features, cnn, perception, privileged")
+        if self.demonstrations is not None and enc.image_policy:
+            raise ValueError(f"demonstrations: an option of the encoders "
+                             f"{', '.join(n for n, e in encoders.ENCODERS.items() if not e.image_policy)} "
+                             f"(encoder={self.encoder!r} would store every frame)")
+        if self.history != 1 and not enc.affordances:
+            raise ValueError(f"history={self.history!r} is an option of the encoders {' and '.join(encoders.with_affordances())} "
+                             f"only (encoder={self.encoder!r})")
+        for f, owner in only.items():  # unset, or set to the value a profile pins (the old default): not applicable
+            if owner != self.encoder and f in self.model_fields_set and getattr(self, f) != _old_value(type(self).model_fields[f]):
+                raise ValueError(f"{f}={getattr(self, f)!r} is an option of encoder {owner!r} only "
+                                 f"(encoder={self.encoder!r}); allowed encoders: {', '.join(encoders.ENCODERS)}")
         return self
 
     def __identity__(self) -> dict:
         return fields_identity(self, exclude={f for f, a in ALGO_ONLY.items() if self.name not in a}
-                               | (set(IL_FEATURES_ONLY) if self.encoder != "il_features" else set()))
-
-
-IL_FEATURES_ONLY = ("encoder_compile", "encoder_dtype")
-"""Options of ``encoder: il_features`` only: not part of another encoder's runs' identity."""
+                               | {f for f, owner in encoders.options_of_one().items() if owner != self.encoder})
 
 
 def _old_value(field):

@@ -14,7 +14,7 @@ import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from uarl import artifacts
+from uarl import artifacts, encoders
 from uarl import behaviour as B
 from uarl.artifacts import Artifact, digest
 from uarl.behaviour import identity
@@ -152,10 +152,7 @@ def input_names(condition: Condition, encoder: str) -> tuple[str, ...]:
     """The artifacts a run reads: its risk estimator's, the IL networks for ``encoder: il_features``, the
     perception network for ``encoder: perception``."""
     needs = set(REGISTRY[condition.risk.estimator].needs_of(condition.risk.params)) if condition.risk is not None else set()
-    if encoder == "il_features":
-        needs.add("imitation")
-    if encoder == "perception":
-        needs.add("perception")
+    needs |= set(encoders.get(encoder).needs)
     return tuple(sorted(needs))
 
 
@@ -232,7 +229,7 @@ def rl_run_params(study: Study, condition: Condition, seed: int) -> dict:
     out = {"seed": int(seed), "condition": identity(condition), "env": identity(study.env),
            "reward": identity(study.reward), "ddpg": identity(study.algo),  # the section's first name, kept: same keys
            "run": identity(study.run, exclude=RUN_NOT_IN_IDENTITY)}
-    if study.algo.encoder == "privileged" and study.perception.affordances != "ego":
+    if encoders.get(study.algo.encoder).simulator and study.perception.affordances != "ego":
         out["affordances"] = study.perception.affordances  # the set it observes (perception: the network's identity)
     return out
 

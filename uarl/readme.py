@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from uarl import config
+from uarl import config, encoders
 from uarl.analysis import prereg
 from uarl.artifacts import atomic_path
 from uarl.procedures.tuning import COMPARISON
@@ -182,7 +182,8 @@ DRIVE_REFERENCES = ("expert", "il", "random")
 def best_perception(summary: pd.DataFrame) -> list[str]:
     """Per algorithm, the perception configuration with the highest score of the tuning table (``RULE.md`` version 2,
     at least 3 seeds): the agents the README shows; every other one is in ``results/tuning/README.md``."""
-    t = summary[(summary["encoder"] == "perception") & (summary["seeds"] >= 3) & (summary["rule"] >= 2)]
+    sees = summary["encoder"].map(lambda e: encoders.get(e).affordances and encoders.get(e).study_agent)  # the camera's affordances
+    t = summary[sees & (summary["seeds"] >= 3) & (summary["rule"] >= 2)]
     return [g.sort_values("score", ascending=False, kind="stable")["config"].iloc[0] for _, g in t.groupby("algo", sort=True)]
 
 

@@ -196,6 +196,11 @@ class PerceptionEncoder:
         self.dim = len(A.get(self.affordances))
         self._torch = torch
 
+    @classmethod
+    def of(cls, spec) -> "PerceptionEncoder":
+        """A run's (``uarl.encoders``: ``perception``): the network its inputs name, on the run's device."""
+        return cls(spec.input_dirs["perception"], device=spec.study.run.device)
+
     def __call__(self, images: np.ndarray, speed: np.ndarray) -> np.ndarray:
         torch = self._torch
         with torch.inference_mode():

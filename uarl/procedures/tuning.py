@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from uarl import artifacts, config, pipeline, records
+from uarl import artifacts, config, encoders, pipeline, records
 from uarl.paths import BUILD, ROOT
 from uarl.procedures import constraint
 from uarl.rl import fanout
@@ -203,7 +203,7 @@ def run_summary(d: Path, total_steps: int) -> dict:
             "late_cost_per_km": constraint.damage_per_km(late),
             **training_safety(d, ep),
             "cpu_ms_per_transition": man.get("cpu_ms_per_transition", np.nan),
-            "algo": man["params"]["ddpg"].get("name", "ddpg"), "encoder": man["params"]["ddpg"].get("encoder", "il_features")}
+            "algo": man["params"]["ddpg"].get("name", "ddpg"), "encoder": man["params"]["ddpg"].get("encoder", encoders.DEFAULT)}
 
 
 def training_safety(d: Path, ep: pd.DataFrame) -> dict:
@@ -386,7 +386,7 @@ def evaluation_sources(interim: bool = False) -> list[tuple[str, Path]]:
             params = artifacts.read_json(d / "manifest.json")["params"]
             found.append((r["round"], r["config"], params["ddpg"].get("name", "ddpg"),
                           artifacts.digest({k: v for k, v in params.items() if k != "seed"}), d,
-                          params["ddpg"].get("encoder") == "privileged"))
+                          not encoders.get(params["ddpg"].get("encoder", encoders.DEFAULT)).study_agent))
     kinds = {}
     for _, config, _, ident, _, _ in found:
         kinds.setdefault(config, set()).add(ident)
@@ -409,7 +409,8 @@ def winner(table: pd.DataFrame, round_name: str) -> dict:
     """``RULE.md`` applied to one round of ``summary()``: among configurations with >= 3 seeds, the
     highest score; within ``TIE`` of it, in turn: meets the goal, the lower worst training-map
     off-road rate, DDPG, the lower CPU cost. Returns the winning row (a dict) with ``tied`` (the others)."""
-    study_agents = table.get("encoder", pd.Series("il_features", index=table.index)).fillna("il_features") != "privileged"
+    study_agents = table.get("encoder", pd.Series(encoders.DEFAULT, index=table.index)).fillna(encoders.DEFAULT).map(
+        lambda e: encoders.get(e).study_agent)
     t = table[(table["round"] == round_name) & (table["seeds"] >= 3) & study_agents].copy()
     if t.empty:
         raise ValueError(f"round {round_name!r}: no configuration with at least 3 recorded seeds")

@@ -15,11 +15,13 @@ from typing import Callable
 
 import numpy as np
 
+from uarl import encoders
+
 DEFAULT = "ddpg"
 
 
 def _policy_kwargs(a) -> dict:
-    if a.encoder == "cnn":
+    if encoders.get(a.encoder).image_policy:
         return {"net_arch": list(a.net_arch), "features_extractor_kwargs": {"cnn_output_dim": a.cnn_features},
                 "share_features_extractor": a.share_features_extractor}
     return {"net_arch": list(a.net_arch)}

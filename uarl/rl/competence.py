@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from uarl import artifacts, records
+from uarl import artifacts, encoders, records
 from uarl.artifacts import ArtifactError
 
 EVAL_SEED = 900_000
@@ -120,9 +120,10 @@ class AgentPolicy:
     def __call__(self, obs, env) -> np.ndarray:
         from uarl.rl.encoder import AFFORDANCES, PREVIOUS_ACTION, to_features
 
-        if self.view == "perception":
+        view = encoders.get(self.view)
+        if view.affordances and not view.simulator:  # read from the frame by the frozen network
             o = {"speed": obs["speed"], AFFORDANCES: self.encoder(obs["image"][None], obs["speed"][None])[0]}
-        elif self.view == "privileged":
+        elif view.simulator:
             from uarl.scenario.affordances import affordances
 
             o = {"speed": obs["speed"], AFFORDANCES: affordances(env, self.affordances)}

@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from uarl import artifacts
+from uarl import artifacts, encoders
 from uarl import behaviour as B
 from uarl.artifacts import Artifact, ArtifactError
 from uarl.behaviour import identity
@@ -78,8 +78,8 @@ def params(spec) -> dict:
             "affordances": s.perception.affordances, "reward": identity(s.reward), "l_risk": c.l_risk,
             "risk": identity(c.risk) if c.risk is not None else None,
             "risk_every": s.run.risk_every, "risk_schedule": s.run.risk_schedule,
-            **({"encoder_options": identity(a, exclude=set(type(a).model_fields) - {"encoder_compile", "encoder_dtype"})}
-               if a.encoder == "il_features" else {})}
+            **({"encoder_options": identity(a, exclude=set(type(a).model_fields) - set(encoders.get(a.encoder).options))}
+               if encoders.get(a.encoder).options else {})}
 
 
 def artifact(spec) -> Artifact:

@@ -34,6 +34,12 @@ class ILFeatures:
 
     DTYPES = ("float32", "bfloat16")
 
+    @classmethod
+    def of(cls, spec) -> "ILFeatures":
+        """A run's (``uarl.encoders``: ``il_features``): its IL networks, device, compilation and precision."""
+        a = spec.study.algo
+        return cls(spec.input_dirs["imitation"], device=spec.study.run.device, compile=a.encoder_compile, dtype=a.encoder_dtype)
+
     def __init__(self, il_dir: str | Path, device: str = "auto", member: int = 0, compile: bool = False,
                  dtype: str = "float32") -> None:
         """``compile``: run the features through ``torch.compile`` (inductor with frozen weights;

@@ -8,8 +8,10 @@ observation wrappers of the run's encoder (``uarl.rl.encoder``): the run, its ev
 
 from __future__ import annotations
 
+from importlib import import_module
 from pathlib import Path
 
+from uarl import encoders
 from uarl.pipeline import RunSpec
 from uarl.plumbing import device
 from uarl.risk.estimators import RiskContext, build
@@ -25,18 +27,14 @@ def make_estimator(spec: RunSpec):
 
 
 def make_encoder(spec: RunSpec):
-    """The frozen encoder: the IL network's features (``il_features``), the perception network (``perception``);
-    None for ``cnn`` and ``privileged`` (the simulator's affordances need no network)."""
-    if spec.study.algo.encoder == "perception":
-        from uarl.perception.model import PerceptionEncoder
-
-        return PerceptionEncoder(spec.input_dirs["perception"], device=spec.study.run.device)
-    if spec.study.algo.encoder != "il_features":
+    """The frozen encoder its registry entry names (``uarl.encoders``: ``frozen``), built for the run; None where the
+    observation needs no network (``cnn``: the policy's own CNN; ``privileged``: the simulator's affordances)."""
+    e = encoders.get(spec.study.algo.encoder)
+    if e.frozen is None:
         return None
-    from uarl.rl.encoder import ILFeatures
-
-    return ILFeatures(spec.input_dirs["imitation"], device=spec.study.run.device, compile=spec.study.algo.encoder_compile,
-                      dtype=spec.study.algo.encoder_dtype)
+    module, attr = e.frozen.split(":")
+    owner, fn = attr.split(".")
+    return getattr(getattr(import_module(module), owner), fn)(spec)
 
 
 def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None = None, wrap=None):
@@ -56,7 +54,8 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
     crn = spec.study.run.common_random_numbers
     starts = episode_starts or [0] * len(spec.env_maps)
 
-    privileged = spec.study.algo.encoder == "privileged"
+    enc = encoders.get(spec.study.algo.encoder)
+    privileged = enc.simulator
 
     def factory(m: str, i: int):
         def env():
@@ -86,7 +85,7 @@ def make_vec_env(spec: RunSpec, encoder=None, episode_starts: list[int] | None =
         from uarl.rl import lagrangian
 
         venv = lagrangian.wrap(venv, spec.study.algo.lagrangian)
-    if spec.study.algo.encoder in ("perception", "privileged"):
+    if enc.affordances:
         from uarl.rl.encoder import AffordanceObservation
 
         venv = AffordanceObservation(venv, encoder)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from uarl import artifacts, records
+from uarl import artifacts, encoders, records
 from uarl.pipeline import RunSpec
 from uarl.plumbing import device, die_with_parent
 from uarl.reaper import Reaper
@@ -43,7 +43,7 @@ def _poll_bars(bars, runs, total: int) -> None:
 
 def compiles(spec: RunSpec) -> list[str]:
     """The parameters of a run that ask for compiled code (``algo.encoder_compile``, an estimator's ``compile``)."""
-    out = ["algo.encoder_compile"] if spec.study.algo.encoder == "il_features" and spec.study.algo.encoder_compile else []
+    out = ["algo.encoder_compile"] if "encoder_compile" in encoders.get(spec.study.algo.encoder).options and spec.study.algo.encoder_compile else []
     if spec.condition.risk is not None and spec.condition.risk.params.get("compile"):
         out.append(f"conditions.{spec.condition.name}.risk.params.compile")
     return out
@@ -51,7 +51,7 @@ def compiles(spec: RunSpec) -> list[str]:
 
 def bf16_params(spec: RunSpec) -> list[str]:
     """The parameters of a run that ask for bf16 convolutions (``algo.encoder_dtype``, an estimator's ``dtype``)."""
-    out = ["algo.encoder_dtype"] if spec.study.algo.encoder == "il_features" and spec.study.algo.encoder_dtype == "bfloat16" else []
+    out = ["algo.encoder_dtype"] if "encoder_dtype" in encoders.get(spec.study.algo.encoder).options and spec.study.algo.encoder_dtype == "bfloat16" else []
     if spec.condition.risk is not None and spec.condition.risk.params.get("dtype") == "bfloat16":
         out.append(f"conditions.{spec.condition.name}.risk.params.dtype")
     return out

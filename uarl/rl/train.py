@@ -48,7 +48,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from uarl import artifacts
+from uarl import artifacts, encoders
 from uarl.pipeline import RunSpec, specs  # noqa: F401 - a run's specification lives with its identity
 from uarl.plumbing import device, seed_everything
 from uarl.rl import algos, demos
@@ -284,7 +284,7 @@ class RunState:
         with artifacts.atomic_path(staging / "final_model.zip") as tmp:
             model.save(tmp.with_suffix(".zip"))
             os.replace(tmp.with_suffix(".zip"), tmp)
-        if spec.study.algo.encoder != "cnn":  # the final actor travels with the record (an MLP: tens of KB)
+        if not encoders.get(spec.study.algo.encoder).image_policy:  # the final actor travels with the record (tens of KB)
             save_policy(model, spec, staging / POLICY)
         total = spec.study.run.total_steps
         artifacts.write_json(staging / PROGRESS, {k: v for k, v in lg.progress(step, total).items() if k != "pid"})
