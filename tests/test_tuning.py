@@ -143,13 +143,21 @@ def test_the_paper_profile_runs_the_agent_the_tuning_chose():
     mine = index[(index["round"] == round_name) & (index["config"] == config_name)]
     seed = int(mine["seed"].iloc[0])
     only_baseline = {"run.seeds": [seed], "conditions": [{"name": "baseline", "role": "control"}],
-                     "results.primary_treatment": None, "results.primary_controls": [], "prereg.secondary": [],
+                     "results.primary_treatment": None, "results.primary_controls": [],
                      "risk_study.policy_conditions": ["baseline"], "risk_study.policy_seeds": [seed],
                      "run.common_random_numbers": False}
+
+    def paper(overrides):  # the paper profile's parameters with one condition (its prereg, not an override's, edited)
+        spec = yaml.safe_load((config.PARAMS / "paper.yaml").read_text())
+        spec["prereg"] = {**spec.get("prereg", {}), "secondary": []}
+        for name, value in overrides.items():
+            config.set_dotted(spec, name, value, "test")
+        return config.validate(spec, "paper.yaml, one condition")
+
     assert config.load("paper").run.common_random_numbers  # the study's own runs pair their streams
-    study = config.load("paper", only_baseline)
+    study = paper(only_baseline)
     [spec] = records.recorded_specs(study, tuning.tuning_paths(False))  # raises unless its record is there
     assert spec.artifact.dir.name == mine[mine["seed"] == seed]["run"].iloc[0]
-    other = config.load("paper", {**only_baseline, "algo.gamma": 0.99})  # another agent is not that run
+    other = paper({**only_baseline, "algo.gamma": 0.99})  # another agent is not that run
     with pytest.raises(Exception, match="no committed record"):
         records.recorded_specs(other, tuning.tuning_paths(False))
