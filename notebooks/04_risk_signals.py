@@ -36,7 +36,7 @@ from IPython.display import display
 from uarl import artifacts, config, pipeline, stages
 from uarl.analysis import plots
 from uarl.risk import estimators as risk
-from uarl.risk import study as riskstudy
+from uarl.procedures import risk_study as riskstudy
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

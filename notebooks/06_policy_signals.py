@@ -30,7 +30,7 @@ import pandas as pd
 
 from uarl import artifacts, pipeline, records, stages
 from uarl.risk import estimators as risk
-from uarl.risk import study as riskstudy
+from uarl.procedures import risk_study as riskstudy
 
 S = stages.Stages(profile, overrides)  # the validated study and its artifacts, by stage
 study, P = S.study, S.P

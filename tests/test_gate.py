@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from uarl.rl import gate
+from uarl.procedures import gate
 from uarl.risk.estimators import RiskContext
 
 

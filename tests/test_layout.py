@@ -115,7 +115,6 @@ LONG_MODULES = {
     "analysis.edition": "the registered protocol's analyses and the sections of its answer (analysis.answer writes it)",
     "analysis.claims": "every claim of the ledger (to become one ledger read from a protocol)",
     "scenario.sim": "the environment, its vehicles and its camera: highway-env's layout of one env per module",
-    "risk.study": "the risk-signal study: rollouts, scoring, AUROC, gain, cost",
     "risk.estimators": "the estimator registry and every estimator (each a short class)",
     "records": "committed run records, their verification, upstream artifacts and the competence reference",
     "artifacts": "atomic files, manifests, identities and the artifact class",
@@ -152,7 +151,7 @@ REGISTRY_NAMES_MATCHED = {
     ("stages.py", "perception"): "the perception artifact among the runs' needs (an artifact's name), not the encoder",
     ("procedures/tuning.py", "perception"): "the perception artifact among the runs' needs (an artifact's name), not the encoder",
     ("readme.py", "perception"): "the README's older competence rows: tuning labels that name a perception configuration",
-    ("risk/study.py", "ddpg"): "records from before the algorithm registry name no algorithm: DDPG, and only it leaves "
+    ("procedures/risk_study.py", "ddpg"): "records from before the algorithm registry name no algorithm: DDPG, and only it leaves "
                                "torch's generator unseeded (the committed risk-study tables depend on that)",
 }
 """Where a name of the estimator or algorithm registry is compared outside its registry, and why that is not
@@ -197,7 +196,7 @@ LIGHT = {"numpy", "pandas", "yaml", "pydantic", "tqdm"}
 LOCAL_LIGHT_IMPORTS = {
     ("config.py", "uarl.risk.estimators"): "the configuration validates names through the registry when asked, and "
                                            "loading it never imports the estimators",
-    ("rl/gate.py", "uarl.risk.estimators"): "inside the branch of a signal that has an estimator",
+    ("procedures/gate.py", "uarl.risk.estimators"): "inside the branch of a signal that has an estimator",
     ("analysis/edition.py", "uarl.paths"): "BUILD read when called (tests point it elsewhere)",
     ("bench.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",
     ("records.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",
@@ -302,3 +301,37 @@ def test_every_encoder_declares_what_it_needs_and_every_declaration_resolves():
         assert not (e.simulator and not e.affordances) and not (e.image_policy and e.affordances)
     with pytest.raises(ValueError, match=r"algo.encoder='nope' is not an encoder; allowed: \['il_features'"):
         encoders.get("nope")
+
+
+LADDER = {"scenario": 0, "imitation": 1, "perception": 1, "risk": 2, "rl": 3, "analysis": 4, "procedures": 5}
+"""The packages in the paper's flow: each imports only those below it (or beside it, on one rung), never above;
+the notebooks stand above them all."""
+
+
+def _package_imports(path) -> set[str]:
+    """The uarl sub-packages a module imports anywhere in it (function-level imports included)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        out |= {n.split(".")[1] for n in names if n.startswith("uarl.") and n.split(".")[1] in LADDER}
+    return out
+
+
+def test_the_packages_form_a_ladder():
+    up = []
+    for p in (ROOT / "uarl").rglob("*.py"):
+        pkg = p.relative_to(ROOT / "uarl").parts[0]
+        if pkg not in LADDER:
+            continue
+        up += [(str(p.relative_to(ROOT)), dep) for dep in _package_imports(p) if LADDER[dep] > LADDER[pkg]]
+    assert not up, f"imports up the ladder {LADDER}: {sorted(up)}"
+
+
+def test_the_ladder_scan_sees_a_function_level_import(tmp_path):
+    p = tmp_path / "m.py"
+    p.write_text("def f():\n    from uarl.rl.algos import get\n    import uarl.analysis.stats\n")
+    assert _package_imports(p) == {"rl", "analysis"}

@@ -38,7 +38,7 @@ def test_notebook_runs_at_smoke_scale(name):
     if name == "08_competence":  # every signal (the smoke dataset is here), read on one ungated drive
         import pandas as pd
 
-        from uarl.rl.gate import SIGNALS
+        from uarl.procedures.gate import SIGNALS
 
         g = pd.read_csv(figures / "gate.csv")
         assert set(g["signal"]) == set(SIGNALS) and g["policy"].nunique() == 1

@@ -2,7 +2,7 @@ import pytest
 import numpy as np
 import pandas as pd
 
-from uarl.risk import study as riskstudy
+from uarl.procedures import risk_study as riskstudy
 
 
 def _rows():

@@ -72,7 +72,7 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "evaluation": (1, "uarl/rl/competence.py: the deterministic evaluation episodes of a final policy (seeds, maps, "
                       "what evaluation.csv holds)"),
     "training_loop": (1, "uarl/rl/train.py run() and RunLogger: seeding, env construction, callbacks, what a run logs"),
-    "risk_study": (1, "uarl/risk/study.py and the make() of notebooks/04_risk_signals and 06_policy_signals: rollout "
+    "risk_study": (1, "uarl/procedures/risk_study.py and the make() of notebooks/04_risk_signals and 06_policy_signals: rollout "
                       "policies, scoring, AUROC, gain, cost, the tables they write"),
 }
 """Component -> (declared behaviour version, what it covers)."""

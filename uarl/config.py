@@ -661,7 +661,7 @@ class CompetenceConfig(Section):
 
 
 class GateConfig(Section):
-    """The deployment gate on the study's final policies (08_competence, ``uarl.rl.gate``): no training."""
+    """The deployment gate on the study's final policies (08_competence, ``uarl.procedures.gate``): no training."""
 
     shares: tuple[Annotated[Real, Field(gt=0, lt=1)], ...] = (0.05, 0.1, 0.2)
     """Each gate fires on these shares of the ungated policy's states (its thresholds set on them)."""

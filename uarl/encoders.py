@@ -45,7 +45,7 @@ class Encoder:
 
 ENCODERS: dict[str, Encoder] = {e.name: e for e in (
     Encoder("il_features", "the frozen IL network's pooled features (MLPs on features + speed)", needs=("imitation",),
-            components=("il_network",), frozen="uarl.rl.encoder:ILFeatures.of",
+            components=("il_network",), frozen="uarl.imitation.features:ILFeatures.of",
             options=("encoder_compile", "encoder_dtype")),
     Encoder("cnn", "a CNN on the image trained end to end by the RL losses (the reference)", image_policy=True),
     Encoder("perception", "the perception network's affordances read from the frame + speed", needs=("perception",),

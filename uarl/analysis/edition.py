@@ -433,9 +433,9 @@ def deployment(evals: pd.DataFrame, train_maps, gate: float) -> tuple[pd.DataFra
 
 def collision_ahead(steps: pd.DataFrame, k: int) -> np.ndarray:
     """For every step: does its episode end in a collision within the next ``k`` steps (itself included)?
-    The risk-signal study's label (``uarl.risk.study.add_labels``) on the training logs, whose last step of
+    The risk-signal study's label (``uarl.analysis.validity.add_labels``) on the training logs, whose last step of
     an episode carries its ending."""
-    from uarl.risk.study import add_labels
+    from uarl.analysis.validity import add_labels
 
     key = [c for c in ("condition", "seed", "env", "episode") if c in steps.columns]
     g = steps.groupby(key, observed=True, sort=False)

@@ -1,4 +1,4 @@
-"""The deployment gates (``uarl.rl.gate``) on a tuning configuration's final policies: no training.
+"""The deployment gates (``uarl.procedures.gate``) on a tuning configuration's final policies: no training.
 
     python -m uarl.procedures.deployment ROUND[,ROUND] CONFIG [--workers 2]
         # results/tuning/gate/<round>[+<round>]_<config>.{csv,md,png,json} and <name>_pooled.{csv,md}, <name>_vs_speed.{csv,md}
@@ -27,7 +27,7 @@ from uarl.risk.estimators import REGISTRY, RiskContext
 from uarl.rl import algos
 from uarl.rl import train as rl
 from uarl.rl.competence import AgentPolicy
-from uarl.rl.gate import SIGNALS, Signal, plot, pooled, sweep, versus_speed
+from uarl.procedures.gate import SIGNALS, Signal, plot, pooled, sweep, versus_speed
 from uarl.stages import Stages
 
 
@@ -161,10 +161,12 @@ def replotted(out, name: str, rounds: list, config_name: str) -> tuple[pd.DataFr
     if man["params"].get("rounds", [man["params"].get("round")]) != rounds or man["params"]["config"] != config_name:
         raise ValueError(f"--replot: {path} is of rounds {man['params'].get('rounds')} and config "
                          f"{man['params']['config']!r}, not {rounds} and {config_name!r}")
-    sha = artifacts.sha256_file(out / f"{name}.csv") if (out / f"{name}.csv").exists() else None
-    if "table_sha256" not in man or man["table_sha256"] != sha:
-        raise ValueError(f"--replot: {out / f'{name}.csv'} is not the table its manifest {path} records "
-                         "(missing, changed, or a manifest without the table's hash): drive the gates again")
+    if not (out / f"{name}.csv").exists():
+        raise FileNotFoundError(f"--replot: no {out / f'{name}.csv'} (its manifest {path} is there): drive the gates again")
+    sha = artifacts.sha256_file(out / f"{name}.csv")
+    if man.setdefault("table_sha256", sha) != sha:  # a manifest from before the hash was kept adopts the table's
+        raise ValueError(f"--replot: {out / f'{name}.csv'} is not the table its manifest {path} records (changed or "
+                         "emptied): drive the gates again")
     table = pd.read_csv(out / f"{name}.csv", index_col=0)
     man["replotted"] = {"git_commit": artifacts.git_commit(),
                         "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}

@@ -2,12 +2,12 @@
 
 The tuned agents end 35-52% of their late-training episodes in a collision and 24-43% off the road
 (``results/tuning/summary.csv``). Is what they would need to see in what they see? On states the
-perturbed expert drives (``uarl.risk.study.rollouts``: held steering drifts and disabled braking, so
+perturbed expert drives (``uarl.procedures.risk_study.rollouts``: held steering drifts and disabled braking, so
 that gaps close and the car leaves the lane centre), a cross-validated linear read-out (ridge for a
 quantity, a linear probability model for an event; folds by whole episodes) predicts each scene quantity from
 
 * ``il_features``: the frozen IL network's pooled features, what actor and critic see
-  (``uarl.rl.encoder.ILFeatures``, float32, eager);
+  (``uarl.imitation.features.ILFeatures``, float32, eager);
 * ``il_features_2x2``: the same last-stage activations pooled to 2 x 2 instead of 1 x 1 (where in the
   picture they come from kept; 4x the numbers);
 * ``pixels``: the camera image itself, average-pooled to 16 x 16 x 3 (the same read-out on the raw
@@ -29,7 +29,9 @@ import numpy as np
 import pandas as pd
 
 from uarl import artifacts
+from uarl.imitation.features import ILFeatures
 from uarl.paths import ROOT
+from uarl.procedures import risk_study as riskstudy
 from uarl.stages import Stages
 
 OUT = ROOT / "results" / "tuning"
@@ -135,7 +137,6 @@ def features_of(images: np.ndarray, il_dir: Path, grid: int = 1, chunk: int = 64
     """The frozen IL network's last-stage activations of every image average-pooled to ``grid`` x ``grid`` (float32,
     eager). ``grid`` 1: exactly the features the RL agents of every committed profile see (``ILFeatures``); 2: the
     same activations keeping which quarter of the picture they come from (4x the numbers)."""
-    from uarl.rl.encoder import ILFeatures
 
     enc = ILFeatures(il_dir, "cpu")
     fn = enc if grid == 1 else (lambda x: enc.pooled(x, grid))
@@ -147,7 +148,6 @@ def run(profile: str, episodes_per_map: int, folds: int = 5, workers: int = 0, o
     """Drive the perturbed expert on the profile's training maps, read the scene out of features and pixels, write
     (from a committed work tree only where ``require_clean``: the manifest names the commit). ``il``: the IL
     artifact whose features are read (default: the profile's, built)."""
-    from uarl.risk import study as riskstudy
     if episodes_per_map < 1:
         raise ValueError(f"episodes_per_map={episodes_per_map}: allowed >= 1")
     if folds < 2:

@@ -45,6 +45,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from uarl.behaviour import neutral
+from uarl.imitation.features import ILFeatures
 from uarl.numbers import DropoutP, Int, PosInt, PosReal
 from uarl.plumbing import device
 from uarl.plumbing import device as pick
@@ -387,7 +388,6 @@ class Mahalanobis(Estimator):
 
     def __init__(self, params: dict, ctx: RiskContext) -> None:
         super().__init__(params, ctx)
-        from uarl.rl.encoder import ILFeatures
 
         if ctx.il_dir is None or ctx.dataset_dir is None:
             raise ValueError("estimator 'mahalanobis' needs the IL networks (02_imitation) and their dataset (01_data)")

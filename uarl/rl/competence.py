@@ -151,7 +151,7 @@ def env_seeds(episodes_per_map: int) -> list[int]:
 def evaluate(policy, maps: Iterable[str], episodes_per_map: int, image_size: int, env_kwargs: dict,
              progress: Callable | None = None, gate=None, anatomy: bool = False) -> pd.DataFrame:
     """``policy`` on ``episodes_per_map`` fixed episodes of every map: one row per episode. ``gate``
-    (``uarl.rl.gate.Gate``): ``gate(obs, info, action) -> action`` may override each action, and the rows gain
+    (``uarl.procedures.gate.Gate``): ``gate(obs, info, action) -> action`` may override each action, and the rows gain
     ``fired``, the steps it did. ``anatomy``: the rows gain ``ANATOMY_COLUMNS``, how each episode ended (the
     nearest object's place, ``TownEnv.hit_geometry``, and the last ``ANATOMY_STEPS`` actions' braking)."""
     from uarl.scenario.sim import make_env
