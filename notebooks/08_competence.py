@@ -90,7 +90,7 @@ pd.DataFrame(rows)
 
 
 # %% [markdown]
-# ## The deployment gate: the uncertainty as a brake, no training (issue 44, `uarl.procedures.gate`)
+# ## The deployment gate: the uncertainty as a brake, no training (`uarl.procedures.gate`)
 # Each final policy drives the fixed evaluation episodes again: once ungated, where every signal is read on
 # its states, then once per signal and share, braking (throttle at its minimum, its steering kept) while the
 # signal is above a threshold set on those ungated states, so that every gate fires on the same share

@@ -163,7 +163,7 @@ def run_inputs(condition: Condition, il: Artifact | None, calib: Artifact | None
 
 
 def input_identity(a) -> str:
-    """What a DDPG run records of an input artifact: a hash of its meaning, the same on every machine.
+    """What an RL run records of an input artifact: a hash of its meaning, the same on every machine.
 
     For the IL networks that is the members' weights (every tensor's name, dtype, shape and
     bytes, in ``state_dict`` order) with the split and the metrics, not the files' bytes: a
@@ -205,7 +205,7 @@ def input_identity(a) -> str:
 
 
 def rl_run(study: Study, P: Paths, condition: Condition, seed: int, inputs: dict[str, Artifact]) -> Artifact:
-    """One DDPG run: (condition, seed) and every parameter that changes what it logs."""
+    """One RL run (any algorithm of ``uarl.rl.algos``): (condition, seed) and every parameter that changes what it logs."""
     params = rl_run_params(study, condition, seed)
     hashes = {k: input_identity(a) for k, a in sorted(inputs.items())}
     est = condition.risk.estimator if condition.risk is not None else None
@@ -236,7 +236,7 @@ def rl_run_params(study: Study, condition: Condition, seed: int) -> dict:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One DDPG run: a condition of the study, a seed, its artifact and the folders its estimator reads."""
+    """One RL run: a condition of the study, a seed, its artifact and the folders of the artifacts it reads."""
 
     study: Study
     condition: Condition

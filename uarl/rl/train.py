@@ -1,11 +1,12 @@
 """The RL runs of every condition (paper §III-B, Algorithm 2), with logs and resumable checkpoints.
 
-The algorithm is the registry's (``uarl.rl.algos``: DDPG, the paper's, TD3 or SAC). DDPG is stable-baselines3's (``uarl.rl.ddpg``: its update, with an optional critic-only warm-up
-and pre-tanh penalty): state = (image, speed), action = (throttle/brake, steering), Gaussian
-exploration noise, replay buffer, target networks with soft updates (tau). The image reaches
-actor and critic as the frozen IL network's features (``ddpg.encoder: il_features``,
-``uarl.rl.encoder``: MLPs on features + speed) or through an SB3 CNN trained end to end
-(``encoder: cnn``, the reference).
+The algorithm is the registry's (``uarl.rl.algos``: DDPG, the paper's, TD3 or SAC; DDPG with the stabilisers and
+the demonstration options of ``uarl.rl.ddpg``): action = (throttle/brake, steering), exploration noise, replay
+buffer, target networks with soft updates (tau). What the agent sees is its encoder's (``uarl.encoders``): the
+frozen IL network's features, the perception network's affordances, the simulator's (the reference) or an SB3 CNN
+on the image; the vector environment that shows it and pays the reward is ``uarl.rl.envs``. With
+``algo.demonstrations`` the run first attaches the expert's demonstrations (``uarl.rl.demos``), clones its actor
+and warms its critic on them (``pretraining.csv``).
 
 A *run* is one (condition, seed). A condition is data (``uarl.config.Condition``): a name,
 a risk estimator (``uarl.risk.estimators``) and ``l_risk``; every condition of a study shares every
