@@ -23,9 +23,12 @@
 #   final policy (`run.eval_episodes_per_map`), and, for the paper profile, every recorded tuning
 #   run (`results/tuning/`: the baseline only, seeds >= 100, on the first study's parameters).
 #
-# `limit_rate` = episodes that reach the distance (300 m) or the time limit. The goal for the
-# baseline that the second study uses: limit rate >= 0.8 and off-road <= 0.1 on each training map,
-# >= 0.5 on the held-out map.
+# An episode **succeeds** when it ends at the distance (300 m) or the time limit, neither in a collision nor
+# off the road, having driven at least 150 m (`uarl.rl.competence.success`; a car that parks until the time
+# limit does not succeed): `success_rate` is the share of a policy's episodes that do (`limit_rate`, reaching
+# a limit however far the car drove, stays beside it). The goal (`results/tuning/RULE.md` version 2), on each
+# training map a success rate of at least 0.8 with off-road at most 0.1, and on the held-out map a success
+# rate of at least 0.5.
 
 # %% tags=["parameters"]
 profile = "smoke"

@@ -89,6 +89,8 @@ def test_the_readme_is_a_front_door_whose_links_resolve():
     assert not re.search(r"issue \d", text, flags=re.I)
     for f in [*sorted((readme.ROOT / "docs").glob("*.md")), *sorted((readme.ROOT / "notebooks").glob("*.py"))]:
         assert not re.search(r"issue[ -]#?\d", f.read_text(), flags=re.I), f"{f}: an issue number a newcomer cannot follow"
+    for f in sorted((readme.ROOT / "notebooks").glob("*.py")):  # a markdown line that starts with ">" renders as a quotation
+        assert not re.search(r"^# >", f.read_text(), flags=re.M), f"{f}: a narrative line starts with '>'"
     docs = [readme.ROOT / "README.md", *sorted((readme.ROOT / "results").glob("*/README.md")), *sorted((readme.ROOT / "docs").glob("*.md"))]
     for doc in docs:
         for link in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", doc.read_text()):
