@@ -335,3 +335,26 @@ def test_the_ladder_scan_sees_a_function_level_import(tmp_path):
     p = tmp_path / "m.py"
     p.write_text("def f():\n    from uarl.rl.algos import get\n    import uarl.analysis.stats\n")
     assert _package_imports(p) == {"rl", "analysis"}
+
+
+def test_the_mc_dropout_defaults_are_declared_once():
+    """p 0.3 and N 20 (``uarl.imitation.MC_P``, ``MC_N``) are read, never written again, by every default that
+    carries them: the configuration's, the estimators', the gate's and the benchmark's."""
+    from uarl import bench, config
+    from uarl.imitation import MC_N, MC_P
+    from uarl.procedures.gate import SIGNALS
+    from uarl.risk.estimators import REGISTRY
+
+    assert (config.CalibrationConfig().p, config.CalibrationConfig().N) == (MC_P, MC_N)
+    assert (config.Table1Config().fig3.p, config.Table1Config().fig3.N) == (MC_P, MC_N)
+    for name in ("mc_dropout", "mc_dropout_fast"):
+        params = REGISTRY[name].Params()
+        assert (params.p, params.N) == (MC_P, MC_N), name
+    assert SIGNALS["mc_dropout"] == {"p": MC_P, "N": MC_N} and bench.REFERENCE_AWARE["risk"]["params"] == SIGNALS["mc_dropout"]
+    written = []
+    for p in (ROOT / "uarl").rglob("*.py"):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.target.id in ("p", "N") \
+                    and isinstance(node.value, ast.Constant):
+                written.append((str(p.relative_to(ROOT)), node.target.id, node.value.value))
+    assert not written, f"MC-dropout defaults written as literals: {written}"

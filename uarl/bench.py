@@ -20,6 +20,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from uarl import artifacts, config
+from uarl.imitation import MC_N, MC_P
 from uarl.plumbing import device
 from uarl.rl import train as rl
 
@@ -147,7 +148,7 @@ def default_estimator(p: float, N: int) -> dict:
     return {"estimator": risk.estimator, "params": {**risk.params, "p": p, "N": N}}
 
 
-REFERENCE_AWARE = {"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"p": 0.3, "N": 20}}}
+REFERENCE_AWARE = {"name": "aware", "l_risk": 0.02, "risk": {"estimator": "mc_dropout", "params": {"p": MC_P, "N": MC_N}}}
 
 
 def _merge(a: dict, b: dict) -> dict:

@@ -39,6 +39,7 @@ from uarl import encoders
 from uarl.artifacts import canonical
 from uarl.behaviour import (fields_identity, identity,  # noqa: F401 - options added after records exist (see uarl.behaviour)
                             neutral, neutral_old)
+from uarl.imitation import MC_N, MC_P, PAPER_CONFIGS
 from uarl.numbers import DropoutP, Int, NonNegInt, NonNegReal, PosInt, PosReal, Prob, Real
 from uarl.paths import ROOT
 from uarl.precision import resolve_dtype
@@ -198,8 +199,8 @@ class MCPair(Section):
 class Table1Config(Section):
     """MC-dropout evaluation (03_mc_dropout)."""
 
-    configs: tuple[MCPair, ...] = (MCPair(p=0.2, N=10), MCPair(p=0.3, N=20), MCPair(p=0.4, N=20))
-    fig3: MCPair = MCPair(p=0.3, N=20)
+    configs: tuple[MCPair, ...] = tuple(MCPair(p=p, N=n) for p, n in PAPER_CONFIGS)
+    fig3: MCPair = MCPair(p=MC_P, N=MC_N)
     max_eval_samples: PosInt = 2000
     max_val_samples: PosInt = 1000
 
@@ -215,8 +216,8 @@ class CalibrationConfig(Section):
     """``estimator: mc_dropout_fast``: its convolutions' precision, as the default aware condition's
     (``auto``: bf16 where this machine has bf16 units, else float32; ``uarl.precision.resolve_dtype``,
     resolved here). ``mc_dropout`` computes in float32 and leaves this out of its identity."""
-    p: DropoutP = 0.3
-    N: Annotated[Int, Field(ge=2)] = 20
+    p: DropoutP = MC_P
+    N: Annotated[Int, Field(ge=2)] = MC_N
     max_states: PosInt = 1000
     """Validation states (drawn with the study seed) whose g form the bank."""
 

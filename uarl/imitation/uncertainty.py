@@ -17,20 +17,19 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from uarl.imitation import MC_N, MC_P, PAPER_CONFIGS  # noqa: F401 - declared in uarl.imitation (Table I, the RL stage)
 from uarl.imitation.model import ResNet18Dropout, as_input, check_dropout, dropout_rate, mc_dropout
 
 VARIANCE_FLOOR = 1e-6
 """Variances are clamped to at least this before the log in the NLLs (a zero variance,
 e.g. with p = 0, would give an infinite NLL). Same role as GaussianNLLLoss's ``eps``."""
 
-PAPER_CONFIGS = ((0.2, 10), (0.3, 20), (0.4, 20))
-"""The (p, N) configurations of the paper's Table I."""
 
 
 @dataclass(frozen=True)
 class MCConfig:
-    p: float = 0.3
-    N: int = 20
+    p: float = MC_P
+    N: int = MC_N
 
     def __post_init__(self) -> None:
         check_dropout(self.p, "p")

@@ -22,9 +22,10 @@ import pandas as pd
 from tqdm import tqdm
 
 from uarl import artifacts
+from uarl.imitation import MC_N, MC_P
 from uarl.rl.competence import evaluate, success
 
-SIGNALS = {"speed": None, "mc_dropout": {"p": 0.3, "N": 20}, "oracle": {}, "mahalanobis": {}}
+SIGNALS = {"speed": None, "mc_dropout": {"p": MC_P, "N": MC_N}, "oracle": {}, "mahalanobis": {}}
 """Each gate signal and the parameters of its risk estimator (``uarl.risk.estimators``; None: the speed alone)."""
 BRAKE = -1.0
 """The action's throttle while the gate fires (full braking; the steering is the policy's)."""

@@ -45,6 +45,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from uarl.behaviour import neutral
+from uarl.imitation import MC_N, MC_P
 from uarl.imitation.features import ILFeatures
 from uarl.numbers import DropoutP, Int, PosInt, PosReal
 from uarl.plumbing import device
@@ -158,8 +159,8 @@ def _load_il(ctx: RiskContext, member: int = 0):
 
 
 class _MC(_Params):
-    p: DropoutP = 0.3
-    N: Annotated[Int, Field(ge=2)] = 20
+    p: DropoutP = MC_P
+    N: Annotated[Int, Field(ge=2)] = MC_N
     fold_bn: bool = neutral(False)
     """Each BatchNorm folded into the convolution before it (``uarl.imitation.model.fold_batchnorm``): the same
     function in eval mode up to float rounding, ~1.3x faster on CPU. Other numerics: other g values."""
@@ -195,8 +196,8 @@ class MCDropout(Estimator):
 
 
 class _MCFast(_Params):
-    p: DropoutP = 0.3
-    N: Annotated[Int, Field(ge=2)] = 20
+    p: DropoutP = MC_P
+    N: Annotated[Int, Field(ge=2)] = MC_N
     dtype: Literal["auto", "bfloat16", "float32"] = "auto"
     """The convolutions' precision (``bfloat16``: AVX512 / AMX CPUs and CUDA; ``float32``: any machine; ``auto``:
     bfloat16 where this machine has bf16 units, else float32, resolved when the parameters are validated, so
