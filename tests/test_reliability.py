@@ -132,3 +132,36 @@ def test_an_experiment_keeps_its_examples_apart_from_the_profiles(tmp_path):
     assert exp.parent == tmp_path / "build" / "p" / "examples"
     assert st.examples_home(P, {"run.seeds": [0]}, runs[:1]) != exp  # another set of runs, another folder
     assert st.load_examples(exp, runs) == {}  # nothing selected for it yet: no examples, no refusal
+
+
+def _executed_notebook(path, title: str, stream: str = "", overrides=None):
+    import nbformat
+
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_markdown_cell(f"# {title}"), nbformat.v4.new_code_cell("x = 1")]
+    nb.cells[1].outputs = [nbformat.v4.new_output("stream", name="stderr", text=stream)] if stream else []
+    nb.metadata["papermill"] = {"parameters": {"profile": "smoke", "overrides": overrides or {}}}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, path)
+
+
+def test_the_report_shows_progress_as_its_end_state_names_a_run_with_overrides_and_a_broken_notebook(tmp_path, monkeypatch):
+    from uarl import paths
+
+    monkeypatch.setattr(paths, "BUILD", tmp_path)
+    nbs = tmp_path / "smoke" / "notebooks"
+    bar = "".join(f"\rtraining: {i}%|" for i in range(0, 101, 10)) + "\n"
+    warn = "/home/someone/.venv/lib/python3.11/site-packages/tqdm/auto.py:21: TqdmWarning: IProgress not found.\n"
+    _executed_notebook(nbs / "01_data.ipynb", "01 Data", stream=warn + bar)
+    _executed_notebook(nbs / "05_train.p-1234abcd.ipynb", "05 Train", overrides={"run.total_steps": 600})
+    index = report.build("smoke")
+    page = (index.parent / "01_data.html").read_text()
+    assert "training: 100%|" in page and "training: 90%|" not in page  # the end state only
+    assert "IProgress" not in page and "/home/someone" not in page
+    text = index.read_text()
+    assert '<a href="05_train.html">05_train</a>' in text and "run with overrides" in text and "total_steps" in text
+    before = {f.name: f.read_bytes() for f in index.parent.iterdir()}
+    (nbs / "01_data.ipynb").write_text((nbs / "01_data.ipynb").read_text()[:50])  # a truncated executed notebook
+    with pytest.raises(ValueError, match=r"01_data.ipynb: not a readable executed notebook.*the report is unchanged"):
+        report.build("smoke")
+    assert {f.name: f.read_bytes() for f in index.parent.iterdir()} == before

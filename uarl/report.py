@@ -3,15 +3,20 @@
     python -m uarl.report --profile paper      # make report: build/paper/report/index.html
 
 One page per executed notebook under ``build/<profile>/notebooks/`` (images embedded, so a page
-is one self-contained file) and an index linking them with each notebook's title. Notebooks
-that were not executed yet are listed as such (``make paper`` runs them all; ``make figures``
-runs 07).
+is one self-contained file) and an index linking them with each notebook's title. A notebook run with
+``-p`` overrides (``<name>.p-<digest>.ipynb``) is shown, the latest one, saying so; notebooks that were not
+executed yet are listed as such (``make paper`` runs them all; ``make figures`` runs 07). Every notebook is
+read before anything is written, so an unreadable one is an error naming it and leaves the report as it was.
+Progress bars show their end state, not every update, and as output, not as an error; the warnings of the
+machine that ran them (tqdm's "IProgress not found", with its paths) are left out.
 """
 
 from __future__ import annotations
 
 import argparse
 import html
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -29,6 +34,40 @@ def _title(nb) -> str:
     return ""
 
 
+MACHINE_WARNINGS = re.compile(r"IProgress not found|TqdmWarning|ipywidgets|warnings\.warn\(|^\s*from \.autonotebook")
+"""stderr lines that are the executing machine's warnings (and name its paths), not the study's output."""
+
+
+def clean_outputs(nb) -> None:
+    """Every stream output as a reader should see it: a progress bar's updates (carriage returns) down to its end
+    state, the machine's warnings out, and progress shown as output (stdout) rather than an error."""
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        keep = []
+        for out in cell.get("outputs", []):
+            if out.get("output_type") == "stream":
+                lines = [ln.rsplit("\r", 1)[-1] for ln in out["text"].split("\n")]
+                lines = [ln for ln in lines if not MACHINE_WARNINGS.search(ln)]
+                text = "\n".join(lines)
+                if not text.strip():
+                    continue
+                if out["name"] == "stderr" and not re.search(r"Error|Traceback|error:", text):
+                    out["name"] = "stdout"
+                out["text"] = text
+            keep.append(out)
+        cell["outputs"] = keep
+
+
+def _executed(P, name: str):
+    """(the executed notebook of ``name``, its overrides or None): the plain run's, else the latest -p run's."""
+    plain = P.notebooks / f"{name}.ipynb"
+    if plain.exists():
+        return plain, None
+    runs = sorted(P.notebooks.glob(f"{name}.p-*.ipynb"), key=lambda f: f.stat().st_mtime)
+    return (runs[-1], True) if runs else (None, None)
+
+
 def build(profile: str) -> Path:
     import nbformat
     from nbconvert import HTMLExporter
@@ -42,23 +81,33 @@ def build(profile: str) -> Path:
     out = P.root / "report"
     exporter = HTMLExporter(template_name="lab")
     exporter.embed_images = True
-    rows, made = [], 0
+    rows, pages = [], {}
     for name in notebook_names():
-        src = P.notebooks / f"{name}.ipynb"
-        if not src.exists():
+        src, with_overrides = _executed(P, name)
+        if src is None:
             rows.append(f"<li>{html.escape(name)}: not executed yet (<code>python -m uarl.notebook {name} "
                         f"--profile {profile}</code>)</li>")
             continue
-        nb = nbformat.read(src, as_version=4)
-        body, _ = exporter.from_notebook_node(nb)
-        out.mkdir(parents=True, exist_ok=True)
-        with artifacts.atomic_path(out / f"{name}.html") as tmp:
-            tmp.write_text(body)
-        made += 1
-        rows.append(f'<li><a href="{name}.html">{html.escape(name)}</a>: {html.escape(_title(nb))}</li>')
-    if not made:
+        try:
+            nb = nbformat.read(src, as_version=4)
+        except (json.JSONDecodeError, nbformat.reader.NotJSONError, nbformat.ValidationError, UnicodeDecodeError,
+                KeyError, AttributeError) as e:
+            raise ValueError(f"{src}: not a readable executed notebook ({type(e).__name__}: {str(e).splitlines()[0][:120]}); "
+                             f"run it again (python -m uarl.notebook {name} --profile {profile}); the report is unchanged") from None
+        clean_outputs(nb)
+        pages[name], _ = exporter.from_notebook_node(nb)
+        note = ""
+        if with_overrides:
+            params = nb.metadata.get("papermill", {}).get("parameters", {}).get("overrides", {})
+            note = f" (run with overrides {html.escape(json.dumps(params, sort_keys=True))}: {html.escape(src.name)})"
+        rows.append(f'<li><a href="{name}.html">{html.escape(name)}</a>: {html.escape(_title(nb))}{note}</li>')
+    if not pages:
         raise FileNotFoundError(f"no executed notebook under {P.notebooks}: run make paper (every notebook) or "
                                 f"make figures (07) first, or make smoke and python -m uarl.report --profile smoke")
+    out.mkdir(parents=True, exist_ok=True)
+    for name, body in pages.items():  # every page read and rendered: now written, each atomically
+        with artifacts.atomic_path(out / f"{name}.html") as tmp:
+            tmp.write_text(body)
     index = (f"<!doctype html><html><head><meta charset='utf-8'><title>uarl: {html.escape(profile)} profile</title></head>"
              f"<body><h1>uarl: the {html.escape(profile)} profile's notebooks</h1><ul>{''.join(rows)}</ul></body></html>\n")
     with artifacts.atomic_path(out / "index.html") as tmp:
