@@ -19,6 +19,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from uarl import artifacts
+from uarl.procedures import USER_ERRORS, failed
 from uarl.procedures import tuning
 from uarl.procedures.deployment import tuning_policies
 from uarl.rl import competence
@@ -126,9 +127,8 @@ def main(argv=None) -> int:
                         "seeds": sorted(int(x) for x in episodes["seed"].unique())}, None,
             runs=sorted(episodes["run"].unique())))
         print(table.to_string(index=False))
-    except (ValueError, FileNotFoundError, artifacts.ArtifactError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as e:
+        return failed(e)
     return 0
 
 

@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 
 from uarl import artifacts, records
 from uarl.plumbing import die_with_parent
+from uarl.procedures import USER_ERRORS, failed
 from uarl.procedures import tuning
 from uarl.risk.estimators import REGISTRY, RiskContext
 from uarl.rl import algos
@@ -252,9 +253,8 @@ def main(argv=None) -> int:
                 runs=sorted(r for r, _ in specs), table_sha256=artifacts.sha256_file(out / f"{name}.csv"))
         artifacts.write_json(out / f"{name}.json", man)
         print(pooled(table).to_string(index=False))
-    except (ValueError, FileNotFoundError, artifacts.ArtifactError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as e:
+        return failed(e)
     return 0
 
 

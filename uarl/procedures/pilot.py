@@ -31,6 +31,7 @@ import yaml
 
 from uarl import artifacts, config, pipeline, records
 from uarl.paths import BUILD, ROOT
+from uarl.procedures import USER_ERRORS, failed
 from uarl.rl import fanout, logs
 from uarl.stages import Stages
 
@@ -172,9 +173,8 @@ def main(argv=None) -> int:
         print(per_cond.to_string(index=False))
         print(pairs.to_string(index=False))
         print("suggested for the profile:", suggest(per_cond, pairs, study_of(load(args.name))))
-    except (ValueError, artifacts.ArtifactError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as e:
+        return failed(e)
     return 0
 
 

@@ -31,6 +31,7 @@ import pandas as pd
 from uarl import artifacts
 from uarl.imitation.features import ILFeatures
 from uarl.paths import ROOT
+from uarl.procedures import USER_ERRORS, failed
 from uarl.procedures import risk_study as riskstudy
 from uarl.stages import Stages
 
@@ -183,9 +184,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         table = run(args.profile, args.episodes_per_map, args.folds, args.workers)
-    except (ValueError, artifacts.ArtifactError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as e:
+        return failed(e)
     print(table.to_string())
     return 0
 

@@ -33,6 +33,7 @@ import yaml
 
 from uarl import artifacts, config, encoders, pipeline, records
 from uarl.paths import BUILD, ROOT
+from uarl.procedures import USER_ERRORS, failed
 from uarl.procedures import constraint
 from uarl.rl import fanout
 from uarl.rl.competence import RULE_RATES, goal, success, summarise
@@ -362,9 +363,8 @@ def main(argv=None) -> int:
         table = write_summary(getattr(args, "interim", False))
         with pd.option_context("display.width", 200, "display.max_columns", 40):
             print(table.to_string(index=False))
-    except (ValueError, artifacts.ArtifactError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except USER_ERRORS as e:
+        return failed(e)
     return 0
 
 
