@@ -189,4 +189,5 @@ def test_the_readme_shows_the_best_perception_agent_of_each_algorithm():
     ])
     assert readme.best_perception(t) == ["p2", "s1"]  # p3 has too few seeds; the privileged one is a reference
     assert readme._drives("tuning p2 (ddpg)", ["p2"]) and not readme._drives("tuning p1 (ddpg)", ["p2"])
-    assert readme._drives("expert", []) and readme._drives("reference, privileged state: x (sac)", [])
+    assert readme._drives("expert", []) and readme._drives("reference, privileged state: x (sac)", ["x"])
+    assert readme._drives("tuning clone_perception_lane (ddpg)", []) and not readme._drives("reference, privileged state: y (sac)", [])

@@ -187,11 +187,18 @@ def best_perception(summary: pd.DataFrame) -> list[str]:
     return [g.sort_values("score", ascending=False, kind="stable")["config"].iloc[0] for _, g in t.groupby("algo", sort=True)]
 
 
+DRIVE_CONTEXT = ("perception_ddpg_h2_g99", "clone_perception_lane", "privileged_ddpg", "clone_privileged_lane")
+"""Beside the best agents, the rows that say what they are worth: the best agent from scratch on the camera
+(rounds drive1-drive4), the clone alone on what the best agent sees (no RL), and the same two on the
+simulator's state (the references)."""
+
+
 def _drives(policy: str, agents: list[str]) -> bool:
-    """The competence rows the README shows: the reference policies, the second edition's baseline, the old agent
-    (the tuning's first choice), the best perception agents (``agents``) and the privileged-state reference."""
-    return (policy in DRIVE_REFERENCES or policy.startswith(("baseline (", "reference"))
-            or policy.startswith(("tuning ddpg_v1_60k (", *(f"tuning {a} (" for a in agents))))
+    """The competence rows the README shows: the reference policies, the second edition's baseline, the best
+    perception agents (``agents``) and ``DRIVE_CONTEXT``; every other row is in ``figures/competence.md``."""
+    names = (*agents, *DRIVE_CONTEXT)
+    return (policy in DRIVE_REFERENCES or policy.startswith("baseline (")
+            or policy.startswith((*(f"tuning {a} (" for a in names), *(f"reference, privileged state: {a} (" for a in names))))
 
 
 def drive_block(figures: Path) -> str:
