@@ -94,12 +94,16 @@ def _headings_ahead(network, index, lane, s: float) -> list[float]:
     return out
 
 
+def _ego(env):
+    """The ego of ``env`` (a ``TownEnv`` or a wrapper of one), its road, the road's network, its lane and lane index."""
+    town = env.unwrapped
+    ego = town.vehicle
+    return ego, town.road, town.road.network, ego.lane, ego.lane_index
+
+
 def raw(env) -> dict[str, float]:
     """The affordances of the ego of ``env`` (a ``uarl.scenario.sim.TownEnv`` or a wrapper of one) in SI units."""
-    town = env.unwrapped
-    ego, road = town.vehicle, town.road
-    network = road.network
-    lane, index = ego.lane, ego.lane_index
+    ego, road, network, lane, index = _ego(env)
     s, lat = lane.local_coordinates(ego.position)
     out = {"lateral_offset": float(lat), "heading_error": _wrap(ego.heading - lane.heading_at(s))}
     left, right = -math.inf, -math.inf
@@ -118,7 +122,7 @@ def raw(env) -> dict[str, float]:
         d = o.position - ego.position
         forward, lateral = d[0] * c + d[1] * sn, -d[0] * sn + d[1] * c
         closing = float(ego.speed) - float(getattr(o, "speed", 0.0)) * math.cos(getattr(o, "heading", 0.0) - ego.heading)
-        if forward > 0 and abs(lateral) <= town.PATH_HALF_WIDTH and forward < 100.0:
+        if forward > 0 and abs(lateral) <= env.unwrapped.PATH_HALF_WIDTH and forward < 100.0:
             g = max(forward - (ego.LENGTH + getattr(o, "LENGTH", 4.5)) / 2, 0.0)
             if g < path_gap:
                 path_gap, path_closing = g, closing
@@ -182,10 +186,7 @@ def along_lane(lanes: list[tuple[object, float]], position, behind: float = BEHI
 
 def raw_lane(env) -> dict[str, float]:
     """The lane-frame affordances (``LANE_NAMES``) of the ego of ``env`` in SI units."""
-    town = env.unwrapped
-    ego, road = town.vehicle, town.road
-    network = road.network
-    lane, index = ego.lane, ego.lane_index
+    ego, road, network, lane, index = _ego(env)
     base = raw_road(env)
     s, _ = lane.local_coordinates(ego.position)
     lanes = route(network, index, lane, s, max(AHEAD_M, GAP_CLIP) + 10.0)
