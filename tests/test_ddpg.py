@@ -19,7 +19,10 @@ def _model(**kw):
                 policy_kwargs={"net_arch": [32]}, **kw)
 
 
-def test_actor_warmup_trains_only_the_critic_first():
+def test_actor_warmup_trains_only_the_critic_first(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where stable-baselines3's default logger would write
     torch.set_num_threads(1)
     model = _model(actor_warmup=60)
     actor0, critic0 = _params(model.actor), _params(model.critic)
@@ -29,6 +32,7 @@ def test_actor_warmup_trains_only_the_critic_first():
     assert not _same(_params(model.critic), critic0)
     model.learn(30, reset_num_timesteps=False)  # updates 51..80: the actor learns from update 61 on
     assert not _same(_params(model.actor), actor0)
+    assert not list(tmp_path.glob("SB3-*"))  # DDPG built directly logs nowhere either
 
 
 def test_preact_l2_keeps_the_actor_out_of_the_tanh_tails():

@@ -48,6 +48,11 @@ class DDPG(_SB3DDPG):
         self.demo_options = None
         self.last_actor_terms: dict = {}  # the last actor update's loss terms (tests, diagnostics)
         super().__init__(*args, **kwargs)
+        from stable_baselines3.common.logger import Logger
+
+        # built directly too (not only through uarl.rl.algos, whose ``quiet`` does this for every algorithm): no
+        # stable-baselines3 default logger, which makes an empty SB3-<time> folder in the temp dir per learn call
+        self.set_logger(Logger(folder=None, output_formats=[]))
 
     def _excluded_save_params(self) -> list[str]:  # the demonstrations are an artifact of their own, not the model's
         return super()._excluded_save_params() + ["demo", "demo_rng", "demo_options", "last_actor_terms"]
