@@ -112,6 +112,7 @@ class AgentPolicy:
         self.model, self.name, self.encoder, self.previous_action, self.view = model, name, encoder, previous_action, view
         self.history = int(history)
         self.affordances = affordances  # privileged: the set the simulator labels (``perception.affordances``)
+        self._view = encoders.get(view)  # looked up once, not at every step
 
     def reset(self, env_seed: int) -> None:
         self._prev = np.zeros(2, dtype=np.float32)
@@ -120,7 +121,7 @@ class AgentPolicy:
     def __call__(self, obs, env) -> np.ndarray:
         from uarl.rl.encoder import AFFORDANCES, PREVIOUS_ACTION, to_features
 
-        view = encoders.get(self.view)
+        view = self._view
         if view.affordances and not view.simulator:  # read from the frame by the frozen network
             o = {"speed": obs["speed"], AFFORDANCES: self.encoder(obs["image"][None], obs["speed"][None])[0]}
         elif view.simulator:

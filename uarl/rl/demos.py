@@ -127,8 +127,9 @@ class _Seeds:
         return DemoSeeds(env)
 
 
-def collect(spec, encoder=None, progress: bool = True) -> list:
-    """The demonstrations as Minari episode buffers (``minari.data_collector.EpisodeBuffer``) and their summary rows."""
+def collect(spec, encoder=None, progress: bool = True) -> tuple[list, object, object]:
+    """The demonstrations as Minari episode buffers (``minari.data_collector.EpisodeBuffer``) with their summary
+    rows, and the observation and action spaces they were seen in."""
     from minari.data_collector import EpisodeBuffer
 
     from uarl.scenario.expert import IDMExpert
@@ -187,8 +188,9 @@ def collect(spec, encoder=None, progress: bool = True) -> list:
                 noise[i] = np.zeros(2)
                 bufs[i] = _open(obs, i)
     bar.close()
+    spaces = (venv.observation_space, venv.action_space)
     venv.close()
-    return done_eps
+    return done_eps, *spaces
 
 
 def _open(obs, i: int) -> dict:
@@ -206,11 +208,9 @@ def build(spec, d: Path, encoder=None, progress: bool = True) -> None:
     """Collect the demonstrations and write them (Minari's arrow format) and their episode table into ``d``."""
     from minari.dataset.minari_storage import MinariStorage
 
-    eps = collect(spec, encoder, progress)
-    venv = make_vec_env(collection_spec(spec), encoder, wrap=_Seeds(spec.study.algo.demonstrations.data.seed))
-    storage = MinariStorage.new(d / MINARI_DIR, observation_space=venv.observation_space, action_space=venv.action_space,
+    eps, observation_space, action_space = collect(spec, encoder, progress)
+    storage = MinariStorage.new(d / MINARI_DIR, observation_space=observation_space, action_space=action_space,
                                 data_format="arrow")
-    venv.close()
     storage.update_metadata({"dataset_id": f"uarl/town/{spec.study.algo.encoder}-expert-v0",
                              "algorithm_name": "IDM/MOBIL expert (uarl.scenario.expert), DART noise on a share",
                              "minari_version": _minari_version(), "author": {"uarl"}})
