@@ -100,5 +100,34 @@ def test_both_sets_share_the_road_entries_and_scale_to_order_one():
         assert e[ego.names.index(n)] == l_[lane.names.index(n)]
     assert np.all(np.abs(l_) <= 3.0)
     assert lane.events == ("obj1_present", "obj2_present", "obj3_present")
-    with pytest.raises(ValueError, match="perception.affordances='car'.*allowed: \\['ego', 'lane'\\]"):
+    with pytest.raises(ValueError, match="perception.affordances='car'.*allowed: \\['ego', 'lane', 'lane_view'\\]"):
         A.get("car")
+
+
+def test_the_view_set_reads_the_lane_frame_within_the_cameras_reach():
+    """``lane_view``: in the ego's lane 20 m ahead on the 20 m radius reads offset 0 and in the path, as ``lane``;
+    the next lane one lane width."""
+    env = _bend([(1, 20.0 / 20.0), (0, 10.0 / 20.0)])
+    view = A.raw_lane_view(env)
+    assert view["obj1_ahead"] == pytest.approx(10.0, abs=1e-6) and abs(view["obj1_offset"]) == pytest.approx(5.0, abs=1e-6)
+    assert view["obj2_ahead"] == pytest.approx(20.0, abs=1e-6) and view["obj2_offset"] == pytest.approx(0.0, abs=1e-6)
+    assert view["obj2_closing"] == pytest.approx(8.0, abs=1e-6)
+    assert view["gap"] == pytest.approx(20.0 - (env.unwrapped.vehicle.LENGTH + ParkedCar.LENGTH) / 2, abs=1e-6)
+    assert view["inv_ttc"] == pytest.approx(8.0 / view["gap"], abs=1e-6)
+    assert view["obj3_present"] == 0.0 and view["obj3_ahead"] == A.AHEAD_M
+
+
+def test_the_view_set_leaves_out_what_the_frame_does_not_show_and_lists_objects_in_road_order():
+    # 33 m ahead in the lane (past the camera's 28 m), 3 m behind (alongside), 8 m behind (out of the list)
+    env = _bend([(1, 33.0 / 20), (1, -3.0 / 20), (1, -8.0 / 20)], ego_s=10.0)
+    lane, view = A.raw_lane(env), A.raw_lane_view(env)
+    assert lane["closing"] == pytest.approx(8.0, abs=1e-6) and lane["gap"] < A.GAP_CLIP  # ``lane`` sees 33 m ahead
+    assert view["gap"] == A.GAP_CLIP and view["closing"] == 0.0 and view["inv_ttc"] == 0.0
+    assert view["obj1_ahead"] == pytest.approx(-3.0, abs=1e-6) and view["obj2_present"] == 0.0
+    # road order, not |distance|: 4 m behind comes before 3 m ahead (``lane`` lists the nearer one first)
+    env = _bend([(1, 3.0 / 20), (1, -4.0 / 20)], ego_s=10.0)
+    view, lane = A.raw_lane_view(env), A.raw_lane(env)
+    assert [view["obj1_ahead"], view["obj2_ahead"]] == pytest.approx([-4.0, 3.0], abs=1e-6)
+    assert [lane["obj1_along"], lane["obj2_along"]] == pytest.approx([3.0, -4.0], abs=1e-6)
+    vec = A.get("lane_view")(env)
+    assert len(vec) == len(A.VIEW_NAMES) and np.all(np.abs(vec) <= 3.0)

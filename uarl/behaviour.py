@@ -51,6 +51,7 @@ COMPONENTS: dict[str, tuple[int, str]] = {
     "affordances": (1, "uarl/scenario/affordances.py: the road and object quantities the simulator labels (names, scales, clips)"),
     "affordances.lane": (1, "uarl/scenario/affordances.py raw_lane / route / along_lane: the lane-frame set (objects "
                             "along the ego's lane, their offset from it, the in-lane gap)"),
+    "affordances.lane_view": (1, "uarl/scenario/affordances.py raw_lane_view: the lane-frame set within the camera's view"),
     "perception": (1, "uarl/perception/: the noise-injected expert rollouts, the CNN, its training, split and metrics"),
     "encoder.perception": (1, "uarl/rl/encoder.py PerceptionObservation: the perception network's predictions + speed"),
     "encoder.privileged": (1, "uarl/rl/encoder.py AffordanceObservation: the simulator's affordances + speed (reference)"),

@@ -177,11 +177,12 @@ class PerceptionConfig(Section):
     threads: NonNegInt = 0
     """Torch threads while training (0: torch's default); does not change what is computed beyond rounding."""
     device: Device = "auto"
-    affordances: Literal["ego", "lane"] = neutral("ego")
+    affordances: Literal["ego", "lane", "lane_view"] = neutral("ego")
     """The affordance set the network reads (``uarl.scenario.affordances.SETS``), and the one the privileged
     reference observes. ``ego``: objects in the ego's frame (every record before the lane-frame set); ``lane``:
     objects in the lane's frame (distance along the road, offset from the ego's lane), the in-path gap the
-    nearest object in the ego's lane along it."""
+    nearest object in the ego's lane along it; ``lane_view``: ``lane`` within the camera's view (the in-lane gap
+    and the objects at most 28 m ahead, objects listed from alongside in their order along the road)."""
 
     @model_validator(mode="after")
     def _noise(self) -> "PerceptionConfig":

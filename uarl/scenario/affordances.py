@@ -27,7 +27,7 @@ privileged``: a reference, never a study condition).
 Every quantity is one the camera shows (or, for closing speeds, the camera and the speedometer
 together); ``uarl.perception`` learns to read them, the agent that uses it never sees these values.
 
-Two sets (``SETS``; a study names one with ``perception.affordances``):
+Three sets (``SETS``; a study names one with ``perception.affordances``):
 
 * ``ego`` (above; every record before the lane-frame set): objects in the **ego's frame**. On a bend
   a car 20 m ahead in the ego's own lane stands about d^2 / 2R = 10 m (R = 20 m) to the side of the
@@ -41,6 +41,11 @@ Two sets (``SETS``; a study names one with ``perception.affordances``):
   about one lane width in the next), ``objN_closing`` (m/s, the ego's speed along the road minus
   the object's) for the N = 1..3 objects nearest along the road from ``BEHIND_M`` behind to
   ``AHEAD_M`` ahead (the camera shows both). Absent: 0, ``AHEAD_M``, 0, 0.
+* ``lane_view``: ``lane`` with only what the frame shows (``raw_lane_view``): the in-lane gap and
+  its closing speed from objects within the camera's ``AHEAD_M`` (``lane`` looks 40 m ahead, so
+  its ``closing`` and ``inv_ttc`` answer to cars out of the frame: the perception network reads
+  them at R^2 below 0), and ``objN_ahead`` (as ``objN_along``) for the objects from alongside
+  (``ALONGSIDE_M`` behind) to ``AHEAD_M``, in the order they stand along the road.
 """
 
 from __future__ import annotations
@@ -220,6 +225,65 @@ def raw_lane(env) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------------------------
+# The lane-frame set within the camera's view
+# --------------------------------------------------------------------------------------
+ALONGSIDE_M = 5.0
+"""[m] how far behind the ego (along its lane) ``lane_view`` still lists an object: one car length, alongside."""
+VIEW_FIELDS = ("present", "ahead", "offset", "closing")
+VIEW_OBJECTS = tuple(f"obj{k}_{f}" for k in range(1, N_OBJECTS + 1) for f in VIEW_FIELDS)
+VIEW_NAMES = ROAD + PATH + VIEW_OBJECTS
+_VIEW_SCALE = {**{n: _SCALE[n] for n in ROAD + PATH}}
+for _k in range(1, N_OBJECTS + 1):
+    _VIEW_SCALE.update({f"obj{_k}_present": 1.0, f"obj{_k}_ahead": AHEAD_M, f"obj{_k}_offset": 5.0,
+                        f"obj{_k}_closing": 10.0})
+VIEW_SCALE = np.array([_VIEW_SCALE[n] for n in VIEW_NAMES], dtype=np.float32)
+
+
+def raw_lane_view(env) -> dict[str, float]:
+    """The lane-frame affordances within the camera's view (``VIEW_NAMES``) of the ego of ``env`` in SI units.
+
+    As ``raw_lane``, with what the camera cannot show left out: the in-lane ``gap``, ``closing`` and ``inv_ttc``
+    come from the nearest object in the ego's lane whose centre is at most ``AHEAD_M`` ahead along it (``lane``
+    takes it to 40 m, so its closing speed is set by cars the frame does not show); ``objN_*`` list the objects
+    from ``ALONGSIDE_M`` behind (alongside) to ``AHEAD_M`` ahead in the order they stand along the road (signed,
+    the rearmost first: ``lane`` sorts by |distance|, so a car behind and one ahead swap places as they pass
+    equal distances)."""
+    ego, road, network, lane, index = _ego(env)
+    base = raw_road(env)
+    s, _ = lane.local_coordinates(ego.position)
+    lanes = route(network, index, lane, s, AHEAD_M + 10.0)
+    half = lane.width_at(s) / 2
+    ego_along = float(ego.speed) * math.cos(ego.heading - lane.heading_at(s))
+    path_gap, path_closing, near = math.inf, 0.0, []
+    for o in list(road.vehicles) + list(road.objects):
+        if o is ego:
+            continue
+        where = along_lane(lanes, o.position, behind=ALONGSIDE_M)
+        if where is None:
+            continue
+        d, off, ln, so = where
+        if not -ALONGSIDE_M <= d <= AHEAD_M:
+            continue
+        closing = ego_along - float(getattr(o, "speed", 0.0)) * math.cos(getattr(o, "heading", 0.0) - ln.heading_at(so))
+        if d > 0 and abs(off) <= half:
+            g = max(d - (ego.LENGTH + getattr(o, "LENGTH", 4.5)) / 2, 0.0)
+            if g < path_gap:
+                path_gap, path_closing = g, closing
+        near.append((d, off, closing))
+    out = dict(base)
+    seen = math.isfinite(path_gap)
+    out["gap"] = float(min(path_gap, GAP_CLIP))
+    out["closing"] = float(path_closing) if seen else 0.0
+    out["inv_ttc"] = float(np.clip(out["closing"] / max(path_gap, 0.1), 0.0, INV_TTC_CLIP)) if seen else 0.0
+    near.sort()
+    for k in range(1, N_OBJECTS + 1):
+        d, off, cl = near[k - 1] if k <= len(near) else (AHEAD_M, 0.0, 0.0)
+        out.update({f"obj{k}_present": float(k <= len(near)), f"obj{k}_ahead": float(d), f"obj{k}_offset": float(off),
+                    f"obj{k}_closing": float(cl)})
+    return out
+
+
+# --------------------------------------------------------------------------------------
 # The sets
 # --------------------------------------------------------------------------------------
 class AffordanceSet:
@@ -252,6 +316,7 @@ def raw_road(env) -> dict[str, float]:
 SETS: dict[str, AffordanceSet] = {
     "ego": AffordanceSet("ego", NAMES, SCALE, raw, "affordances"),
     "lane": AffordanceSet("lane", LANE_NAMES, LANE_SCALE, raw_lane, "affordances.lane"),
+    "lane_view": AffordanceSet("lane_view", VIEW_NAMES, VIEW_SCALE, raw_lane_view, "affordances.lane_view"),
 }
 """The affordance sets by name (``perception.affordances``); ``ego`` is every record's before the lane-frame set."""
 DEFAULT_SET = "ego"
