@@ -49,7 +49,7 @@ def test_the_study_parts_are_subpackages():
     mods = modules()
     for part in ("scenario", "imitation", "risk", "rl", "analysis"):
         assert part in mods and mods[part].name == "__init__.py" and mods[part].read_text().startswith('"""'), part
-    assert {"scenario.sim", "imitation.model", "risk.estimators", "rl.train", "rl.logs", "analysis.study"} <= set(mods)
+    assert {"scenario.sim", "imitation.model", "risk.estimators", "rl.train", "rl.logs", "analysis.protocol"} <= set(mods)
 
 
 def cycles(g: dict[str, set[str]]) -> list[list[str]]:
@@ -79,7 +79,7 @@ def test_no_import_cycles():
 
 
 def test_the_analysis_imports_neither_the_simulator_nor_pygame():
-    code = ("import sys; import uarl, uarl.analysis.study, uarl.analysis.claims, uarl.rl.logs, uarl.records, uarl.config, uarl.stages; "
+    code = ("import sys; import uarl, uarl.analysis.protocol, uarl.analysis.ledger, uarl.rl.logs, uarl.records, uarl.config, uarl.stages; "
             "print(sorted(m for m in ('pygame', 'highway_env', 'uarl.scenario.sim', 'torch', 'stable_baselines3') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
@@ -111,9 +111,8 @@ def test_an_estimator_declares_the_components_its_runs_depend_on():
 
 LONG_MODULES = {
     "config": "the schema of every section, its loader, the override parser and the migration of old records",
-    "analysis.study": "the first study's metrics, intervals, frontier, example selection and its answer's lines",
-    "analysis.edition": "the registered protocol's analyses and the sections of its answer (analysis.answer writes it)",
-    "analysis.claims": "every claim of the ledger (to become one ledger read from a protocol)",
+    "analysis.ledger": "every claim of the ledger, each a short function, and how verdicts are marked",
+    "analysis.dose": "the dose-response: its interpolation (the frontier), its fitted model and the checks of it",
     "scenario.sim": "the environment, its vehicles and its camera: highway-env's layout of one env per module",
     "risk.estimators": "the estimator registry and every estimator (each a short class)",
     "records": "committed run records, their verification, upstream artifacts and the competence reference",
@@ -127,6 +126,17 @@ LONG_MODULES = {
 def test_no_module_is_long_without_a_recorded_reason():
     long = {m for m, p in modules().items() if len(p.read_text().splitlines()) > 400}
     assert long <= set(LONG_MODULES), f"modules above 400 lines without a reason in LONG_MODULES: {sorted(long - set(LONG_MODULES))}"
+    analysis = {m: n for m, p in modules().items() if m.startswith("analysis.") and (n := len(p.read_text().splitlines())) > 600}
+    assert analysis == {}, f"analysis modules above 600 lines (split by what they compute): {analysis}"
+
+
+def test_the_analysis_is_read_from_the_protocol_not_switched_on_it():
+    """No protocol switch in 07 or the analysis: a protocol is a declaration (``uarl.analysis.protocol.PROTOCOLS``)."""
+    import re
+
+    for p in [ROOT / "notebooks" / "07_results.py", *sorted((ROOT / "uarl" / "analysis").glob("*.py"))]:
+        text = p.read_text()
+        assert not re.search(r"registered_protocol|protocol ==", text), p
 
 
 def test_the_study_procedures_stand_above_the_agent_and_the_analysis():
@@ -143,7 +153,7 @@ def test_the_study_procedures_stand_above_the_agent_and_the_analysis():
 
 
 REGISTRY_NAMES_MATCHED = {
-    ("analysis/claims.py", "mc_dropout"): "the Fig. 6 claim is about the paper's estimator: it reads that signal's row of the risk study",
+    ("analysis/ledger.py", "mc_dropout"): "the Fig. 6 claim is about the paper's estimator: it reads that signal's row of the risk study",
     ("bench.py", "mc_dropout"): "the benchmark times the named estimators against each other",
     ("bench.py", "mc_dropout_fast"): "the benchmark times the named estimators against each other",
     ("procedures/tuning.py", "ddpg"): "RULE.md's tie-break prefers the paper's algorithm by name",
@@ -197,7 +207,6 @@ LOCAL_LIGHT_IMPORTS = {
     ("config.py", "uarl.risk.estimators"): "the configuration validates names through the registry when asked, and "
                                            "loading it never imports the estimators",
     ("procedures/gate.py", "uarl.risk.estimators"): "inside the branch of a signal that has an estimator",
-    ("analysis/edition.py", "uarl.paths"): "BUILD read when called (tests point it elsewhere)",
     ("bench.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",
     ("records.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",
     ("report.py", "uarl.paths"): "ROOT read when called (tests point it elsewhere)",

@@ -32,7 +32,7 @@ def test_the_protocol_is_generated_from_the_parameters():
     assert prereg.render(_study(pilot_sd_log_ratio=0.3), "smoke") != text  # other parameters, other protocol
     assert "FEWER than the" in text  # smoke's 2 seeds are not the >10 the tests need
     assert "2 seeds are too few for a paired t-test's power" in text
-    from uarl.analysis.edition import detectable
+    from uarl.analysis.effects import detectable
 
     five = config.load("smoke", {"prereg.pilot_sd_log_ratio": 0.15, "run.seeds": list(range(5)),
                                  "risk_study.policy_seeds": [0]})
@@ -109,3 +109,29 @@ def test_the_protocol_states_its_wall_time_from_the_measured_costs():
                                  "run.total_steps": 10_000_000})
     assert "MORE than 60 h: the primary pair and the positive control run first" in prereg.render(long, "smoke")
     assert prereg.planned_hours(_study()) is None and "- compute:" not in prereg.render(_study(), "smoke")
+
+
+def test_every_name_a_committed_protocol_cites_still_imports():
+    """A committed ``prereg.md`` is never rewritten, so every ``uarl.`` name it cites must keep resolving (the one place
+    a history name such as ``uarl.analysis.edition`` may stay)."""
+    import importlib
+    import re
+
+    from uarl.paths import ROOT
+
+    files = sorted(ROOT.glob("figures/prereg.md")) + sorted(ROOT.glob("results/*/figures/prereg.md"))
+    assert len(files) >= 2  # the second edition's and SAC's
+    cited = {n.rstrip(".") for f in files for n in re.findall(r"\buarl(?:\.\w+)+", f.read_text())}
+    assert "uarl.analysis.edition.dose_model" in cited
+    for name in sorted(cited):
+        parts = name.split(".")
+        for i in range(len(parts), 0, -1):  # the longest importable module, then attributes
+            try:
+                obj = importlib.import_module(".".join(parts[:i]))
+            except ModuleNotFoundError:
+                continue
+            for attr in parts[i:]:
+                obj = getattr(obj, attr)  # AttributeError names what no longer resolves
+            break
+        else:
+            raise AssertionError(f"{name}: cited by a committed prereg.md, imports nothing")

@@ -6,8 +6,7 @@ import pandas as pd
 import pytest
 
 from uarl import artifacts, readme
-from uarl.analysis import claims
-from uarl.analysis import study as st
+from uarl.analysis import answer, dose, effects, ledger, metrics
 from test_study import _conditions
 
 
@@ -16,16 +15,16 @@ def _figures(tmp_path, aware=7.0):
     rows = []
     for c, mu in (("baseline", 10), ("aware", aware), ("constant", 8), ("constant_high", 6), ("aware_high", 5)):
         for seed in range(10):
-            rows.append({"condition": c, "seed": seed, "window": "all", **{m: mu + rng.normal(0, 0.2) for m in st.METRICS}})
+            rows.append({"condition": c, "seed": seed, "window": "all", **{m: mu + rng.normal(0, 0.2) for m in metrics.METRICS}})
     per_seed = pd.DataFrame(rows)
-    summary = st.summary(per_seed, "all", n_boot=200)
-    comp = st.comparisons(per_seed, [("aware", "baseline"), ("aware", "constant")], "all", n_boot=200)
-    artifacts.write_table(st.headline(summary, comp, _conditions(), "baseline"), tmp_path, "headline")
-    claims.write(claims.headline_claims(comp, "aware", "constant", "figures/study_comparisons.csv"), tmp_path)
-    front = st.frontier(per_seed, ["aware"], ["baseline", "constant", "constant_high"], n_boot=200)
-    (tmp_path / "answer.md").write_text("# answer\n\n" + "\n".join(f"- {x}" for x in st.answer(
+    summary = effects.summary(per_seed, "all", n_boot=200)
+    comp = effects.comparisons(per_seed, [("aware", "baseline"), ("aware", "constant")], "all", n_boot=200)
+    artifacts.write_table(effects.headline(summary, comp, _conditions(), "baseline"), tmp_path, "headline")
+    ledger.write(ledger.headline_claims(comp, "aware", "constant", "figures/study_comparisons.csv"), tmp_path)
+    front = dose.frontier(per_seed, ["aware"], ["baseline", "constant", "constant_high"], n_boot=200)
+    (tmp_path / "answer.md").write_text("# answer\n\n" + "\n".join(f"- {x}" for x in answer.exploratory_lines(
         comp, front, "aware", ["constant", "baseline"]).splitlines()) + "\n")
-    artifacts.write_table(st.cost([{"name": "a", "params": {"condition": {"name": "aware"}}, "seconds": 7200, "steps": 10,
+    artifacts.write_table(metrics.cost([{"name": "a", "params": {"condition": {"name": "aware"}}, "seconds": 7200, "steps": 10,
                                     "cpu_ms_per_transition": 40.0, "git_commit": "abc1234",
                                     "machine": {"cpu": "CPU", "cores": 2}}]), tmp_path, "study_cost")
     pd.DataFrame({"condition": ["aware", "baseline"], "seed": [0, 0], "ratio_to_random": [5.0, 2.5],
@@ -103,7 +102,7 @@ def test_the_readme_is_a_front_door_whose_links_resolve():
 def test_an_interim_second_edition_answer_does_not_take_the_lead(tmp_path):
     """`make figures` while the second edition runs writes an interim figures/answer.md: the README keeps
     leading with the first study until every condition has its pre-registered seeds."""
-    from uarl.analysis.edition import INTERIM
+    from uarl.analysis.answer import INTERIM
 
     (tmp_path / "figures").mkdir()
     first = tmp_path / "results" / "v1" / "figures"
@@ -117,7 +116,7 @@ def test_an_interim_second_edition_answer_does_not_take_the_lead(tmp_path):
 
 def test_the_scale_line_names_the_seeds_of_every_condition(tmp_path):
     figs = _figures(tmp_path / "figures")
-    assert st.seeds_phrase([10, 10]) == "10 seeds" and st.seeds_phrase([10, 40, 10]) == "10-40 seeds"
+    assert metrics.seeds_phrase([10, 10]) == "10 seeds" and metrics.seeds_phrase([10, 40, 10]) == "10-40 seeds"
     assert "(seeds 0-9)" in readme.scale_block(figs)
     man = artifacts.read_json(figs / "manifest.json")
     man["params"]["conditions"] = [{"name": "aware", "seeds": list(range(40))}, {"name": "baseline", "seeds": None}]
@@ -129,7 +128,7 @@ def test_the_second_algorithm_answer_shows_only_once_final(tmp_path):
     """The SAC block: where it stands while its runs train (an interim answer from `make figures` changes
     nothing), its primary comparison and positive control once every condition has its seeds."""
     from uarl import config
-    from uarl.analysis.edition import INTERIM
+    from uarl.analysis.answer import INTERIM
 
     study = config.load(readme.SECOND_ALGORITHM)
     total = sum(len(study.seeds_of(c)) for c in study.conditions)

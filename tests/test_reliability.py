@@ -3,6 +3,7 @@ parameter and what is allowed, and leaves nothing half-written."""
 
 import pytest
 
+from uarl.analysis import examples, ledger
 from uarl import config, notebook, report
 
 
@@ -108,14 +109,13 @@ def test_07_marks_an_analysis_whose_parameters_are_not_the_registered_protocol()
 
 
 def test_a_missing_record_marks_every_verdict_that_rests_on_the_runs():
-    from uarl.analysis import claims
-
+    
     rows = [{"claim": "a", "verdict": "reproduced", "source": "steps.parquet"},
             {"claim": "b", "verdict": "reproduced", "source": "figures/table1.csv"}]
-    marked = claims.mark_short(rows, {"baseline": 10, "constant": 9}, {"baseline": 10, "constant": 10})
+    marked = ledger.mark_short(rows, {"baseline": 10, "constant": 9}, {"baseline": 10, "constant": 10})
     assert marked[0]["verdict"] == "interim (constant 9 of 10 seeds): reproduced" and marked[1] == rows[1]
-    assert claims.mark_short(rows, {"baseline": 10}, {"baseline": 10}) == rows
-    assert claims.mark_not_final(rows, "x")[0]["verdict"].startswith("NOT FINAL")
+    assert ledger.mark_short(rows, {"baseline": 10}, {"baseline": 10}) == rows
+    assert ledger.mark_not_final(rows, "x")[0]["verdict"].startswith("NOT FINAL")
 
 
 def test_an_experiment_keeps_its_examples_apart_from_the_profiles(tmp_path):
@@ -123,15 +123,14 @@ def test_an_experiment_keeps_its_examples_apart_from_the_profiles(tmp_path):
     folder named by its runs, never in results/<profile>/examples that the profile's own study commits."""
     from types import SimpleNamespace
 
-    from uarl.analysis import study as st
-
+    
     P = SimpleNamespace(records=tmp_path / "results" / "p" / "runs", root=tmp_path / "build" / "p")
     runs = [SimpleNamespace(artifact=SimpleNamespace(key=k)) for k in ("a", "b")]
-    assert st.examples_home(P, {}, runs) == tmp_path / "results" / "p" / "examples"
-    exp = st.examples_home(P, {"il.dropout": 0.25}, runs)
+    assert examples.examples_home(P, {}, runs) == tmp_path / "results" / "p" / "examples"
+    exp = examples.examples_home(P, {"il.dropout": 0.25}, runs)
     assert exp.parent == tmp_path / "build" / "p" / "examples"
-    assert st.examples_home(P, {"run.seeds": [0]}, runs[:1]) != exp  # another set of runs, another folder
-    assert st.load_examples(exp, runs) == {}  # nothing selected for it yet: no examples, no refusal
+    assert examples.examples_home(P, {"run.seeds": [0]}, runs[:1]) != exp  # another set of runs, another folder
+    assert examples.load_examples(exp, runs) == {}  # nothing selected for it yet: no examples, no refusal
 
 
 def _executed_notebook(path, title: str, stream: str = "", overrides=None):

@@ -697,7 +697,7 @@ class ResultsConfig(Section):
     protocol: Literal["exploratory", "registered"] = "registered"
     """Which analyses 07 writes and which claims ledger it keeps. ``exploratory``: the first study's (profile v1,
     no pre-registration: its figures byte for byte). ``registered``: those and the pre-registered ones that the
-    profile's ``prereg`` section fixes (``uarl.analysis.edition``: superiority and TOST, the fitted dose-response,
+    profile's ``prereg`` section fixes (``uarl.analysis.protocol``, registered: superiority and TOST, the fitted dose-response,
     the positive control, deployment, the mechanism), on the runs finished so far while the study is in
     progress (every verdict then names the seeds it has), marked not final unless the parameters render to the
     committed protocol."""

@@ -72,7 +72,7 @@ LEAD_SECTIONS = ("Primary comparison", "Positive control")
 
 def answer_block(figures: Path, primary: int = 4) -> str:
     """The answer's lead lines; the rest counted, in answer.md. A second-edition answer (``## `` sections,
-    ``uarl.analysis.edition.answer``): its opening lines (the protocol's state, an interim warning, the seeds
+    ``uarl.analysis.answer.registered``): its opening lines (the protocol's state, an interim warning, the seeds
     needed) and every line of the primary comparison (superiority, TOST, resolution) and of the positive
     control. The first study's (no sections): its first ``primary`` lines."""
     text = (figures / "answer.md").read_text().splitlines()
@@ -96,7 +96,7 @@ def answer_block(figures: Path, primary: int = 4) -> str:
 def final_answer(figures: Path) -> bool:
     """A second-edition answer that is final: ``answer.md`` exists without the interim line (every
     condition at its pre-registered seeds); an interim one (``make figures`` while the study runs) is not."""
-    from uarl.analysis.edition import INTERIM
+    from uarl.analysis.answer import INTERIM
 
     answer = figures / "answer.md"
     return answer.exists() and not any(line.startswith(INTERIM) for line in answer.read_text().splitlines())

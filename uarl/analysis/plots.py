@@ -251,7 +251,7 @@ def tradeoff(per_seed, summary, dose: list[str], conditions, x: str = "distance_
         if len(pts) >= 2:
             ax.plot(*zip(*pts), color="k", lw=1.2, ls="--", label="speed penalty, no information (baseline + constants)")
         if model is not None and xm == "mean_speed" and len(model) and "a" in model:
-            from uarl.analysis.edition import model_curve
+            from uarl.analysis.dose import model_curve
 
             fit = model.iloc[0]
             xs = np.linspace(fit["dose_x_low"], fit["dose_x_high"], 100)

@@ -163,7 +163,7 @@ def render(study, profile: str) -> str:
             if have >= want:
                 lines.append(f"- the primary pair runs {have} paired seeds: enough for both")
             else:
-                from uarl.analysis.edition import detectable
+                from uarl.analysis.effects import detectable
 
                 res = detectable(have, float(p.pilot_sd_log_ratio), power=p.power, alpha=p.alpha)  # nan below 3 seeds
                 stated = (f"at {have} seeds the paired t-test detects a change beyond about -{res:.1%} with {p.power:.0%} "

@@ -1,4 +1,4 @@
-"""The second edition's statistics: paired effects with the conservative interval, TOST, Holm, power.
+"""The registered protocol's statistics: paired effects with the conservative interval, TOST, Holm, power.
 
 The primary effect of a treatment on a positive per-seed metric (mean collision speed) against a
 control is the ratio of their values on the same seed, reported as a relative change

@@ -30,6 +30,7 @@ import pandas as pd
 import yaml
 
 from uarl import artifacts, config, pipeline, records
+from uarl.analysis import metrics
 from uarl.paths import BUILD, ROOT
 from uarl.procedures import USER_ERRORS, failed
 from uarl.rl import fanout, logs
@@ -101,8 +102,7 @@ def run(name: str, workers: int = 0) -> None:
 def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per condition: seeds, on-policy mean g (mean and sd over seeds), mean collision speed; per pair:
     the paired spread of log(a / b) of the mean collision speed."""
-    from uarl.analysis import study as st
-    from uarl.analysis.edition import on_policy_g
+    from uarl.analysis.dose import on_policy_g
     spec = load(name)
     runs = recorded_specs(spec)
     if not runs:
@@ -112,7 +112,7 @@ def summary(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     for r in runs:
         steps = logs.load_steps([r])
         g = on_policy_g(steps, ls) if r.condition.risk is not None else math.nan
-        m = st.per_seed_metrics(steps, ls)
+        m = metrics.per_seed_metrics(steps, ls)
         v = float(m[m["window"] == "all"]["mean_collision_speed"].iloc[0])
         metric[(r.condition.name, r.seed)] = v
         rows.append({"condition": r.condition.name, "seed": r.seed, "on_policy_g": g, "mean_collision_speed": v})

@@ -149,7 +149,7 @@ def frontier_claim(front: pd.DataFrame, treatment: str, source: str, placebo: st
 def speed_share_claim(collisions: pd.DataFrame, treatment: str, control: str, source: str, n_boot: int = 10_000,
                       seed: int = 0) -> dict:
     """"Fewer 3-5 m/s and more 0-2 m/s collisions": per-seed shares, paired differences."""
-    from uarl.analysis.study import paired_comparison
+    from uarl.analysis.effects import paired_comparison
 
     def shares(cond):
         c = collisions[collisions["condition"] == cond]
@@ -179,7 +179,7 @@ def variance_rise_claim(steps: pd.DataFrame, condition: str, source: str, horizo
     """"Variance rises as the agent heads for the obstacle" (Fig. 5): in every episode of ``condition``
     that ends in a collision after >= horizon steps, the mean raw signal in the last 5 steps minus
     that of steps horizon..horizon-5 before the collision; averaged per seed; CI over seeds."""
-    from uarl.analysis.study import bootstrap_ci
+    from uarl.analysis.effects import bootstrap_ci
 
     s = steps[steps["condition"] == condition]
     per_seed = _episode_rise(s, s[s["termination"] == "collision"][["seed", "episode", "t"]], "signal", horizon)
@@ -438,7 +438,7 @@ def variance_rise_at_gap_claim(steps: pd.DataFrame, condition: str, source: str,
     """Claim 9 three ways: the raw rise of the signal before collisions (as the first study), the
     rise of what is left of it at a fixed gap ahead (the signal minus its mean in the gap's decile: how
     much of the rise is the obstacle coming closer), and the rise before off-road endings."""
-    from uarl.analysis.study import bootstrap_ci
+    from uarl.analysis.effects import bootstrap_ci
 
     s = steps[steps["condition"] == condition].copy()
     gap = s["gap"].to_numpy(float)
