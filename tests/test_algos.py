@@ -4,7 +4,7 @@ the observation, the final policy's evaluation, and the safe-RL cost in ``info``
 import numpy as np
 import pandas as pd
 import pytest
-from test_rl import _il_artifacts, _paths, _study
+from helpers import il_artifacts, run_paths, tiny_study
 
 from uarl import behaviour, config, pipeline, records
 from uarl.rl import algos
@@ -59,11 +59,11 @@ def test_td3_and_sac_train_resume_through_the_registry_and_evaluate_their_final_
     sys_tmp = tmp_path / "system_tmp"
     sys_tmp.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(sys_tmp))  # where stable-baselines3's default logger writes
-    il, cal = _il_artifacts(tmp_path)
-    study = _study(algo={"encoder": "il_features", "name": name, "previous_action": True},
+    il, cal = il_artifacts(tmp_path)
+    study = tiny_study(algo={"encoder": "il_features", "name": name, "previous_action": True},
                    run={"total_steps": 160, "eval_episodes_per_map": 1, "diagnostics_every": 40, "checkpoint_every": 80},
                    conditions=[{"name": "baseline"}])
-    spec = rl.specs(study, _paths(tmp_path), il, cal)[0]
+    spec = rl.specs(study, run_paths(tmp_path), il, cal)[0]
     assert spec.algo == name
     assert rl.run(spec, threads=1, stop_after=100) == spec.artifact.staging  # stopped after its checkpoint at 80
     out = rl.run(spec, threads=1)  # resumed: the model loaded through the registry
@@ -138,3 +138,26 @@ def test_behaviour_declares_every_registered_algorithm():
     assert {algos.get(n).component for n in algos.ALGOS} <= set(behaviour.COMPONENTS)
     with pytest.raises(ValueError, match=r"algo\.name='ppo' is not an algorithm; allowed: \['ddpg', 'sac', 'td3'\]"):
         algos.get("ppo")
+
+
+def test_every_algorithm_is_declared_once_with_its_options_and_built_by_the_same_name():
+    """``uarl.algorithms`` declares each algorithm and its own options; ``uarl.rl.algos`` builds exactly those; the
+    configuration refuses an option of another algorithm naming the ones that have it, and leaves it out of the
+    identity of a run of another one."""
+    from uarl import algorithms, config
+    from uarl.rl import algos
+
+    assert set(algos.ALGOS) == set(algorithms.ALGORITHMS)
+    fields = set(config.AlgoConfig.model_fields)
+    some = algorithms.options_of_some()
+    assert set(some) <= fields and some["action_noise"] == ("ddpg", "td3") and some["demonstrations"] == ("ddpg",)
+    assert algos.get("sac").explores_by_noise is False and algos.get("ddpg").explores_by_noise
+    with pytest.raises(ValueError, match="policy_delay=3 is an option of td3 only .*allowed algorithms: ddpg, td3, sac"):
+        config.AlgoConfig(name="ddpg", policy_delay=3)
+    with pytest.raises(ValueError, match="algo.name='ppo' is not an algorithm; allowed: \\['ddpg', 'sac', 'td3'\\]"):
+        algos.get("ppo")
+    for name in algorithms.ALGORITHMS:
+        ident = config.AlgoConfig(name=name).__identity__()
+        others = {o for o, owners in some.items() if name not in owners}
+        assert not others & set(ident), name  # (an option at its neutral value stays out of its own identity too)
+    assert "policy_delay" in config.AlgoConfig(name="td3").__identity__() and "ent_coef" in config.AlgoConfig(name="sac").__identity__()

@@ -54,3 +54,28 @@ def test_a_tree_edited_during_a_clean_build_leaves_no_manifest(tmp_path, monkeyp
     with pytest.raises(A.ArtifactError, match="dirty work tree"):
         art.ensure(lambda d: (d / "f.txt").write_text("1"))
     assert not art.is_valid() and not art.dir.exists()
+
+
+def test_the_one_figure_writer_writes_atomically_the_format_of_its_suffix(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def fig():
+        f, ax = plt.subplots(figsize=(2, 2))
+        ax.plot([0, 1], [1, 0])
+        return f
+
+    png = artifacts.write_figure(fig(), tmp_path / "a.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and not list(tmp_path.glob(".*"))
+    pdf = artifacts.write_figure(fig(), tmp_path / "a.pdf", stamp_free=True)
+    assert pdf.read_bytes()[:5] == b"%PDF-"
+    again = artifacts.write_figure(fig(), tmp_path / "b.pdf", stamp_free=True)
+    assert again.read_bytes() == pdf.read_bytes()  # no date in it: the same figure, the same bytes
+    assert plt.get_fignums() == []  # each closed after writing
+    f = fig()
+    with pytest.raises(ValueError):
+        artifacts.write_figure(f, tmp_path / "c.nosuchformat")
+    assert not (tmp_path / "c.nosuchformat").exists() and not list(tmp_path.glob(".*"))
+    plt.close(f)

@@ -185,7 +185,8 @@ def test_no_registry_name_is_matched_outside_its_registry():
     from uarl.rl.algos import ALGOS
 
     names = set(REGISTRY) | set(ALGOS) | set(ENCODERS)
-    homes = {ROOT / "uarl" / "risk" / "estimators.py", ROOT / "uarl" / "rl" / "algos.py", ROOT / "uarl" / "encoders.py"}
+    homes = {ROOT / "uarl" / "risk" / "estimators.py", ROOT / "uarl" / "rl" / "algos.py", ROOT / "uarl" / "encoders.py",
+             ROOT / "uarl" / "algorithms.py"}
     found = {(str(p.relative_to(ROOT / "uarl")), n) for p in (ROOT / "uarl").rglob("*.py") if p not in homes
              for n in _compared_names(p, names)}
     assert found <= set(REGISTRY_NAMES_MATCHED), f"registry names matched outside their registry: {sorted(found - set(REGISTRY_NAMES_MATCHED))}"

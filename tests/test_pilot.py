@@ -4,7 +4,7 @@ import math
 
 import pandas as pd
 import pytest
-from test_rl import _il_artifacts, _paths, _study
+from helpers import il_artifacts, run_paths, tiny_study
 
 from uarl import pipeline, records
 from uarl.procedures import pilot
@@ -32,13 +32,13 @@ def test_a_bad_pilot_fails_before_training(tmp_path, monkeypatch, text, match):
 
 def test_the_pilot_measures_on_policy_doses_and_the_paired_spread(tmp_path, monkeypatch):
     name = _pilot(tmp_path, monkeypatch, "profile: smoke\nseeds: [200, 201, 202]\nconditions: [uncertainty_aware, constant]\n")
-    il, cal = _il_artifacts(tmp_path)
+    il, cal = il_artifacts(tmp_path)
     conditions = [{"name": "uncertainty_aware", "l_risk": 0.05, "risk": {"estimator": "mc_dropout", "params": {"N": 4}}},
                   {"name": "constant", "l_risk": 0.05, "risk": {"estimator": "constant", "params": {"g": 0.2}}}]
-    study = _study(conditions=conditions, run={"total_steps": 160, "seeds": [200, 201, 202]}, results={"compare_to": "constant"},
+    study = tiny_study(conditions=conditions, run={"total_steps": 160, "seeds": [200, 201, 202]}, results={"compare_to": "constant"},
                    algo={"learning_starts": 60, "encoder": "il_features"})
     runs = []
-    for s in rl.specs(study, _paths(tmp_path), il, cal):
+    for s in rl.specs(study, run_paths(tmp_path), il, cal):
         rl.run(s, threads=1)
         runs.append(pipeline.RunSpec(s.study, s.condition, s.seed, s.artifact, s.input_dirs, tmp_path / "records"))
         records.export(runs[-1])

@@ -50,9 +50,9 @@ def test_the_probe_drives_the_simulator_and_writes_its_table_and_manifest(tmp_pa
     """At smoke scale end to end: real rollouts of the perturbed expert, a real (tiny) IL network's features, the files."""
     import json
 
-    from test_rl import _il_artifacts
+    from helpers import il_artifacts
 
-    il, _ = _il_artifacts(tmp_path)
+    il, _ = il_artifacts(tmp_path)
     t = probe.run("smoke", episodes_per_map=2, folds=2, workers=1, out=tmp_path / "out", require_clean=False, il=il)
     assert {"il_features", "il_features_2x2", "pixels"} <= set(t.columns) and t["states"].iloc[0] > 20
     assert np.isfinite(t.loc["expert_steering", ["il_features", "il_features_2x2", "pixels"]].astype(float)).all()
@@ -62,11 +62,11 @@ def test_the_probe_drives_the_simulator_and_writes_its_table_and_manifest(tmp_pa
 
 
 def test_grid_one_is_exactly_what_the_agents_see_and_grid_two_keeps_the_quarters(tmp_path):
-    from test_rl import _il_artifacts
+    from helpers import il_artifacts
 
     from uarl.rl.encoder import ILFeatures
 
-    il, _ = _il_artifacts(tmp_path)
+    il, _ = il_artifacts(tmp_path)
     imgs = (np.random.default_rng(0).random((5, 3, 64, 64)) * 255).astype(np.uint8)
     one, two = probe.features_of(imgs, il.dir, chunk=2), probe.features_of(imgs, il.dir, grid=2, chunk=2)
     enc = ILFeatures(il.dir, "cpu")

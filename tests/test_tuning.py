@@ -4,7 +4,7 @@ import shutil
 
 import pandas as pd
 import pytest
-from test_rl import _il_artifacts, _paths, _study
+from helpers import il_artifacts, run_paths, tiny_study
 
 from uarl import artifacts, pipeline, records
 from uarl.rl import train as rl
@@ -45,14 +45,14 @@ def test_a_bad_round_fails_before_any_training(tmp_path, monkeypatch, text, matc
 
 
 def test_the_summary_scores_each_configuration_from_its_recorded_evaluations(tmp_path, monkeypatch):
-    il, cal = _il_artifacts(tmp_path)
+    il, cal = il_artifacts(tmp_path)
     monkeypatch.setattr(tuning, "RUNS", tmp_path / "runs")
     monkeypatch.setattr(tuning, "INDEX", tmp_path / "index.csv")
     named = []
     for cfg, algo in (("ddpg_small", "ddpg"), ("td3_small", "td3")):
-        study = _study(algo={"encoder": "il_features", "name": algo}, conditions=[{"name": "baseline"}],
+        study = tiny_study(algo={"encoder": "il_features", "name": algo}, conditions=[{"name": "baseline"}],
                        run={"total_steps": 120, "eval_episodes_per_map": 1, "seeds": [100, 101]})
-        for s in rl.specs(study, _paths(tmp_path / cfg), il, cal):
+        for s in rl.specs(study, run_paths(tmp_path / cfg), il, cal):
             rl.run(s, threads=1)
             records.export(pipeline.RunSpec(s.study, s.condition, s.seed, s.artifact, s.input_dirs, tuning.RUNS))
             named.append((cfg, s))

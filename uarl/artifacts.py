@@ -400,6 +400,28 @@ CSV_FLOAT = "%.8g"
 the 15th digit between machines and library versions) never changes a table's bytes."""
 
 
+def write_figure(fig, path: str | os.PathLike, dpi: int = 110, tight: bool = True, close: bool = True,
+                 stamp_free: bool = False) -> Path:
+    """The one writer of a figure file: ``path``'s format from its suffix, written atomically (a killed write leaves
+    no half file), after ``tight_layout`` (``tight``: the layout; else the bounding box is cropped to the drawing);
+    ``stamp_free``: no software or date stamp in the file, so that the same figure gives the same bytes on any
+    matplotlib version. The figure closed after (``close``)."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".")
+    kw = {"metadata": {"CreationDate": None} if fmt == "pdf" else {"Software": None}} if stamp_free else {}
+    if tight:
+        fig.tight_layout()
+    else:
+        kw["bbox_inches"] = "tight"
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=dpi, **kw)
+    if close:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    return path
+
+
 def write_table(df, directory: str | os.PathLike, name: str, floatfmt: str = ".4g") -> list[Path]:
     """``name.csv`` (``CSV_FLOAT``) and ``name.md`` atomically."""
     directory = Path(directory)

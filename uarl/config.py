@@ -35,7 +35,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from uarl import encoders
+from uarl import algorithms, encoders
 from uarl.artifacts import canonical
 from uarl.behaviour import (fields_identity, identity,  # noqa: F401 - options added after records exist (see uarl.behaviour)
                             neutral, neutral_old)
@@ -325,14 +325,7 @@ class RewardConfig(Section):
 
 
 EncoderName = Literal[tuple(encoders.ENCODERS)]  # type: ignore[valid-type] - the registry's names (uarl.encoders)
-AlgoName = Literal["ddpg", "td3", "sac"]
-
-ALGO_ONLY = {"actor_warmup": ("ddpg",), "preact_l2": ("ddpg",), "demonstrations": ("ddpg",), "action_noise": ("ddpg", "td3"),
-             "noise_correlation": ("ddpg", "td3"),
-             "policy_delay": ("td3",), "target_policy_noise": ("td3",), "target_noise_clip": ("td3",),
-             "ent_coef": ("sac",)}
-"""Options that only some algorithms have (``AlgoConfig``): set for another one is an error, and they
-stay out of the identity of a run of another one."""
+AlgoName = Literal[tuple(algorithms.ALGORITHMS)]  # type: ignore[valid-type] - the registry's names (uarl.algorithms)
 
 
 class LagrangianConfig(Section):
@@ -420,7 +413,7 @@ class AlgoConfig(Section):
     ``name``: ``ddpg`` (the paper's: stable-baselines3's DDPG with the stabilisers of
     ``uarl.rl.ddpg``), ``td3`` or ``sac`` (stable-baselines3's), built through one registry
     (``uarl.rl.algos``). In a run's identity this section keeps its first name, ``ddpg``, and an
-    option enters only where the algorithm has it (``ALGO_ONLY``)."""
+    option enters only where the algorithm has it (``uarl.algorithms``: each algorithm declares its options)."""
 
     name: AlgoName = neutral("ddpg")
     gamma: Annotated[Real, Field(gt=0, le=1)] = 0.98
@@ -498,10 +491,10 @@ class AlgoConfig(Section):
         if self.encoder_dtype == "auto":  # this machine's precision (encoders without the option: the old value)
             object.__setattr__(self, "encoder_dtype", resolve_dtype("auto") if "encoder_dtype" in enc.options else _old_value(
                 type(self).model_fields["encoder_dtype"]))
-        for f, algos in ALGO_ONLY.items():
+        for f, algos in algorithms.options_of_some().items():
             if f in self.model_fields_set and self.name not in algos and getattr(self, f) != type(self).model_fields[f].default:
                 raise ValueError(f"{f}={getattr(self, f)!r} is an option of {' and '.join(algos)} only "
-                                 f"(name={self.name!r}); allowed algorithms: ddpg, td3, sac")
+                                 f"(name={self.name!r}); allowed algorithms: {', '.join(algorithms.ALGORITHMS)}")
         if self.demonstrations is not None and enc.image_policy:
             raise ValueError(f"demonstrations: an option of the encoders "
                              f"{', '.join(n for n, e in encoders.ENCODERS.items() if not e.image_policy)} "
@@ -516,7 +509,7 @@ class AlgoConfig(Section):
         return self
 
     def __identity__(self) -> dict:
-        return fields_identity(self, exclude={f for f, a in ALGO_ONLY.items() if self.name not in a}
+        return fields_identity(self, exclude={f for f, a in algorithms.options_of_some().items() if self.name not in a}
                                | {f for f, owner in encoders.options_of_one().items() if owner != self.encoder})
 
 

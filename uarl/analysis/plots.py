@@ -8,19 +8,14 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from uarl.artifacts import atomic_path
+from uarl.artifacts import write_figure
 
 
 def save(fig: plt.Figure, directory: str | os.PathLike, name: str, close: bool = True) -> list[Path]:
-    """Write ``name.png`` and ``name.pdf`` atomically into ``directory``."""
-    out = []
-    for ext in ("png", "pdf"):
-        path = Path(directory) / f"{name}.{ext}"
-        # no timestamps in the files: the same figure gives the same bytes
-        metadata = {"CreationDate": None} if ext == "pdf" else {"Software": None}
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight", metadata=metadata)
-        out.append(path)
+    """Write ``name.png`` and ``name.pdf`` atomically into ``directory`` (``uarl.artifacts.write_figure``: no stamps in
+    the files, so the same figure gives the same bytes)."""
+    out = [write_figure(fig, Path(directory) / f"{name}.{ext}", dpi=150, tight=False, close=False, stamp_free=True)
+           for ext in ("png", "pdf")]
     if close:
         plt.close(fig)
     return out

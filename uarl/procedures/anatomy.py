@@ -13,7 +13,6 @@ before and at impact), ``<round>_<config>.png`` and ``<round>_<config>.json`` (t
 from __future__ import annotations
 
 import argparse
-import sys
 
 import pandas as pd
 from tqdm.auto import tqdm
@@ -84,10 +83,7 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
     ax.set(ylabel="share of evaluation episodes", ylim=(0, 1))
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
-    fig.tight_layout()
-    with artifacts.atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    artifacts.write_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -102,10 +102,7 @@ def curves(runs: pd.DataFrame, runs_dir: Path, round_name: str, out: Path, bin_s
     axes[2].set(xlabel="transitions", ylabel="distance per episode (m)", title="Progress")
     axes[0].legend(fontsize=7)
     fig.suptitle(f"Round {round_name}: the constrained agent's gains (every recorded run; mean over seeds, bins of {bin_steps})")
-    fig.tight_layout()
-    with artifacts.atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    artifacts.write_figure(fig, out)
     return out
 
 

@@ -232,7 +232,4 @@ def plot(table: pd.DataFrame, path, title: str = "") -> None:
         ax.title.set_fontsize(9)
         ax.legend(fontsize=8)
     fig.suptitle(title or "Deployment gates: brake while the signal is high", fontsize=10)
-    fig.tight_layout()
-    with artifacts.atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    artifacts.write_figure(fig, path)

@@ -313,11 +313,8 @@ def learning_curves(per_config: list[str] | None = None, bin_steps: int = 2000, 
     axes[2].set(xlabel="transitions", ylabel="collision cost per episode (v^2, m^2/s^2)", title="Cost (safe-RL convention)")
     axes[0].legend(fontsize=7)
     fig.suptitle(title or f"Tuning runs: baseline only, seeds >= {MIN_SEED}; every recorded run (mean over seeds, bins of {bin_steps})")
-    fig.tight_layout()
     out = out or TUNING / "learning_curves.png"
-    with artifacts.atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    artifacts.write_figure(fig, out)
     return out
 
 

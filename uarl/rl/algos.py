@@ -4,7 +4,8 @@
 The paper's algorithm, and the default, is DDPG (``uarl.rl.ddpg``: stable-baselines3's DDPG with an
 optional critic warm-up and pre-tanh penalty); TD3 and SAC are stable-baselines3's, chosen with
 ``algo.name`` (``uarl.config.AlgoConfig``). An algorithm's behaviour version is the component
-``algo.<name>`` of ``uarl.behaviour``.
+``algo.<name>`` of ``uarl.behaviour``; its options and how it explores are declared in ``uarl.algorithms``
+(which the configuration reads without importing this module).
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from typing import Callable
 
 import numpy as np
 
-from uarl import encoders
+from uarl import algorithms, encoders
 
-DEFAULT = "ddpg"
+DEFAULT = algorithms.DEFAULT
 
 
 def _policy_kwargs(a) -> dict:
@@ -104,8 +105,16 @@ class Algorithm:
     pre_tanh: Callable
     """``pre_tanh(model, obs)``: the deterministic action before its tanh, on a batch of observations
     (torch tensors), for the diagnostics."""
-    explores_by_noise: bool = True
-    """Exploration by added Gaussian noise (``algo.action_noise``); SAC explores by its own policy."""
+
+    @property
+    def declared(self) -> algorithms.Algorithm:
+        """What the registry declares of it (``uarl.algorithms``: its options, how it explores)."""
+        return algorithms.get(self.name)
+
+    @property
+    def explores_by_noise(self) -> bool:
+        """Exploration by added Gaussian noise (``algo.action_noise``); SAC explores by its own policy."""
+        return self.declared.explores_by_noise
 
     @property
     def component(self) -> str:
@@ -126,11 +135,11 @@ class Algorithm:
 ALGOS: dict[str, Algorithm] = {
     "ddpg": Algorithm("ddpg", "uarl.rl.ddpg:DDPG", _ddpg, _deterministic_actor),
     "td3": Algorithm("td3", "stable_baselines3:TD3", _td3, _deterministic_actor),
-    "sac": Algorithm("sac", "stable_baselines3:SAC", _sac, _sac_actor, explores_by_noise=False),
+    "sac": Algorithm("sac", "stable_baselines3:SAC", _sac, _sac_actor),
 }
+"""How each declared algorithm (``uarl.algorithms.ALGORITHMS``) is built and loaded, by the same names."""
 
 
 def get(name: str = DEFAULT) -> Algorithm:
-    if name not in ALGOS:
-        raise ValueError(f"algo.name={name!r} is not an algorithm; allowed: {sorted(ALGOS)}")
+    algorithms.get(name)  # an unknown name refused by the registry, naming the allowed ones
     return ALGOS[name]

@@ -360,10 +360,7 @@ def plot(t: pd.DataFrame, path, title: str = "") -> None:
         ax.invert_yaxis()
     axes[0].legend(fontsize=7, loc="lower right")
     fig.suptitle(title or "How evaluation episodes end (deterministic policies, fixed episodes; dotted: the 0.8 goal)", fontsize=10)
-    fig.tight_layout()
-    with artifacts.atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    artifacts.write_figure(fig, path)
 
 
 def random_policy_distance(maps, episodes_per_map: int, seed: int, image_size: int = 64, **env_kwargs) -> pd.DataFrame:
