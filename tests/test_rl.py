@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -164,6 +165,11 @@ def test_the_compiled_encoder_gives_the_eager_features_and_is_another_run(tmp_pa
     a, b = eager(imgs), compiled(imgs)
     assert a.shape == b.shape == (2, 64) and np.allclose(a, b, rtol=1e-4, atol=1e-5) and a.std() > 0
     assert np.allclose(compiled(imgs[:1]), a[:1], rtol=1e-4, atol=1e-5)  # another batch size: compiled again
+    from uarl.paths import BUILD
+
+    cache = os.environ["TORCHINDUCTOR_CACHE_DIR"]  # set by the compilation (inductor's default: the system's /tmp)
+    assert cache == str(BUILD / "torchinductor")
+    assert any(Path(cache).rglob("*")), "inductor wrote its kernels elsewhere than the build folder"
     study = tiny_study(algo={"encoder": "il_features"})
     on = tiny_study(algo={"encoder": "il_features", "encoder_compile": True})
     s0, s1 = rl.specs(study, run_paths(tmp_path), il, cal)[0], rl.specs(on, run_paths(tmp_path), il, cal)[0]

@@ -197,6 +197,24 @@ def require_compiler(what: str) -> None:
                            f"c++, clang++); allowed: install one, or run eager ({COMPILE_OFF})")
 
 
+def inductor_cache_in_build() -> str:
+    """Where inductor keeps its compiled kernels: ``$TORCHINDUCTOR_CACHE_DIR`` if the user set it, else
+    ``<build>/torchinductor`` (set here: inductor's default is the system's temporary folder, and training writes
+    nothing outside the build folder). Returns the folder."""
+    import os
+    import tempfile
+
+    from uarl.paths import BUILD
+
+    now = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    # unset, or inductor's own default (``<tmp>/torchinductor_<user>``, which importing inductor sets: not asked for
+    # torch._inductor's own function, whose import makes that folder)
+    if now is None or (os.path.dirname(os.path.abspath(now)) == os.path.abspath(tempfile.gettempdir())
+                       and os.path.basename(now).startswith("torchinductor_")):
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(BUILD / "torchinductor")
+    return os.environ["TORCHINDUCTOR_CACHE_DIR"]
+
+
 def compile_inference(fn, backend: str = "inductor"):
     """``torch.compile(fn)`` for inference (inductor with frozen weights), compiled afresh for its caller and
     never silently eager.
@@ -208,6 +226,7 @@ def compile_inference(fn, backend: str = "inductor"):
     hitting the limit anyway (a ninth input shape) raises instead of falling back. The callable returned
     runs it under inductor's ``freezing`` (weights as constants: compiled on first use, so every
     compilation sees it); ``.compiled`` is the ``torch.compile`` object."""
+    inductor_cache_in_build()  # before inductor's config is imported: it creates its default folder when it is
     import torch._dynamo.config as dynamo
     import torch._inductor.config as inductor
 
