@@ -7,7 +7,7 @@ import pytest
 
 from uarl import artifacts, readme
 from uarl.analysis import answer, dose, effects, ledger, metrics
-from test_study import _conditions
+from test_analysis import _conditions
 
 
 def _figures(tmp_path, aware=7.0):

@@ -82,7 +82,7 @@ def _curve_residuals(xt: np.ndarray, yt: np.ndarray, dose_x: np.ndarray, dose_y:
                      curve: str = "linear") -> np.ndarray:
     """``_curve_residual`` of every bootstrap replicate at once: ``xt``, ``yt`` (replicates,) the treatment's
     mean point, ``dose_x``, ``dose_y`` (dose conditions, replicates) theirs; (replicates, 2) of (residual,
-    curve's y), NaN where ``_curve_residual`` gives NaN. The same floats (tests/test_study.py)."""
+    curve's y), NaN where ``_curve_residual`` gives NaN. The same floats (tests/test_analysis.py)."""
     order = np.argsort(dose_x.T, axis=1)
     dx, dy = np.take_along_axis(dose_x.T, order, 1), np.take_along_axis(dose_y.T, order, 1)
     ok = np.isfinite(xt) & np.isfinite(yt) & np.isfinite(dx).all(1)

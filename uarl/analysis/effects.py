@@ -47,7 +47,7 @@ def bootstrap_ci(x, statistic=iqm, n_boot: int = 10_000, seed: int = 0, level: f
         return (np.nan, np.nan)
     rng = np.random.default_rng(seed)
     # one draw of every resample (the same numbers as n_boot draws of len(x) in turn) and, for the IQM and
-    # the mean, one vectorised statistic: the same floats as the row-by-row loop (tests/test_study.py),
+    # the mean, one vectorised statistic: the same floats as the row-by-row loop (tests/test_analysis.py),
     # 60x faster (the loop over 640,000 resamples was 07's slowest cell at paper)
     draws = x[rng.integers(len(x), size=(n_boot, len(x)))]
     if statistic is iqm:
