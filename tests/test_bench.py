@@ -1,5 +1,7 @@
 """The benchmark sections run (their numbers are printed and written, never asserted: shared machines)."""
 
+import pytest
+
 from uarl import bench
 from uarl.precision import resolve_dtype
 
@@ -43,3 +45,23 @@ def test_the_rl_section_times_the_reference_the_first_study_and_the_profile(tmp_
     assert (risk["params"]["p"], risk["params"]["N"]) == (aware.risk.params["p"], aware.risk.params["N"])
     assert res["rl_edition2_config"] == "profile second" and res["rl_edition2_speedup_vs_reference"] > 0
     assert all(v[0] > 0 for v in res["rl_cpu_ms_per_transition"].values())
+
+
+def test_the_edition_cost_model_adds_every_arm_at_its_own_cost():
+    ms = {"baseline": 10.0, "uncertainty_aware": 30.0, "constant": 10.0, "oracle": 12.0, "lagrangian": 10.0,
+          "from_scratch": 9.0}
+    c = bench.edition3_cost(ms, seeds=10, transitions=60_000, cores=2)
+    per_seed_ms = 10 + 30 + 5 * 10 + 2 * 12 + 10 + 9  # the runs of one seed: 5 doses, the oracle at 2 gains
+    assert c["runs"] == 110 and c["transitions"] == 110 * 60_000
+    assert c["cpu_hours"] == pytest.approx(10 * 60_000 * per_seed_ms / 1000 / 3600)
+    assert c["wall_hours"] == pytest.approx(c["cpu_hours"] / 2)
+    assert bench.edition3_cost(ms, 1, 60_000, cores=64)["wall_hours"] == pytest.approx(
+        bench.edition3_cost(ms, 1, 60_000, cores=64)["cpu_hours"] / 11)  # never more workers than runs
+    assert set(bench.edition3_arms()) == set(bench.EDITION3_RUNS)
+
+
+def test_the_edition_section_times_every_arm_on_the_recipe():
+    res = bench.bench_edition3(steps=10, warmup=20, reps=1, width=8, seeds=(2,), clusters=(2,), demo_transitions=60)
+    assert set(res["edition3_ms_per_transition"]) == set(bench.EDITION3_RUNS)
+    assert all(v > 0 for v in res["edition3_ms_per_transition"].values()) and res["edition3_aware_over_baseline"] > 0
+    assert res["edition3_cost"]["seeds2_cores2"]["runs"] == 2 * sum(bench.EDITION3_RUNS.values())

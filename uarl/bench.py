@@ -274,7 +274,113 @@ def bench_rl(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32
     return res
 
 
-SECTIONS = {"sim": bench_sim, "data": bench_data, "mc": bench_mc, "rl": bench_rl}
+EDITION3_RECIPE = ("drive6", "demo_bc1_frozen")
+"""The agent the third edition would run on: the tuning round and configuration of its recipe (RULE.md version 2)."""
+EDITION3_L_RISK = 0.02
+
+
+def edition3_arms(l_risk: float = EDITION3_L_RISK) -> dict[str, dict]:
+    """The third edition's arms as overrides of the recipe's study (the issue's design: the reward differs, except
+    the last two): ``baseline``; ``uncertainty_aware`` (the paper's MC dropout, p 0.3, N 20); ``constant`` (the
+    information-free speed penalty; one of the dose-response's doses, each costing the same); ``oracle`` (the
+    ground-truth time-to-collision positive control, either gain); ``lagrangian`` (the constrained agent);
+    ``from_scratch`` (the baseline without the demonstrations)."""
+    risk = {"uncertainty_aware": {"estimator": "mc_dropout", "params": {"p": MC_P, "N": MC_N}},
+            "constant": {"estimator": "constant", "params": {"g": 0.1}}, "oracle": {"estimator": "oracle"}}
+    arms = {"baseline": {}}
+    arms.update({n: {"conditions": [{"name": "baseline"}, {"name": n, "l_risk": l_risk, "risk": r}]} for n, r in risk.items()})
+    arms["lagrangian"] = {"algo": {"lagrangian": {"budget": 25.0, "error": "relative"}}}
+    arms["from_scratch"] = {"algo": {"demonstrations": None, "actor_warmup": 0, "action_noise": 0.15}}
+    return arms
+
+
+EDITION3_RUNS = {"baseline": 1, "uncertainty_aware": 1, "constant": 5, "oracle": 2, "lagrangian": 1, "from_scratch": 1}
+"""Runs of each arm per seed in the issue's design: 5 constant doses (the matched one among them), the oracle at two
+gains; each dose and gain costs what its arm costs."""
+
+
+def edition3_cost(ms: dict[str, float], seeds: int, transitions: int, cores: int, runs_per_arm=None) -> dict:
+    """The cost model: CPU hours of ``seeds`` seeds of every arm at ``ms`` CPU ms per transition, and the wall hours on
+    ``cores`` one-thread workers (runs in parallel, never more workers than runs)."""
+    runs_per_arm = runs_per_arm or EDITION3_RUNS
+    runs = seeds * sum(runs_per_arm.values())
+    cpu_h = seeds * transitions * sum(n * ms[a] for a, n in runs_per_arm.items()) / 1000 / 3600
+    return {"runs": runs, "transitions": runs * transitions, "cpu_hours": cpu_h, "wall_hours": cpu_h / min(cores, runs)}
+
+
+def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32, recipe=EDITION3_RECIPE,
+                   seeds=(10, 20), clusters=(2, 64), demo_transitions: int = 400) -> dict:
+    """CPU ms per transition of every arm of the third edition on the winner's recipe (one torch thread, the arms
+    interleaved ``reps`` times, each ``warmup`` transitions then ``steps`` with updates), the share of the aware
+    arm's MC-dropout passes, and the edition's cost by ``edition3_cost`` for ``seeds`` seeds on ``clusters`` cores.
+
+    The recipe's demonstrations are kept as its options say (share, cloning term, Q-filter) on a short dataset
+    (``demo_transitions``: a batch costs the same whatever the dataset's size), with a one-epoch clone, a 10-step critic
+    warm-up and no actor freeze: the steady state of most of a run's updates."""
+    import torch
+
+    from uarl.imitation.model import ResNet18Dropout
+    from uarl.imitation.train import member_file, save_checkpoint
+    from uarl.perception import model as perception_model
+    from uarl.procedures import tuning
+
+    torch.set_num_threads(1)
+    round_spec = tuning.load_round(recipe[0])
+    [cfg] = [c for c in round_spec["configs"] if c["name"] == recipe[1]]
+    study = tuning.study_of(round_spec, cfg)
+    dump = study.model_dump(mode="json")
+    demo = dump["algo"]["demonstrations"]
+    base = {**dump, "algo": {**dump["algo"], "learning_starts": warmup, "buffer_size": 5000, "actor_warmup": 0,
+                             "demonstrations": {**demo, "data": {**demo["data"], "transitions": demo_transitions}, "clone_epochs": 1,
+                                                "critic_warmup": 10}},
+            "run": {**dump["run"], "total_steps": warmup + steps, "checkpoint_every": 10**9, "seeds": [0], "max_recorded": 0,
+                    "eval_episodes_per_map": 0},
+            "conditions": [{"name": "baseline"}]}
+    for k in ("results", "risk_study", "prereg"):
+        base.pop(k, None)
+    studies = {}
+    for arm, o in edition3_arms().items():
+        spec = _merge(base, {k: v for k, v in o.items() if k != "conditions"})
+        studies[arm] = config.validate({**spec, "conditions": o.get("conditions", base["conditions"])})
+    print(f"== the third edition's arms on {recipe[1]} (round {recipe[0]}: {study.algo.name}, {study.algo.encoder} on "
+          f"{study.perception.affordances}, history {study.algo.history}, risk_every {study.run.risk_every} "
+          f"{study.run.risk_schedule}): CPU ms per transition ({steps} after {warmup}, {reps} interleaved reps, one thread; "
+          f"{artifacts.machine()['cpu']}) ==")
+    ms: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as d:
+        il = artifacts.Artifact(root=Path(d), name="il", kind="imitation", params={"bench": True})
+        il.ensure(lambda out: save_checkpoint(ResNet18Dropout(MC_P, width=width), study.il, out / member_file(0)))
+        perception = artifacts.Artifact(root=Path(d), name="perception", kind="perception", params={"bench": True})
+        perception.ensure(lambda out: perception_model.save(perception_model.network(study.perception.width),
+                                                            out / perception_model.MODEL, study.perception.affordances))
+        for rep in range(reps):
+            for arm, s in studies.items():
+                P = SimpleNamespace(profile="bench", rl=Path(d) / f"rl{rep}", require_clean=False)
+                for spec in rl.specs(s, P, il, il, perception):
+                    if spec.condition.name != (arm if arm in ("uncertainty_aware", "constant", "oracle") else "baseline"):
+                        continue
+                    torch.manual_seed(rep)
+                    out = rl.run(spec, threads=1)
+                    ms.setdefault(arm, []).append(spec.artifact.manifest()["cpu_ms_per_transition"])
+                    shutil.rmtree(out)
+            print("  rep", rep + 1, {k: round(v[-1], 1) for k, v in ms.items()})
+    med = {k: float(np.median(v)) for k, v in ms.items()}
+    aware_over = float(np.median(np.array(ms["uncertainty_aware"]) / np.array(ms["baseline"])))
+    res = {"edition3_recipe": list(recipe), "edition3_ms_per_transition": med, "edition3_aware_over_baseline": aware_over,
+           "edition3_mc_ms_per_transition": med["uncertainty_aware"] - med["baseline"], "edition3_cost": {}}
+    print("  " + ", ".join(f"{a} {v:.1f} ms" for a, v in med.items()))
+    print(f"  aware / baseline {aware_over:.2f} (goal <= 2): the MC-dropout passes add {res['edition3_mc_ms_per_transition']:.1f} "
+          f"ms to the baseline's {med['baseline']:.1f}")
+    for n in seeds:
+        for cores in clusters:
+            c = edition3_cost(med, n, study.run.total_steps, cores)
+            res["edition3_cost"][f"seeds{n}_cores{cores}"] = c
+            print(f"  {n} seeds x {sum(EDITION3_RUNS.values())} runs x {study.run.total_steps:,} transitions: "
+                  f"{c['cpu_hours']:.0f} CPU hours, {c['wall_hours']:.1f} h wall on {cores} cores")
+    return res
+
+
+SECTIONS = {"sim": bench_sim, "data": bench_data, "mc": bench_mc, "rl": bench_rl, "edition3": bench_edition3}
 
 
 BENCH_JSON = "build/bench/bench.json"
