@@ -186,7 +186,10 @@ def test_the_readme_shows_the_best_perception_agent_of_each_algorithm():
         {"round": "b", "config": "s1", "algo": "sac", "encoder": "perception", "seeds": 3, "rule": 2, "score": 0.2},
         {"round": "b", "config": "x", "algo": "sac", "encoder": "privileged", "seeds": 3, "rule": 2, "score": 0.9},
     ])
-    assert readme.best_perception(t) == ["p2", "s1"]  # p3 has too few seeds; the privileged one is a reference
+    # p3 has too few seeds; the privileged one is a reference; each as its name or, where several rounds give the
+    # name to other parameters, as round/name (uarl.procedures.tuning.evaluation_sources)
+    assert readme.best_perception(t) == ["p2", "b/p2", "s1", "b/s1"]
+    assert readme._drives("tuning b/p2 (ddpg)", readme.best_perception(t)) and not readme._drives("tuning a/p2 (ddpg)", ["p2", "b/p2"])
     assert readme._drives("tuning p2 (ddpg)", ["p2"]) and not readme._drives("tuning p1 (ddpg)", ["p2"])
     assert readme._drives("expert", []) and readme._drives("reference, privileged state: x (sac)", ["x"])
     assert readme._drives("tuning clone_perception_lane (ddpg)", []) and not readme._drives("reference, privileged state: y (sac)", [])

@@ -184,7 +184,9 @@ def best_perception(summary: pd.DataFrame) -> list[str]:
     at least 3 seeds): the agents the README shows; every other one is in ``results/tuning/README.md``."""
     sees = summary["encoder"].map(lambda e: encoders.get(e).affordances and encoders.get(e).study_agent)  # the camera's affordances
     t = summary[sees & (summary["seeds"] >= 3) & (summary["rule"] >= 2)]
-    return [g.sort_values("score", ascending=False, kind="stable")["config"].iloc[0] for _, g in t.groupby("algo", sort=True)]
+    best = [g.sort_values("score", ascending=False, kind="stable").iloc[0] for _, g in t.groupby("algo", sort=True)]
+    # a name several rounds give to other parameters is labelled round/config (``tuning.evaluation_sources``)
+    return [n for r in best for n in (r["config"], f"{r['round']}/{r['config']}")]
 
 
 DRIVE_CONTEXT = ("perception_ddpg_h2_g99", "clone_perception_lane", "privileged_ddpg", "clone_privileged_lane")

@@ -369,7 +369,9 @@ def main(argv=None) -> int:
 def evaluation_sources(interim: bool = False) -> list[tuple[str, Path]]:
     """(label, record folder) of every recorded tuning run with an evaluation, labelled
     ``tuning <config> (<algo>)``: a configuration's runs pool across rounds (a confirmation round
-    adds seeds) where every parameter but the seed is the same, else ``tuning <round>/<config>``. A run
+    adds seeds) where every parameter but the seed is the same; a name that several rounds give to other
+    parameters is ``tuning <round>/<config>``, ``<round>`` the first round of those parameters (so a
+    confirmation's seeds still pool with the round it confirms). A run
     that several rounds name (a reference kept in a later round) appears once. A run the index names without a
     verified record is an error (``recorded_runs``; ``interim``: left out)."""
     runs = recorded_runs(interim)
@@ -384,13 +386,14 @@ def evaluation_sources(interim: bool = False) -> list[tuple[str, Path]]:
             found.append((r["round"], r["config"], params["ddpg"].get("name", "ddpg"),
                           artifacts.digest({k: v for k, v in params.items() if k != "seed"}), d,
                           not encoders.get(params["ddpg"].get("encoder", encoders.DEFAULT)).study_agent))
-    kinds = {}
-    for _, config, _, ident, _, _ in found:
+    kinds, first = {}, {}
+    for rnd, config, _, ident, _, _ in found:
         kinds.setdefault(config, set()).add(ident)
+        first.setdefault((config, ident), rnd)
     # the simulator's own affordances: the upper bound of perception, a reference no study condition may use
     return [(("reference, privileged state: " if privileged else "tuning ")
-             + (f"{config} ({algo})" if len(kinds[config]) == 1 else f"{rnd}/{config} ({algo})"), d)
-            for rnd, config, algo, _, d, privileged in found]
+             + (f"{config} ({algo})" if len(kinds[config]) == 1 else f"{first[config, ident]}/{config} ({algo})"), d)
+            for rnd, config, algo, ident, d, privileged in found]
 
 
 CHOSEN = TUNING / "chosen.yaml"
