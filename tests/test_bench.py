@@ -62,6 +62,7 @@ def test_the_edition_cost_model_adds_every_arm_at_its_own_cost():
 
 def test_the_edition_section_times_every_arm_on_the_recipe():
     res = bench.bench_edition3(steps=10, warmup=20, reps=1, width=8, seeds=(2,), clusters=(2,), demo_transitions=60)
-    assert set(res["edition3_ms_per_transition"]) == set(bench.EDITION3_RUNS)
+    assert set(res["edition3_ms_per_transition"]) == set(bench.EDITION3_RUNS) | set(bench.EDITION3_CANDIDATES)
+    assert res["edition3_uncertainty_aware_aligned_over_baseline"] > 0
     assert all(v > 0 for v in res["edition3_ms_per_transition"].values()) and res["edition3_aware_over_baseline"] > 0
     assert res["edition3_cost"]["seeds2_cores2"]["runs"] == 2 * sum(bench.EDITION3_RUNS.values())

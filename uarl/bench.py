@@ -294,6 +294,12 @@ def edition3_arms(l_risk: float = EDITION3_L_RISK) -> dict[str, dict]:
     return arms
 
 
+EDITION3_CANDIDATES = {"uncertainty_aware_aligned": ("uncertainty_aware", {"run": {"risk_schedule": "aligned"}})}
+"""Other numerics for an arm, timed beside it (not arms): the same estimator, parameters and ``risk_every``, the
+environments' MC passes batched into one forward every k-th step of the vector env (``run.risk_schedule:
+aligned``) instead of each environment's own k-th step (``episode``, the second edition's)."""
+
+
 EDITION3_RUNS = {"baseline": 1, "uncertainty_aware": 1, "constant": 5, "oracle": 2, "lagrangian": 1, "from_scratch": 1}
 """Runs of each arm per seed in the issue's design: 5 constant doses (the matched one among them), the oracle at two
 gains; each dose and gain costs what its arm costs."""
@@ -339,9 +345,14 @@ def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: in
     for k in ("results", "risk_study", "prereg"):
         base.pop(k, None)
     studies = {}
-    for arm, o in edition3_arms().items():
+    arms = edition3_arms()
+    for name, (arm, extra) in EDITION3_CANDIDATES.items():
+        arms[name] = _merge(arms[arm], extra)
+    for arm, o in arms.items():
         spec = _merge(base, {k: v for k, v in o.items() if k != "conditions"})
         studies[arm] = config.validate({**spec, "conditions": o.get("conditions", base["conditions"])})
+    condition_of = {**{a: a for a in ("uncertainty_aware", "constant", "oracle")},
+                    **{n: arm for n, (arm, _) in EDITION3_CANDIDATES.items()}}
     print(f"== the third edition's arms on {recipe[1]} (round {recipe[0]}: {study.algo.name}, {study.algo.encoder} on "
           f"{study.perception.affordances}, history {study.algo.history}, risk_every {study.run.risk_every} "
           f"{study.run.risk_schedule}): CPU ms per transition ({steps} after {warmup}, {reps} interleaved reps, one thread; "
@@ -357,7 +368,7 @@ def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: in
             for arm, s in studies.items():
                 P = SimpleNamespace(profile="bench", rl=Path(d) / f"rl{rep}", require_clean=False)
                 for spec in rl.specs(s, P, il, il, perception):
-                    if spec.condition.name != (arm if arm in ("uncertainty_aware", "constant", "oracle") else "baseline"):
+                    if spec.condition.name != condition_of.get(arm, "baseline"):
                         continue
                     torch.manual_seed(rep)
                     out = rl.run(spec, threads=1)
@@ -371,9 +382,13 @@ def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: in
     print("  " + ", ".join(f"{a} {v:.1f} ms" for a, v in med.items()))
     print(f"  aware / baseline {aware_over:.2f} (goal <= 2): the MC-dropout passes add {res['edition3_mc_ms_per_transition']:.1f} "
           f"ms to the baseline's {med['baseline']:.1f}")
+    for name, (arm, extra) in EDITION3_CANDIDATES.items():
+        r = float(np.median(np.array(ms[name]) / np.array(ms["baseline"])))
+        res[f"edition3_{name}_over_baseline"] = r
+        print(f"  {name} ({arm} with {extra}) / baseline {r:.2f}")
     for n in seeds:
         for cores in clusters:
-            c = edition3_cost(med, n, study.run.total_steps, cores)
+            c = edition3_cost({a: med[a] for a in EDITION3_RUNS}, n, study.run.total_steps, cores)
             res["edition3_cost"][f"seeds{n}_cores{cores}"] = c
             print(f"  {n} seeds x {sum(EDITION3_RUNS.values())} runs x {study.run.total_steps:,} transitions: "
                   f"{c['cpu_hours']:.0f} CPU hours, {c['wall_hours']:.1f} h wall on {cores} cores")
