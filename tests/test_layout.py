@@ -114,6 +114,8 @@ LONG_MODULES = {
     "analysis.ledger": "every claim of the ledger, each a short function, and how verdicts are marked",
     "analysis.dose": "the dose-response: its interpolation (the frontier), its fitted model and the checks of it",
     "scenario.sim": "the environment, its vehicles and its camera: highway-env's layout of one env per module",
+    "bench": "make bench's sections (simulator, data, MC dropout, RL, the next edition's arms), each timing its "
+             "candidates side by side in one process",
     "risk.estimators": "the estimator registry and every estimator (each a short class)",
     "records": "committed run records, their verification, upstream artifacts and the competence reference",
     "artifacts": "atomic files, manifests, identities and the artifact class",

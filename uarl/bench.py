@@ -22,6 +22,7 @@ import numpy as np
 from uarl import artifacts, config
 from uarl.imitation import MC_N, MC_P
 from uarl.plumbing import device
+from uarl.procedures import tuning
 from uarl.rl import train as rl
 
 
@@ -328,7 +329,6 @@ def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: in
     from uarl.imitation.model import ResNet18Dropout
     from uarl.imitation.train import member_file, save_checkpoint
     from uarl.perception import model as perception_model
-    from uarl.procedures import tuning
 
     torch.set_num_threads(1)
     round_spec = tuning.load_round(recipe[0])

@@ -20,11 +20,15 @@ with another rate, as in the paper's Table I.
 from __future__ import annotations
 
 import contextlib
+import os
+import tempfile
 from typing import Iterator
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from uarl import paths
 
 
 class MCDropout(nn.Module):
@@ -201,17 +205,12 @@ def inductor_cache_in_build() -> str:
     """Where inductor keeps its compiled kernels: ``$TORCHINDUCTOR_CACHE_DIR`` if the user set it, else
     ``<build>/torchinductor`` (set here: inductor's default is the system's temporary folder, and training writes
     nothing outside the build folder). Returns the folder."""
-    import os
-    import tempfile
-
-    from uarl.paths import BUILD
-
     now = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
     # unset, or inductor's own default (``<tmp>/torchinductor_<user>``, which importing inductor sets: not asked for
     # torch._inductor's own function, whose import makes that folder)
     if now is None or (os.path.dirname(os.path.abspath(now)) == os.path.abspath(tempfile.gettempdir())
                        and os.path.basename(now).startswith("torchinductor_")):
-        os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(BUILD / "torchinductor")
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(paths.BUILD / "torchinductor")  # read when called: tests move it
     return os.environ["TORCHINDUCTOR_CACHE_DIR"]
 
 
