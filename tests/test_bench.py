@@ -55,8 +55,9 @@ def test_the_edition_cost_model_adds_every_arm_at_its_own_cost():
     assert c["runs"] == 110 and c["transitions"] == 110 * 60_000
     assert c["cpu_hours"] == pytest.approx(10 * 60_000 * per_seed_ms / 1000 / 3600)
     assert c["wall_hours"] == pytest.approx(c["cpu_hours"] / 2)
-    assert bench.edition3_cost(ms, 1, 60_000, cores=64)["wall_hours"] == pytest.approx(
-        bench.edition3_cost(ms, 1, 60_000, cores=64)["cpu_hours"] / 11)  # never more workers than runs
+    one = bench.edition3_cost(ms, 1, 60_000, cores=64)  # 11 runs on 64 workers: the longest run (the aware one) alone
+    assert one["wall_hours"] == pytest.approx(60_000 * 30.0 / 1000 / 3600) == one["longest_run_hours"]
+    assert bench.edition3_cost(ms, 1, 60_000, cores=2)["wall_hours"] == pytest.approx(one["cpu_hours"] / 2)
     assert set(bench.edition3_arms()) == set(bench.EDITION3_RUNS)
 
 

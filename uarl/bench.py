@@ -308,11 +308,14 @@ gains; each dose and gain costs what its arm costs."""
 
 def edition3_cost(ms: dict[str, float], seeds: int, transitions: int, cores: int, runs_per_arm=None) -> dict:
     """The cost model: CPU hours of ``seeds`` seeds of every arm at ``ms`` CPU ms per transition, and the wall hours on
-    ``cores`` one-thread workers (runs in parallel, never more workers than runs)."""
+    ``cores`` one-thread workers: the runs spread over the workers (never more workers than runs), and never less than
+    the longest run alone (a run is one process)."""
     runs_per_arm = runs_per_arm or EDITION3_RUNS
     runs = seeds * sum(runs_per_arm.values())
     cpu_h = seeds * transitions * sum(n * ms[a] for a, n in runs_per_arm.items()) / 1000 / 3600
-    return {"runs": runs, "transitions": runs * transitions, "cpu_hours": cpu_h, "wall_hours": cpu_h / min(cores, runs)}
+    longest = transitions * max(ms[a] for a in runs_per_arm) / 1000 / 3600
+    return {"runs": runs, "transitions": runs * transitions, "cpu_hours": cpu_h, "longest_run_hours": longest,
+            "wall_hours": max(cpu_h / min(cores, runs), longest)}
 
 
 def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32, recipe=EDITION3_RECIPE,
