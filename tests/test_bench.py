@@ -65,5 +65,8 @@ def test_the_edition_section_times_every_arm_on_the_recipe():
     res = bench.bench_edition3(steps=10, warmup=20, reps=1, width=8, seeds=(2,), clusters=(2,), demo_transitions=60)
     assert set(res["edition3_ms_per_transition"]) == set(bench.EDITION3_RUNS) | set(bench.EDITION3_CANDIDATES)
     assert res["edition3_uncertainty_aware_aligned_over_baseline"] > 0
+    prof = res["edition3_mc_profile"]  # width 8: a pass after the stem is a small fraction of the width-32 network's
+    assert 0 < prof["mmac_per_pass_after_stem"] < 34.6 and prof["gflops"] > 0 and res["edition3_gflops_for_ratio_2"] > 0
+    assert bench.mc_profile(width=32, N=2, reps=1)["mmac_per_pass_after_stem"] == pytest.approx(34.6, abs=0.1)
     assert all(v > 0 for v in res["edition3_ms_per_transition"].values()) and res["edition3_aware_over_baseline"] > 0
     assert res["edition3_cost"]["seeds2_cores2"]["runs"] == 2 * sum(bench.EDITION3_RUNS.values())

@@ -318,6 +318,44 @@ def edition3_cost(ms: dict[str, float], seeds: int, transitions: int, cores: int
             "wall_hours": max(cpu_h / min(cores, runs), longest)}
 
 
+def mc_profile(width: int = 32, N: int = MC_N, reps: int = 15) -> dict:
+    """What one MC-dropout call costs (one image, ``N`` passes, eager float32 as ``mc_dropout`` runs it, one thread):
+    the multiply-accumulates of a pass after the stem it shares (counted with forward hooks on every convolution
+    and linear layer) and the CPU ms of ``mc_samples``, so the FLOP rate it reaches."""
+    import torch
+
+    from uarl.imitation.model import ResNet18Dropout
+    from uarl.imitation.uncertainty import mc_samples
+
+    model = ResNet18Dropout(MC_P, width=width).eval()
+    img = (np.random.default_rng(0).random((1, 3, 64, 64)) * 255).astype(np.uint8)
+    count = [0]
+
+    def hook(mod, inp, out):
+        k = mod.in_channels // mod.groups * mod.kernel_size[0] * mod.kernel_size[1] if isinstance(mod, torch.nn.Conv2d) \
+            else mod.in_features
+        count[0] += out.numel() * k
+
+    hooks = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear))]
+    with torch.no_grad():
+        h = model.features_stem(torch.from_numpy(img).float() / 255)
+        count[0] = 0
+        model.from_stem(h)
+    for hk in hooks:
+        hk.remove()
+    macs = count[0]
+    with torch.no_grad():
+        for _ in range(3):
+            mc_samples(model, img, N)
+        t = []
+        for _ in range(reps):
+            t0 = time.process_time()
+            mc_samples(model, img, N)
+            t.append(time.process_time() - t0)
+    ms = 1000 * float(np.median(t))
+    return {"mmac_per_pass_after_stem": macs / 1e6, "ms_per_call": ms, "gflops": 2 * N * macs / ms / 1e6}
+
+
 def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: int = 32, recipe=EDITION3_RECIPE,
                    seeds=(10, 20), clusters=(2, 64), demo_transitions: int = 400) -> dict:
     """CPU ms per transition of every arm of the third edition on the winner's recipe (one torch thread, the arms
@@ -385,6 +423,15 @@ def bench_edition3(steps: int = 300, warmup: int = 200, reps: int = 3, width: in
     print("  " + ", ".join(f"{a} {v:.1f} ms" for a, v in med.items()))
     print(f"  aware / baseline {aware_over:.2f} (goal <= 2): the MC-dropout passes add {res['edition3_mc_ms_per_transition']:.1f} "
           f"ms to the baseline's {med['baseline']:.1f}")
+    prof = mc_profile(width)
+    images = 1.0 / study.run.risk_every  # frames scored per transition (every k-th step of each environment)
+    gflop = images * 2 * MC_N * prof["mmac_per_pass_after_stem"] / 1000
+    need = gflop / (med["baseline"] / 1000)  # the MC passes within one baseline transition: aware / baseline <= 2
+    res.update({"edition3_mc_profile": prof, "edition3_mc_gflop_per_transition": gflop, "edition3_gflops_for_ratio_2": need})
+    print(f"  one MC call (1 image, N {MC_N}, eager float32): {prof['mmac_per_pass_after_stem']:.1f} MMAC per pass after the "
+          f"shared stem, {prof['ms_per_call']:.1f} ms = {prof['gflops']:.1f} GFLOP/s; {gflop:.2f} GFLOP per transition "
+          f"({images:g} frames at risk_every {study.run.risk_every}): aware / baseline <= 2 "
+          f"needs {need:.0f} GFLOP/s")
     for name, (arm, extra) in EDITION3_CANDIDATES.items():
         r = float(np.median(np.array(ms[name]) / np.array(ms["baseline"])))
         res[f"edition3_{name}_over_baseline"] = r
