@@ -192,4 +192,4 @@ def test_the_readme_shows_the_best_perception_agent_of_each_algorithm():
     assert readme._drives("tuning b/p2 (ddpg)", readme.best_perception(t)) and not readme._drives("tuning a/p2 (ddpg)", ["p2", "b/p2"])
     assert readme._drives("tuning p2 (ddpg)", ["p2"]) and not readme._drives("tuning p1 (ddpg)", ["p2"])
     assert readme._drives("expert", []) and readme._drives("reference, privileged state: x (sac)", ["x"])
-    assert readme._drives("tuning clone_perception_lane (ddpg)", []) and not readme._drives("reference, privileged state: y (sac)", [])
+    assert readme._drives("tuning clone_perception_lane_view (ddpg)", []) and not readme._drives("reference, privileged state: y (sac)", [])

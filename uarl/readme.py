@@ -189,7 +189,7 @@ def best_perception(summary: pd.DataFrame) -> list[str]:
     return [n for r in best for n in (r["config"], f"{r['round']}/{r['config']}")]
 
 
-DRIVE_CONTEXT = ("perception_ddpg_h2_g99", "clone_perception_lane", "privileged_ddpg", "clone_privileged_lane")
+DRIVE_CONTEXT = ("perception_ddpg_h2_g99", "clone_perception_lane_view", "privileged_ddpg", "clone_privileged_lane_view")
 """Beside the best agents, the rows that say what they are worth: the best agent from scratch on the camera
 (rounds drive1-drive4), the clone alone on what the best agent sees (no RL), and the same two on the
 simulator's state (the references)."""
