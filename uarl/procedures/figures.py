@@ -19,6 +19,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 from uarl.paths import BUILD, ROOT
+from uarl.procedures import failed
 
 # (profile, its notebooks in order), the longest first (07 at paper reads 10 million logged steps)
 STUDIES = (("paper", ("07_results", "08_competence")), ("v1", ("07_results",)),
@@ -79,8 +80,7 @@ def main(argv: list[str] | None = None) -> int:
                                                         "have 2 cores)")
     args = ap.parse_args(argv)
     if args.jobs < 1:
-        print(f"error: --jobs={args.jobs}: must be at least 1", file=sys.stderr)
-        return 2
+        return failed(ValueError(f"--jobs={args.jobs}: must be at least 1"))
     todo, skipped = plan(args.seeds)
     for p in skipped:
         print(f"figures: {p} has no committed run yet: its figures were not rebuilt")
