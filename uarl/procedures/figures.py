@@ -93,10 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(run_study, p, steps, stop, say) for p, steps in todo]
         errors = [f.exception() for f in futures]
-    failed = [e for e in errors if e is not None]
-    for e in failed:
+    broken = [e for e in errors if e is not None]
+    for e in broken:
         print(e, file=sys.stderr)
-    if failed:
+    if broken:
         return 1
     print(f"figures: {len(todo)} studies in {time.time() - t0:.0f} s")
     return 0
