@@ -153,11 +153,18 @@ BEHIND_M = 6.0
 LANE_FIELDS = ("present", "along", "offset", "closing")
 LANE_OBJECTS = tuple(f"obj{k}_{f}" for k in range(1, N_OBJECTS + 1) for f in LANE_FIELDS)
 LANE_NAMES = ROAD + PATH + LANE_OBJECTS
-_LANE_SCALE = {**{n: _SCALE[n] for n in ROAD + PATH}}
-for _k in range(1, N_OBJECTS + 1):
-    _LANE_SCALE.update({f"obj{_k}_present": 1.0, f"obj{_k}_along": AHEAD_M, f"obj{_k}_offset": 5.0,
-                        f"obj{_k}_closing": 10.0})
-LANE_SCALE = np.array([_LANE_SCALE[n] for n in LANE_NAMES], dtype=np.float32)
+
+
+def _lane_scale(names: tuple[str, ...], distance: str) -> np.ndarray:
+    """The scales of a lane-frame set: the road's and the path's as ``SCALE``'s, the objects' distance field
+    ``distance`` in units of ``AHEAD_M``, their offset of 5 m, their closing speed of 10 m/s."""
+    scale = {**{n: _SCALE[n] for n in ROAD + PATH}}
+    for k in range(1, N_OBJECTS + 1):
+        scale.update({f"obj{k}_present": 1.0, f"obj{k}_{distance}": AHEAD_M, f"obj{k}_offset": 5.0, f"obj{k}_closing": 10.0})
+    return np.array([scale[n] for n in names], dtype=np.float32)
+
+
+LANE_SCALE = _lane_scale(LANE_NAMES, "along")
 
 
 def route(network, index, lane, s: float, ahead: float) -> list[tuple[object, float]]:
@@ -189,29 +196,31 @@ def along_lane(lanes: list[tuple[object, float]], position, behind: float = BEHI
     return best
 
 
-def raw_lane(env) -> dict[str, float]:
-    """The lane-frame affordances (``LANE_NAMES``) of the ego of ``env`` in SI units."""
+def _lane_frame(env, *, behind: float, path_reach: float, route_ahead: float, distance: str, road_order: bool) -> dict[str, float]:
+    """A lane-frame set in SI units: the road entries, the in-lane path from the nearest object in the ego's lane up
+    to ``path_reach`` ahead along it, and the ``N_OBJECTS`` objects from ``behind`` behind to ``AHEAD_M`` ahead
+    (field ``objN_<distance>``), nearest by |distance| first or, ``road_order``, in the order they stand."""
     ego, road, network, lane, index = _ego(env)
     base = raw_road(env)
     s, _ = lane.local_coordinates(ego.position)
-    lanes = route(network, index, lane, s, max(AHEAD_M, GAP_CLIP) + 10.0)
+    lanes = route(network, index, lane, s, route_ahead)
     half = lane.width_at(s) / 2
     ego_along = float(ego.speed) * math.cos(ego.heading - lane.heading_at(s))
     path_gap, path_closing, near = math.inf, 0.0, []
     for o in list(road.vehicles) + list(road.objects):
         if o is ego:
             continue
-        where = along_lane(lanes, o.position)
+        where = along_lane(lanes, o.position, behind=behind)
         if where is None:
             continue
         d, off, ln, so = where
         closing = ego_along - float(getattr(o, "speed", 0.0)) * math.cos(getattr(o, "heading", 0.0) - ln.heading_at(so))
-        if d > 0 and abs(off) <= half:
+        if 0 < d <= path_reach and abs(off) <= half:
             g = max(d - (ego.LENGTH + getattr(o, "LENGTH", 4.5)) / 2, 0.0)
             if g < path_gap:
                 path_gap, path_closing = g, closing
-        if -BEHIND_M <= d <= AHEAD_M:
-            near.append((abs(d), d, off, closing))
+        if -behind <= d <= AHEAD_M:
+            near.append((d if road_order else abs(d), d, off, closing))
     out = dict(base)
     out["gap"] = float(min(path_gap, GAP_CLIP))
     out["closing"] = float(path_closing) if math.isfinite(path_gap) else 0.0
@@ -219,9 +228,15 @@ def raw_lane(env) -> dict[str, float]:
     near.sort()
     for k in range(1, N_OBJECTS + 1):
         _, d, off, cl = near[k - 1] if k <= len(near) else (0.0, AHEAD_M, 0.0, 0.0)
-        out.update({f"obj{k}_present": float(k <= len(near)), f"obj{k}_along": float(d), f"obj{k}_offset": float(off),
+        out.update({f"obj{k}_present": float(k <= len(near)), f"obj{k}_{distance}": float(d), f"obj{k}_offset": float(off),
                     f"obj{k}_closing": float(cl)})
     return out
+
+
+def raw_lane(env) -> dict[str, float]:
+    """The lane-frame affordances (``LANE_NAMES``) of the ego of ``env`` in SI units (the path to 40 m ahead)."""
+    return _lane_frame(env, behind=BEHIND_M, path_reach=math.inf, route_ahead=max(AHEAD_M, GAP_CLIP) + 10.0,
+                       distance="along", road_order=False)
 
 
 # --------------------------------------------------------------------------------------
@@ -232,11 +247,7 @@ ALONGSIDE_M = 5.0
 VIEW_FIELDS = ("present", "ahead", "offset", "closing")
 VIEW_OBJECTS = tuple(f"obj{k}_{f}" for k in range(1, N_OBJECTS + 1) for f in VIEW_FIELDS)
 VIEW_NAMES = ROAD + PATH + VIEW_OBJECTS
-_VIEW_SCALE = {**{n: _SCALE[n] for n in ROAD + PATH}}
-for _k in range(1, N_OBJECTS + 1):
-    _VIEW_SCALE.update({f"obj{_k}_present": 1.0, f"obj{_k}_ahead": AHEAD_M, f"obj{_k}_offset": 5.0,
-                        f"obj{_k}_closing": 10.0})
-VIEW_SCALE = np.array([_VIEW_SCALE[n] for n in VIEW_NAMES], dtype=np.float32)
+VIEW_SCALE = _lane_scale(VIEW_NAMES, "ahead")
 
 
 def raw_lane_view(env) -> dict[str, float]:
@@ -248,39 +259,8 @@ def raw_lane_view(env) -> dict[str, float]:
     from ``ALONGSIDE_M`` behind (alongside) to ``AHEAD_M`` ahead in the order they stand along the road (signed,
     the rearmost first: ``lane`` sorts by |distance|, so a car behind and one ahead swap places as they pass
     equal distances)."""
-    ego, road, network, lane, index = _ego(env)
-    base = raw_road(env)
-    s, _ = lane.local_coordinates(ego.position)
-    lanes = route(network, index, lane, s, AHEAD_M + 10.0)
-    half = lane.width_at(s) / 2
-    ego_along = float(ego.speed) * math.cos(ego.heading - lane.heading_at(s))
-    path_gap, path_closing, near = math.inf, 0.0, []
-    for o in list(road.vehicles) + list(road.objects):
-        if o is ego:
-            continue
-        where = along_lane(lanes, o.position, behind=ALONGSIDE_M)
-        if where is None:
-            continue
-        d, off, ln, so = where
-        if not -ALONGSIDE_M <= d <= AHEAD_M:
-            continue
-        closing = ego_along - float(getattr(o, "speed", 0.0)) * math.cos(getattr(o, "heading", 0.0) - ln.heading_at(so))
-        if d > 0 and abs(off) <= half:
-            g = max(d - (ego.LENGTH + getattr(o, "LENGTH", 4.5)) / 2, 0.0)
-            if g < path_gap:
-                path_gap, path_closing = g, closing
-        near.append((d, off, closing))
-    out = dict(base)
-    seen = math.isfinite(path_gap)
-    out["gap"] = float(min(path_gap, GAP_CLIP))
-    out["closing"] = float(path_closing) if seen else 0.0
-    out["inv_ttc"] = float(np.clip(out["closing"] / max(path_gap, 0.1), 0.0, INV_TTC_CLIP)) if seen else 0.0
-    near.sort()
-    for k in range(1, N_OBJECTS + 1):
-        d, off, cl = near[k - 1] if k <= len(near) else (AHEAD_M, 0.0, 0.0)
-        out.update({f"obj{k}_present": float(k <= len(near)), f"obj{k}_ahead": float(d), f"obj{k}_offset": float(off),
-                    f"obj{k}_closing": float(cl)})
-    return out
+    return _lane_frame(env, behind=ALONGSIDE_M, path_reach=AHEAD_M, route_ahead=AHEAD_M + 10.0, distance="ahead",
+                       road_order=True)
 
 
 # --------------------------------------------------------------------------------------
