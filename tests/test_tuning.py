@@ -161,3 +161,13 @@ def test_the_paper_profile_runs_the_agent_the_tuning_chose():
     other = paper({**only_baseline, "algo.gamma": 0.99})  # another agent is not that run
     with pytest.raises(Exception, match="no committed record"):
         records.recorded_specs(other, tuning.tuning_paths(False))
+
+
+def test_a_name_several_rounds_give_to_other_policies_is_labelled_by_the_first_round_of_each():
+    found = [("drive5", "demo", "ddpg", "A", None, False), ("confirm_drive5", "demo", "ddpg", "A", None, False),
+             ("drive6", "demo", "ddpg", "B", None, False), ("drive1", "scratch", "sac", "C", None, False),
+             ("confirm1", "scratch", "sac", "C", None, False), ("ref", "priv", "ddpg", "D", None, True)]
+    assert tuning.source_labels(found) == [
+        "tuning drive5/demo (ddpg)", "tuning drive5/demo (ddpg)",  # a confirmation pools with what it confirms
+        "tuning drive6/demo (ddpg)",  # the same name, another perception network: apart
+        "tuning scratch (sac)", "tuning scratch (sac)", "reference, privileged state: priv (ddpg)"]

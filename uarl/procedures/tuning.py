@@ -370,7 +370,7 @@ def evaluation_sources(interim: bool = False) -> list[tuple[str, Path]]:
     """(label, record folder) of every recorded tuning run with an evaluation, labelled
     ``tuning <config> (<algo>)``: a configuration's runs pool across rounds (a confirmation round
     adds seeds) where every parameter but the seed is the same; a name that several rounds give to other
-    parameters is ``tuning <round>/<config>``, ``<round>`` the first round of those parameters (so a
+    parameters (or upstream artifacts) is ``tuning <round>/<config>``, ``<round>`` the first round of those (so a
     confirmation's seeds still pool with the round it confirms). A run
     that several rounds name (a reference kept in a later round) appears once. A run the index names without a
     verified record is an error (``recorded_runs``; ``interim``: left out)."""
@@ -382,18 +382,27 @@ def evaluation_sources(interim: bool = False) -> list[tuple[str, Path]]:
             continue
         seen.add(r["run"])
         if (d / "evaluation.csv").exists():
-            params = artifacts.read_json(d / "manifest.json")["params"]
+            man = artifacts.read_json(d / "manifest.json")
+            params = man["params"]
+            # what makes the policy but its seed: the parameters and the upstream artifacts it read (a perception
+            # network of another affordance set is another configuration under the same name)
             found.append((r["round"], r["config"], params["ddpg"].get("name", "ddpg"),
-                          artifacts.digest({k: v for k, v in params.items() if k != "seed"}), d,
+                          artifacts.digest({"params": {k: v for k, v in params.items() if k != "seed"},
+                                            "inputs": man.get("inputs", {})}), d,
                           not encoders.get(params["ddpg"].get("encoder", encoders.DEFAULT)).study_agent))
+    return list(zip(source_labels(found), [f[4] for f in found]))
+
+
+def source_labels(found: list[tuple]) -> list[str]:
+    """The label of each (round, config, algo, identity, folder, privileged) of ``evaluation_sources``, in order."""
     kinds, first = {}, {}
     for rnd, config, _, ident, _, _ in found:
         kinds.setdefault(config, set()).add(ident)
         first.setdefault((config, ident), rnd)
     # the simulator's own affordances: the upper bound of perception, a reference no study condition may use
-    return [(("reference, privileged state: " if privileged else "tuning ")
-             + (f"{config} ({algo})" if len(kinds[config]) == 1 else f"{first[config, ident]}/{config} ({algo})"), d)
-            for rnd, config, algo, ident, d, privileged in found]
+    return [("reference, privileged state: " if privileged else "tuning ")
+            + (f"{config} ({algo})" if len(kinds[config]) == 1 else f"{first[config, ident]}/{config} ({algo})")
+            for rnd, config, algo, ident, _, privileged in found]
 
 
 CHOSEN = TUNING / "chosen.yaml"
