@@ -170,6 +170,9 @@ def test_the_compiled_encoder_gives_the_eager_features_and_is_another_run(tmp_pa
     cache = os.environ["TORCHINDUCTOR_CACHE_DIR"]  # set by the compilation (inductor's default: the system's /tmp)
     assert cache == str(BUILD / "torchinductor")
     assert any(Path(cache).rglob("*")), "inductor wrote its kernels elsewhere than the build folder"
+    import torch._inductor.codecache as codecache
+
+    assert codecache._HEADER_DIR == os.path.join(cache, "precompiled_headers")  # its headers too
     study = tiny_study(algo={"encoder": "il_features"})
     on = tiny_study(algo={"encoder": "il_features", "encoder_compile": True})
     s0, s1 = rl.specs(study, run_paths(tmp_path), il, cal)[0], rl.specs(on, run_paths(tmp_path), il, cal)[0]

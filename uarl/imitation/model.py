@@ -225,9 +225,14 @@ def compile_inference(fn, backend: str = "inductor"):
     hitting the limit anyway (a ninth input shape) raises instead of falling back. The callable returned
     runs it under inductor's ``freezing`` (weights as constants: compiled on first use, so every
     compilation sees it); ``.compiled`` is the ``torch.compile`` object."""
-    inductor_cache_in_build()  # before inductor's config is imported: it creates its default folder when it is
+    cache = inductor_cache_in_build()  # before inductor's config is imported: it creates its default folder when it is
     import torch._dynamo.config as dynamo
+    import torch._inductor.codecache as codecache
     import torch._inductor.config as inductor
+
+    # inductor's precompiled headers go to its default folder whatever the cache's (a path fixed at its import)
+    codecache._HEADER_DIR = os.path.join(cache, "precompiled_headers")
+    codecache._HEADER_LOCK_DIR = os.path.join(codecache._HEADER_DIR, "locks")
 
     if backend == "inductor" and not torch.cuda.is_available():
         require_compiler("compiled inference")
