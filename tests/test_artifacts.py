@@ -79,3 +79,16 @@ def test_the_one_figure_writer_writes_atomically_the_format_of_its_suffix(tmp_pa
         artifacts.write_figure(f, tmp_path / "c.nosuchformat")
     assert not (tmp_path / "c.nosuchformat").exists() and not list(tmp_path.glob(".*"))
     plt.close(f)
+
+
+def test_a_committed_result_names_the_commit_it_was_started_from(monkeypatch):
+    """``require_committed`` returns the clean commit that a procedure's manifest names, so an edit made while the
+    procedure runs does not leave the record naming a dirty tree."""
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: [])
+    monkeypatch.setattr(artifacts, "git_commit", lambda: "abc1234")
+    commit = artifacts.require_committed("results/x")
+    monkeypatch.setattr(artifacts, "git_commit", lambda: "abc1234-dirty")  # a file edited meanwhile
+    assert commit == "abc1234" and artifacts.manifest("k", {}, None, git_commit=commit)["git_commit"] == "abc1234"
+    monkeypatch.setattr(artifacts, "dirty_files", lambda: ["README.md"])
+    with pytest.raises(artifacts.ArtifactError, match="committed work tree only; uncommitted: README.md"):
+        artifacts.require_committed("results/x")

@@ -147,12 +147,14 @@ def require_clean_tree(profile: str) -> None:
                             "stash the change, or use another profile (e.g. smoke)")
 
 
-def require_committed(what: str) -> None:
-    """``what`` (a folder of committed results) is written from a committed work tree only: its manifest names
-    the commit that wrote it."""
+def require_committed(what: str) -> str:
+    """``what`` (a folder of committed results) is written from a committed work tree only: returns the commit that
+    writes it, the one its manifest names (``manifest(..., git_commit=...)``: a file edited while the work runs does
+    not make the record name a dirty tree; the code that ran is this commit's)."""
     dirty = dirty_files()
     if dirty:
         raise ArtifactError(f"{what} is written from a committed work tree only; uncommitted: {_listed(dirty)}")
+    return git_commit()
 
 
 def package_versions() -> dict[str, str]:

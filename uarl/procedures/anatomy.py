@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     try:
         if args.episodes_per_map < 1:
             raise ValueError(f"--episodes-per-map={args.episodes_per_map}: give at least 1")
-        artifacts.require_committed("results/tuning/anatomy")
+        commit = artifacts.require_committed("results/tuning/anatomy")
         seeds = None if args.seeds is None else [int(x) for x in args.seeds.split(",")]
         policies = tuning_policies(args.round, args.config, seeds)
         rows = []
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
         artifacts.write_json(out / f"{name}.json", artifacts.manifest(
             "anatomy", {"round": args.round, "config": args.config, "episodes_per_map": args.episodes_per_map,
                         "seeds": sorted(int(x) for x in episodes["seed"].unique())}, None,
-            runs=sorted(episodes["run"].unique())))
+            runs=sorted(episodes["run"].unique()), git_commit=commit))
         print(table.to_string(index=False))
     except USER_ERRORS as e:
         return failed(e)

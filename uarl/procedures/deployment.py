@@ -221,7 +221,7 @@ def main(argv=None) -> int:
             raise ValueError(f"--signals={args.signals!r}: allowed {list(SIGNALS)}")
         if not shares or min(shares) <= 0 or max(shares) >= 1:
             raise ValueError(f"--shares={args.shares!r}: give shares of states in (0, 1) for the gates to fire on")
-        artifacts.require_committed("results/tuning/gate")  # the options first: bad input fails before this
+        commit = artifacts.require_committed("results/tuning/gate")  # the options first: bad input fails before this
         rounds = [r for r in args.round.split(",") if r]
         name = f"{'+'.join(rounds)}_{args.config}"
         out = tuning.TUNING / "gate"
@@ -250,7 +250,7 @@ def main(argv=None) -> int:
                                     "il_key": stages.il.key,
                                     "dataset_key": None if ctx.dataset_dir is None else stages.dataset.key,
                                     "seeds": sorted(int(s.seed) for _, s in specs)}, None,
-                runs=sorted(r for r, _ in specs), table_sha256=artifacts.sha256_file(out / f"{name}.csv"))
+                runs=sorted(r for r, _ in specs), table_sha256=artifacts.sha256_file(out / f"{name}.csv"), git_commit=commit)
         artifacts.write_json(out / f"{name}.json", man)
         print(pooled(table).to_string(index=False))
     except USER_ERRORS as e:
